@@ -1,0 +1,18 @@
+# dial_add_example(<target> SOURCES <files...> [LIBRARIES <targets...>])
+function(dial_add_example name)
+  cmake_parse_arguments(ARG "" "" "SOURCES;LIBRARIES" ${ARGN})
+  add_executable(${name} ${ARG_SOURCES})
+  target_link_libraries(${name} PRIVATE dial::dial dial_warnings ${ARG_LIBRARIES})
+endfunction()
+
+dial_add_example(bring-your-own-env SOURCES bring_your_own_env.cpp)
+dial_add_example(dial-rollouts SOURCES rollouts.cpp)
+
+# Larger programs live in their own folders with their own CMakeLists.txt.
+file(GLOB dial_example_dirs LIST_DIRECTORIES true RELATIVE ${CMAKE_CURRENT_SOURCE_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/*)
+list(SORT dial_example_dirs)
+foreach(dir IN LISTS dial_example_dirs)
+  if(IS_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/${dir} AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/CMakeLists.txt)
+    add_subdirectory(${dir})
+  endif()
+endforeach()

@@ -1,0 +1,25 @@
+find_package(Catch2 2.13 REQUIRED)
+include(Catch)
+
+# dial_add_test(<name> SOURCES <files...> [LIBRARIES <targets...>])
+# One executable per module, a few translation units each; every Catch2 test case becomes a CTest test.
+function(dial_add_test name)
+  cmake_parse_arguments(ARG "" "" "SOURCES;LIBRARIES" ${ARGN})
+  add_executable(${name} ${ARG_SOURCES})
+  target_link_libraries(${name} PRIVATE dial::dial dial_warnings Catch2::Catch2WithMain ${ARG_LIBRARIES})
+  target_compile_definitions(${name} PRIVATE DIAL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+  set(spec "")
+  if(DIAL_SKIP_HEAVY_TESTS)
+    set(spec "~[heavy]")
+  endif()
+  catch_discover_tests(${name} TEST_SPEC ${spec} TEST_PREFIX "${name}: " PROPERTIES LABELS "${name}")
+endfunction()
+
+# Every module keeps its tests in tests/<module>/ with its own CMakeLists.txt.
+file(GLOB dial_test_dirs LIST_DIRECTORIES true RELATIVE ${CMAKE_CURRENT_SOURCE_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/*)
+list(SORT dial_test_dirs)
+foreach(dir IN LISTS dial_test_dirs)
+  if(IS_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/${dir} AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/CMakeLists.txt)
+    add_subdirectory(${dir})
+  endif()
+endforeach()

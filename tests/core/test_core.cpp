@@ -1,0 +1,213 @@
+// Tests of dial/core: errors, random streams, rollout buffer and trajectories.
+#include <catch2/catch.hpp>
+
+#include <cmath>
+#include <set>
+#include <vector>
+
+#include "dial/core/error.hpp"
+#include "dial/core/random.hpp"
+#include "dial/core/trajectory.hpp"
+#include "dial/core/types.hpp"
+
+using dial::Generator;
+using dial::Index;
+
+TEST_CASE("validation helpers throw dial::Error naming the value", "[core]") {
+  CHECK_THROWS_AS(dial::require_in_left_open("lambda", 1.5, 0.0, 1.0), dial::InvalidArgument);
+  CHECK_THROWS_WITH(dial::require_in_left_open("lambda", 1.5, 0.0, 1.0), Catch::Contains("lambda") && Catch::Contains("1.5"));
+  CHECK_THROWS_WITH(dial::require_in_left_open("lambda", 0.0, 0.0, 1.0), Catch::Contains("(0, 1]"));
+  CHECK_NOTHROW(dial::require_in_left_open("lambda", 1.0, 0.0, 1.0));
+  CHECK_THROWS_AS(dial::require_positive("budget", -2.0), dial::Error);
+  CHECK_THROWS_AS(dial::require_positive("budget", std::nan("")), dial::Error);
+  CHECK_THROWS_WITH(dial::require_non_negative("budget", -0.25), Catch::Contains("-0.25"));
+  CHECK_THROWS_AS(dial::require_dimension("action", 3, 2), dial::DimensionError);
+  CHECK_THROWS_WITH(dial::require_dimension("action", 3, 2), Catch::Contains("action has dimension 3, expected 2"));
+  Eigen::Vector3d v(1.0, std::nan(""), 2.0);
+  CHECK_THROWS_WITH(dial::require_all_finite("obs", v), Catch::Contains("obs") && Catch::Contains("index 1"));
+  CHECK_THROWS_AS(dial::require_finite("x", INFINITY), dial::InvalidArgument);
+  // The hierarchy: everything is a dial::Error.
+  CHECK_THROWS_AS(dial::require<dial::IoError>(false, "bad file"), dial::Error);
+}
+
+TEST_CASE("Generator: same seed, same stream; different seeds differ", "[core]") {
+  Generator a(42), b(42), c(43);
+  bool any_diff = false;
+  for (int i = 0; i < 100; ++i) {
+    const auto x = a(), y = b(), z = c();
+    CHECK(x == y);
+    any_diff = any_diff || (x != z);
+  }
+  CHECK(any_diff);
+  a.reseed(7);
+  Generator d(7);
+  CHECK(a() == d());
+  CHECK(d.seed() == 7);
+}
+
+TEST_CASE("Generator: uniform and normal draws have the right moments", "[core]") {
+  Generator g(123);
+  const int n = 200000;
+  double su = 0, su2 = 0, sn = 0, sn2 = 0, sn4 = 0;
+  double umin = 1, umax = 0;
+  for (int i = 0; i < n; ++i) {
+    const double u = g.uniform();
+    su += u;
+    su2 += u * u;
+    umin = std::min(umin, u);
+    umax = std::max(umax, u);
+    const double z = g.normal();
+    sn += z;
+    sn2 += z * z;
+    sn4 += z * z * z * z;
+  }
+  CHECK(umin >= 0.0);
+  CHECK(umax < 1.0);
+  // Standard errors: mean of U ~ 0.29/sqrt(n) = 6.5e-4; of N ~ 2.2e-3.
+  CHECK(su / n == Approx(0.5).margin(4 * 6.5e-4));
+  CHECK(su2 / n - (su / n) * (su / n) == Approx(1.0 / 12.0).margin(1e-3));
+  CHECK(sn / n == Approx(0.0).margin(4 * 2.3e-3));
+  CHECK(sn2 / n == Approx(1.0).margin(4 * 3.2e-3));
+  CHECK(sn4 / n == Approx(3.0).margin(4 * 2.3e-2));
+}
+
+TEST_CASE("Generator: uniform_index is unbiased and in range", "[core]") {
+  Generator g(5);
+  std::vector<int> counts(7, 0);
+  const int n = 70000;
+  for (int i = 0; i < n; ++i) {
+    const auto k = g.uniform_index(7);
+    REQUIRE(k < 7);
+    ++counts[k];
+  }
+  for (int c : counts) CHECK(c == Approx(10000).margin(4 * std::sqrt(10000 * 6.0 / 7.0)));
+  CHECK_THROWS_AS(g.uniform_index(0), dial::InvalidArgument);
+}
+
+TEST_CASE("Generator: split streams are reproducible and distinct", "[core]") {
+  const Generator root(2024);
+  Generator s0 = root.split(0), s0b = root.split(0), s1 = root.split(1);
+  std::set<std::uint64_t> firsts;
+  for (std::uint64_t i = 0; i < 64; ++i) firsts.insert(root.split(i)());
+  CHECK(firsts.size() == 64);
+  for (int i = 0; i < 10; ++i) CHECK(s0() == s0b());
+  CHECK(s0() != s1());
+  // Splitting depends on the seed, not on how far the parent has advanced.
+  Generator advanced(2024);
+  for (int i = 0; i < 5; ++i) (void)advanced();
+  CHECK(advanced.split(3)() == root.split(3)());
+  // Child streams are uncorrelated with the parent: sample correlation of uniforms near 0.
+  Generator p(9), c = Generator(9).split(0);
+  double sxy = 0, sx = 0, sy = 0, sxx = 0, syy = 0;
+  const int n = 20000;
+  for (int i = 0; i < n; ++i) {
+    const double x = p.uniform(), y = c.uniform();
+    sx += x; sy += y; sxy += x * y; sxx += x * x; syy += y * y;
+  }
+  const double cov = sxy / n - sx / n * sy / n;
+  const double corr = cov / std::sqrt((sxx / n - sx / n * sx / n) * (syy / n - sy / n * sy / n));
+  CHECK(std::abs(corr) < 4.0 / std::sqrt(n));
+}
+
+namespace {
+dial::Step<Eigen::Vector2d> make_step(double x, double reward, bool terminated, bool truncated) {
+  dial::Step<Eigen::Vector2d> s;
+  s.observation = Eigen::Vector2d(x, -x);
+  s.reward = reward;
+  s.cost = dial::CostVector::Constant(1, x > 1.5 ? 1.0 : 0.0);
+  s.terminated = terminated;
+  s.truncated = truncated;
+  return s;
+}
+}  // namespace
+
+TEST_CASE("RolloutBuffer stores transitions and splits trajectories at episode ends", "[core]") {
+  dial::RolloutBuffer buffer(2, 1, 1, 16);
+  CHECK(buffer.capacity() == 16);
+  Eigen::Vector2d obs(0.0, 0.0);
+  Eigen::Matrix<double, 1, 1> act;
+  // Episode 1: three steps, terminated. Episode 2: two steps, truncated. Episode 3: one step, cut.
+  const bool ends[6][2] = {{false, false}, {false, false}, {true, false}, {false, false}, {false, true}, {false, false}};
+  for (int t = 0; t < 6; ++t) {
+    act(0) = 0.1 * t;
+    const auto s = make_step(t + 1.0, 10.0 * t, ends[t][0], ends[t][1]);
+    buffer.push(obs, act, s);
+    obs = s.done() ? Eigen::Vector2d(0.0, 0.0) : s.observation;
+  }
+  CHECK(buffer.size() == 6);
+  CHECK(buffer.trajectory_count() == 2);
+  buffer.cut_trajectory();
+  REQUIRE(buffer.trajectory_count() == 3);
+  CHECK(buffer.trajectory(0).begin == 0);
+  CHECK(buffer.trajectory(0).length == 3);
+  CHECK(buffer.trajectory(0).complete);
+  CHECK(buffer.trajectory(1).begin == 3);
+  CHECK(buffer.trajectory(1).length == 2);
+  CHECK(buffer.trajectory(2).length == 1);
+  CHECK_FALSE(buffer.trajectory(2).complete);
+  CHECK(buffer.terminated(2));
+  CHECK(buffer.truncated(4));
+  CHECK_FALSE(buffer.terminated(4));
+  CHECK(buffer.rewards()(4) == 40.0);
+  CHECK(buffer.costs()(1, 0) == 1.0);
+  CHECK(buffer.costs()(0, 0) == 0.0);
+  CHECK(buffer.next_observations()(1, 0) == 2.0);
+  CHECK(buffer.observations()(1, 0) == 1.0);  // obs_1 = next_obs_0
+  CHECK(buffer.observations()(3, 0) == 0.0);  // reset after the terminal step
+  CHECK_THROWS_AS(buffer.trajectory(3), dial::InvalidArgument);
+
+  const dial::Trajectory traj = buffer.to_trajectory(0);
+  CHECK_NOTHROW(traj.validate());
+  CHECK(traj.length() == 3);
+  CHECK(traj.observations.rows() == 4);
+  CHECK(traj.observations(3, 0) == 3.0);
+  CHECK(traj.terminations.back() == 1);
+
+  // Round trip: appending the owned trajectory reproduces the rows.
+  dial::RolloutBuffer other(2, 1, 1, 0);
+  other.append(traj);
+  CHECK(other.size() == 3);
+  CHECK(other.trajectory_count() == 1);
+  CHECK(other.observations() == buffer.observations().topRows(3));
+  CHECK(other.next_observations() == buffer.next_observations().topRows(3));
+  CHECK(other.rewards() == buffer.rewards().head(3));
+
+  buffer.clear();
+  CHECK(buffer.size() == 0);
+  CHECK(buffer.trajectory_count() == 0);
+  CHECK(buffer.capacity() == 16);
+}
+
+TEST_CASE("RolloutBuffer rejects malformed input", "[core]") {
+  dial::RolloutBuffer buffer(2, 1, 1, 4);
+  Eigen::Vector3d wrong_obs = Eigen::Vector3d::Zero();
+  Eigen::Matrix<double, 1, 1> act = Eigen::Matrix<double, 1, 1>::Zero();
+  const auto s = make_step(0.0, 0.0, false, false);
+  CHECK_THROWS_AS(buffer.push(wrong_obs, act, s), dial::DimensionError);
+  auto bad_cost = s;
+  bad_cost.cost = dial::CostVector::Zero(2);
+  CHECK_THROWS_AS(buffer.push(Eigen::Vector2d::Zero(), act, bad_cost), dial::DimensionError);
+  CHECK_THROWS_AS(dial::RolloutBuffer(0, 1, 1, 4), dial::InvalidArgument);
+  CHECK_THROWS_AS(dial::RolloutBuffer(2, 1, dial::kMaxConstraints + 1, 4), dial::InvalidArgument);
+  dial::Trajectory t;
+  t.observations = dial::Matrix::Zero(3, 2);
+  t.actions = dial::Matrix::Zero(3, 1);  // needs 4 observation rows
+  t.rewards = dial::Vector::Zero(3);
+  t.costs = dial::Matrix::Zero(3, 1);
+  t.terminations.assign(3, 0);
+  t.truncations.assign(3, 0);
+  CHECK_THROWS_AS(t.validate(), dial::DimensionError);
+  t.observations = dial::Matrix::Zero(4, 2);
+  CHECK_NOTHROW(t.validate());
+  t.rewards(1) = std::nan("");
+  CHECK_THROWS_WITH(t.validate(), Catch::Contains("rewards"));
+}
+
+TEST_CASE("RolloutBuffer grows past its reservation without losing data", "[core]") {
+  dial::RolloutBuffer buffer(2, 1, 1, 2);
+  Eigen::Matrix<double, 1, 1> act = Eigen::Matrix<double, 1, 1>::Zero();
+  for (int t = 0; t < 5; ++t) buffer.push(Eigen::Vector2d(t, t), act, make_step(t, t, false, false));
+  CHECK(buffer.size() == 5);
+  CHECK(buffer.capacity() >= 5);
+  for (int t = 0; t < 5; ++t) CHECK(buffer.observations()(t, 0) == t);
+}
