@@ -25,6 +25,8 @@ find_package(Boost 1.74 REQUIRED)
 # Debian's nanoflann 1.4.3 reports itself as 1.4.2: ask for no version (DESIGN 6).
 find_package(nanoflann REQUIRED)
 
+include(GNUInstallDirs)  # before the target: its install interface uses CMAKE_INSTALL_INCLUDEDIR
+
 add_library(dial INTERFACE)
 add_library(dial::dial ALIAS dial)
 target_include_directories(dial INTERFACE $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
@@ -43,7 +45,6 @@ if(DIAL_BUILD_TESTS OR DIAL_BUILD_EXAMPLES OR DIAL_BUILD_BENCHMARKS)
 endif()
 
 # Installation: headers + dialConfig.cmake + version file.
-include(GNUInstallDirs)
 include(CMakePackageConfigHelpers)
 install(DIRECTORY include/dial DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
 install(TARGETS dial EXPORT dialTargets)
