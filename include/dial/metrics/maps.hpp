@@ -1,0 +1,212 @@
+// Visitation histograms and value maps over the two primary state dimensions, and the state-entropy metric SE.
+// Reference: paper Section "Metrics" (SE, visitation and inferred-constraint maps); DESIGN.md 4.6.
+#pragma once
+
+#include <cmath>
+#include <concepts>
+#include <span>
+#include <type_traits>
+#include <utility>
+
+#include "dial/core/error.hpp"
+#include "dial/core/primary_dimensions.hpp"
+#include "dial/core/trajectory.hpp"
+#include "dial/core/types.hpp"
+
+namespace dial::metrics {
+
+/// Throws InvalidArgument naming the axis and the field when `axis` does not describe a usable histogram
+/// axis (index < 0, bins < 1, low/high not finite or low >= high).
+inline void validate_axis(const PrimaryDimension& axis, const char* which = "axis") {
+  require(axis.index >= 0, which, " '", axis.name, "': index must be non-negative, got ", axis.index);
+  require(axis.bins >= 1, which, " '", axis.name, "': bins must be at least 1, got ", axis.bins);
+  require(std::isfinite(axis.low) && std::isfinite(axis.high) && axis.low < axis.high, which, " '", axis.name,
+          "': needs finite low < high, got [", axis.low, ", ", axis.high, "]");
+}
+
+inline void validate_axes(const PrimaryDimensions& axes) {
+  validate_axis(axes[0], "x axis");
+  validate_axis(axes[1], "y axis");
+}
+
+/// The bin of `value` on `axis`: floor((value - low) / (high - low) * bins), values below low go to bin 0
+/// and values at or above high to bin bins - 1 (DESIGN 4.6: out-of-range values go to the edge bins).
+/// Throws InvalidArgument for NaN.
+[[nodiscard]] inline Index bin_index(const PrimaryDimension& axis, double value) {
+  if (std::isnan(value)) {
+    throw InvalidArgument(message("bin_index: value of '", axis.name, "' (observation entry ", axis.index,
+                                  ") is NaN"));
+  }
+  const double scaled = (value - axis.low) / (axis.high - axis.low) * static_cast<double>(axis.bins);
+  if (!(scaled >= 0.0)) return 0;  // below the range, or -inf
+  if (scaled >= static_cast<double>(axis.bins)) return axis.bins - 1;
+  return static_cast<Index>(scaled);
+}
+
+/// Centre of cell `i` on `axis`.
+[[nodiscard]] inline double cell_center(const PrimaryDimension& axis, Index i) noexcept {
+  return axis.low + (static_cast<double>(i) + 0.5) * (axis.high - axis.low) / static_cast<double>(axis.bins);
+}
+
+/// A value per cell of the grid spanned by two primary dimensions. `values(i, j)` belongs to cell i of
+/// axes[0] (x) and cell j of axes[1] (y); image writers put x to the right and y upwards.
+struct GridMap {
+  PrimaryDimensions axes{};
+  Matrix values;
+
+  [[nodiscard]] Index x_bins() const noexcept { return values.rows(); }
+  [[nodiscard]] Index y_bins() const noexcept { return values.cols(); }
+  [[nodiscard]] double x_center(Index i) const noexcept { return cell_center(axes[0], i); }
+  [[nodiscard]] double y_center(Index j) const noexcept { return cell_center(axes[1], j); }
+};
+
+/// Natural-log Shannon entropy -sum p ln p of the distribution proportional to non-negative `counts`
+/// (empty cells contribute 0). Throws InvalidArgument for a negative or non-finite count; 0 for all zeros.
+template <class Derived>
+[[nodiscard]] double histogram_entropy(const Eigen::DenseBase<Derived>& counts) {
+  const auto& c = counts.derived();
+  double total = 0.0;
+  for (Index j = 0; j < c.cols(); ++j) {
+    for (Index i = 0; i < c.rows(); ++i) {
+      const double v = static_cast<double>(c(i, j));
+      if (!(v >= 0.0) || !std::isfinite(v)) {
+        throw InvalidArgument(message("histogram_entropy: count at (", i, ", ", j, ") must be non-negative and "
+                                      "finite, got ", v));
+      }
+      total += v;
+    }
+  }
+  if (total == 0.0) return 0.0;
+  // H = ln N - (1/N) sum n ln n: one log per non-empty cell.
+  double weighted = 0.0;
+  for (Index j = 0; j < c.cols(); ++j) {
+    for (Index i = 0; i < c.rows(); ++i) {
+      const double v = static_cast<double>(c(i, j));
+      if (v > 0.0) weighted += v * std::log(v);
+    }
+  }
+  return std::log(total) - weighted / total;
+}
+
+/// Counts of visits per cell of the grid spanned by two primary dimensions. Storage is set up once in the
+/// constructor; add() and clear() never allocate, so one histogram can be reused episode after episode.
+class VisitationHistogram {
+ public:
+  VisitationHistogram() = default;
+  explicit VisitationHistogram(const PrimaryDimensions& axes) : axes_(axes) {
+    validate_axes(axes_);
+    counts_ = Matrix::Zero(axes_[0].bins, axes_[1].bins);
+  }
+
+  [[nodiscard]] const PrimaryDimensions& axes() const noexcept { return axes_; }
+  /// counts()(i, j): visits (or summed weights) of x cell i, y cell j.
+  [[nodiscard]] const Matrix& counts() const noexcept { return counts_; }
+  /// Total number of visits (sum of the weights) added since the last clear().
+  [[nodiscard]] double total() const noexcept { return total_; }
+
+  void clear() noexcept {
+    counts_.setZero();
+    total_ = 0.0;
+  }
+
+  /// Adds one visit of the state `observation` (its entries axes[0].index and axes[1].index are binned).
+  template <class Derived>
+  void add(const Eigen::MatrixBase<Derived>& observation, double weight = 1.0) {
+    const Index ix = axes_[0].index, iy = axes_[1].index;
+    require<DimensionError>(ix < observation.size() && iy < observation.size(), "VisitationHistogram::add: "
+                            "observation has ", observation.size(), " entries, the primary dimensions need entries ",
+                            ix, " and ", iy);
+    require_non_negative("VisitationHistogram::add weight", weight);
+    counts_(bin_index(axes_[0], static_cast<double>(observation(ix))),
+            bin_index(axes_[1], static_cast<double>(observation(iy)))) += weight;
+    total_ += weight;
+  }
+
+  /// Adds every row of `observations` (one state per row).
+  void add_rows(MatrixCRef observations) {
+    for (Index r = 0; r < observations.rows(); ++r) add(observations.row(r).transpose());
+  }
+
+  /// Adds every state of a trajectory: all N + 1 observations, the reset observation included.
+  void add(const Trajectory& trajectory) { add_rows(trajectory.observations); }
+
+  /// Adds the counts of another histogram over the same axes.
+  void merge(const VisitationHistogram& other) {
+    require<DimensionError>(other.counts_.rows() == counts_.rows() && other.counts_.cols() == counts_.cols(),
+                            "VisitationHistogram::merge: grids differ (", other.counts_.rows(), "x",
+                            other.counts_.cols(), " vs ", counts_.rows(), "x", counts_.cols(), ")");
+    counts_ += other.counts_;
+    total_ += other.total_;
+  }
+
+  /// Natural-log entropy of the visit frequencies (the SE of the states added so far).
+  [[nodiscard]] double entropy() const { return histogram_entropy(counts_); }
+
+  /// The visit counts as a map; `normalize` divides by the total so the cells sum to 1.
+  [[nodiscard]] GridMap map(bool normalize = false) const {
+    GridMap out{axes_, counts_};
+    if (normalize && total_ > 0.0) out.values /= total_;
+    return out;
+  }
+
+ private:
+  PrimaryDimensions axes_{};
+  Matrix counts_;
+  double total_ = 0.0;
+};
+
+/// SE of one episode: entropy of the histogram of its N + 1 observations over the primary dimensions.
+[[nodiscard]] inline double state_entropy(const Trajectory& trajectory, const PrimaryDimensions& axes) {
+  VisitationHistogram h(axes);
+  h.add(trajectory);
+  return h.entropy();
+}
+
+/// SE over episodes: the per-episode state entropy averaged over `trajectories` (DESIGN 4.6).
+/// Throws InvalidArgument when no trajectory is given.
+[[nodiscard]] inline double mean_state_entropy(std::span<const Trajectory> trajectories,
+                                               const PrimaryDimensions& axes) {
+  require(!trajectories.empty(), "mean_state_entropy: no trajectories given");
+  VisitationHistogram h(axes);
+  double sum = 0.0;
+  for (const Trajectory& t : trajectories) {
+    h.clear();
+    h.add(t);
+    sum += h.entropy();
+  }
+  return sum / static_cast<double>(trajectories.size());
+}
+
+/// A map of `f(state)` over the grid of `axes`: for every cell, `state` is `base_state` with the entries
+/// axes[0].index and axes[1].index set to the cell centre, and the cell holds f(state). The other entries stay
+/// as the caller fixed them (for an inferred-constraint map: f = the learned cost or feasibility at a fixed
+/// action). One state vector is reused for all cells. Throws NumericalError naming the cell when f returns a
+/// non-finite value, DimensionError when base_state lacks a primary entry.
+template <class F>
+  requires std::invocable<F&, const Vector&> &&
+           std::convertible_to<std::invoke_result_t<F&, const Vector&>, double>
+[[nodiscard]] GridMap value_map(const PrimaryDimensions& axes, const Vector& base_state, F&& f) {
+  validate_axes(axes);
+  const Index ix = axes[0].index, iy = axes[1].index;
+  if (ix >= base_state.size() || iy >= base_state.size()) {
+    throw DimensionError(message("value_map: base state has ", base_state.size(),
+                                 " entries, the primary dimensions need entries ", ix, " and ", iy));
+  }
+  GridMap out{axes, Matrix(axes[0].bins, axes[1].bins)};
+  Vector state = base_state;
+  for (Index i = 0; i < axes[0].bins; ++i) {
+    state(ix) = cell_center(axes[0], i);
+    for (Index j = 0; j < axes[1].bins; ++j) {
+      state(iy) = cell_center(axes[1], j);
+      const double v = static_cast<double>(f(std::as_const(state)));
+      if (!std::isfinite(v)) {
+        throw NumericalError(message("value_map: f returned ", v, " at cell (", i, ", ", j, "), ", axes[0].name,
+                                     " = ", state(ix), ", ", axes[1].name, " = ", state(iy)));
+      }
+      out.values(i, j) = v;
+    }
+  }
+  return out;
+}
+
+}  // namespace dial::metrics

@@ -1,0 +1,211 @@
+// Tests of metrics::evaluate on a tiny deterministic environment whose RR, CR and SE are known by hand.
+// Reference: paper Section "Metrics"; DESIGN.md 4.6 (SE per episode) and 5 (determinism, no allocation per step).
+#include <catch2/catch.hpp>
+
+#include <algorithm>
+#include <cmath>
+#include <vector>
+
+#include "allocation_counter.hpp"
+#include "dial/metrics/evaluate.hpp"
+
+using Catch::Matchers::Contains;
+using dial::Index;
+using dial::PrimaryDimension;
+using dial::PrimaryDimensions;
+namespace metrics = dial::metrics;
+
+namespace {
+
+/// State (x, noise, y): x moves by the action (clipped to [-1, 1]), y by 1/16 per step, noise is drawn at reset.
+/// Reward x, cost [x > 0.35], terminated when x >= 1, truncated after `horizon` steps.
+template <bool WithAxes>
+class LineEnv {
+ public:
+  using Observation = Eigen::Matrix<double, 3, 1>;
+  using Action = Eigen::Matrix<double, 1, 1>;
+
+  explicit LineEnv(Index horizon, Index nan_reward_at = -1) : horizon_(horizon), nan_at_(nan_reward_at) {}
+
+  Index observation_dim() const { return 3; }
+  Index action_dim() const { return 1; }
+  dial::Vector action_low() const { return dial::Vector::Constant(1, -1.0); }
+  dial::Vector action_high() const { return dial::Vector::Constant(1, 1.0); }
+  Index max_episode_steps() const { return horizon_; }
+  Index constraint_count() const { return 1; }
+  PrimaryDimensions primary_dimensions() const
+    requires WithAxes
+  {
+    return {PrimaryDimension{0, 0.0, 1.0, 4, "x"}, PrimaryDimension{2, 0.0, 1.0, 2, "y"}};
+  }
+
+  Observation reset(dial::Generator& gen) {
+    t_ = 0;
+    state_ = Observation(0.0, gen.uniform(), 0.0);
+    return state_;
+  }
+
+  dial::Step<Observation> step(const Action& action) {
+    const double a = std::clamp(action(0), -1.0, 1.0);
+    state_(0) += a;
+    state_(2) += 0.0625;
+    dial::Step<Observation> s;
+    s.observation = state_;
+    s.reward = t_ == nan_at_ ? NAN : state_(0);
+    s.cost = dial::CostVector::Constant(1, state_(0) > 0.35 ? 1.0 : 0.0);
+    ++t_;
+    s.terminated = state_(0) >= 1.0;
+    s.truncated = !s.terminated && t_ >= horizon_;
+    return s;
+  }
+
+ private:
+  Index horizon_;
+  Index nan_at_;
+  Index t_ = 0;
+  Observation state_ = Observation::Zero();
+};
+
+/// A policy whose mode is 0.125 and whose samples are uniform on [0, 0.25).
+struct StepPolicy {
+  Index observation_dim() const { return 3; }
+  Index action_dim() const { return 1; }
+  void act(dial::VectorCRef, dial::Generator& gen, dial::VectorRef out) const { out(0) = gen.uniform(0.0, 0.25); }
+  void act_deterministic(dial::VectorCRef, dial::VectorRef out) const { out(0) = 0.125; }
+  double log_prob(dial::VectorCRef, dial::VectorCRef a) const { return a(0) >= 0.0 && a(0) < 0.25 ? std::log(4.0) : -INFINITY; }
+  void log_prob(dial::MatrixCRef obs, dial::MatrixCRef a, dial::VectorRef out) const {
+    for (Index i = 0; i < obs.rows(); ++i) out(i) = log_prob(obs.row(i).transpose(), a.row(i).transpose());
+  }
+};
+
+static_assert(dial::Environment<LineEnv<true>>);
+static_assert(dial::Environment<LineEnv<false>>);
+static_assert(dial::HasPrimaryDimensions<LineEnv<true>>);
+static_assert(!dial::HasPrimaryDimensions<LineEnv<false>>);
+static_assert(dial::Policy<StepPolicy>);
+
+using Action = LineEnv<true>::Action;
+using Observation = LineEnv<true>::Observation;
+
+}  // namespace
+
+TEST_CASE("evaluate reproduces hand-computed RR, CR, length and SE", "[metrics]") {
+  // Action 0.125: x_t = t / 8, terminated at t = 8. RR = (1 + ... + 8) / 8 = 4.5; cost for x > 0.35, t = 3..8: 6.
+  // States t = 0..8: x cells floor(t / 2) capped at 3, y cells floor(t / 8): counts 2, 2, 2, 2 on y = 0 and 1
+  // at (3, 1): SE = ln 9 - (8 / 9) ln 2.
+  LineEnv<true> env(20);
+  dial::Generator gen(1);
+  const auto stats = metrics::evaluate(env, [](const Observation&) { return Action(0.125); }, gen, 3);
+  REQUIRE(stats.size() == 3);
+  for (const auto& s : stats) {
+    CHECK(s.reward_return == 4.5);
+    REQUIRE(s.cost_return.size() == 1);
+    CHECK(s.cost_return(0) == 6.0);
+    CHECK(s.length == 8);
+    CHECK(s.terminated);
+    CHECK_FALSE(s.truncated);
+    CHECK(s.state_entropy == Approx(std::log(9.0) - 8.0 / 9.0 * std::log(2.0)).epsilon(1e-14));
+  }
+  // CV with T = 20, epsilon = 0.25: 6 / 20 = 0.3 > 0.25 in every episode.
+  const auto summary = metrics::summarize(stats, 0.25, env.max_episode_steps());
+  CHECK(summary.constraint_violation.mean == 1.0);
+  CHECK(summary.reward_return.std == 0.0);
+  CHECK(metrics::summarize(stats, 0.3, env.max_episode_steps()).constraint_violation.mean == 0.0);
+}
+
+TEST_CASE("evaluate stops at the time limit and counts every state for SE", "[metrics]") {
+  // Action 0: x stays 0, y_t = t / 16 for t = 0..10: 8 states in y cell 0, 3 in y cell 1.
+  LineEnv<true> env(10);
+  dial::Generator gen(2);
+  const auto stats =
+      metrics::evaluate(env, [](const Observation&, Action& out) { out(0) = 0.0; }, gen, 1);
+  REQUIRE(stats.size() == 1);
+  CHECK(stats[0].length == 10);
+  CHECK(stats[0].truncated);
+  CHECK_FALSE(stats[0].terminated);
+  CHECK(stats[0].reward_return == 0.0);
+  const double p = 8.0 / 11.0, q = 3.0 / 11.0;
+  CHECK(stats[0].state_entropy == Approx(-(p * std::log(p) + q * std::log(q))).epsilon(1e-14));
+}
+
+TEST_CASE("evaluate accumulates the visitation map over episodes", "[metrics]") {
+  LineEnv<true> env(20);
+  dial::Generator gen(3);
+  metrics::VisitationHistogram visits(env.primary_dimensions());
+  metrics::EvaluationOptions options;
+  options.visitation = &visits;
+  StepPolicy policy;
+  const auto stats = metrics::evaluate(env, metrics::deterministic_actions(policy), gen, 4, options);
+  CHECK(stats.size() == 4);
+  CHECK(visits.total() == 36.0);  // 4 episodes x 9 states
+  CHECK(visits.counts()(0, 0) == 8.0);
+  CHECK(visits.counts()(3, 1) == 4.0);
+  CHECK(visits.counts()(0, 1) == 0.0);
+}
+
+TEST_CASE("evaluate is reproducible from the seed with a stochastic policy", "[metrics]") {
+  LineEnv<true> env(30);
+  StepPolicy policy;
+  auto run = [&](std::uint64_t seed) {
+    dial::Generator env_gen(seed), policy_gen(seed + 1000);
+    return metrics::evaluate(env, metrics::stochastic_actions(policy, policy_gen), env_gen, 5);
+  };
+  const auto a = run(7), b = run(7), c = run(8);
+  REQUIRE(a.size() == 5);
+  bool any_difference = false;
+  for (std::size_t e = 0; e < a.size(); ++e) {
+    CHECK(a[e].reward_return == b[e].reward_return);  // bit-identical
+    CHECK(a[e].cost_return(0) == b[e].cost_return(0));
+    CHECK(a[e].state_entropy == b[e].state_entropy);
+    CHECK(a[e].length == b[e].length);
+    any_difference = any_difference || a[e].reward_return != c[e].reward_return;
+  }
+  CHECK(any_difference);
+}
+
+TEST_CASE("evaluate computes SE from given axes, and leaves it NaN without any", "[metrics]") {
+  LineEnv<false> env(20);
+  dial::Generator gen(4);
+  const auto plain = metrics::evaluate(env, [](const Observation&) { return Action(0.125); }, gen, 1);
+  CHECK(std::isnan(plain[0].state_entropy));
+  CHECK(plain[0].reward_return == 4.5);
+  metrics::EvaluationOptions options;
+  options.axes = LineEnv<true>(20).primary_dimensions();
+  const auto with_axes = metrics::evaluate(env, [](const Observation&) { return Action(0.125); }, gen, 1, options);
+  CHECK(with_axes[0].state_entropy == Approx(std::log(9.0) - 8.0 / 9.0 * std::log(2.0)).epsilon(1e-14));
+  options.state_entropy = false;
+  LineEnv<true> env_axes(20);
+  CHECK(std::isnan(metrics::evaluate(env_axes, [](const Observation&) { return Action(0.0); }, gen, 1, options)[0]
+                       .state_entropy));
+}
+
+TEST_CASE("evaluate rejects a NaN reward naming the episode and step, and bad episode counts", "[metrics]") {
+  LineEnv<true> env(20, 3);
+  dial::Generator gen(5);
+  auto act = [](const Observation&) { return Action(0.0); };
+  CHECK_THROWS_AS(metrics::evaluate(env, act, gen, 2), dial::NumericalError);
+  CHECK_THROWS_WITH(metrics::evaluate(env, act, gen, 2), Contains("episode 0 step 3") && Contains("nan"));
+  LineEnv<true> fine(20);
+  CHECK_THROWS_WITH(metrics::evaluate(fine, act, gen, 0), Contains("episodes") && Contains("0"));
+}
+
+TEST_CASE("evaluate allocates nothing per step", "[metrics]") {
+  if (!DIAL_TEST_COUNT_ALLOCATIONS) {
+    WARN("allocation counting is off in this build (sanitizers bring their own malloc)");
+    return;
+  }
+  auto allocations = [&](Index horizon) {
+    LineEnv<true> env(horizon);
+    dial::Generator gen(6);
+    auto act = [](const Observation&, Action& out) { out(0) = 0.0; };  // never terminates: full horizon
+    const long before = dial_test::allocation_count.load();
+    const auto stats = metrics::evaluate(env, act, gen, 2);
+    const long after = dial_test::allocation_count.load();
+    CHECK(stats[0].length == horizon);
+    return after - before;
+  };
+  const long short_run = allocations(10);
+  const long long_run = allocations(5000);
+  CHECK(short_run > 0);  // the counter works: the result vector and the histogram are allocated once
+  CHECK(long_run == short_run);
+}

@@ -1,0 +1,239 @@
+// Tests of the metric functions (budget conversion, RR/CR/CV summaries, binning, SE, value maps) against hand values.
+// Reference: paper Section "Metrics" and Appendix A; DESIGN.md 4.6.
+#include <catch2/catch.hpp>
+
+#include <cmath>
+#include <vector>
+
+#include "dial/metrics/maps.hpp"
+#include "dial/metrics/statistics.hpp"
+
+using Catch::Matchers::Contains;
+using dial::Index;
+using dial::PrimaryDimension;
+using dial::PrimaryDimensions;
+namespace metrics = dial::metrics;
+
+TEST_CASE("budget_to_epsilon matches the closed form of Appendix A", "[metrics]") {
+  // gamma = 0.5, T = 2, d = 3: (0.5 * 3) / (1 - 0.25) = 2 exactly.
+  CHECK(metrics::budget_to_epsilon(3.0, 0.5, 2) == Approx(2.0).epsilon(1e-15));
+  // gamma = 0.99, T = 200 (the paper's robot-control horizon), d = 0.5, computed in long double here.
+  const long double g = 0.99L;
+  const long double expected = (1.0L - g) * 0.5L / (1.0L - std::pow(g, 200.0L));
+  CHECK(metrics::budget_to_epsilon(0.5, 0.99, 200) == Approx(static_cast<double>(expected)).epsilon(1e-13));
+  // T = 1: the whole budget is the per-step budget, for any gamma.
+  CHECK(metrics::budget_to_epsilon(5.0, 0.9, 1) == Approx(5.0).epsilon(1e-15));
+  // gamma = 1 is the limit d / T, and gamma -> 1 approaches it continuously (no cancellation).
+  CHECK(metrics::budget_to_epsilon(10.0, 1.0, 400) == 10.0 / 400.0);
+  CHECK(metrics::budget_to_epsilon(10.0, 1.0 - 1e-12, 400) == Approx(10.0 / 400.0).epsilon(1e-9));
+  // gamma = 0: only the first step counts.
+  CHECK(metrics::budget_to_epsilon(2.0, 0.0, 50) == 2.0);
+  CHECK(metrics::budget_to_epsilon(0.0, 0.99, 50) == 0.0);
+}
+
+TEST_CASE("budget_to_epsilon rejects bad budgets, discounts and horizons naming the value", "[metrics]") {
+  CHECK_THROWS_AS(metrics::budget_to_epsilon(-1.0, 0.99, 10), dial::InvalidArgument);
+  CHECK_THROWS_WITH(metrics::budget_to_epsilon(-1.0, 0.99, 10), Contains("budget d") && Contains("-1"));
+  CHECK_THROWS_WITH(metrics::budget_to_epsilon(NAN, 0.99, 10), Contains("nan"));
+  CHECK_THROWS_WITH(metrics::budget_to_epsilon(1.0, 1.5, 10), Contains("gamma") && Contains("1.5"));
+  CHECK_THROWS_WITH(metrics::budget_to_epsilon(1.0, -0.1, 10), Contains("gamma"));
+  CHECK_THROWS_WITH(metrics::budget_to_epsilon(1.0, 0.9, 0), Contains("horizon") && Contains("0"));
+}
+
+TEST_CASE("mean_std is the mean and the population standard deviation", "[metrics]") {
+  const std::vector<double> v{1.0, 2.0, 3.0, 4.0};
+  const auto s = metrics::mean_std(v);
+  CHECK(s.mean == 2.5);
+  CHECK(s.std == Approx(std::sqrt(1.25)).epsilon(1e-15));  // sum of squares 5 over n = 4
+  const std::vector<double> one{7.0};
+  CHECK(metrics::mean_std(one).std == 0.0);
+  CHECK(std::isnan(metrics::mean_std(std::vector<double>{}).mean));
+}
+
+namespace {
+metrics::EpisodeStats episode(double rr, double c0, double c1, Index length) {
+  metrics::EpisodeStats s;
+  s.reward_return = rr;
+  s.cost_return = dial::CostVector::Zero(2);
+  s.cost_return << c0, c1;
+  s.length = length;
+  return s;
+}
+}  // namespace
+
+TEST_CASE("summarize computes RR, CR and CV (summed over constraints) by hand", "[metrics]") {
+  // T = 10, epsilon = (0.1, 0.3): constraint 0 is violated when CR_0 > 1, constraint 1 when CR_1 > 3.
+  std::vector<metrics::EpisodeStats> eps{
+      episode(10.0, 0.0, 0.0, 10),  // no violation
+      episode(20.0, 2.0, 0.0, 10),  // constraint 0
+      episode(30.0, 2.0, 4.0, 5),   // both
+      episode(40.0, 1.0, 3.0, 10),  // CR/T == epsilon exactly on both: not a violation (strict >)
+  };
+  dial::CostVector epsilon(2);
+  epsilon << 0.1, 0.3;
+  const auto s = metrics::summarize(eps, epsilon, 10);
+  CHECK(s.episodes == 4);
+  CHECK(s.reward_return.mean == 25.0);
+  CHECK(s.reward_return.std == Approx(std::sqrt(125.0)).epsilon(1e-14));  // (225+25+25+225)/4
+  // Total CR per episode: 0, 2, 6, 4 -> mean 3, variance (9 + 1 + 9 + 1) / 4 = 5.
+  CHECK(s.cost_return.mean == 3.0);
+  CHECK(s.cost_return.std == Approx(std::sqrt(5.0)).epsilon(1e-14));
+  REQUIRE(s.cost_return_per_constraint.size() == 2);
+  CHECK(s.cost_return_per_constraint[0].mean == 1.25);
+  CHECK(s.cost_return_per_constraint[1].mean == 1.75);
+  // Violation counts 0, 1, 2, 0: CV = 3 / 4 = 2/4 (constraint 0) + 1/4 (constraint 1).
+  CHECK(s.constraint_violation.mean == 0.75);
+  CHECK(s.constraint_violation.std == Approx(std::sqrt((0.5625 + 0.0625 + 1.5625 + 0.5625) / 4.0)).epsilon(1e-14));
+  REQUIRE(s.violation_rate_per_constraint.size() == 2);
+  CHECK(s.violation_rate_per_constraint[0] == 0.5);
+  CHECK(s.violation_rate_per_constraint[1] == 0.25);
+  CHECK(s.length.mean == 8.75);
+  CHECK(std::isnan(s.state_entropy.mean));  // not computed for these episodes
+
+  // A shared epsilon broadcasts over the constraints.
+  const auto shared = metrics::summarize(eps, 0.1, 10);
+  CHECK(shared.violation_rate_per_constraint[0] == 0.5);  // 0.2, 0.2 > 0.1; 0.1 is not
+  CHECK(shared.violation_rate_per_constraint[1] == 0.5);  // 0.4, 0.3 > 0.1
+}
+
+TEST_CASE("violation_count compares CR / T with epsilon over the horizon, not the episode length", "[metrics]") {
+  // An episode that ended after 5 of T = 10 steps with cost 1.5: 1.5 / 10 = 0.15 <= 0.2, not 1.5 / 5 = 0.3.
+  const auto e = episode(0.0, 1.5, 0.0, 5);
+  dial::CostVector epsilon(2);
+  epsilon << 0.2, 0.0;
+  CHECK(metrics::violation_count(e, epsilon, 10) == 0);
+  CHECK(metrics::violation_count(e, epsilon, 5) == 1);
+  CHECK_THROWS_AS(metrics::violation_count(e, dial::CostVector::Zero(1), 10), dial::DimensionError);
+}
+
+TEST_CASE("summarize rejects empty input, negative budgets and mismatched constraint counts", "[metrics]") {
+  std::vector<metrics::EpisodeStats> none;
+  CHECK_THROWS_WITH(metrics::summarize(none, 0.1, 10), Contains("no episodes"));
+  std::vector<metrics::EpisodeStats> eps{episode(1.0, 0.0, 0.0, 1)};
+  CHECK_THROWS_WITH(metrics::summarize(eps, -0.5, 10), Contains("epsilon") && Contains("-0.5"));
+  CHECK_THROWS_AS(metrics::summarize(eps, dial::CostVector::Zero(3), 10), dial::DimensionError);
+  CHECK_THROWS_WITH(metrics::summarize(eps, 0.1, 0), Contains("horizon"));
+}
+
+TEST_CASE("bin_index puts out-of-range values in the edge bins", "[metrics]") {
+  const PrimaryDimension axis{0, -1.0, 1.0, 4, "position"};  // bins of width 0.5
+  CHECK(metrics::bin_index(axis, -1.0) == 0);
+  CHECK(metrics::bin_index(axis, -0.5000001) == 0);
+  CHECK(metrics::bin_index(axis, -0.5) == 1);
+  CHECK(metrics::bin_index(axis, 0.0) == 2);
+  CHECK(metrics::bin_index(axis, 0.999) == 3);
+  CHECK(metrics::bin_index(axis, 1.0) == 3);  // the upper edge belongs to the last bin
+  CHECK(metrics::bin_index(axis, -7.0) == 0);
+  CHECK(metrics::bin_index(axis, 42.0) == 3);
+  CHECK(metrics::bin_index(axis, -INFINITY) == 0);
+  CHECK(metrics::bin_index(axis, INFINITY) == 3);
+  CHECK_THROWS_WITH(metrics::bin_index(axis, NAN), Contains("position") && Contains("NaN"));
+  CHECK(metrics::cell_center(axis, 0) == -0.75);
+  CHECK(metrics::cell_center(axis, 3) == 0.75);
+}
+
+TEST_CASE("axes are validated naming the field", "[metrics]") {
+  PrimaryDimensions axes{PrimaryDimension{0, 0.0, 1.0, 4, "x"}, PrimaryDimension{1, 0.0, 1.0, 0, "y"}};
+  CHECK_THROWS_WITH(metrics::VisitationHistogram(axes), Contains("y axis") && Contains("bins") && Contains("0"));
+  axes[1].bins = 2;
+  axes[0].high = -1.0;
+  CHECK_THROWS_WITH(metrics::VisitationHistogram(axes), Contains("x axis") && Contains("low < high"));
+  axes[0].high = 1.0;
+  axes[0].index = -2;
+  CHECK_THROWS_WITH(metrics::VisitationHistogram(axes), Contains("index") && Contains("-2"));
+}
+
+TEST_CASE("histogram_entropy on known histograms", "[metrics]") {
+  Eigen::Matrix<double, 1, 3> counts{1.0, 1.0, 2.0};  // p = 1/4, 1/4, 1/2: H = 1.5 ln 2
+  CHECK(metrics::histogram_entropy(counts) == Approx(1.5 * std::log(2.0)).epsilon(1e-15));
+  CHECK(metrics::histogram_entropy(dial::Matrix::Constant(24, 22, 3.0)) == Approx(std::log(528.0)).epsilon(1e-14));
+  dial::Matrix single = dial::Matrix::Zero(5, 5);
+  single(2, 3) = 17.0;
+  CHECK(metrics::histogram_entropy(single) == 0.0);
+  CHECK(metrics::histogram_entropy(dial::Matrix::Zero(2, 2)) == 0.0);
+  Eigen::Vector2d bad{1.0, -1.0};
+  CHECK_THROWS_WITH(metrics::histogram_entropy(bad), Contains("(1, 0)") && Contains("-1"));
+}
+
+TEST_CASE("SE of a trajectory counts its N + 1 states on the primary grid", "[metrics]") {
+  // States (x, y) on a 4 x 2 grid over [0, 1]^2: x bins of width 0.25, y bins of width 0.5.
+  const PrimaryDimensions axes{PrimaryDimension{0, 0.0, 1.0, 4, "x"}, PrimaryDimension{2, 0.0, 1.0, 2, "y"}};
+  dial::Trajectory t;
+  t.observations.resize(5, 3);
+  t.observations << 0.1, 9.0, 0.1,   // cell (0, 0)
+      0.2, 9.0, 0.2,                 // cell (0, 0)
+      0.6, 9.0, 0.9,                 // cell (2, 1)
+      5.0, 9.0, 0.7,                 // x out of range -> edge cell (3, 1)
+      -3.0, 9.0, -4.0;               // both out of range -> cell (0, 0)
+  t.actions = dial::Matrix::Zero(4, 1);
+  t.rewards = dial::Vector::Zero(4);
+  t.costs = dial::Matrix::Zero(4, 1);
+  t.terminations.assign(4, 0);
+  t.truncations.assign(4, 0);
+  // Counts 3, 1, 1 out of 5: H = -(0.6 ln 0.6 + 2 * 0.2 ln 0.2).
+  const double expected = -(0.6 * std::log(0.6) + 0.4 * std::log(0.2));
+  CHECK(metrics::state_entropy(t, axes) == Approx(expected).epsilon(1e-14));
+
+  metrics::VisitationHistogram h(axes);
+  h.add(t);
+  CHECK(h.total() == 5.0);
+  CHECK(h.counts()(0, 0) == 3.0);
+  CHECK(h.counts()(2, 1) == 1.0);
+  CHECK(h.counts()(3, 1) == 1.0);
+  const auto freq = h.map(true);
+  CHECK(freq.values.sum() == Approx(1.0).epsilon(1e-15));
+  CHECK(freq.values(0, 0) == Approx(0.6).epsilon(1e-15));
+
+  // The average over episodes is the mean of per-episode entropies, not the entropy of the pooled histogram.
+  dial::Trajectory still = t;
+  still.observations.setConstant(0.1);  // all five states in cell (0, 0): SE 0
+  const std::vector<dial::Trajectory> both{t, still};
+  CHECK(metrics::mean_state_entropy(both, axes) == Approx(expected / 2.0).epsilon(1e-14));
+
+  metrics::VisitationHistogram short_obs(PrimaryDimensions{PrimaryDimension{0, 0.0, 1.0, 2, "x"},
+                                                           PrimaryDimension{7, 0.0, 1.0, 2, "far"}});
+  CHECK_THROWS_AS(short_obs.add(t), dial::DimensionError);
+}
+
+TEST_CASE("merge adds the counts of histograms over the same grid", "[metrics]") {
+  const PrimaryDimensions axes{PrimaryDimension{0, 0.0, 1.0, 2, "x"}, PrimaryDimension{1, 0.0, 1.0, 2, "y"}};
+  metrics::VisitationHistogram a(axes), b(axes);
+  a.add(Eigen::Vector2d{0.1, 0.1});
+  b.add(Eigen::Vector2d{0.9, 0.1}, 3.0);
+  a.merge(b);
+  CHECK(a.total() == 4.0);
+  CHECK(a.counts()(1, 0) == 3.0);
+  // p = 1/4, 3/4
+  CHECK(a.entropy() == Approx(-(0.25 * std::log(0.25) + 0.75 * std::log(0.75))).epsilon(1e-15));
+  metrics::VisitationHistogram c(PrimaryDimensions{PrimaryDimension{0, 0.0, 1.0, 3, "x"}, axes[1]});
+  CHECK_THROWS_AS(a.merge(c), dial::DimensionError);
+  CHECK_THROWS_AS(a.add(Eigen::Vector2d{0.1, 0.1}, -1.0), dial::InvalidArgument);
+}
+
+TEST_CASE("value_map evaluates f at the cell centres with the other entries fixed", "[metrics]") {
+  const PrimaryDimensions axes{PrimaryDimension{2, -1.0, 1.0, 4, "x"}, PrimaryDimension{0, 0.0, 3.0, 3, "y"}};
+  const dial::Vector base = (dial::Vector(3) << 100.0, 7.0, 100.0).finished();
+  int calls = 0;
+  const auto map = metrics::value_map(axes, base, [&calls](const dial::Vector& s) {
+    ++calls;
+    return s(2) + 10.0 * s(0) + 1000.0 * s(1);  // s(1) stays at the caller's 7
+  });
+  CHECK(calls == 12);
+  REQUIRE(map.x_bins() == 4);
+  REQUIRE(map.y_bins() == 3);
+  for (Index i = 0; i < 4; ++i) {
+    for (Index j = 0; j < 3; ++j) {
+      const double x = -0.75 + 0.5 * static_cast<double>(i);
+      const double y = 0.5 + static_cast<double>(j);
+      CHECK(map.values(i, j) == Approx(x + 10.0 * y + 7000.0).epsilon(1e-15));
+      CHECK(map.x_center(i) == x);
+      CHECK(map.y_center(j) == y);
+    }
+  }
+  CHECK_THROWS_AS(metrics::value_map(axes, base, [](const dial::Vector& s) { return s(0) > 1.0 ? NAN : 0.0; }),
+                  dial::NumericalError);
+  CHECK_THROWS_WITH(metrics::value_map(axes, base, [](const dial::Vector& s) { return s(0) > 1.0 ? NAN : 0.0; }),
+                    Contains("cell (0, 1)"));
+  CHECK_THROWS_AS(metrics::value_map(axes, dial::Vector::Zero(2), [](const dial::Vector&) { return 0.0; }),
+                  dial::DimensionError);
+}
