@@ -1,0 +1,28 @@
+# io tests: CSV and JSON always; PNG only with stb, demonstrations only with HDF5 (their headers need them).
+set(io_sources test_csv_json.cpp)
+set(io_libraries "")
+if(DIAL_HAVE_STB)
+  list(APPEND io_sources test_png.cpp)
+  list(APPEND io_libraries dial_stb)
+endif()
+if(DIAL_HAVE_HDF5)
+  list(APPEND io_sources test_demonstrations.cpp)
+  list(APPEND io_libraries dial_hdf5)
+endif()
+foreach(source IN LISTS io_sources)
+  if(NOT EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${source})
+    list(REMOVE_ITEM io_sources ${source})
+  endif()
+endforeach()
+dial_add_test(test-io SOURCES ${io_sources} LIBRARIES ${io_libraries})
+
+# Independent checks through Python when it is there: json (standard library) and h5py (python3-h5py).
+find_package(Python3 COMPONENTS Interpreter QUIET)
+if(Python3_Interpreter_FOUND)
+  target_compile_definitions(test-io PRIVATE DIAL_TEST_PYTHON="${Python3_EXECUTABLE}")
+  execute_process(COMMAND ${Python3_EXECUTABLE} -c "import h5py" RESULT_VARIABLE dial_h5py_missing
+                  OUTPUT_QUIET ERROR_QUIET)
+  if(dial_h5py_missing EQUAL 0)
+    target_compile_definitions(test-io PRIVATE DIAL_TEST_H5PY=1)
+  endif()
+endif()
