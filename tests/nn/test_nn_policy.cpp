@@ -1,0 +1,389 @@
+// Tests of the Gaussian policy, the value function, parameter files and the no-allocation guarantee.
+// Reference: include/dial/nn/{gaussian_policy,value_function,serialization}.hpp; DESIGN 4.4 and 5.
+#include <catch2/catch.hpp>
+
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <numbers>
+#include <string>
+
+#include "dial/concepts.hpp"
+#include "dial/nn/adam.hpp"
+#include "dial/nn/gaussian_policy.hpp"
+#include "dial/nn/serialization.hpp"
+#include "dial/nn/value_function.hpp"
+#include "no_allocation.hpp"
+
+using dial::Generator;
+using dial::Index;
+using dial::Matrix;
+using dial::Vector;
+using dial::nn::GaussianPolicy;
+using VecD = dial::VectorOf<double>;
+
+static_assert(dial::Policy<GaussianPolicy<double>>);
+static_assert(dial::Policy<GaussianPolicy<float>>);
+
+namespace {
+
+struct AllocationGuard {
+  std::size_t start;
+  AllocationGuard() : start(dial_test::new_calls()) { Eigen::internal::set_is_malloc_allowed(false); }
+  ~AllocationGuard() { Eigen::internal::set_is_malloc_allowed(true); }
+  [[nodiscard]] std::size_t count() const { return dial_test::new_calls() - start; }
+};
+
+Matrix random_rows(Index rows, Index cols, Generator& gen, double scale = 1.0) {
+  Matrix m(rows, cols);
+  for (Index i = 0; i < rows; ++i)
+    for (Index j = 0; j < cols; ++j) m(i, j) = scale * gen.normal();
+  return m;
+}
+
+dial::nn::GaussianPolicyConfig small_config() {
+  dial::nn::GaussianPolicyConfig c;
+  c.hidden = {6, 5};
+  c.initial_std = 0.4;
+  c.init = {dial::nn::Initialization::Scheme::pytorch_default};
+  return c;
+}
+
+std::string temp_path(const std::string& name) {
+  return (std::filesystem::temp_directory_path() / ("dial_test_nn_" + name)).string();
+}
+
+}  // namespace
+
+TEST_CASE("gaussian policy: log-probability equals the closed-form diagonal Gaussian density", "[nn]") {
+  Generator gen(7);
+  Vector low(2), high(2);
+  low << -2.0, 0.0;
+  high << 2.0, 1.0;
+  GaussianPolicy<double> policy(3, low, high, gen, small_config());
+  const Matrix obs = random_rows(5, 3, gen);
+  const Matrix act = random_rows(5, 2, gen, 0.5);
+  VecD lp(5);
+  policy.log_prob(obs, act, lp);
+  const Vector sigma = policy.stddev();
+  CHECK(sigma(0) == Approx(2.0 * 0.4).epsilon(1e-12));  // initial std is relative to the half-width
+  CHECK(sigma(1) == Approx(0.5 * 0.4).epsilon(1e-12));
+  for (Index i = 0; i < 5; ++i) {
+    Vector mode(2);
+    policy.act_deterministic(obs.row(i).transpose(), mode);
+    CHECK(mode(0) > -2.0);
+    CHECK(mode(0) < 2.0);
+    CHECK(mode(1) > 0.0);
+    CHECK(mode(1) < 1.0);
+    double expected = 0.0;
+    for (Index j = 0; j < 2; ++j) {
+      const double z = (act(i, j) - mode(j)) / sigma(j);
+      expected += -0.5 * z * z - std::log(sigma(j)) - 0.5 * std::log(2 * std::numbers::pi);
+    }
+    CHECK(lp(i) == Approx(expected).epsilon(1e-12));
+    CHECK(policy.log_prob(obs.row(i).transpose(), act.row(i).transpose()) == Approx(expected).epsilon(1e-12));
+  }
+  // Entropy: closed form and Monte Carlo -E[log pi].
+  const double h = 0.5 * 2 * (1 + std::log(2 * std::numbers::pi)) + std::log(sigma(0)) + std::log(sigma(1));
+  CHECK(policy.entropy() == Approx(h).epsilon(1e-12));
+  double mc = 0.0, mean0 = 0.0, sq0 = 0.0;
+  const int draws = 20000;
+  const Vector s0 = obs.row(0).transpose();
+  Vector mode(2), a(2);
+  policy.act_deterministic(s0, mode);
+  for (int k = 0; k < draws; ++k) {
+    policy.act(s0, gen, a);
+    mc -= policy.log_prob(s0, a) / draws;
+    mean0 += a(0) / draws;
+    sq0 += (a(0) - mode(0)) * (a(0) - mode(0)) / draws;
+  }
+  CHECK(mc == Approx(h).margin(0.03));
+  CHECK(mean0 == Approx(mode(0)).margin(4 * sigma(0) / std::sqrt(double(draws))));
+  CHECK(std::sqrt(sq0) == Approx(sigma(0)).epsilon(0.03));
+}
+
+TEMPLATE_TEST_CASE("gaussian policy: gradient of weighted log-prob + entropy matches central differences", "[nn]",
+                   double) {
+  Generator gen(9);
+  Vector low(2), high(2);
+  low << -1.0, -3.0;
+  high << 1.0, 1.0;
+  GaussianPolicy<TestType> policy(3, low, high, gen, small_config());
+  policy.parameters().array() += 0.03;  // off the ReLU kinks
+  policy.rho()(1) = -0.7;
+  const Matrix obs = random_rows(6, 3, gen);
+  const Matrix act = random_rows(6, 2, gen, 0.8);
+  VecD coef(6);
+  for (Index i = 0; i < 6; ++i) coef(i) = gen.normal();
+  const double entropy_coef = 0.37;
+  auto objective = [&](const GaussianPolicy<TestType>& p) {
+    VecD lp(6);
+    p.log_prob(obs, act, lp);
+    return coef.dot(lp) + entropy_coef * p.entropy();
+  };
+  auto ws = policy.make_workspace(6);
+  VecD lp(6);
+  policy.evaluate(obs, act, ws, lp);
+  VecD grad = VecD::Zero(policy.parameter_count());
+  policy.backward(ws, coef, entropy_coef, grad);
+  const double h = 1e-6;
+  double worst = 0.0;
+  for (Index p = 0; p < policy.parameter_count(); ++p) {
+    auto plus = policy, minus = policy;
+    plus.parameters()(p) += h;
+    minus.parameters()(p) -= h;
+    const double fd = (objective(plus) - objective(minus)) / (2 * h);
+    worst = std::max(worst, std::abs(fd - grad(p)) / (1.0 + std::abs(fd)));
+  }
+  CHECK(worst < 1e-6);
+  CHECK(grad.tail(2).cwiseAbs().minCoeff() > 0.0);
+}
+
+TEST_CASE("gaussian policy: bad input raises dial errors naming the value", "[nn]") {
+  Generator gen(1);
+  Vector low = Vector::Constant(1, -1.0), high = Vector::Constant(1, 1.0);
+  GaussianPolicy<double> policy(2, low, high, gen, small_config());
+  Vector obs(2), out(1), wrong(3);
+  obs << 0.1, std::nan("");
+  CHECK_THROWS_WITH(policy.act_deterministic(obs, out), Catch::Contains("nan"));
+  CHECK_THROWS_AS(policy.act(wrong, gen, out), dial::DimensionError);
+  Vector out2(2);
+  obs << 0.1, 0.2;
+  CHECK_THROWS_AS(policy.act(obs, gen, out2), dial::DimensionError);
+  Vector bad_action = Vector::Constant(1, std::numeric_limits<double>::infinity());
+  CHECK_THROWS_WITH(policy.log_prob(obs, bad_action), Catch::Contains("inf"));
+  CHECK_THROWS_AS(GaussianPolicy<double>(2, high, low, gen), dial::InvalidArgument);
+  CHECK_THROWS_AS(GaussianPolicy<double>(0, low, high, gen), dial::InvalidArgument);
+  dial::nn::GaussianPolicyConfig c;
+  c.initial_std = -0.1;
+  CHECK_THROWS_AS(GaussianPolicy<double>(2, low, high, gen, c), dial::InvalidArgument);
+}
+
+TEST_CASE("gaussian policy: same seed gives bit-identical parameters and samples; float matches double", "[nn]") {
+  Vector low = Vector::Constant(2, -1.0), high = Vector::Constant(2, 1.0);
+  Generator ga(5), gb(5);
+  GaussianPolicy<double> pa(4, low, high, ga), pb(4, low, high, gb);
+  CHECK(pa.parameters() == pb.parameters());
+  Vector obs(4), a1(2), a2(2);
+  obs << 0.3, -0.2, 1.0, 0.5;
+  Generator s1(99), s2(99);
+  for (int k = 0; k < 5; ++k) {
+    pa.act(obs, s1, a1);
+    pb.act(obs, s2, a2);
+    CHECK(a1 == a2);
+  }
+  GaussianPolicy<float> pf(4, low, high, ga);
+  pf.parameters() = pa.parameters().cast<float>();
+  Vector mf(2), md(2);
+  pf.act_deterministic(obs, mf);
+  pa.act_deterministic(obs, md);
+  CHECK((mf - md).cwiseAbs().maxCoeff() < 1e-5);
+}
+
+TEST_CASE("gaussian policy: input normalisation is applied before the network", "[nn]") {
+  Generator gen(3);
+  Vector low = Vector::Constant(1, -1.0), high = Vector::Constant(1, 1.0);
+  GaussianPolicy<double> plain(2, low, high, gen, small_config());
+  auto shifted = plain;
+  Vector mean(2), sd(2);
+  mean << 1.0, -2.0;
+  sd << 2.0, 0.5;
+  shifted.input_normalization().set(mean, sd);
+  Vector raw(2), normalized(2), out1(1), out2(1);
+  raw << 3.0, -1.0;
+  normalized << (3.0 - 1.0) / 2.0, (-1.0 + 2.0) / 0.5;
+  shifted.act_deterministic(raw, out1);
+  plain.act_deterministic(normalized, out2);
+  CHECK(out1(0) == Approx(out2(0)).epsilon(1e-14));
+  Vector zero_sd = Vector::Zero(2);
+  CHECK_THROWS_AS(shifted.input_normalization().set(mean, zero_sd), dial::InvalidArgument);
+}
+
+TEST_CASE("value function: gradient matches central differences; predict chunks large batches", "[nn]") {
+  Generator gen(12);
+  dial::nn::ValueFunctionConfig cfg;
+  cfg.hidden = {7, 6};
+  cfg.init = {dial::nn::Initialization::Scheme::pytorch_default};
+  dial::nn::ValueFunction<double> value(3, gen, cfg);
+  value.parameters().array() += 0.02;
+  const Matrix obs = random_rows(5, 3, gen);
+  VecD coef(5);
+  for (Index i = 0; i < 5; ++i) coef(i) = gen.normal();
+  auto ws = value.make_workspace(5);
+  value.forward(obs, ws);
+  VecD grad = VecD::Zero(value.parameter_count());
+  value.backward(ws, coef, grad);
+  auto objective = [&](const dial::nn::ValueFunction<double>& v) {
+    auto w = v.make_workspace(5);
+    VecD out(5);
+    v.predict(obs, w, out);
+    return coef.dot(out);
+  };
+  double worst = 0.0;
+  for (Index p = 0; p < value.parameter_count(); ++p) {
+    auto plus = value, minus = value;
+    plus.parameters()(p) += 1e-6;
+    minus.parameters()(p) -= 1e-6;
+    const double fd = (objective(plus) - objective(minus)) / 2e-6;
+    worst = std::max(worst, std::abs(fd - grad(p)) / (1.0 + std::abs(fd)));
+  }
+  CHECK(worst < 1e-6);
+  // predict over 23 rows with a 4-row workspace equals one big pass.
+  const Matrix many = random_rows(23, 3, gen);
+  auto small_ws = value.make_workspace(4);
+  auto big_ws = value.make_workspace(23);
+  VecD chunked(23), whole(23);
+  value.predict(many, small_ws, chunked);
+  value.forward(many, big_ws);
+  whole = big_ws.output().col(0);
+  CHECK((chunked - whole).cwiseAbs().maxCoeff() < 1e-14);
+}
+
+TEST_CASE("parameter files: round trip, and corrupt / truncated / foreign files raise IoError", "[nn]") {
+  Generator gen(21);
+  Vector low = Vector::Constant(2, -1.0), high = Vector::Constant(2, 2.0);
+  GaussianPolicy<float> policy(3, low, high, gen, small_config());
+  Vector mean(3), sd(3);
+  mean << 0.5, 1.0, -1.0;
+  sd << 1.0, 2.0, 3.0;
+  policy.input_normalization().set(mean, sd);
+  const std::string path = temp_path("policy.bin");
+  dial::nn::save_parameters(path, policy);
+
+  Generator other(22);
+  GaussianPolicy<float> loaded(3, low, high, other, small_config());
+  CHECK(loaded.parameters() != policy.parameters());
+  dial::nn::load_parameters(path, loaded);
+  CHECK(loaded.parameters() == policy.parameters());
+  CHECK(loaded.input_normalization().inv_scale == policy.input_normalization().inv_scale);
+  // A float file loads into a double policy of the same architecture.
+  GaussianPolicy<double> as_double(3, low, high, other, small_config());
+  dial::nn::load_parameters(path, as_double);
+  CHECK(as_double.parameters().cast<float>() == policy.parameters());
+
+  std::string bytes;
+  {
+    std::ifstream in(path, std::ios::binary);
+    bytes.assign((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  }
+  auto write = [&](const std::string& content) {
+    std::ofstream out(path, std::ios::binary | std::ios::trunc);
+    out.write(content.data(), static_cast<std::streamsize>(content.size()));
+  };
+  std::string flipped = bytes;
+  flipped[bytes.size() / 2] = static_cast<char>(flipped[bytes.size() / 2] ^ 0x10);
+  write(flipped);
+  CHECK_THROWS_WITH(dial::nn::load_parameters(path, loaded), Catch::Contains("checksum"));
+  write(bytes.substr(0, bytes.size() - 20));
+  CHECK_THROWS_AS(dial::nn::load_parameters(path, loaded), dial::IoError);
+  write("not a parameter file at all");
+  CHECK_THROWS_WITH(dial::nn::load_parameters(path, loaded), Catch::Contains("magic"));
+  CHECK_THROWS_AS(dial::nn::load_parameters(temp_path("missing.bin"), loaded), dial::IoError);
+
+  // Another architecture or action box is refused, and the target stays unchanged.
+  write(bytes);
+  auto cfg = small_config();
+  cfg.hidden = {6, 6};
+  GaussianPolicy<float> wider(3, low, high, other, cfg);
+  const auto before = wider.parameters();
+  CHECK_THROWS_WITH(dial::nn::load_parameters(path, wider), Catch::Contains("layout"));
+  CHECK(wider.parameters() == before);
+  GaussianPolicy<float> other_box(3, low, Vector::Constant(2, 3.0), other, small_config());
+  CHECK_THROWS_WITH(dial::nn::load_parameters(path, other_box), Catch::Contains("action box"));
+
+  // Value functions, and a version this build does not read.
+  dial::nn::ValueFunction<double> value(3, gen);
+  dial::nn::save_parameters(path, value);
+  dial::nn::ValueFunction<double> value2(3, other);
+  dial::nn::load_parameters(path, value2);
+  CHECK(value2.parameters() == value.parameters());
+  CHECK_THROWS_WITH(dial::nn::load_parameters(path, loaded), Catch::Contains("no block"));
+  std::vector<dial::nn::ParameterBlock> blocks{{"x", {1.0, 2.0}}};
+  dial::nn::write_parameter_file(path, blocks);
+  {
+    std::ifstream in(path, std::ios::binary);
+    bytes.assign((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  }
+  bytes[8] = 9;  // version 9, then fix the checksum so that only the version is wrong
+  std::string body = bytes.substr(0, bytes.size() - 8);
+  const std::uint64_t sum = dial::nn::detail::fnv1a(body);
+  body.append(reinterpret_cast<const char*>(&sum), 8);
+  write(body);
+  CHECK_THROWS_WITH(dial::nn::read_parameter_file(path), Catch::Contains("version 9"));
+  std::remove(path.c_str());
+}
+
+TEST_CASE("no heap allocation in forward, backward, Adam, clipping and single-sample policy calls", "[nn]") {
+  Generator gen(31);
+  const auto layout = dial::nn::MlpLayout::make(4, {256, 256}, 2, dial::nn::Activation::relu,
+                                                dial::nn::Activation::tanh);
+  dial::nn::Mlp<double> net_d(layout, gen);
+  dial::nn::Mlp<float> net_f(layout, gen);
+  auto ws_d = net_d.make_workspace(4000);
+  auto ws_f = net_f.make_workspace(4000);
+  const Matrix x_big = random_rows(4000, 4, gen), g_big = random_rows(4000, 2, gen);
+  VecD grad_d = VecD::Zero(net_d.parameter_count());
+  dial::VectorOf<float> grad_f = dial::VectorOf<float>::Zero(net_f.parameter_count());
+  dial::nn::Adam<double> adam_d(net_d.parameter_count(), {});
+  dial::nn::Adam<float> adam_f(net_f.parameter_count(), {});
+
+  Vector low = Vector::Constant(2, -1.0), high = Vector::Constant(2, 1.0);
+  GaussianPolicy<float> policy(4, low, high, gen);
+  auto pws = policy.make_workspace(64);
+  dial::VectorOf<float> lp(64), coef = dial::VectorOf<float>::Ones(64);
+  dial::VectorOf<float> pgrad = dial::VectorOf<float>::Zero(policy.parameter_count());
+  Vector obs = Vector::Constant(4, 0.2), action(2);
+  const Matrix obs64 = random_rows(64, 4, gen), act64 = random_rows(64, 2, gen);
+  dial::nn::ValueFunction<float> value(4, gen);
+  auto vws = value.make_workspace(64);
+  dial::VectorOf<float> values(4000);
+
+  std::size_t news = 0;
+  bool threw = false;
+  std::string where;
+  try {
+    AllocationGuard guard;
+    for (Index rows : {Index(1), Index(64), Index(4000)}) {
+      net_d.forward(x_big.topRows(rows), ws_d);
+      net_d.backward(ws_d, g_big.topRows(rows), grad_d, true);
+      net_f.forward(x_big.topRows(rows), ws_f);
+      net_f.backward(ws_f, g_big.topRows(rows), grad_f, true);
+    }
+    dial::nn::clip_gradient_norm(grad_d, 0.5);
+    adam_d.step(net_d.parameters(), grad_d);
+    adam_f.step(net_f.parameters(), grad_f);
+    policy.act(obs, gen, action);
+    policy.act_deterministic(obs, action);
+    (void)policy.log_prob(obs, action);
+    policy.evaluate(obs64, act64, pws, lp);
+    policy.backward(pws, coef, 0.01f, pgrad);
+    value.predict(x_big, vws, values);
+    news = guard.count();
+  } catch (const std::exception& e) {
+    threw = true;
+    where = e.what();
+  }
+  INFO(where);
+  CHECK_FALSE(threw);  // Eigen's EIGEN_RUNTIME_NO_MALLOC check throws on any Eigen heap allocation
+  CHECK(news == 0);    // and the operator new counter sees every other one
+}
+
+TEST_CASE("allocation guards: both detectors fire on an allocation", "[nn]") {
+  bool eigen_threw = false;
+  std::size_t news = 0;
+  {
+    AllocationGuard guard;
+    try {
+      Matrix m(50, 50);
+      m.setZero();
+    } catch (const std::logic_error&) {
+      eigen_threw = true;
+    }
+    Eigen::internal::set_is_malloc_allowed(true);
+    std::vector<int> v(100, 1);
+    news = guard.count();
+  }
+  CHECK(eigen_threw);
+  CHECK(news >= 1);
+}
