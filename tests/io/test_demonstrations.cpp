@@ -1,0 +1,394 @@
+// Tests of the HDF5 demonstration files: bit-exact round trips, Minari's layout, and every malformed-file case.
+// Reference: DESIGN.md 4.5; Minari dataset standards. The layout is also read by h5py when python3-h5py exists.
+#include <catch2/catch.hpp>
+
+#include <hdf5.h>
+
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <iterator>
+#include <string>
+#include <vector>
+
+#include <fcntl.h>
+#include <unistd.h>
+
+#include "dial/core/random.hpp"
+#include "dial/io/demonstrations.hpp"
+#include "temp_path.hpp"
+
+using Catch::Matchers::Contains;
+using dial::Index;
+using dial::Matrix;
+using dial::Trajectory;
+using dial_test::TempPath;
+namespace io = dial::io;
+
+namespace {
+
+Trajectory make_trajectory(Index steps, Index obs_dim, Index act_dim, Index costs, Index features, dial::Generator& gen,
+                           bool terminated) {
+  Trajectory t;
+  t.observations.resize(steps + 1, obs_dim);
+  t.actions.resize(steps, act_dim);
+  t.rewards.resize(steps);
+  t.costs.resize(steps, costs);
+  t.features.resize(steps, features);
+  for (Index i = 0; i < t.observations.size(); ++i) t.observations.data()[i] = gen.normal();
+  for (Index i = 0; i < t.actions.size(); ++i) t.actions.data()[i] = gen.uniform(-1.0, 1.0);
+  for (Index i = 0; i < steps; ++i) t.rewards(i) = gen.normal() / 3.0;
+  for (Index i = 0; i < t.costs.size(); ++i) t.costs.data()[i] = gen.uniform() < 0.3 ? 1.0 : 0.0;
+  for (Index i = 0; i < t.features.size(); ++i) t.features.data()[i] = gen.uniform();
+  t.terminations.assign(static_cast<std::size_t>(steps), 0);
+  t.truncations.assign(static_cast<std::size_t>(steps), 0);
+  (terminated ? t.terminations : t.truncations).back() = 1;
+  return t;
+}
+
+std::vector<Trajectory> sample_demonstrations(Index features = 3) {
+  dial::Generator gen(11);
+  return {make_trajectory(5, 4, 2, 2, features, gen, true), make_trajectory(9, 4, 2, 2, features, gen, false),
+          make_trajectory(1, 4, 2, 2, features, gen, true)};
+}
+
+void require_same(const Trajectory& a, const Trajectory& b) {
+  REQUIRE(a.length() == b.length());
+  CHECK(a.observations == b.observations);  // bit-exact
+  CHECK(a.actions == b.actions);
+  CHECK(a.rewards == b.rewards);
+  CHECK(a.costs == b.costs);
+  CHECK(a.terminations == b.terminations);
+  CHECK(a.truncations == b.truncations);
+  CHECK(a.features.cols() == b.features.cols());
+  if (a.features.cols() > 0) CHECK(a.features == b.features);
+}
+
+/// Number of HDF5 objects (files, groups, datasets, types, attributes) still open in the process.
+ssize_t open_hdf5_objects() { return H5Fget_obj_count(H5F_OBJ_ALL, H5F_OBJ_ALL); }
+
+/// Edits a file with the raw HDF5 API (to build malformed files); `edit` receives the open file.
+template <class F>
+void edit_file(const std::string& path, F&& edit) {
+  const hid_t file = H5Fopen(path.c_str(), H5F_ACC_RDWR, H5P_DEFAULT);
+  REQUIRE(file >= 0);
+  edit(file);
+  REQUIRE(H5Fclose(file) >= 0);
+}
+
+void replace_dataset(hid_t file, const std::string& name, const std::vector<hsize_t>& dims, hid_t type, const void* data) {
+  REQUIRE(H5Ldelete(file, name.c_str(), H5P_DEFAULT) >= 0);
+  const hid_t space = H5Screate_simple(static_cast<int>(dims.size()), dims.data(), nullptr);
+  const hid_t dataset = H5Dcreate2(file, name.c_str(), type, space, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+  REQUIRE(dataset >= 0);
+  REQUIRE(H5Dwrite(dataset, type, H5S_ALL, H5S_ALL, H5P_DEFAULT, data) >= 0);
+  H5Dclose(dataset);
+  H5Sclose(space);
+}
+
+std::string bytes_of(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+}
+
+void write_bytes(const std::string& path, const std::string& bytes) {
+  std::ofstream out(path, std::ios::binary | std::ios::trunc);
+  out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
+}
+
+}  // namespace
+
+TEST_CASE("demonstrations round-trip bit-exactly with their metadata", "[io]") {
+  TempPath file(".hdf5");
+  const auto demos = sample_demonstrations();
+  io::DemonstrationInfo info;
+  info.environment = "MountainCar";
+  info.dataset_name = "mountain_car/expert-v0";
+  info.algorithm_name = "TASE (true cost)";
+  info.author = "dial tests";
+  info.description = "three episodes, \"quoted\" and UTF-8: \xC3\xA9";
+  info.seed = 18446744073709551615ULL;
+  info.episode_seeds = {1, 2, 3};
+  io::save_demonstrations(file, demos, info);
+  CHECK_FALSE(std::filesystem::exists(file.str() + ".partial"));
+  const auto back = io::load_demonstrations(file);
+  REQUIRE(back.size() == 3);
+  for (std::size_t e = 0; e < 3; ++e) require_same(demos[e], back[e]);
+  const auto read_info = io::load_demonstration_info(file);
+  CHECK(read_info.environment == info.environment);
+  CHECK(read_info.dataset_name == info.dataset_name);
+  CHECK(read_info.algorithm_name == info.algorithm_name);
+  CHECK(read_info.author == info.author);
+  CHECK(read_info.description == info.description);
+  CHECK(read_info.seed == info.seed);
+  CHECK(read_info.episode_seeds == info.episode_seeds);
+  CHECK(open_hdf5_objects() == 0);
+
+  // Without features and with one constraint; a second save replaces the file.
+  const auto plain = sample_demonstrations(0);
+  io::save_demonstrations(file, plain);
+  const auto plain_back = io::load_demonstrations(file);
+  REQUIRE(plain_back.size() == 3);
+  for (std::size_t e = 0; e < 3; ++e) require_same(plain[e], plain_back[e]);
+  CHECK(io::load_demonstration_info(file).episode_seeds.empty());
+  CHECK(open_hdf5_objects() == 0);
+}
+
+TEST_CASE("demonstration files follow Minari's layout", "[io]") {
+  TempPath file(".hdf5");
+  const auto demos = sample_demonstrations();
+  io::save_demonstrations(file, demos);
+  const hid_t f = H5Fopen(file.str().c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  REQUIRE(f >= 0);
+  auto int_attribute = [](hid_t object, const char* name) {
+    std::int64_t v = -1;
+    const hid_t a = H5Aopen(object, name, H5P_DEFAULT);
+    REQUIRE(a >= 0);
+    REQUIRE(H5Aread(a, H5T_NATIVE_INT64, &v) >= 0);
+    H5Aclose(a);
+    return v;
+  };
+  CHECK(int_attribute(f, "total_episodes") == 3);
+  CHECK(int_attribute(f, "total_steps") == 15);
+  for (const char* name : {"flattened_observation", "flattened_action", "dataset_name", "algorithm_name", "author",
+                           "environment", "description", "seed", "dial_format_version"}) {
+    INFO(name);
+    CHECK(H5Aexists(f, name) > 0);
+  }
+  const hid_t g = H5Gopen2(f, "episode_1", H5P_DEFAULT);
+  REQUIRE(g >= 0);
+  CHECK(int_attribute(g, "id") == 1);
+  CHECK(int_attribute(g, "total_steps") == 9);
+  auto shape = [&](const char* name) {
+    const hid_t d = H5Dopen2(g, name, H5P_DEFAULT);
+    REQUIRE(d >= 0);
+    const hid_t s = H5Dget_space(d);
+    hsize_t dims[2] = {0, 0};
+    const int rank = H5Sget_simple_extent_dims(s, dims, nullptr);
+    H5Sclose(s);
+    H5Dclose(d);
+    return std::vector<hsize_t>(dims, dims + rank);
+  };
+  CHECK(shape("observations") == std::vector<hsize_t>{10, 4});
+  CHECK(shape("actions") == std::vector<hsize_t>{9, 2});
+  CHECK(shape("rewards") == std::vector<hsize_t>{9});
+  CHECK(shape("costs") == std::vector<hsize_t>{9, 2});
+  CHECK(shape("terminations") == std::vector<hsize_t>{9});
+  CHECK(shape("truncations") == std::vector<hsize_t>{9});
+  CHECK(shape("features") == std::vector<hsize_t>{9, 3});
+  // Flags are h5py booleans: an 8-bit enum with members FALSE = 0 and TRUE = 1.
+  const hid_t d = H5Dopen2(g, "terminations", H5P_DEFAULT);
+  const hid_t t = H5Dget_type(d);
+  CHECK(H5Tget_class(t) == H5T_ENUM);
+  CHECK(H5Tget_size(t) == 1);
+  char member[8] = {};
+  const std::int8_t one = 1;
+  REQUIRE(H5Tenum_nameof(t, &one, member, sizeof member) >= 0);
+  CHECK(std::string(member) == "TRUE");
+  H5Tclose(t);
+  H5Dclose(d);
+  // Minari's reward statistics.
+  const hid_t r = H5Dopen2(g, "rewards", H5P_DEFAULT);
+  double sum = 0.0;
+  const hid_t a = H5Aopen(r, "sum", H5P_DEFAULT);
+  REQUIRE(H5Aread(a, H5T_NATIVE_DOUBLE, &sum) >= 0);
+  CHECK(sum == Approx(demos[1].rewards.sum()).epsilon(1e-15));
+  H5Aclose(a);
+  H5Dclose(r);
+  H5Gclose(g);
+  H5Fclose(f);
+  CHECK(open_hdf5_objects() == 0);
+}
+
+TEST_CASE("h5py opens demonstration files as documented in docs/io.md", "[io]") {
+#ifndef DIAL_TEST_H5PY_PYTHON
+  WARN("python3-h5py not found at configure time: the h5py read is skipped (apt-get install python3-h5py)");
+#else
+  TempPath file(".hdf5"), script(".py");
+  const auto demos = sample_demonstrations();
+  io::DemonstrationInfo info;
+  info.environment = "CartPole";
+  io::save_demonstrations(file, demos, info);
+  std::ofstream(script.str()) << "import sys, h5py, numpy as np\n"
+                                 "with h5py.File(sys.argv[1], 'r') as f:\n"
+                                 "    assert f.attrs['total_episodes'] == 3\n"
+                                 "    assert f.attrs['environment'] == 'CartPole'\n"
+                                 "    ep = f['episode_1']\n"
+                                 "    obs, act = ep['observations'][()], ep['actions'][()]\n"
+                                 "    assert obs.shape == (10, 4) and act.shape == (9, 2)\n"
+                                 "    assert ep['terminations'].dtype == np.bool_\n"
+                                 "    assert ep['truncations'][-1] and not ep['terminations'][()].any()\n"
+                                 "    assert ep['costs'].shape == (9, 2) and ep['rewards'].shape == (9,)\n"
+                                 "    print(repr(float(ep['rewards'][()].sum())))\n";
+  const std::string command = std::string(DIAL_TEST_H5PY_PYTHON) + " " + script.str() + " " + file.str();
+  std::FILE* pipe = ::popen(command.c_str(), "r");
+  REQUIRE(pipe != nullptr);
+  char line[128] = {};
+  const bool got = std::fgets(line, sizeof line, pipe) != nullptr;
+  CHECK(::pclose(pipe) == 0);
+  REQUIRE(got);
+  CHECK(std::stod(line) == Approx(demos[1].rewards.sum()).epsilon(1e-14));
+#endif
+}
+
+TEST_CASE("missing, empty, corrupt and truncated files raise IoError naming the file", "[io]") {
+  TempPath file(".hdf5"), copy(".hdf5");
+  CHECK_THROWS_AS(io::load_demonstrations(file), dial::IoError);
+  CHECK_THROWS_WITH(io::load_demonstrations(file), Contains(file.str()) && Contains("does not exist"));
+  write_bytes(file, "");
+  CHECK_THROWS_WITH(io::load_demonstrations(file), Contains(file.str()) && Contains("is empty"));
+  write_bytes(file, std::string(4096, 'x'));
+  CHECK_THROWS_WITH(io::load_demonstrations(file), Contains(file.str()) && Contains("not an HDF5 file"));
+  CHECK_THROWS_WITH(io::load_demonstration_info(file), Contains("not an HDF5 file"));
+
+  io::save_demonstrations(file, sample_demonstrations());
+  const std::string bytes = bytes_of(file);
+  REQUIRE(bytes.size() > 1000);
+  for (std::size_t keep : {bytes.size() / 2, bytes.size() - 1, std::size_t{600}}) {
+    INFO("truncated to " << keep << " of " << bytes.size() << " bytes");
+    write_bytes(copy, bytes.substr(0, keep));
+    CHECK_THROWS_AS(io::load_demonstrations(copy), dial::IoError);
+    CHECK_THROWS_WITH(io::load_demonstrations(copy), Contains(copy.str()) && Contains("truncated"));
+  }
+  // A corrupt superblock (signature intact, the rest overwritten).
+  std::string corrupt = bytes;
+  for (std::size_t i = 8; i < 200; ++i) corrupt[i] = static_cast<char>(0xA5);
+  write_bytes(copy, corrupt);
+  CHECK_THROWS_AS(io::load_demonstrations(copy), dial::IoError);
+  CHECK(open_hdf5_objects() == 0);
+}
+
+TEST_CASE("files of the wrong layout raise IoError naming the episode and the dataset", "[io]") {
+  TempPath file(".hdf5");
+  const auto demos = sample_demonstrations();
+  auto fresh = [&] { io::save_demonstrations(file, demos); };
+
+  fresh();
+  edit_file(file, [](hid_t f) { REQUIRE(H5Ldelete(f, "episode_1/actions", H5P_DEFAULT) >= 0); });
+  CHECK_THROWS_WITH(io::load_demonstrations(file), Contains(file.str()) && Contains("episode_1") &&
+                                                       Contains("missing dataset 'actions'"));
+  fresh();
+  edit_file(file, [](hid_t f) { REQUIRE(H5Ldelete(f, "episode_2/costs", H5P_DEFAULT) >= 0); });
+  CHECK_THROWS_WITH(io::load_demonstrations(file), Contains("episode_2") && Contains("missing dataset 'costs'"));
+
+  fresh();  // rewards one row short
+  edit_file(file, [](hid_t f) {
+    const std::vector<double> r(4, 0.5);
+    replace_dataset(f, "episode_0/rewards", {4}, H5T_NATIVE_DOUBLE, r.data());
+  });
+  CHECK_THROWS_WITH(io::load_demonstrations(file), Contains("episode_0/rewards") && Contains("has 4 rows, expected 5"));
+
+  fresh();  // observations without the extra final row
+  edit_file(file, [](hid_t f) {
+    const std::vector<double> o(5 * 4, 0.0);
+    replace_dataset(f, "episode_0/observations", {5, 4}, H5T_NATIVE_DOUBLE, o.data());
+  });
+  CHECK_THROWS_WITH(io::load_demonstrations(file), Contains("episode_0/observations") && Contains("expected 6"));
+
+  fresh();  // the second episode's observations are 3-dimensional, the first's 4-dimensional
+  edit_file(file, [](hid_t f) {
+    const std::vector<double> o(10 * 3, 0.0);
+    replace_dataset(f, "episode_1/observations", {10, 3}, H5T_NATIVE_DOUBLE, o.data());
+  });
+  CHECK_THROWS_WITH(io::load_demonstrations(file), Contains("episode_1/observations") && Contains("3 columns, expected 4"));
+
+  fresh();  // actions stored as a 1-D array of strings' worth of bytes: 3-D shape
+  edit_file(file, [](hid_t f) {
+    const std::vector<double> a(5 * 2 * 2, 0.0);
+    replace_dataset(f, "episode_0/actions", {5, 2, 2}, H5T_NATIVE_DOUBLE, a.data());
+  });
+  CHECK_THROWS_WITH(io::load_demonstrations(file), Contains("episode_0/actions") && Contains("(5, 2, 2)"));
+
+  fresh();  // a flag that is not a boolean
+  edit_file(file, [](hid_t f) {
+    const std::vector<std::int32_t> flags{0, 0, 2, 0, 1};
+    replace_dataset(f, "episode_0/terminations", {5}, H5T_NATIVE_INT32, flags.data());
+  });
+  CHECK_THROWS_WITH(io::load_demonstrations(file), Contains("episode_0/terminations") && Contains("value 2 at row 2"));
+
+  fresh();  // a NaN in the data
+  edit_file(file, [](hid_t f) {
+    std::vector<double> a(5 * 2, 0.25);
+    a[3] = NAN;
+    replace_dataset(f, "episode_0/actions", {5, 2}, H5T_NATIVE_DOUBLE, a.data());
+  });
+  CHECK_THROWS_WITH(io::load_demonstrations(file), Contains("episode_0") && Contains("finite"));
+
+  fresh();  // an episode group removed: the root totals disagree
+  edit_file(file, [](hid_t f) { REQUIRE(H5Ldelete(f, "episode_2", H5P_DEFAULT) >= 0); });
+  CHECK_THROWS_WITH(io::load_demonstrations(file), Contains("total_episodes = 3") && Contains("2 episode groups"));
+
+  fresh();  // the episode's own step count disagrees
+  edit_file(file, [](hid_t f) {
+    const hid_t g = H5Gopen2(f, "episode_1", H5P_DEFAULT);
+    const hid_t a = H5Aopen(g, "total_steps", H5P_DEFAULT);
+    const std::int64_t wrong = 8;
+    REQUIRE(H5Awrite(a, H5T_NATIVE_INT64, &wrong) >= 0);
+    H5Aclose(a);
+    H5Gclose(g);
+  });
+  CHECK_THROWS_WITH(io::load_demonstrations(file), Contains("episode_1") && Contains("total_steps = 8"));
+
+  // A valid HDF5 file without episodes.
+  {
+    const hid_t f = H5Fcreate(file.str().c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT);
+    const hid_t g = H5Gcreate2(f, "not_an_episode", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+    H5Gclose(g);
+    H5Fclose(f);
+  }
+  CHECK_THROWS_WITH(io::load_demonstrations(file), Contains(file.str()) && Contains("no episode_<id> groups"));
+  CHECK(open_hdf5_objects() == 0);
+}
+
+TEST_CASE("HDF5's own error printing is silenced", "[io]") {
+  TempPath file(".hdf5"), captured(".txt");
+  io::save_demonstrations(file, sample_demonstrations());
+  edit_file(file, [](hid_t f) { REQUIRE(H5Ldelete(f, "episode_0/actions", H5P_DEFAULT) >= 0); });
+  std::fflush(stderr);
+  const int saved = ::dup(2);
+  const int sink = ::open(captured.str().c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0600);
+  REQUIRE(saved >= 0);
+  REQUIRE(sink >= 0);
+  ::dup2(sink, 2);
+  bool threw = false;
+  try {
+    (void)io::load_demonstrations(file);
+  } catch (const dial::IoError&) {
+    threw = true;
+  }
+  std::fflush(stderr);
+  ::dup2(saved, 2);
+  ::close(saved);
+  ::close(sink);
+  CHECK(threw);
+  CHECK(bytes_of(captured).empty());
+}
+
+TEST_CASE("save_demonstrations validates its input and leaves no partial file", "[io]") {
+  TempPath file(".hdf5");
+  CHECK_THROWS_AS(io::save_demonstrations(file, {}), dial::InvalidArgument);
+  auto demos = sample_demonstrations();
+  demos[1].actions.conservativeResize(Eigen::NoChange, 3);
+  CHECK_THROWS_AS(io::save_demonstrations(file, demos), dial::DimensionError);
+  demos = sample_demonstrations();
+  demos[2].rewards.resize(4);
+  CHECK_THROWS_WITH(io::save_demonstrations(file, demos), Contains("trajectory 2"));
+  demos = sample_demonstrations();
+  demos[0].observations(0, 0) = NAN;
+  CHECK_THROWS_WITH(io::save_demonstrations(file, demos), Contains("trajectory 0") && Contains("finite"));
+  Trajectory no_steps;
+  no_steps.observations = Matrix::Zero(1, 4);
+  no_steps.actions = Matrix::Zero(0, 2);
+  no_steps.rewards = dial::Vector::Zero(0);
+  no_steps.costs = Matrix::Zero(0, 2);
+  CHECK_THROWS_WITH(io::save_demonstrations(file, {no_steps}), Contains("trajectory 0 has no steps"));
+  io::DemonstrationInfo info;
+  info.episode_seeds = {1};
+  CHECK_THROWS_WITH(io::save_demonstrations(file, sample_demonstrations(), info), Contains("1 episode seeds for 3"));
+  CHECK_FALSE(std::filesystem::exists(file.str()));
+  const std::string bad = "/nonexistent-dir-dial/demos.hdf5";
+  CHECK_THROWS_AS(io::save_demonstrations(bad, sample_demonstrations()), dial::IoError);
+  CHECK_THROWS_WITH(io::save_demonstrations(bad, sample_demonstrations()), Contains(bad));
+  CHECK(open_hdf5_objects() == 0);
+}
