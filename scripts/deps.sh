@@ -7,7 +7,7 @@ set -euo pipefail
 packages=(
   build-essential cmake g++ pkg-config
   libeigen3-dev libboost-math-dev libboost-dev libnanoflann-dev catch2
-  libbenchmark-dev libcli11-dev libhdf5-dev libstb-dev
+  libbenchmark-dev libcli11-dev libhdf5-dev libstb-dev python3-h5py
   libmujoco-dev libqhull-dev libgl-dev
   ccache
 )
