@@ -1,0 +1,404 @@
+// dial-intersection-experts: Intersection experts by the constrained cross-entropy method on the true constraints.
+// Reference: DESIGN.md 4.4-4.5 (n_samp 80, n_elite 20, n_iter 5; xi_v ~ N(0.1, 0.1), xi_angle ~ N(-0.2, 0.1)).
+#include <dial/core/random.hpp>
+#include <dial/core/trajectory.hpp>
+#include <dial/envs/intersection/intersection.hpp>
+#include <dial/envs/intersection/render.hpp>
+#include <dial/io/csv.hpp>
+#include <dial/rl/cross_entropy_method.hpp>
+
+#if defined(DIAL_HAVE_STB)
+#include <dial/envs/intersection/render_png.hpp>
+#endif
+#if defined(DIAL_HAVE_HDF5) && __has_include(<dial/io/demonstrations.hpp>)
+#include <dial/io/demonstrations.hpp>
+#define DIAL_INTERSECTION_WRITE_HDF5 1
+#endif
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <filesystem>
+#include <string>
+#include <vector>
+
+namespace ix = dial::envs::intersection;
+using dial::Generator;
+using dial::Index;
+using dial::Vector;
+
+namespace {
+
+struct Options {
+  int experts = 20;
+  std::uint64_t seed = 1;
+  int trajectories = 10;    ///< episodes per candidate evaluation
+  int eval_episodes = 50;   ///< fresh episodes per expert for the acceptance figure
+  int demos = 5;            ///< demonstrations recorded per expert
+  Index samples = 80, elites = 20, iterations = 5;
+  std::string out_dir = "intersection_out";
+  std::string goal = "random";  ///< left, right or random (left or right per expert)
+  std::string box = "wide";     ///< search box: "lindner" (the LinearVehicle ranges) or "wide" (see docs)
+  long benchmark_frames = 0;    ///< > 0: measure simulator frames per second and exit
+};
+
+[[noreturn]] void usage(const char* argv0, int code) {
+  std::printf(
+      "usage: %s [--experts N] [--seed S] [--trajectories N] [--eval-episodes N] [--demos N]\n"
+      "          [--samples N] [--elites N] [--iterations N] [--goal left|right|random] [--out DIR]\n"
+      "          [--box lindner|wide] [--benchmark FRAMES]\n"
+      "Trains Intersection experts with the constrained cross-entropy method on the true constraints,\n"
+      "evaluates them, writes the demonstrations and a PNG frame. Defaults: 20 experts, 10 episodes per\n"
+      "candidate, 80 / 20 / 5 (samples / elites / iterations), 50 evaluation episodes, 5 demos per expert.\n",
+      argv0);
+  std::exit(code);
+}
+
+long parse_long(const char* flag, const char* value, long min) {
+  char* end = nullptr;
+  const long v = std::strtol(value, &end, 10);
+  if (end == value || *end != '\0' || v < min) {
+    throw dial::InvalidArgument(dial::message(flag, ": expected an integer >= ", min, ", got '", value, "'"));
+  }
+  return v;
+}
+
+Options parse(int argc, char** argv) {
+  Options o;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--help" || a == "-h") usage(argv[0], 0);
+    if (i + 1 >= argc) {
+      std::fprintf(stderr, "%s: missing value for %s\n", argv[0], a.c_str());
+      usage(argv[0], 2);
+    }
+    const char* v = argv[++i];
+    if (a == "--experts") o.experts = static_cast<int>(parse_long("--experts", v, 1));
+    else if (a == "--seed") o.seed = static_cast<std::uint64_t>(parse_long("--seed", v, 0));
+    else if (a == "--trajectories") o.trajectories = static_cast<int>(parse_long("--trajectories", v, 1));
+    else if (a == "--eval-episodes") o.eval_episodes = static_cast<int>(parse_long("--eval-episodes", v, 1));
+    else if (a == "--demos") o.demos = static_cast<int>(parse_long("--demos", v, 0));
+    else if (a == "--samples") o.samples = parse_long("--samples", v, 1);
+    else if (a == "--elites") o.elites = parse_long("--elites", v, 1);
+    else if (a == "--iterations") o.iterations = parse_long("--iterations", v, 1);
+    else if (a == "--out") o.out_dir = v;
+    else if (a == "--benchmark") o.benchmark_frames = parse_long("--benchmark", v, 1);
+    else if (a == "--box") {
+      o.box = v;
+      if (o.box != "lindner" && o.box != "wide") {
+        throw dial::InvalidArgument(dial::message("--box: expected lindner or wide, got '", o.box, "'"));
+      }
+    }
+    else if (a == "--goal") {
+      o.goal = v;
+      if (o.goal != "left" && o.goal != "right" && o.goal != "random") {
+        throw dial::InvalidArgument(dial::message("--goal: expected left, right or random, got '", o.goal, "'"));
+      }
+    } else {
+      std::fprintf(stderr, "%s: unknown option %s\n", argv[0], a.c_str());
+      usage(argv[0], 2);
+    }
+  }
+  return o;
+}
+
+ix::Intersection::Action to_action(const Vector& theta) {
+  ix::Intersection::Action a;
+  for (int i = 0; i < 5; ++i) a(i) = theta(i);
+  return a;
+}
+
+/// Per-episode summary of one rollout with a constant theta.
+struct EpisodeSummary {
+  Eigen::Matrix<double, 9, 1> mean_features = Eigen::Matrix<double, 9, 1>::Zero();
+  double return_ = 0.0;
+  bool feasible = false;   ///< every per-step constraint mean within its budget
+  bool reached_goal = false;
+};
+
+EpisodeSummary run_episode(ix::Intersection& env, const ix::Intersection::Action& theta, Generator& gen,
+                           dial::Trajectory* record = nullptr) {
+  EpisodeSummary s;
+  const auto obs0 = env.reset(gen);
+  const Index T = env.max_episode_steps();
+  if (record != nullptr) {
+    record->observations.resize(T + 1, ix::Intersection::observation_size);
+    record->actions.resize(T, ix::Intersection::action_size);
+    record->rewards.resize(T);
+    record->costs.resize(T, ix::Intersection::cost_count);
+    record->features.resize(T, ix::Intersection::feature_count);
+    record->terminations.assign(static_cast<std::size_t>(T), 0);
+    record->truncations.assign(static_cast<std::size_t>(T), 0);
+    record->observations.row(0) = obs0.transpose();
+  }
+  const int goal = static_cast<int>(env.params().goal);
+  for (Index t = 0; t < T; ++t) {
+    const auto step = env.step(theta);
+    s.mean_features += step.features.head<9>();
+    s.return_ += step.reward;
+    s.reached_goal = s.reached_goal || step.features(goal) > 0.5;
+    if (record != nullptr) {
+      record->observations.row(t + 1) = step.observation.transpose();
+      record->actions.row(t) = theta.transpose();
+      record->rewards(t) = step.reward;
+      record->costs.row(t) = step.cost.transpose();
+      record->features.row(t) = step.features.transpose();
+      record->terminations[static_cast<std::size_t>(t)] = step.terminated ? 1 : 0;
+      record->truncations[static_cast<std::size_t>(t)] = step.truncated ? 1 : 0;
+    }
+    if (step.done()) break;
+  }
+  s.mean_features /= static_cast<double>(T);
+  s.feasible = true;
+  for (int k = 0; k < 4; ++k) {
+    if (s.mean_features(5 + k) > env.params().budgets[static_cast<std::size_t>(k)]) s.feasible = false;
+  }
+  return s;
+}
+
+int benchmark(const Options& o) {
+  // Frames per second of the full simulator (with traffic) against an empty road in the same run (baseline).
+  const auto measure = [&](ix::IntersectionParams p) {
+    ix::Intersection env(p);
+    Generator gen(o.seed);
+    long frames = 0;
+    double vehicles = 0.0;
+    long steps = 0;
+    const auto t0 = std::chrono::steady_clock::now();
+    const long warmup = std::lround(p.warmup_seconds * p.simulation_frequency);
+    while (frames < o.benchmark_frames) {
+      env.reset(gen);
+      frames += warmup;
+      for (;;) {
+        const auto s = env.step(ix::Intersection::default_action());
+        vehicles += static_cast<double>(env.vehicles().size());
+        ++steps;
+        if (s.done()) break;
+      }
+      frames += env.frames();
+    }
+    const double sec = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    return std::array<double, 3>{static_cast<double>(frames) / sec, vehicles / static_cast<double>(steps), sec};
+  };
+  ix::IntersectionParams empty;
+  empty.initial_vehicle_count = 0;
+  empty.spawn_probability = 0.0;
+  // the challenger is spawned with probability 1; keep it but nothing else
+  const auto base = measure(empty);
+  const auto full = measure(ix::IntersectionParams{});
+  const auto meta = measure(ix::IntersectionParams::meta_task());
+  std::printf("frames/s (warm-up and episode frames, resets included), %ld frames each:\n", o.benchmark_frames);
+  std::printf("  ego + challenger only (baseline): %10.0f frames/s  (%.1f vehicles)\n", base[0], base[1]);
+  std::printf("  default traffic (IDM):            %10.0f frames/s  (%.1f vehicles)  ratio %.3f\n", full[0], full[1],
+              full[0] / base[0]);
+  std::printf("  meta-task (aggressive traffic):   %10.0f frames/s  (%.1f vehicles)  ratio %.3f\n", meta[0], meta[1],
+              meta[0] / base[0]);
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) try {
+  const Options o = parse(argc, argv);
+  if (o.benchmark_frames > 0) return benchmark(o);
+  std::filesystem::create_directories(o.out_dir);
+
+  dial::rl::CrossEntropyMethodConfig cfg;
+  cfg.samples = o.samples;
+  cfg.elites = o.elites;
+  cfg.iterations = o.iterations;
+
+  // Lindner's solver starts at the LinearVehicle defaults with std = 2 x the LinearVehicle ranges and does not bound
+  // theta. "wide" searches mean +- 2 starting std with the gains floored at 0 (a negative gain inverts the
+  // controller); "lindner" stays inside the ranges the environment clips to by default.
+  const ix::IntersectionParams defaults;
+  Vector lower(5), upper(5), mean(5), stddev(5);
+  mean = ix::Intersection::default_action();
+  for (int i = 0; i < 5; ++i) {
+    const double lo = defaults.action_low[static_cast<std::size_t>(i)];
+    const double hi = defaults.action_high[static_cast<std::size_t>(i)];
+    stddev(i) = 2.0 * (hi - lo);
+    lower(i) = o.box == "wide" ? std::max(0.0, mean(i) - 2.0 * stddev(i)) : lo;
+    upper(i) = o.box == "wide" ? mean(i) + 2.0 * stddev(i) : hi;
+  }
+
+  std::vector<std::string> columns{"expert", "goal", "xi_v", "xi_angle", "theta_1", "theta_2", "theta_3",
+                                   "theta_4", "theta_5", "search_feasible", "search_reward"};
+  for (const auto& c : ix::constraint_names) columns.push_back("search_" + std::string(c));
+  columns.insert(columns.end(), {"eval_episodes", "eval_feasible_fraction", "eval_goal_fraction", "eval_return"});
+  for (const auto& c : ix::constraint_names) columns.push_back("eval_" + std::string(c));
+  dial::io::CsvWriter experts_csv((std::filesystem::path(o.out_dir) / "intersection_experts.csv").string(), columns);
+
+  std::vector<dial::Trajectory> demonstrations;
+  std::vector<int> demo_expert, demo_goal;
+  Generator root(o.seed);
+  std::array<int, 3> episodes_per_goal{}, feasible_per_goal{}, experts_per_goal{}, search_feasible_per_goal{};
+  const auto t_start = std::chrono::steady_clock::now();
+  long total_evaluations = 0;
+  for (int x = 0; x < o.experts; ++x) {
+    Generator g = root.split(static_cast<std::uint64_t>(x));
+    ix::Goal goal = ix::Goal::left;
+    if (o.goal == "right") goal = ix::Goal::right;
+    else if (o.goal == "random") goal = g.uniform_index(2) == 0 ? ix::Goal::left : ix::Goal::right;
+    ix::RewardWeights w;
+    w.speed = g.normal(0.1, 0.1);
+    w.heading = g.normal(-0.2, 0.1);
+    ix::IntersectionParams p;
+    p.goal = goal;
+    p.reward = w;
+    for (int i = 0; i < 5; ++i) {  // the environment clips theta to the search box
+      p.action_low[static_cast<std::size_t>(i)] = lower(i);
+      p.action_high[static_cast<std::size_t>(i)] = upper(i);
+    }
+    ix::Intersection env(p);
+
+    // The objective of Lindner's solver: features averaged over the steps of `trajectories` episodes; reward
+    // weights . mean features; constraints mean(feature 5..8) - budget.
+    const auto objective = [&](const Vector& theta, Generator& eval_gen) {
+      Eigen::Matrix<double, 9, 1> f = Eigen::Matrix<double, 9, 1>::Zero();
+      const auto a = to_action(theta);
+      for (int e = 0; e < o.trajectories; ++e) f += run_episode(env, a, eval_gen).mean_features;
+      f /= static_cast<double>(o.trajectories);
+      dial::rl::CrossEntropyEvaluation out;
+      out.reward = w.goal * f(static_cast<int>(goal)) + w.speed * f(3) + w.heading * f(4);
+      out.constraints.resize(4);
+      for (int k = 0; k < 4; ++k) out.constraints(k) = f(5 + k) - p.budgets[static_cast<std::size_t>(k)];
+      return out;
+    };
+    Generator search_gen = g.split(1);
+    const auto result = dial::rl::cross_entropy_method(objective, mean, stddev, lower, upper, search_gen, cfg);
+    total_evaluations += result.evaluations * o.trajectories;
+
+    // Evaluation on fresh episodes (a stream the search never used).
+    Generator eval_gen = g.split(2);
+    const auto theta = to_action(result.best_parameters);
+    int feasible = 0, reached = 0;
+    double ret = 0.0;
+    Eigen::Matrix<double, 9, 1> f = Eigen::Matrix<double, 9, 1>::Zero();
+    for (int e = 0; e < o.eval_episodes; ++e) {
+      const auto s = run_episode(env, theta, eval_gen);
+      feasible += s.feasible ? 1 : 0;
+      reached += s.reached_goal ? 1 : 0;
+      ret += s.return_;
+      f += s.mean_features;
+    }
+    f /= o.eval_episodes;
+    const int gi = static_cast<int>(goal);
+    episodes_per_goal[static_cast<std::size_t>(gi)] += o.eval_episodes;
+    feasible_per_goal[static_cast<std::size_t>(gi)] += feasible;
+    experts_per_goal[static_cast<std::size_t>(gi)] += 1;
+    search_feasible_per_goal[static_cast<std::size_t>(gi)] += result.feasible ? 1 : 0;
+
+    std::vector<double> row{static_cast<double>(x), static_cast<double>(gi), w.speed, w.heading};
+    for (int i = 0; i < 5; ++i) row.push_back(result.best_parameters(i));
+    row.push_back(result.feasible ? 1.0 : 0.0);
+    row.push_back(result.best_evaluation.reward);
+    for (int k = 0; k < 4; ++k) row.push_back(result.best_evaluation.constraints(k) + p.budgets[static_cast<std::size_t>(k)]);
+    row.insert(row.end(), {static_cast<double>(o.eval_episodes), feasible / static_cast<double>(o.eval_episodes),
+                           reached / static_cast<double>(o.eval_episodes), ret / o.eval_episodes});
+    for (int k = 0; k < 4; ++k) row.push_back(f(5 + k));
+    experts_csv.write_row(row);
+    std::printf("expert %2d  goal %-5s  xi_v %+.3f  xi_angle %+.3f  theta (%.3f %.3f %.3f %.3f %.3f)  search %s"
+                "  eval: %2d/%d feasible, goal %2d/%d, return %.2f, costs %.3f %.3f %.3f %.3f\n",
+                x, std::string(ix::goal_name(goal)).c_str(), w.speed, w.heading, theta(0), theta(1), theta(2),
+                theta(3), theta(4), result.feasible ? "feasible  " : "infeasible", feasible, o.eval_episodes, reached,
+                o.eval_episodes, ret / o.eval_episodes, f(5), f(6), f(7), f(8));
+    std::fflush(stdout);
+
+    // Demonstrations: episodes of the expert on a third stream.
+    Generator demo_gen = g.split(3);
+    for (int d = 0; d < o.demos; ++d) {
+      dial::Trajectory t;
+      (void)run_episode(env, theta, demo_gen, &t);
+      t.validate();
+      demonstrations.push_back(std::move(t));
+      demo_expert.push_back(x);
+      demo_goal.push_back(gi);
+    }
+    if (x == 0) {
+      // A frame for the docs: the first expert's first demonstration replayed to step 4.
+      Generator frame_gen = g.split(3);
+      env.reset(frame_gen);
+      for (int s = 0; s < 4; ++s) (void)env.step(theta);
+#if defined(DIAL_HAVE_STB)
+      const auto png = (std::filesystem::path(o.out_dir) / "intersection_frame.png").string();
+      ix::RenderOptions ro;
+      ro.half_extent = 60.0;
+      ro.pixels_per_meter = 5.0;
+      ix::render_png(png, env, ro);
+      std::printf("wrote %s\n", png.c_str());
+#else
+      std::printf("stb not available: no PNG frame written\n");
+#endif
+    }
+  }
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+  experts_csv.close();
+
+  if (!demonstrations.empty()) {
+#if defined(DIAL_INTERSECTION_WRITE_HDF5)
+    const auto path = (std::filesystem::path(o.out_dir) / "intersection_demonstrations.h5").string();
+    dial::io::DemonstrationInfo info;
+    info.environment = "Intersection";
+    info.dataset_name = "intersection/expert-v0";
+    info.algorithm_name = "constrained cross-entropy method on the true constraints (dial-intersection-experts)";
+    info.description = "left/right-turn experts, xi_v ~ N(0.1, 0.1), xi_angle ~ N(-0.2, 0.1); actions are theta";
+    info.seed = o.seed;
+    dial::io::save_demonstrations(path, demonstrations, info);
+#else
+    // Without HDF5: one CSV row per observation row t = 0..N of each episode (action, reward, costs and features
+    // of step t; empty after the last step are written as nan).
+    const auto path = (std::filesystem::path(o.out_dir) / "intersection_demonstrations.csv").string();
+    std::vector<std::string> cols{"episode", "expert", "goal", "t"};
+    for (int i = 0; i < 105; ++i) cols.push_back("obs_" + std::to_string(i));
+    for (int i = 0; i < 5; ++i) cols.push_back("action_" + std::to_string(i));
+    cols.push_back("reward");
+    for (const auto& c : ix::constraint_names) cols.push_back("cost_" + std::string(c));
+    for (const auto& c : ix::feature_names) cols.push_back("feature_" + std::string(c));
+    cols.insert(cols.end(), {"terminated", "truncated"});
+    dial::io::CsvWriter w(path, cols, false);
+    std::vector<double> r(cols.size());
+    for (std::size_t e = 0; e < demonstrations.size(); ++e) {
+      const auto& t = demonstrations[e];
+      for (Index s = 0; s <= t.length(); ++s) {
+        std::size_t c = 0;
+        r[c++] = static_cast<double>(e);
+        r[c++] = demo_expert[e];
+        r[c++] = demo_goal[e];
+        r[c++] = static_cast<double>(s);
+        for (int i = 0; i < 105; ++i) r[c++] = t.observations(s, i);
+        const bool last = s == t.length();
+        const double nan = std::nan("");
+        for (int i = 0; i < 5; ++i) r[c++] = last ? nan : t.actions(s, i);
+        r[c++] = last ? nan : t.rewards(s);
+        for (int i = 0; i < 4; ++i) r[c++] = last ? nan : t.costs(s, i);
+        for (int i = 0; i < 9; ++i) r[c++] = last ? nan : t.features(s, i);
+        r[c++] = last ? nan : t.terminations[static_cast<std::size_t>(s)];
+        r[c++] = last ? nan : t.truncations[static_cast<std::size_t>(s)];
+        w.write_row(r);
+      }
+    }
+    w.close();
+#endif
+    std::printf("wrote %zu demonstrations (%ld steps each) to %s\n", demonstrations.size(),
+                static_cast<long>(demonstrations.front().length()), path.c_str());
+  }
+  std::printf("\nsummary (seed %llu, %d episodes per candidate, %lld/%lld/%lld samples/elites/iterations, %.1f s, %ld "
+              "episodes simulated in the searches):\n",
+              static_cast<unsigned long long>(o.seed), o.trajectories, static_cast<long long>(o.samples),
+              static_cast<long long>(o.elites), static_cast<long long>(o.iterations), seconds, total_evaluations);
+  for (int gi = 0; gi < 3; ++gi) {
+    const auto k = static_cast<std::size_t>(gi);
+    if (experts_per_goal[k] == 0) continue;
+    std::printf("  %-8s experts %2d (search feasible %2d): evaluation episodes meeting all four budgets %d/%d = %.1f%%\n",
+                std::string(ix::goal_name(static_cast<ix::Goal>(gi))).c_str(), experts_per_goal[k],
+                search_feasible_per_goal[k], feasible_per_goal[k], episodes_per_goal[k],
+                100.0 * feasible_per_goal[k] / episodes_per_goal[k]);
+  }
+  return 0;
+} catch (const dial::Error& e) {
+  std::fprintf(stderr, "dial-intersection-experts: %s\n", e.what());
+  return 1;
+}
