@@ -1,0 +1,124 @@
+// Derivatives of the regularized incomplete beta I_x(a, b) with respect to a and b at fixed x (Boost has none).
+// Reference: DESIGN.md 4.1; positive hypergeometric series (Abramowitz & Stegun 26.5.4 / DLMF 8.17.8) differentiated
+// term by term, in the spirit of Boik & Robinson-Cox (1998); method and accuracy in docs/math.md.
+#pragma once
+
+#include <cmath>
+#include <cstdint>
+
+#include "dial/core/error.hpp"
+#include "dial/math/special.hpp"
+
+namespace dial::math {
+
+/// I_x(a, b) with its partial derivatives in a and b (x held fixed).
+struct IbetaDerivatives {
+  double value = 0.0;
+  double d_a = 0.0;
+  double d_b = 0.0;
+};
+
+namespace detail {
+
+/// The series S(A, B, x) = sum_{n >= 0} t_n with t_0 = 1, t_{n+1} = t_n x (A+B+n) / (A+1+n), so that
+///   B_x(A, B) = integral_0^x t^(A-1) (1-t)^(B-1) dt = x^A (1-x)^B S / A,
+/// together with S - 1 (summed without cancellation) and the derivatives dS/dA, dS/dB, summed term by term from
+/// d ln t_n / dA = sum_{k<n} [1/(A+B+k) - 1/(A+1+k)] and d ln t_n / dB = sum_{k<n} 1/(A+B+k).
+/// All terms are positive (the derivative terms have one sign each), so the sums lose no digits to cancellation.
+/// The ratios t_{n+1}/t_n move monotonically from x (A+B)/(A+1) towards x; the series is used only where the
+/// larger of the two is below 1 (see series_rate), and it stops once the bound on the remaining tail is below
+/// 2^-60 of each sum.
+struct BetaSeries {
+  double sum = 1.0;            // S
+  double sum_minus_one = 0.0;  // S - 1
+  double d_first = 0.0;        // dS/dA
+  double d_second = 0.0;       // dS/dB
+};
+
+/// Worst geometric rate of the series of (A, B, x): its terms never shrink more slowly than this.
+[[nodiscard]] inline double series_rate(double A, double B, double x) noexcept {
+  const double first = x * (A + B) / (A + 1.0);
+  return first > x ? first : x;
+}
+
+template <bool WithDerivatives>
+[[nodiscard]] inline BetaSeries beta_series(double A, double B, double x) {
+  constexpr double kTolerance = 0x1.0p-60;
+  // A rate r needs about 40 / (1 - r) terms; 10^7 is far beyond any rate the callers accept for a, b <= 1e8.
+  constexpr std::int64_t kMaxTerms = 10'000'000;
+  BetaSeries s;
+  double term = 1.0, grow_first = 0.0, grow_second = 0.0;
+  double apb = A + B, ap1 = A + 1.0;
+  const double one_minus_b = 1.0 - B;
+  for (std::int64_t n = 0;; ++n) {
+    // One division per term: inv = 1 / ((A+B+n)(A+1+n)) gives both reciprocals.
+    const double inv = 1.0 / (apb * ap1);
+    const double ratio = x * apb * apb * inv;
+    term *= ratio;
+    s.sum_minus_one += term;
+    double scale = 1.0;
+    if constexpr (WithDerivatives) {
+      grow_first += one_minus_b * inv;  // 1/(A+B+n) - 1/(A+1+n)
+      grow_second += ap1 * inv;         // 1/(A+B+n)
+      s.d_first += term * grow_first;
+      s.d_second += term * grow_second;
+      scale = 1.0 + grow_second + std::abs(grow_first);
+    }
+    const double rate = ratio > x ? ratio : x;
+    // Remaining terms are bounded by term * rate^k; each derivative term by term * scale (the growth factors
+    // increase only logarithmically, which the margin in kTolerance absorbs).
+    if (term * scale <= kTolerance * (1.0 - rate) * s.sum_minus_one || term == 0.0) break;
+    if (n >= kMaxTerms) {
+      throw NumericalError(message("dial::math: incomplete-beta series did not converge for a=", A, ", b=", B,
+                                   ", x=", x, " after ", n, " terms"));
+    }
+    apb += 1.0;
+    ap1 += 1.0;
+  }
+  s.sum = 1.0 + s.sum_minus_one;
+  return s;
+}
+
+}  // namespace detail
+
+/// I_x(a, b) and its derivatives in a and b at fixed x, for a, b > 0 and x in [0, 1].
+/// Method: the positive series of detail::beta_series in x when it converges faster than its mirror, otherwise
+/// the mirror series in 1 - x through I_x(a, b) = 1 - I_{1-x}(b, a); the prefix x^a (1-x)^b / B(a, b) is formed
+/// in logarithms with lbeta. Relative accuracy about 1e-13 for a, b in [0.05, 200] (measured against finite
+/// differences of Boost's long-double ibeta in tests/math/test_special.cpp); cost O(number of terms), about
+/// 40 / (1 - rate) with rate < 1 - 2/(a+b) in the worst case near the mean.
+[[nodiscard]] inline IbetaDerivatives ibeta_derivatives(double a, double b, double x) {
+  detail::require_shape("ibeta_derivatives", "a", a);
+  detail::require_shape("ibeta_derivatives", "b", b);
+  detail::require_unit("ibeta_derivatives", "x", x);
+  IbetaDerivatives out;
+  if (x == 0.0) return out;
+  if (x == 1.0) {
+    out.value = 1.0;
+    return out;
+  }
+  const double y = 1.0 - x;
+  const double log_x = std::log(x), log_y = std::log1p(-x);
+  const double psi_ab = digamma(a + b);
+  const double slope_a = log_x - digamma(a) + psi_ab;  // d ln prefix / da
+  const double slope_b = log_y - digamma(b) + psi_ab;  // d ln prefix / db
+  const double log_prefix = a * log_x + b * log_y - lbeta(a, b);
+  const double prefix = std::exp(log_prefix);
+  if (detail::series_rate(a, b, x) <= detail::series_rate(b, a, y)) {
+    // I = prefix * S / a.
+    const auto s = detail::beta_series<true>(a, b, x);
+    out.value = prefix * s.sum / a;
+    out.d_a = out.value * (slope_a - 1.0 / a) + prefix * s.d_first / a;
+    out.d_b = out.value * slope_b + prefix * s.d_second / a;
+  } else {
+    // 1 - I = prefix * S' / b with S' the series of (b, a, 1 - x).
+    const auto s = detail::beta_series<true>(b, a, y);
+    const double upper = prefix * s.sum / b;
+    out.value = 1.0 - upper;
+    out.d_b = -(upper * (slope_b - 1.0 / b) + prefix * s.d_first / b);
+    out.d_a = -(upper * slope_a + prefix * s.d_second / b);
+  }
+  return out;
+}
+
+}  // namespace dial::math

@@ -1,0 +1,153 @@
+// Special-function facade over Boost.Math: one policy for the whole library, Boost's errors mapped to dial::Error.
+// Reference: DESIGN.md 4.1 (promote_double<false>) and 6; Boost.Math policies (errors, promotion).
+#pragma once
+
+#include <boost/math/policies/policy.hpp>
+#include <boost/math/special_functions/beta.hpp>
+#include <boost/math/special_functions/digamma.hpp>
+#include <boost/math/special_functions/gamma.hpp>
+#include <boost/math/special_functions/trigamma.hpp>
+#include <cmath>
+#include <exception>
+#include <stdexcept>
+#include <string_view>
+
+#include "dial/core/error.hpp"
+
+namespace dial::math {
+
+/// The Boost.Math policy of dial. `promote_double<false>` keeps the arithmetic in double: Boost's default
+/// promotes to long double on x86-64, about 10x slower for ibeta_inv, for relative differences below 1e-13
+/// (measured in tests/math/test_special.cpp). Every error Boost can raise is thrown, and the facade below turns
+/// it into a dial::Error; underflow to zero and denormal results are accepted silently, as IEEE arithmetic does.
+using BoostPolicy = boost::math::policies::policy<
+    boost::math::policies::promote_float<false>, boost::math::policies::promote_double<false>,
+    boost::math::policies::domain_error<boost::math::policies::throw_on_error>,
+    boost::math::policies::pole_error<boost::math::policies::throw_on_error>,
+    boost::math::policies::overflow_error<boost::math::policies::throw_on_error>,
+    boost::math::policies::evaluation_error<boost::math::policies::throw_on_error>,
+    boost::math::policies::rounding_error<boost::math::policies::throw_on_error>,
+    boost::math::policies::indeterminate_result_error<boost::math::policies::throw_on_error>,
+    boost::math::policies::underflow_error<boost::math::policies::ignore_error>,
+    boost::math::policies::denorm_error<boost::math::policies::ignore_error>>;
+
+namespace detail {
+
+/// Runs a Boost call and rethrows anything it raises as dial::Error: std::domain_error (an argument outside the
+/// function's domain) as InvalidArgument, everything else (overflow, pole, evaluation or rounding error) as
+/// NumericalError; a dial::Error passes through unchanged. `describe` builds the message (function name and
+/// arguments) only on that cold path.
+template <class Call, class Describe>
+auto guarded(Call&& call, Describe&& describe) -> decltype(call()) {
+  try {
+    return call();
+  } catch (const Error&) {
+    throw;
+  } catch (const std::domain_error& e) {
+    throw InvalidArgument(message(describe(), ": ", e.what()));
+  } catch (const std::exception& e) {
+    throw NumericalError(message(describe(), ": ", e.what()));
+  }
+}
+
+inline void require_shape(std::string_view function, std::string_view name, double value) {
+  if (!(value > 0.0) || !std::isfinite(value)) {
+    throw InvalidArgument(message(function, ": ", name, " must be positive and finite, got ", value));
+  }
+}
+
+inline void require_unit(std::string_view function, std::string_view name, double value) {
+  if (!(value >= 0.0 && value <= 1.0)) {
+    throw InvalidArgument(message(function, ": ", name, " must lie in [0, 1], got ", value));
+  }
+}
+
+}  // namespace detail
+
+/// Regularized incomplete beta I_x(a, b) = P(X <= x) for X ~ Beta(a, b); a, b > 0, x in [0, 1].
+[[nodiscard]] inline double ibeta(double a, double b, double x) {
+  detail::require_shape("ibeta", "a", a);
+  detail::require_shape("ibeta", "b", b);
+  detail::require_unit("ibeta", "x", x);
+  return detail::guarded([&] { return boost::math::ibeta(a, b, x, BoostPolicy()); },
+                         [&] { return message("dial::math::ibeta(a=", a, ", b=", b, ", x=", x, ")"); });
+}
+
+/// Complement 1 - I_x(a, b) = P(X > x), accurate where it is small.
+[[nodiscard]] inline double ibetac(double a, double b, double x) {
+  detail::require_shape("ibetac", "a", a);
+  detail::require_shape("ibetac", "b", b);
+  detail::require_unit("ibetac", "x", x);
+  return detail::guarded([&] { return boost::math::ibetac(a, b, x, BoostPolicy()); },
+                         [&] { return message("dial::math::ibetac(a=", a, ", b=", b, ", x=", x, ")"); });
+}
+
+/// The x in [0, 1] with I_x(a, b) = p (the p-quantile of Beta(a, b)). When `complement` is not null it receives
+/// 1 - x, computed accurately even when x is within rounding of 1.
+[[nodiscard]] inline double ibeta_inv(double a, double b, double p, double* complement = nullptr) {
+  detail::require_shape("ibeta_inv", "a", a);
+  detail::require_shape("ibeta_inv", "b", b);
+  detail::require_unit("ibeta_inv", "p", p);
+  return detail::guarded([&] { return boost::math::ibeta_inv(a, b, p, complement, BoostPolicy()); },
+                         [&] { return message("dial::math::ibeta_inv(a=", a, ", b=", b, ", p=", p, ")"); });
+}
+
+/// The x in [0, 1] with 1 - I_x(a, b) = q (the upper q-quantile); `complement` receives 1 - x.
+[[nodiscard]] inline double ibetac_inv(double a, double b, double q, double* complement = nullptr) {
+  detail::require_shape("ibetac_inv", "a", a);
+  detail::require_shape("ibetac_inv", "b", b);
+  detail::require_unit("ibetac_inv", "q", q);
+  return detail::guarded([&] { return boost::math::ibetac_inv(a, b, q, complement, BoostPolicy()); },
+                         [&] { return message("dial::math::ibetac_inv(a=", a, ", b=", b, ", q=", q, ")"); });
+}
+
+/// Density of Beta(a, b) at x: x^(a-1) (1-x)^(b-1) / B(a, b) (Boost's ibeta_derivative).
+[[nodiscard]] inline double beta_density(double a, double b, double x) {
+  detail::require_shape("beta_density", "a", a);
+  detail::require_shape("beta_density", "b", b);
+  detail::require_unit("beta_density", "x", x);
+  return detail::guarded([&] { return boost::math::ibeta_derivative(a, b, x, BoostPolicy()); },
+                         [&] { return message("dial::math::beta_density(a=", a, ", b=", b, ", x=", x, ")"); });
+}
+
+/// ln Gamma(x) for x > 0.
+[[nodiscard]] inline double lgamma(double x) {
+  detail::require_shape("lgamma", "x", x);
+  return detail::guarded([&] { return boost::math::lgamma(x, BoostPolicy()); },
+                         [&] { return message("dial::math::lgamma(x=", x, ")"); });
+}
+
+/// ln B(a, b) = ln Gamma(a) + ln Gamma(b) - ln Gamma(a + b) for a, b > 0. Where B(a, b) is a normal double it
+/// is taken from Boost's beta (Lanczos, a few ulp); otherwise from the three log-gammas, whose absolute error
+/// then grows like eps * ln Gamma(a + b).
+[[nodiscard]] inline double lbeta(double a, double b) {
+  detail::require_shape("lbeta", "a", a);
+  detail::require_shape("lbeta", "b", b);
+  return detail::guarded(
+      [&] {
+        // B(a, b) <= 1/a + 1/b, so it overflows only for denormal arguments; it underflows for large a + b.
+        if (a > 1e-300 && b > 1e-300) {
+          const double beta = boost::math::beta(a, b, BoostPolicy());
+          if (beta > 1e-290 && beta < 1e290) return std::log(beta);
+        }
+        return boost::math::lgamma(a, BoostPolicy()) + boost::math::lgamma(b, BoostPolicy()) -
+               boost::math::lgamma(a + b, BoostPolicy());
+      },
+      [&] { return message("dial::math::lbeta(a=", a, ", b=", b, ")"); });
+}
+
+/// Digamma psi(x) = d ln Gamma(x) / dx for x > 0.
+[[nodiscard]] inline double digamma(double x) {
+  detail::require_shape("digamma", "x", x);
+  return detail::guarded([&] { return boost::math::digamma(x, BoostPolicy()); },
+                         [&] { return message("dial::math::digamma(x=", x, ")"); });
+}
+
+/// Trigamma psi'(x) for x > 0.
+[[nodiscard]] inline double trigamma(double x) {
+  detail::require_shape("trigamma", "x", x);
+  return detail::guarded([&] { return boost::math::trigamma(x, BoostPolicy()); },
+                         [&] { return message("dial::math::trigamma(x=", x, ")"); });
+}
+
+}  // namespace dial::math

@@ -1,0 +1,337 @@
+// Tests of dial/math/beta.hpp and beta_sampling.hpp: Monte Carlo, closed forms, limits, KL, batched forms, errors.
+// Reference: DESIGN.md 4.1 (CVaR, gradients, KL) and 5 (no allocation in hot paths, errors name the value).
+#include <catch2/catch.hpp>
+
+#include <boost/math/quadrature/tanh_sinh.hpp>
+#include <boost/math/special_functions/erf.hpp>
+#include <boost/math/special_functions/gamma.hpp>
+#include <cmath>
+#include <tuple>
+#include <utility>
+#include <vector>
+
+#include "dial/core/random.hpp"
+#include "dial/core/types.hpp"
+#include "dial/math/beta.hpp"
+#include "dial/math/beta_sampling.hpp"
+
+// Counts every operator new of this binary (allocation_counter.cpp).
+long test_math_allocation_count();
+
+namespace {
+
+using dial::math::beta_cvar;
+using dial::math::beta_upper_cvar;
+
+/// Mean and standard error of a sample.
+struct Estimate {
+  double mean = 0.0;
+  double standard_error = 0.0;
+};
+
+Estimate estimate(const std::vector<double>& values) {
+  double sum = 0.0, sum_sq = 0.0;
+  for (const double v : values) sum += v;
+  const double n = static_cast<double>(values.size());
+  const double mean = sum / n;
+  for (const double v : values) sum_sq += (v - mean) * (v - mean);
+  return {mean, std::sqrt(sum_sq / (n - 1) / n)};
+}
+
+}  // namespace
+
+TEST_CASE("beta_cvar agrees with Monte Carlo (1e6 seeded samples) within 4 standard errors", "[math]") {
+  // Independent of the kernel's algebra: X ~ Beta(a, b) drawn as a ratio of Gamma variates. With q = beta_var,
+  // Z = X 1{X <= q} / lambda has mean CVaR exactly (no estimator bias), and 1{X <= q} has mean lambda.
+  struct Point {
+    double a, b, lambda;
+  };
+  const Point points[] = {{2.0, 5.0, 0.1}, {0.5, 0.5, 0.3}, {30.0, 3.0, 0.05}, {1.5, 40.0, 0.7}};
+  constexpr std::size_t kSamples = 1'000'000;
+  const dial::Generator root(20240611);
+  std::uint64_t stream = 0;
+  for (const auto& p : points) {
+    dial::Generator g = root.split(stream++);
+    const double q = dial::math::beta_var(p.a, p.b, p.lambda);
+    double upper_q = 0.0;
+    (void)dial::math::ibetac_inv(p.a, p.b, p.lambda, &upper_q);
+    upper_q = 1.0 - upper_q;  // the x with P(X > x) = lambda
+    std::vector<double> below(kSamples), inside(kSamples), above(kSamples);
+    for (std::size_t i = 0; i < kSamples; ++i) {
+      const double x = dial::math::sample_beta(g, p.a, p.b);
+      inside[i] = x <= q ? 1.0 : 0.0;
+      below[i] = x <= q ? x / p.lambda : 0.0;
+      above[i] = x >= upper_q ? x / p.lambda : 0.0;
+    }
+    const Estimate level = estimate(inside), lower = estimate(below), upper = estimate(above);
+    const double exact_lower = beta_cvar(p.a, p.b, p.lambda), exact_upper = beta_upper_cvar(p.a, p.b, p.lambda);
+    INFO("a=" << p.a << " b=" << p.b << " lambda=" << p.lambda << " MC lower " << lower.mean << " +- "
+              << lower.standard_error << " exact " << exact_lower << "; MC upper " << upper.mean << " +- "
+              << upper.standard_error << " exact " << exact_upper);
+    CHECK(std::fabs(level.mean - p.lambda) <= 4 * level.standard_error);
+    CHECK(std::fabs(lower.mean - exact_lower) <= 4 * lower.standard_error);
+    CHECK(std::fabs(upper.mean - exact_upper) <= 4 * upper.standard_error);
+  }
+}
+
+TEST_CASE("beta_cvar_monte_carlo (the peers' estimator) converges to the closed form", "[math]") {
+  // Empirical CVaR of n samples: asymptotic standard error sqrt(Var(Z) / n) with the influence function
+  // Z = (X - q) 1{X <= q} / lambda + q; allow 4 of them plus the O(1/n) bias.
+  constexpr std::size_t kSamples = 1'000'000;
+  std::vector<double> workspace(kSamples);
+  dial::Generator g(7);
+  for (const auto& [a, b, lambda] : {std::tuple{2.0, 5.0, 0.1}, std::tuple{0.7, 3.0, 0.5}}) {
+    const double q = dial::math::beta_var(a, b, lambda);
+    const double mc = dial::math::beta_cvar_monte_carlo(a, b, lambda, g, workspace);
+    std::vector<double> z(kSamples);
+    for (std::size_t i = 0; i < kSamples; ++i) {
+      const double x = dial::math::sample_beta(g, a, b);
+      z[i] = (x <= q ? (x - q) / lambda : 0.0) + q;
+    }
+    const Estimate influence = estimate(z);
+    CHECK(std::fabs(mc - beta_cvar(a, b, lambda)) <= 4 * influence.standard_error + 10.0 / kSamples);
+  }
+  // Same seed, same estimate (bit for bit); and the argument checks.
+  std::vector<double> w1(1000), w2(1000);
+  dial::Generator g1(99), g2(99);
+  CHECK(dial::math::beta_cvar_monte_carlo(3.0, 2.0, 0.2, g1, w1) == dial::math::beta_cvar_monte_carlo(3.0, 2.0, 0.2, g2, w2));
+  CHECK_THROWS_AS(dial::math::beta_cvar_monte_carlo(3.0, 2.0, 0.0, g1, w1), dial::InvalidArgument);
+  CHECK_THROWS_AS(dial::math::sample_beta(g1, -1.0, 2.0), dial::InvalidArgument);
+}
+
+TEST_CASE("beta_cvar: closed forms for Beta(1, 1), Beta(a, 1) and Beta(1, b)", "[math]") {
+  for (const double lambda : {1e-4, 0.05, 0.5, 0.9}) {
+    // Uniform: VaR = lambda, CVaR = lambda / 2, upper CVaR = 1 - lambda / 2.
+    CHECK(dial::math::beta_var(1.0, 1.0, lambda) == Approx(lambda).epsilon(1e-15));
+    CHECK(beta_cvar(1.0, 1.0, lambda) == Approx(lambda / 2).epsilon(1e-14));
+    CHECK(beta_upper_cvar(1.0, 1.0, lambda) == Approx(1 - lambda / 2).epsilon(1e-14));
+    for (const double a : {0.05, 0.6, 3.0, 80.0}) {
+      // Beta(a, 1): F(x) = x^a, q = lambda^(1/a), CVaR = a q / (a + 1),
+      // dCVaR/da = lambda^(1/a) [1/(a+1)^2 - ln(lambda) / (a (a+1))].
+      const double q = std::pow(lambda, 1.0 / a);
+      const auto g = dial::math::beta_cvar_with_gradient(a, 1.0, lambda);
+      CHECK(g.value == Approx(a * q / (a + 1)).epsilon(1e-12));
+      CHECK(g.d_a == Approx(q * (1.0 / ((a + 1) * (a + 1)) - std::log(lambda) / (a * (a + 1)))).epsilon(1e-10));
+    }
+    for (const double b : {0.3, 2.0, 9.0}) {
+      // Beta(1, b): (1 - q)^b = 1 - lambda, CVaR = [-q (1 - lambda) + (1 - (1 - lambda)^((b+1)/b)) / (b + 1)] / lambda.
+      // The two terms cancel to O(lambda): the closed form itself carries about 1e-16 / lambda relative error.
+      const double log_tail = std::log1p(-lambda);
+      const double q = -std::expm1(log_tail / b);
+      const double expected = (-q * (1 - lambda) - std::expm1(log_tail * (b + 1) / b) / (b + 1)) / lambda;
+      CHECK(beta_cvar(1.0, b, lambda) == Approx(expected).epsilon(1e-12 + 1e-15 / lambda));
+    }
+  }
+}
+
+TEST_CASE("beta_cvar: lambda = 1 gives the mean, the CVaR is monotone in lambda and bounded by VaR and mean", "[math]") {
+  for (const auto& [a, b] : {std::pair{0.05, 0.05}, std::pair{0.3, 7.0}, std::pair{2.0, 2.0}, std::pair{200.0, 0.4},
+                             std::pair{150.0, 180.0}}) {
+    const double mean = a / (a + b);
+    CHECK(beta_cvar(a, b, 1.0) == mean);
+    CHECK(beta_upper_cvar(a, b, 1.0) == mean);
+    const auto g = dial::math::beta_cvar_with_gradient(a, b, 1.0);
+    CHECK(g.d_a == Approx(b / ((a + b) * (a + b))));
+    CHECK(g.d_b == Approx(-a / ((a + b) * (a + b))));
+    double previous_lower = 0.0, previous_upper = 2.0;
+    for (int i = 1; i <= 200; ++i) {
+      const double lambda = i / 200.0;
+      const double lower = beta_cvar(a, b, lambda), upper = beta_upper_cvar(a, b, lambda);
+      INFO("a=" << a << " b=" << b << " lambda=" << lambda);
+      CHECK(lower > previous_lower);
+      // Non-strict above: for a = b = 0.05 the top 10% lies within 1e-15 of 1 and the upper CVaR rounds to 1.
+      CHECK(upper <= previous_upper);
+      CHECK(lower <= dial::math::beta_var(a, b, lambda));
+      CHECK(lower <= mean * (1 + 1e-15));
+      CHECK(upper >= mean * (1 - 1e-15));
+      CHECK(upper <= 1.0);
+      previous_lower = lower;
+      previous_upper = upper;
+    }
+  }
+}
+
+TEST_CASE("beta_cvar: limits for very small and very large a, b", "[math]") {
+  // a -> 0 (mass at 0): the lower CVaR vanishes; b -> 0 (mass at 1): it tends to 1; a -> infinity: to 1.
+  const double tiny = beta_cvar(1e-3, 1.0, 0.5);  // = a/(a+1) 0.5^1000, about 9e-305
+  CHECK(tiny == Approx(1e-3 / 1.001 * std::pow(0.5, 1000.0)).epsilon(1e-9));
+  CHECK(beta_cvar(2.0, 1e-4, 0.5) > 1 - 1e-3);
+  CHECK(beta_cvar(1e6, 2.0, 0.3) > 1 - 1e-5);
+  // a = b = 1e-3: half the mass near 0, half near 1. Below lambda = 1/2 the quantile is ~1e-222 and the CVaR
+  // tiny but positive; at lambda = 0.7 the tail holds the lower half and 0.2 near 1, so CVaR ~ 0.2 / 0.7.
+  const auto small = dial::math::beta_cvar_with_gradient(1e-3, 1e-3, 0.3);
+  CHECK(small.value > 0.0);
+  CHECK(small.value < 1e-200);
+  CHECK(std::isfinite(small.d_a));
+  CHECK(beta_cvar(1e-3, 1e-3, 0.7) == Approx(0.2 / 0.7).epsilon(2e-3));
+  // Large concentration k with mean m: the normal limit CVaR ~ m - sigma phi(z_lambda) / lambda (error ~ skew sigma).
+  for (const double k : {1e4, 1e5}) {
+    const double m = 0.3, a = m * k, b = (1 - m) * k, sigma = std::sqrt(m * (1 - m) / (k + 1));
+    for (const double lambda : {0.05, 0.5}) {
+      const double z = -std::sqrt(2.0) * boost::math::erfc_inv(2 * lambda);
+      const double normal = m - sigma * std::exp(-z * z / 2) / std::sqrt(2 * M_PI) / lambda;
+      CHECK(std::fabs(beta_cvar(a, b, lambda) - normal) <= 0.05 * sigma);
+      const auto g = dial::math::beta_cvar_with_gradient(a, b, lambda);
+      CHECK(std::isfinite(g.d_a));
+      CHECK(g.d_a > 0.0);
+      CHECK(g.d_b < 0.0);
+    }
+  }
+}
+
+namespace {
+
+/// KL(Beta(a, b) || Beta(a0, b0)) by long-double tanh-sinh, split at 1/2, each half in the variable measured
+/// from its endpoint (where x^(a-1) or (1-x)^(b-1) may be singular).
+long double kl_quadrature(double a, double b, double a0, double b0) {
+  using Real = long double;
+  static boost::math::quadrature::tanh_sinh<Real> integrator(18);
+  const Real la = a, lb = b, la0 = a0, lb0 = b0;
+  const Real log_norm = boost::math::lgamma(la) + boost::math::lgamma(lb) - boost::math::lgamma(la + lb);
+  const Real log_norm0 = boost::math::lgamma(la0) + boost::math::lgamma(lb0) - boost::math::lgamma(la0 + lb0);
+  const auto integrand = [&](Real t, Real one_minus_t) {
+    const Real lt = std::log(t), l1t = std::log(one_minus_t);
+    const Real log_f = (la - 1) * lt + (lb - 1) * l1t - log_norm;
+    return std::exp(log_f) * ((la - la0) * lt + (lb - lb0) * l1t - log_norm + log_norm0);
+  };
+  const Real left = integrator.integrate([&](Real t) { return integrand(t, 1 - t); }, Real(0), Real(0.5), Real(1e-17));
+  const Real right = integrator.integrate([&](Real s) { return integrand(1 - s, s); }, Real(0), Real(0.5), Real(1e-17));
+  return left + right;
+}
+
+}  // namespace
+
+TEST_CASE("beta_kl: zero at equal parameters, matches quadrature, gradient matches central differences", "[math]") {
+  for (const auto& [a, b] : {std::pair{0.3, 4.0}, std::pair{5.0, 5.0}, std::pair{0.9, 0.1}}) {
+    CHECK(dial::math::beta_kl(a, b, a, b) == 0.0);
+    const auto g = dial::math::beta_kl_with_gradient(a, b, a, b);
+    CHECK(g.value == 0.0);
+    CHECK(g.d_a == 0.0);
+    CHECK(g.d_b == 0.0);
+  }
+  const std::vector<double> shapes = {0.1, 0.9, 3.0, 40.0};
+  double worst_value = 0.0, worst_gradient = 0.0;
+  for (const double a : shapes) {
+    for (const double b : shapes) {
+      for (const auto& [a0, b0] : {std::pair{0.9, 0.1}, std::pair{2.0, 7.0}}) {
+        if (a == a0 && b == b0) continue;
+        const auto g = dial::math::beta_kl_with_gradient(a, b, a0, b0);
+        const long double reference = kl_quadrature(a, b, a0, b0);
+        INFO("a=" << a << " b=" << b << " a0=" << a0 << " b0=" << b0 << " kl=" << g.value
+                  << " quadrature=" << static_cast<double>(reference));
+        CHECK(g.value > 0.0);
+        const double e = static_cast<double>(std::fabs((g.value - reference) / reference));
+        CHECK(e <= 1e-10);
+        worst_value = std::max(worst_value, e);
+        // Central differences with a relative step, Richardson-extrapolated.
+        for (int which = 0; which < 2; ++which) {
+          const double theta = which == 0 ? a : b, h = 1e-4 * theta;
+          const auto f = [&](double t) {
+            return which == 0 ? dial::math::beta_kl(t, b, a0, b0) : dial::math::beta_kl(a, t, a0, b0);
+          };
+          const double d1 = (f(theta + h) - f(theta - h)) / (2 * h), d2 = (f(theta + h / 2) - f(theta - h / 2)) / h;
+          const double fd = (4 * d2 - d1) / 3;
+          const double analytic = which == 0 ? g.d_a : g.d_b;
+          const double eg = std::fabs(analytic - fd) / std::fabs(fd);
+          CHECK(eg <= 1e-6);
+          worst_gradient = std::max(worst_gradient, eg);
+        }
+      }
+    }
+  }
+  WARN("beta_kl vs long-double quadrature: max relative error " << worst_value << "; gradient vs central differences "
+                                                                << worst_gradient);
+}
+
+TEST_CASE("batched kernels equal the scalar ones, accept strided columns and allocate nothing", "[math]") {
+  constexpr dial::Index n = 300;
+  dial::Generator g(5);
+  // Rows of (a, b) as a network would output them: a row-major n x 2 matrix.
+  dial::Matrix ab(n, 2);
+  Eigen::ArrayXd lambda(n);
+  for (dial::Index i = 0; i < n; ++i) {
+    ab(i, 0) = std::exp(g.uniform(std::log(0.05), std::log(200.0)));
+    ab(i, 1) = std::exp(g.uniform(std::log(0.05), std::log(200.0)));
+    lambda[i] = i % 10 == 0 ? 1.0 : g.uniform(1e-4, 1.0);
+  }
+  const Eigen::ArrayXd a = ab.col(0).array(), b = ab.col(1).array();
+  // Views of the strided columns alias the matrix: no copy is made when binding them.
+  const dial::math::ArrayCRef a_view(ab.col(0).array());
+  CHECK(a_view.data() == ab.data());
+  CHECK(a_view.innerStride() == 2);
+
+  Eigen::ArrayXd value(n), d_a(n), d_b(n), var(n), upper(n), upper_a(n), upper_b(n), kl(n), kl_a(n), kl_b(n);
+  dial::Matrix out(n, 3);  // outputs written into strided columns
+  Eigen::ArrayXd scalar_level(n), scalar_a(n), scalar_b(n);
+  const long before = test_math_allocation_count();
+  dial::math::beta_var(a, b, lambda, var);
+  dial::math::beta_cvar_with_gradient(a, b, lambda, value, d_a, d_b);
+  dial::math::beta_cvar_with_gradient(ab.col(0).array(), ab.col(1).array(), 0.25, out.col(0).array(),
+                                      out.col(1).array(), out.col(2).array());
+  dial::math::beta_upper_cvar_with_gradient(a, b, lambda, upper, upper_a, upper_b);
+  dial::math::beta_kl_with_gradient(a, b, 0.9, 0.1, kl, kl_a, kl_b);
+  dial::math::beta_cvar(a, b, 0.25, scalar_level);
+  const long after = test_math_allocation_count();
+  CHECK(after == before);
+
+  for (dial::Index i = 0; i < n; ++i) {
+    const auto lower = dial::math::beta_cvar_with_gradient(a[i], b[i], lambda[i]);
+    CHECK(value[i] == lower.value);
+    CHECK(d_a[i] == lower.d_a);
+    CHECK(d_b[i] == lower.d_b);
+    CHECK(var[i] == dial::math::beta_var(a[i], b[i], lambda[i]));
+    const auto at_quarter = dial::math::beta_cvar_with_gradient(a[i], b[i], 0.25);
+    CHECK(out(i, 0) == at_quarter.value);
+    CHECK(out(i, 1) == at_quarter.d_a);
+    CHECK(out(i, 2) == at_quarter.d_b);
+    CHECK(scalar_level[i] == at_quarter.value);
+    const auto up = dial::math::beta_upper_cvar_with_gradient(a[i], b[i], lambda[i]);
+    CHECK(upper[i] == up.value);
+    CHECK(upper_a[i] == up.d_a);
+    CHECK(upper_b[i] == up.d_b);
+    const auto k = dial::math::beta_kl_with_gradient(a[i], b[i], 0.9, 0.1);
+    CHECK(kl[i] == k.value);
+    CHECK(kl_a[i] == k.d_a);
+    CHECK(kl_b[i] == k.d_b);
+  }
+  // The remaining batched overloads agree too.
+  dial::math::beta_cvar(a, b, lambda, scalar_a);
+  dial::math::beta_upper_cvar(a, b, 0.25, scalar_b);
+  for (dial::Index i = 0; i < n; ++i) {
+    CHECK(scalar_a[i] == value[i]);
+    CHECK(scalar_b[i] == beta_upper_cvar(a[i], b[i], 0.25));
+  }
+}
+
+TEST_CASE("invalid input raises dial::Error naming the value", "[math]") {
+  using Catch::Contains;
+  const double nan = std::nan(""), inf = INFINITY;
+  CHECK_THROWS_AS(beta_cvar(0.0, 1.0, 0.5), dial::InvalidArgument);
+  CHECK_THROWS_WITH(beta_cvar(-2.0, 1.0, 0.5), Contains("beta_cvar: a must be positive and finite, got -2"));
+  CHECK_THROWS_WITH(beta_cvar(1.0, nan, 0.5), Contains("b must be positive") && Contains("nan"));
+  CHECK_THROWS_WITH(beta_cvar(inf, 1.0, 0.5), Contains("a must be positive") && Contains("inf"));
+  CHECK_THROWS_WITH(beta_cvar(1.0, 1.0, 0.0), Contains("lambda must lie in (0, 1], got 0"));
+  CHECK_THROWS_WITH(beta_cvar(1.0, 1.0, 1.5), Contains("got 1.5"));
+  CHECK_THROWS_WITH(beta_cvar(1.0, 1.0, nan), Contains("lambda") && Contains("nan"));
+  CHECK_THROWS_AS(dial::math::beta_var(1.0, 1.0, -0.1), dial::InvalidArgument);
+  CHECK_THROWS_AS(dial::math::beta_cvar_with_gradient(1.0, -1.0, 0.3), dial::InvalidArgument);
+  CHECK_THROWS_AS(beta_upper_cvar(1.0, 1.0, 2.0), dial::InvalidArgument);
+  CHECK_THROWS_AS(dial::math::beta_upper_cvar_with_gradient(nan, 1.0, 0.3), dial::InvalidArgument);
+  CHECK_THROWS_WITH(dial::math::beta_kl(1.0, 1.0, 0.0, 1.0), Contains("a0 must be positive") && Contains("got 0"));
+  CHECK_THROWS_WITH(dial::math::beta_kl_with_gradient(1.0, 1.0, 1.0, -inf), Contains("b0") && Contains("-inf"));
+
+  Eigen::ArrayXd a(3), b(3), lambda(3), out(3), d_a(3), d_b(3), short_out(2);
+  a << 1.0, 2.0, -3.0;
+  b << 1.0, 1.0, 1.0;
+  lambda << 0.5, 0.5, 0.5;
+  CHECK_THROWS_WITH(dial::math::beta_cvar(a, b, lambda, out), Contains("a[2] must be positive") && Contains("-3"));
+  a[2] = 3.0;
+  lambda[1] = 0.0;
+  CHECK_THROWS_WITH(dial::math::beta_cvar_with_gradient(a, b, lambda, out, d_a, d_b), Contains("lambda[1]"));
+  CHECK_THROWS_WITH(dial::math::beta_cvar(a, b, 1.25, out), Contains("lambda must lie in (0, 1], got 1.25"));
+  CHECK_THROWS_AS(dial::math::beta_cvar(a, b, 0.5, short_out), dial::DimensionError);
+  CHECK_THROWS_AS(dial::math::beta_cvar(a, b.head(2), 0.5, out), dial::DimensionError);
+  CHECK_THROWS_AS(dial::math::beta_cvar_with_gradient(a, b, 0.5, out, d_a, short_out), dial::DimensionError);
+  CHECK_THROWS_AS(dial::math::beta_kl(a, b, 1.0, 1.0, short_out), dial::DimensionError);
+  CHECK_THROWS_AS(dial::math::beta_var(a, b, lambda.head(2), out), dial::DimensionError);
+}

@@ -1,0 +1,192 @@
+// Accuracy of the Beta CVaR kernels over the grid a, b in [0.05, 200], lambda in [1e-4, 1]: values against a
+// long-double tanh-sinh quadrature of E[X | X <= VaR], gradients against central differences. DESIGN.md 4.1.
+#include <catch2/catch.hpp>
+
+#include <boost/math/quadrature/tanh_sinh.hpp>
+#include <boost/math/special_functions/beta.hpp>
+#include <boost/math/special_functions/gamma.hpp>
+#include <cmath>
+#include <vector>
+
+#include "dial/math/beta.hpp"
+
+namespace {
+
+using Real = long double;
+
+const std::vector<double> kShapes = {0.05, 0.13, 0.4, 1.0, 2.5, 7.0, 20.0, 60.0, 200.0};
+const std::vector<double> kLevels = {1e-4, 1e-3, 0.01, 0.05, 0.2, 0.5, 0.8, 0.95, 0.999, 1.0};
+
+/// Long-double reference for the tail moments of Beta(a, b), by tanh-sinh quadrature. Every integral runs over
+/// [0, w] with w <= 1/2 in the variable measured from the endpoint it starts at (x from 0, or s = 1 - x from 1),
+/// so the endpoint singularity of x^(a-1) or (1-x)^(b-1) sits at 0 where the abscissae carry full precision.
+class Reference {
+ public:
+  Reference(double a, double b)
+      : a_(a), b_(b), log_norm_(boost::math::lgamma(a_) + boost::math::lgamma(b_) - boost::math::lgamma(a_ + b_)) {}
+
+  struct Moments {
+    Real mass = 0;   // P(X in the tail)
+    Real first = 0;  // E[X; X in the tail]
+  };
+
+  /// Tail below x (x = VaR) when `lower`, above it otherwise; `x` and `y` = 1 - x both accurate.
+  Moments tail(Real x, Real y, bool lower) const {
+    const Real mean = a_ / (a_ + b_);
+    if (lower == (x <= 0.5L)) {
+      // Integrate the requested tail directly: from 0 to x (lower) or, in s = 1 - t, from 0 to y (upper).
+      return lower ? integrate_from_zero(x) : integrate_from_one(y);
+    }
+    // The requested tail is the larger side: its complement is integrated and subtracted from the totals.
+    const Moments other = lower ? integrate_from_one(y) : integrate_from_zero(x);
+    return {1.0L - other.mass, mean - other.first};
+  }
+
+ private:
+  Real log_density(Real t, Real one_minus_t) const {
+    return (a_ - 1) * std::log(t) + (b_ - 1) * std::log(one_minus_t) - log_norm_;
+  }
+
+  // integral_0^w [1, t] f(t) dt.
+  Moments integrate_from_zero(Real w) const {
+    Moments m;
+    m.mass = run([&](Real t) { return std::exp(log_density(t, 1 - t)); }, w);
+    m.first = run([&](Real t) { return t * std::exp(log_density(t, 1 - t)); }, w);
+    return m;
+  }
+
+  // integral_0^w [1, 1 - s] f(1 - s) ds.
+  Moments integrate_from_one(Real w) const {
+    Moments m;
+    m.mass = run([&](Real s) { return std::exp(log_density(1 - s, s)); }, w);
+    m.first = run([&](Real s) { return (1 - s) * std::exp(log_density(1 - s, s)); }, w);
+    return m;
+  }
+
+  template <class F>
+  Real run(F f, Real w) const {
+    static boost::math::quadrature::tanh_sinh<Real> integrator(18);
+    return integrator.integrate(f, Real(0), w, Real(1e-17));
+  }
+
+  Real a_, b_, log_norm_;
+};
+
+double relative(double got, Real expected) { return static_cast<double>(std::fabs((got - expected) / expected)); }
+
+}  // namespace
+
+TEST_CASE("beta_cvar and beta_upper_cvar match a long-double quadrature to 1e-9 over the grid", "[math]") {
+  // Reference: q from Boost's ibeta_inv in long double (default policy, 64-bit mantissa), then
+  // CVaR = E[X; X <= q] / lambda by tanh-sinh in long double. The quadrature's own tail mass must reproduce lambda
+  // to 1e-12, which checks both q and the quadrature independently of the kernel under test.
+  double worst_lower = 0.0, worst_upper = 0.0, worst_mass = 0.0;
+  int points = 0;
+  for (const double a : kShapes) {
+    for (const double b : kShapes) {
+      Reference reference(a, b);
+      for (const double lambda : kLevels) {
+        ++points;
+        const Real l = lambda;
+        Real y_lower = 0, y_upper = 0;
+        const Real x_lower = boost::math::ibeta_inv(Real(a), Real(b), l, &y_lower);
+        const Real x_upper = boost::math::ibetac_inv(Real(a), Real(b), l, &y_upper);
+        const auto lower = reference.tail(x_lower, y_lower, true);
+        const auto upper = reference.tail(x_upper, y_upper, false);
+        const Real mean = Real(a) / (Real(a) + Real(b));
+        const Real lower_ref = lambda == 1.0 ? mean : lower.first / l;
+        const Real upper_ref = lambda == 1.0 ? mean : upper.first / l;
+        if (lambda < 1.0) {
+          worst_mass = std::max({worst_mass, static_cast<double>(std::fabs(lower.mass / l - 1)),
+                                 static_cast<double>(std::fabs(upper.mass / l - 1))});
+        }
+        const double got_lower = dial::math::beta_cvar(a, b, lambda);
+        const double got_upper = dial::math::beta_upper_cvar(a, b, lambda);
+        const double e_lower = relative(got_lower, lower_ref), e_upper = relative(got_upper, upper_ref);
+        INFO("a=" << a << " b=" << b << " lambda=" << lambda << " cvar=" << got_lower << " ref="
+                  << static_cast<double>(lower_ref) << " upper=" << got_upper << " ref=" << static_cast<double>(upper_ref));
+        CHECK(e_lower <= 1e-9);
+        CHECK(e_upper <= 1e-9);
+        // The gradient kernel returns the same value.
+        CHECK(dial::math::beta_cvar_with_gradient(a, b, lambda).value == got_lower);
+        CHECK(dial::math::beta_upper_cvar_with_gradient(a, b, lambda).value == got_upper);
+        worst_lower = std::max(worst_lower, e_lower);
+        worst_upper = std::max(worst_upper, e_upper);
+      }
+    }
+  }
+  WARN("CVaR vs long-double quadrature over " << points << " grid points: max relative error lower " << worst_lower
+                                              << ", upper " << worst_upper << "; reference tail mass vs lambda "
+                                              << worst_mass);
+  CHECK(worst_mass <= 1e-12);
+}
+
+namespace {
+
+struct Difference {
+  double derivative = 0.0;
+  bool well_conditioned = false;
+};
+
+/// d f / d theta from central differences of ln f in ln theta with relative steps delta, delta/2, delta/4,
+/// Richardson-extrapolated twice. f is positive here; differencing ln f in ln theta keeps the quotient well scaled
+/// where f varies like theta^k with large k (tiny quantiles). The quotient is ill-conditioned when the two
+/// extrapolations disagree beyond 1e-7, or when rounding noise in f (16 ulp assumed) divided by the finest step
+/// would exceed 1e-7 of the elasticity d ln f / d ln theta (i.e. |elasticity| < 1.4e-4).
+template <class F>
+Difference log_difference(F f, double theta) {
+  constexpr double delta = 1e-3;
+  const auto lf = [&](double s) { return std::log(f(theta * s)); };
+  const auto central = [&](double d) { return (lf(1 + d) - lf(1 - d)) / (2 * d); };
+  const double c1 = central(delta), c2 = central(delta / 2), c3 = central(delta / 4);
+  const double r1 = (4 * c2 - c1) / 3, r2 = (4 * c3 - c2) / 3;
+  const double elasticity = r2;
+  Difference out;
+  out.derivative = elasticity * f(theta) / theta;
+  const double noise = 32 * 2.2e-16 / (delta / 2);
+  out.well_conditioned = std::fabs(r1 - r2) <= 1e-7 * std::fabs(elasticity) && noise <= 1e-7 * std::fabs(elasticity);
+  return out;
+}
+
+}  // namespace
+
+TEST_CASE("CVaR gradients match central differences to 1e-6 over the grid", "[math]") {
+  double worst = 0.0;
+  int compared = 0, skipped = 0;
+  for (const bool upper : {false, true}) {
+    for (const double a : kShapes) {
+      for (const double b : kShapes) {
+        for (const double lambda : kLevels) {
+          const auto g = upper ? dial::math::beta_upper_cvar_with_gradient(a, b, lambda)
+                               : dial::math::beta_cvar_with_gradient(a, b, lambda);
+          const auto cvar = [&](double aa, double bb) {
+            return upper ? dial::math::beta_upper_cvar(aa, bb, lambda) : dial::math::beta_cvar(aa, bb, lambda);
+          };
+          const Difference fa = log_difference([&](double t) { return cvar(t, b); }, a);
+          const Difference fb = log_difference([&](double t) { return cvar(a, t); }, b);
+          for (const auto& [analytic, fd] : {std::pair{g.d_a, fa}, std::pair{g.d_b, fb}}) {
+            if (!fd.well_conditioned) {
+              ++skipped;
+              // Only the upper CVaR within 1e-3 of 1 may be skipped: there it barely moves with a or b
+              // (elasticity below 1.4e-4), so its difference quotient resolves nothing.
+              INFO((upper ? "upper" : "lower") << " a=" << a << " b=" << b << " lambda=" << lambda
+                                               << " skipped with value " << g.value);
+              CHECK(upper);
+              CHECK(1.0 - g.value < 1e-3);
+              continue;
+            }
+            ++compared;
+            const double e = std::fabs(analytic - fd.derivative) / std::fabs(fd.derivative);
+            INFO((upper ? "upper" : "lower") << " a=" << a << " b=" << b << " lambda=" << lambda << " analytic="
+                                             << analytic << " fd=" << fd.derivative);
+            CHECK(e <= 1e-6);
+            worst = std::max(worst, e);
+          }
+        }
+      }
+    }
+  }
+  WARN("CVaR gradient vs central differences: " << compared << " compared, " << skipped
+                                                << " skipped as ill-conditioned, max relative error " << worst);
+  CHECK(compared + skipped == 2 * 2 * 810);
+}

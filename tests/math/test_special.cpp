@@ -1,0 +1,174 @@
+// Tests of dial/math/special.hpp (the Boost.Math facade) and dial/math/ibeta_derivatives.hpp (dI/da, dI/db).
+// Reference: DESIGN.md 4.1 (promote_double<false> within 1e-10 of long double; Boost errors become dial::Error).
+#include <catch2/catch.hpp>
+
+#include <boost/math/special_functions/beta.hpp>
+#include <boost/math/special_functions/digamma.hpp>
+#include <boost/math/special_functions/gamma.hpp>
+#include <boost/math/special_functions/trigamma.hpp>
+#include <cmath>
+#include <vector>
+
+#include "dial/math/ibeta_derivatives.hpp"
+#include "dial/math/special.hpp"
+
+namespace {
+
+const std::vector<double> kShapes = {0.05, 0.13, 0.4, 1.0, 2.5, 7.0, 20.0, 60.0, 200.0};
+const std::vector<double> kPoints = {1e-6, 1e-3, 0.05, 0.3, 0.5, 0.7, 0.95, 0.999, 1.0 - 1e-6};
+
+double relative_error(long double got, long double expected) {
+  if (expected == 0.0L) return static_cast<double>(std::fabs(got));
+  return static_cast<double>(std::fabs((got - expected) / expected));
+}
+
+}  // namespace
+
+TEST_CASE("special: promote_double<false> stays within 1e-10 of Boost's long-double default", "[math]") {
+  // The reference is Boost's default policy evaluated in long double (64-bit mantissa), an independent precision.
+  double worst_ibeta = 0.0, worst_inv = 0.0, worst_complement = 0.0, worst_other = 0.0;
+  for (const double a : kShapes) {
+    for (const double b : kShapes) {
+      for (const double x : kPoints) {
+        const long double al = a, bl = b, xl = x;
+        const long double ibeta_ld = boost::math::ibeta(al, bl, xl);
+        const long double ibetac_ld = boost::math::ibetac(al, bl, xl);
+        // Results below the double range are not comparable in relative terms.
+        if (ibeta_ld > 1e-290L) worst_ibeta = std::max(worst_ibeta, relative_error(dial::math::ibeta(a, b, x), ibeta_ld));
+        if (ibetac_ld > 1e-290L) worst_ibeta = std::max(worst_ibeta, relative_error(dial::math::ibetac(a, b, x), ibetac_ld));
+        // The quantile at a level x, with its complement.
+        double complement = 0.0;
+        const double q = dial::math::ibeta_inv(a, b, x, &complement);
+        long double complement_ld = 0.0L;
+        const long double q_ld = boost::math::ibeta_inv(al, bl, xl, &complement_ld);
+        if (q_ld > 1e-290L) worst_inv = std::max(worst_inv, relative_error(q, q_ld));
+        if (complement_ld > 1e-290L) worst_complement = std::max(worst_complement, relative_error(complement, complement_ld));
+      }
+      worst_other = std::max(worst_other, relative_error(dial::math::lbeta(a, b),
+                                                         boost::math::lgamma(static_cast<long double>(a)) +
+                                                             boost::math::lgamma(static_cast<long double>(b)) -
+                                                             boost::math::lgamma(static_cast<long double>(a + b))));
+    }
+    worst_other = std::max(worst_other, relative_error(dial::math::digamma(a), boost::math::digamma(static_cast<long double>(a))));
+    worst_other = std::max(worst_other, relative_error(dial::math::trigamma(a), boost::math::trigamma(static_cast<long double>(a))));
+    worst_other = std::max(worst_other, relative_error(dial::math::lgamma(a), boost::math::lgamma(static_cast<long double>(a))));
+  }
+  WARN("facade vs long double, max relative error: ibeta/ibetac " << worst_ibeta << ", ibeta_inv " << worst_inv
+                                                                    << ", its complement " << worst_complement
+                                                                    << ", lbeta/digamma/trigamma/lgamma " << worst_other);
+  CHECK(worst_ibeta <= 1e-10);
+  CHECK(worst_inv <= 1e-10);
+  CHECK(worst_complement <= 1e-10);
+  CHECK(worst_other <= 1e-10);
+}
+
+TEST_CASE("special: bad arguments and Boost errors surface as dial::Error naming the value", "[math]") {
+  using Catch::Contains;
+  CHECK_THROWS_AS(dial::math::ibeta(-1.0, 2.0, 0.5), dial::InvalidArgument);
+  CHECK_THROWS_WITH(dial::math::ibeta(-1.0, 2.0, 0.5), Contains("a must be positive") && Contains("-1"));
+  CHECK_THROWS_WITH(dial::math::ibeta(1.0, 2.0, 1.5), Contains("x must lie in [0, 1]") && Contains("1.5"));
+  CHECK_THROWS_WITH(dial::math::ibeta_inv(1.0, 2.0, std::nan("")), Contains("p must lie in [0, 1]") && Contains("nan"));
+  CHECK_THROWS_WITH(dial::math::ibetac_inv(1.0, INFINITY, 0.5), Contains("b must be positive") && Contains("inf"));
+  CHECK_THROWS_AS(dial::math::digamma(0.0), dial::InvalidArgument);
+  CHECK_THROWS_AS(dial::math::trigamma(-3.0), dial::InvalidArgument);
+  CHECK_THROWS_AS(dial::math::lbeta(2.0, 0.0), dial::InvalidArgument);
+  CHECK_THROWS_AS(dial::math::beta_density(2.0, 1.0, -0.1), dial::InvalidArgument);
+  // ln Gamma(1e307) ~ 7e309 overflows double: Boost raises std::overflow_error, the facade a NumericalError.
+  CHECK_THROWS_AS(dial::math::lgamma(1e307), dial::NumericalError);
+  CHECK_THROWS_WITH(dial::math::lgamma(1e307), Contains("lgamma(x=9.9999999999999999e+306)") && Contains("overflow"));
+  CHECK_THROWS_AS(dial::math::lgamma(1e307), dial::Error);
+}
+
+TEST_CASE("special: the facade agrees with closed forms", "[math]") {
+  // Beta(1, 1) is uniform; Beta(a, 1) has CDF x^a; psi(1) = -gamma; psi'(1) = pi^2 / 6; B(2, 3) = 1/12.
+  CHECK(dial::math::ibeta(1.0, 1.0, 0.3) == Approx(0.3).epsilon(1e-15));
+  CHECK(dial::math::ibeta(2.5, 1.0, 0.3) == Approx(std::pow(0.3, 2.5)).epsilon(1e-14));
+  CHECK(dial::math::ibeta_inv(2.5, 1.0, 0.2) == Approx(std::pow(0.2, 1.0 / 2.5)).epsilon(1e-14));
+  CHECK(dial::math::digamma(1.0) == Approx(-0.57721566490153286).epsilon(1e-15));
+  CHECK(dial::math::trigamma(1.0) == Approx(M_PI * M_PI / 6.0).epsilon(1e-15));
+  CHECK(dial::math::lbeta(2.0, 3.0) == Approx(std::log(1.0 / 12.0)).epsilon(1e-15));
+  CHECK(dial::math::beta_density(2.0, 3.0, 0.25) == Approx(12.0 * 0.25 * 0.75 * 0.75).epsilon(1e-14));
+  // lbeta switches to log-gammas where B(a, b) underflows; both branches agree with the long-double sum.
+  const long double big = boost::math::lgamma(1000.0L) + boost::math::lgamma(2000.0L) - boost::math::lgamma(3000.0L);
+  CHECK(relative_error(dial::math::lbeta(1000.0, 2000.0), big) < 1e-12);
+}
+
+TEST_CASE("ibeta_derivatives: dI/da and dI/db match central differences of Boost's long-double ibeta", "[math]") {
+  // Independent check: Boost's ibeta in long double (its own series / continued fractions / asymptotics),
+  // differentiated by Richardson-extrapolated central differences with a relative step. Where I is close to 1
+  // the complement ibetac is differenced instead (d(1 - I) = -dI), so no digits are lost to 1 - I.
+  double worst = 0.0, worst_value = 0.0;
+  int compared = 0, underflow = 0, unsettled = 0;
+  for (const double a : kShapes) {
+    for (const double b : kShapes) {
+      for (const double x : kPoints) {
+        const auto got = dial::math::ibeta_derivatives(a, b, x);
+        const long double value_ld = boost::math::ibeta(static_cast<long double>(a), static_cast<long double>(b),
+                                                        static_cast<long double>(x));
+        if (value_ld > 1e-280L) worst_value = std::max(worst_value, relative_error(got.value, value_ld));
+        // Difference the smaller tail (ibeta, or ibetac where I > 1/2: d(1 - I) = -dI), in logarithms against
+        // ln theta with relative steps 1e-3, 5e-4, 2.5e-4, Richardson-extrapolated twice: tails like x^a vary
+        // as exp(a ln x), which a linear step would resolve poorly.
+        const bool use_complement = value_ld > 0.5L;
+        const auto log_tail = [&](long double aa, long double bb) {
+          return std::log(use_complement ? boost::math::ibetac(aa, bb, static_cast<long double>(x))
+                                         : boost::math::ibeta(aa, bb, static_cast<long double>(x)));
+        };
+        const long double tail = std::exp(log_tail(a, b));
+        for (int which = 0; which < 2; ++which) {
+          const long double theta = which == 0 ? a : b;
+          const auto f = [&](long double s) { return which == 0 ? log_tail(a * s, b) : log_tail(a, b * s); };
+          const auto central = [&](long double d) { return (f(1 + d) - f(1 - d)) / (2 * d); };
+          const long double c1 = central(1e-3L), c2 = central(5e-4L), c3 = central(2.5e-4L);
+          const long double r1 = (4 * c2 - c1) / 3, r2 = (4 * c3 - c2) / 3;
+          const long double fd = (use_complement ? -1 : 1) * r2 * tail / theta;
+          const double analytic = which == 0 ? got.d_a : got.d_b;
+          // Derivatives below the double range (the tail itself underflows, e.g. I_1e-6(200, b) ~ 1e-1200) and
+          // quotients whose extrapolation has not settled are not compared.
+          if (std::fabs(fd) < 1e-290L) {
+            ++underflow;
+            continue;
+          }
+          if (std::fabs(r1 - r2) > 1e-7L * std::fabs(r2)) {
+            ++unsettled;
+            continue;
+          }
+          ++compared;
+          INFO("a=" << a << " b=" << b << " x=" << x << " d" << (which == 0 ? "a" : "b") << " analytic=" << analytic
+                    << " fd=" << static_cast<double>(fd));
+          CHECK(relative_error(analytic, fd) <= 1e-9);
+          worst = std::max(worst, relative_error(analytic, fd));
+        }
+      }
+    }
+  }
+  WARN("ibeta_derivatives vs finite differences of long-double ibeta: " << compared << " compared, " << underflow
+                                                                         << " below the double range, " << unsettled
+                                                                         << " unsettled quotients skipped; max relative error "
+                                                                         << worst << "; value vs Boost max rel. error "
+                                                                         << worst_value);
+  CHECK(unsettled <= 20);
+  CHECK(compared + underflow + unsettled == 2 * 9 * 9 * 9);
+  CHECK(worst_value <= 1e-12);
+}
+
+TEST_CASE("ibeta_derivatives: closed forms and edge values", "[math]") {
+  // I_x(a, 1) = x^a: dI/da = x^a ln x. I_x(1, b) = 1 - (1 - x)^b: dI/db = -(1 - x)^b ln(1 - x).
+  for (const double a : {0.05, 0.7, 3.0, 150.0}) {
+    for (const double x : {1e-3, 0.2, 0.6, 0.97}) {
+      const auto d = dial::math::ibeta_derivatives(a, 1.0, x);
+      CHECK(d.value == Approx(std::pow(x, a)).epsilon(1e-12));
+      CHECK(d.d_a == Approx(std::pow(x, a) * std::log(x)).epsilon(1e-11));
+      const auto e = dial::math::ibeta_derivatives(1.0, a, x);
+      CHECK(e.d_b == Approx(-std::pow(1.0 - x, a) * std::log1p(-x)).epsilon(1e-11));
+    }
+  }
+  const auto zero = dial::math::ibeta_derivatives(2.0, 3.0, 0.0);
+  CHECK(zero.value == 0.0);
+  CHECK(zero.d_a == 0.0);
+  const auto one = dial::math::ibeta_derivatives(2.0, 3.0, 1.0);
+  CHECK(one.value == 1.0);
+  CHECK(one.d_b == 0.0);
+  CHECK_THROWS_AS(dial::math::ibeta_derivatives(0.0, 3.0, 0.5), dial::InvalidArgument);
+  CHECK_THROWS_WITH(dial::math::ibeta_derivatives(1.0, 3.0, 2.0), Catch::Contains("x must lie in [0, 1], got 2"));
+}
