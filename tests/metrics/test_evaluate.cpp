@@ -1,4 +1,4 @@
-// Tests of metrics::evaluate on a tiny deterministic environment whose RR, CR and SE are known by hand.
+// Tests of metrics::evaluate on a tiny environment whose RR, CR and SE are known by hand, and on the shipped ones.
 // Reference: paper Section "Metrics"; DESIGN.md 4.6 (SE per episode) and 5 (determinism, no allocation per step).
 #include <catch2/catch.hpp>
 
@@ -7,6 +7,9 @@
 #include <vector>
 
 #include "allocation_counter.hpp"
+#include "dial/envs/basic_nav.hpp"
+#include "dial/envs/cart_pole.hpp"
+#include "dial/envs/mountain_car.hpp"
 #include "dial/metrics/evaluate.hpp"
 
 using Catch::Matchers::Contains;
@@ -208,4 +211,87 @@ TEST_CASE("evaluate allocates nothing per step", "[metrics]") {
   const long long_run = allocations(5000);
   CHECK(short_run > 0);  // the counter works: the result vector and the histogram are allocated once
   CHECK(long_run == short_run);
+}
+
+// ---- The shipped classic environments (include/dial/envs): evaluate() against a hand-written rollout loop.
+
+namespace {
+
+/// Runs `episodes` episodes by hand with the same generator stream and checks evaluate() bit for bit.
+template <class Env>
+void check_against_manual_rollout(const Env& prototype, const typename Env::Action& action, std::uint64_t seed) {
+  Env env = prototype, manual = prototype;
+  dial::Generator gen(seed), manual_gen(seed);
+  const auto stats = metrics::evaluate(env, [&](const typename Env::Observation&) { return action; }, gen, 3);
+  const auto axes = prototype.primary_dimensions();
+  metrics::VisitationHistogram h(axes);
+  for (const auto& s : stats) {
+    auto observation = manual.reset(manual_gen);
+    h.clear();
+    h.add(observation);
+    double rr = 0.0, cr = 0.0;
+    Index n = 0;
+    bool terminated = false;
+    while (n < prototype.max_episode_steps()) {
+      const auto step = manual.step(action);
+      rr += step.reward;
+      cr += step.cost(0);
+      ++n;
+      h.add(step.observation);
+      observation = step.observation;
+      if (step.terminated || step.truncated) {
+        terminated = step.terminated;
+        break;
+      }
+    }
+    CHECK(s.reward_return == rr);
+    CHECK(s.cost_return(0) == cr);
+    CHECK(s.length == n);
+    CHECK(s.terminated == terminated);
+    CHECK(s.state_entropy == h.entropy());
+    // SE is bounded by the log of the number of cells and of the number of states.
+    const auto cells = static_cast<double>(axes[0].bins * axes[1].bins);
+    CHECK(s.state_entropy <= std::log(std::min(cells, static_cast<double>(n + 1))) + 1e-12);
+    CHECK(s.state_entropy >= 0.0);
+  }
+}
+
+template <class Env>
+long allocations_of_evaluation(const Env& env_prototype, const typename Env::Action& action) {
+  Env env = env_prototype;
+  dial::Generator gen(9);
+  auto act = [&action](const typename Env::Observation&, typename Env::Action& out) { out = action; };
+  const long before = dial_test::allocation_count.load();
+  const auto stats = metrics::evaluate(env, act, gen, 2);
+  return dial_test::allocation_count.load() - before;
+}
+
+}  // namespace
+
+TEST_CASE("evaluate on MountainCar, CartPole and BasicNav matches a hand-written rollout", "[metrics]") {
+  static_assert(dial::HasPrimaryDimensions<dial::envs::MountainCar>);
+  static_assert(dial::HasPrimaryDimensions<dial::envs::CartPole>);
+  static_assert(dial::HasPrimaryDimensions<dial::envs::BasicNav>);
+  check_against_manual_rollout(dial::envs::MountainCar{}, dial::envs::MountainCar::Action(-0.7), 21);
+  check_against_manual_rollout(dial::envs::CartPole{}, dial::envs::CartPole::Action(0.3), 22);
+  check_against_manual_rollout(dial::envs::BasicNav{}, dial::envs::BasicNav::Action(0.5, -0.2), 23);
+}
+
+TEST_CASE("evaluate on the classic environments allocates nothing per step", "[metrics]") {
+  if (!DIAL_TEST_COUNT_ALLOCATIONS) {
+    WARN("allocation counting is off in this build (sanitizers bring their own malloc)");
+    return;
+  }
+  dial::envs::MountainCarParams short_car, long_car;
+  short_car.max_episode_steps = 20;
+  long_car.max_episode_steps = 400;
+  const dial::envs::MountainCar::Action idle(0.0);
+  CHECK(allocations_of_evaluation(dial::envs::MountainCar(long_car), idle) ==
+        allocations_of_evaluation(dial::envs::MountainCar(short_car), idle));
+  dial::envs::BasicNavParams short_nav, long_nav;
+  short_nav.max_episode_steps = 20;
+  long_nav.max_episode_steps = 1200;
+  const dial::envs::BasicNav::Action still(0.0, 0.0);
+  CHECK(allocations_of_evaluation(dial::envs::BasicNav(long_nav), still) ==
+        allocations_of_evaluation(dial::envs::BasicNav(short_nav), still));
 }
