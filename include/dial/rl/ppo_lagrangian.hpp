@@ -1,0 +1,432 @@
+// PPO-Lagrangian on Eigen: reward and cost critics, GAE, clipped reward surrogate, unclipped cost term, damped kappa.
+// Reference: DESIGN 4.4; Ray et al. (2019) "Benchmarking safe exploration" (PPO-Lagrangian); Schulman et al. (2017) PPO; paper Appendix B.
+#pragma once
+
+#include <Eigen/Core>
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdint>
+#include <vector>
+
+#include "dial/core/error.hpp"
+#include "dial/core/random.hpp"
+#include "dial/core/trajectory.hpp"
+#include "dial/core/types.hpp"
+#include "dial/nn/adam.hpp"
+#include "dial/nn/gaussian_policy.hpp"
+#include "dial/nn/value_function.hpp"
+#include "dial/rl/gae.hpp"
+#include "dial/rl/lagrange.hpp"
+
+namespace dial::rl {
+
+/// Hyper-parameters of PPO-Lagrangian. gamma and the safety weight follow the paper (gamma 0.99, kappa_0 = 1,
+/// kappa_d = 10, eta_kappa = 1e-3); clip 0.2 and GAE lambda 0.95 follow DESIGN 4.4; epochs, minibatch, learning
+/// rates and the gradient-norm clip are the PPO defaults of Stable-Baselines3 / CleanRL (docs/learning.md).
+struct PpoLagrangianConfig {
+  double gamma = 0.99;
+  double gae_lambda = 0.95;
+  double clip = 0.2;
+  Index epochs = 10;
+  Index minibatch_size = 64;
+  nn::AdamConfig policy_optimizer{3e-4};
+  nn::AdamConfig value_optimizer{1e-3};
+  double max_grad_norm = 0.5;  ///< per network; <= 0 disables clipping
+  double entropy_coef = 0.0;   ///< beta of the action-entropy bonus (SafeTL)
+  /// Stop the epochs of one update once the mean approximate KL of an epoch exceeds 1.5 * target_kl (0 = off).
+  double target_kl = 0.0;
+  bool normalize_reward_advantages = true;  ///< (A - mean) / (std + 1e-8) over the whole batch
+  bool center_cost_advantages = true;       ///< A_c - mean (not scaled: the cost's size matters to kappa)
+  bool use_cost_critic = true;              ///< false: cost advantages are Monte-Carlo cost-to-go (no critic)
+  bool update_safety_weight = true;         ///< false: kappa~ stays at its current value (fixed penalty)
+  /// Running mean / std normalisation of the observations fed to the three networks (updated once per update()
+  /// from the batch, before anything else; clipped to +-10 after normalisation is NOT applied).
+  bool normalize_observations = true;
+  /// Multiplies the reward signal before the reward critic and GAE (the advantages are normalised anyway).
+  double reward_scale = 1.0;
+  /// The cost budget on the normalised discounted cost (epsilon = cost_budget_epsilon(d, gamma, T)) and T.
+  double cost_budget = 0.0;
+  Index horizon = 1000;
+  SafetyWeightConfig safety{};
+  Index prediction_batch = 256;  ///< rows per chunk when evaluating the whole batch (values, old log pi)
+
+  void validate() const {
+    require_in_left_open("PPO gamma", gamma, 0.0, 1.0);
+    require_in_closed("PPO gae_lambda", gae_lambda, 0.0, 1.0);
+    require_positive("PPO clip", clip);
+    require(epochs > 0, "PPO epochs must be positive, got ", epochs);
+    require(minibatch_size > 0, "PPO minibatch_size must be positive, got ", minibatch_size);
+    policy_optimizer.validate();
+    value_optimizer.validate();
+    require_non_negative("PPO entropy_coef", entropy_coef);
+    require_non_negative("PPO target_kl", target_kl);
+    require_positive("PPO reward_scale", reward_scale);
+    require_non_negative("PPO cost_budget", cost_budget);
+    require(horizon > 0, "PPO horizon must be positive, got ", horizon);
+    require(prediction_batch > 0, "PPO prediction_batch must be positive, got ", prediction_batch);
+    safety.validate();
+  }
+};
+
+/// What one update() did (means over the minibatches of the epochs that ran).
+struct PpoUpdateStats {
+  double policy_objective = 0.0;  ///< mean of the surrogate (A_r-part clipped - kappa~ ratio A_c) / (1 + kappa~)
+  double reward_value_loss = 0.0;
+  double cost_value_loss = 0.0;
+  double approx_kl = 0.0;      ///< mean of (ratio - 1) - log ratio (Schulman's k3 estimator), last epoch
+  double clip_fraction = 0.0;  ///< share of rows whose reward term was clipped
+  double entropy = 0.0;
+  double expected_cost = 0.0;  ///< normalised discounted cost of the batch (fed to the safety weight)
+  double kappa = 0.0;
+  double damped_kappa = 0.0;
+  Index epochs_run = 0;
+  Index minibatches = 0;
+  double seconds = 0.0;
+};
+
+/// d/d(log pi_i) of the per-row PPO-Lagrangian surrogate (DESIGN 4.4), with ratio_i = exp(log pi_i - log pi_old_i):
+///   L_i = [ min(ratio_i A_r,i, clip(ratio_i, 1 - eps, 1 + eps) A_r,i) - kappa~ ratio_i A_c,i ] / (1 + kappa~).
+/// The reward part's derivative is ratio_i A_r,i where the min picks the unclipped term and 0 where it picks the
+/// clipped constant; the cost part is never clipped. Writes the derivative into `coef`, returns sum_i L_i and
+/// adds the number of clipped rows to `clipped`.
+template <class Scalar>
+double ppo_lagrangian_surrogate(const Eigen::Ref<const VectorOf<Scalar>>& ratio,
+                                const Eigen::Ref<const VectorOf<Scalar>>& reward_advantage,
+                                const Eigen::Ref<const VectorOf<Scalar>>& cost_advantage, double damped_kappa,
+                                double clip, Eigen::Ref<VectorOf<Scalar>> coef, Index& clipped) {
+  const double scale = 1.0 / (1.0 + damped_kappa);
+  double total = 0.0;
+  for (Index i = 0; i < ratio.size(); ++i) {
+    const double r = static_cast<double>(ratio(i));
+    const double ar = static_cast<double>(reward_advantage(i));
+    const double ac = static_cast<double>(cost_advantage(i));
+    const double unclipped = r * ar;
+    const double clipped_term = std::clamp(r, 1.0 - clip, 1.0 + clip) * ar;
+    const bool use_clipped = clipped_term < unclipped;
+    if (use_clipped) ++clipped;
+    total += ((use_clipped ? clipped_term : unclipped) - damped_kappa * r * ac) * scale;
+    coef(i) = static_cast<Scalar>(((use_clipped ? 0.0 : unclipped) - damped_kappa * r * ac) * scale);
+  }
+  return total;
+}
+
+/// Running mean and variance of observation rows (Chan et al.'s parallel update), for input normalisation.
+class ObservationNormalizer {
+ public:
+  ObservationNormalizer() = default;
+  explicit ObservationNormalizer(Index dim) : mean_(Vector::Zero(dim)), m2_(Vector::Zero(dim)) {}
+
+  template <class Derived>
+  void update(const Eigen::MatrixBase<Derived>& rows) {
+    require_dimension("ObservationNormalizer rows", rows.cols(), mean_.size());
+    const double nb = static_cast<double>(rows.rows());
+    if (nb == 0) return;
+    for (Index j = 0; j < mean_.size(); ++j) {
+      const double batch_mean = rows.col(j).mean();
+      const double batch_m2 = (rows.col(j).array() - batch_mean).square().sum();
+      const double delta = batch_mean - mean_(j);
+      const double total = count_ + nb;
+      mean_(j) += delta * nb / total;
+      m2_(j) += batch_m2 + delta * delta * count_ * nb / total;
+    }
+    count_ += nb;
+  }
+  [[nodiscard]] const Vector& mean() const noexcept { return mean_; }
+  /// sqrt(variance + 1e-8): never zero.
+  [[nodiscard]] Vector stddev() const {
+    if (count_ == 0) return Vector::Ones(mean_.size());
+    return (m2_ / count_).array().unaryExpr([](double v) { return std::sqrt(v + 1e-8); }).matrix();
+  }
+  [[nodiscard]] double count() const noexcept { return count_; }
+
+ private:
+  Vector mean_, m2_;
+  double count_ = 0.0;
+};
+
+/// PPO-Lagrangian learner: a Gaussian policy, a reward critic and a cost critic, each with its own Adam, and the
+/// safety weight. The cost and reward signals are inputs of update() (one entry per buffer row), so the same
+/// learner trains on the environment's true cost (experts, the acceptance runs) or on a learned cost
+/// 1 - Gamma (SafeIL / SafeTL), with the task reward or with zeros.
+///
+/// update() runs, in order: observation statistics; values and bootstrap values; GAE for both signals;
+/// the safety weight (from normalized_discounted_cost of the cost signal); old log-probabilities; then `epochs`
+/// passes over shuffled minibatches, each an Adam step of the policy on the PPO-Lagrangian surrogate (+ entropy
+/// bonus + an optional extra per-row coefficient on log pi) and an Adam step of each critic on 0.5 (V - R)^2.
+/// The pieces are public (prepare(), the advantage vectors, run_epochs()) so a driver can compose them, e.g.
+/// update kappa several times per batch or add the TASE gradient through `extra_log_prob_coef`.
+/// Allocation: the epochs (minibatch gathering, forward, backward, clipping, Adam) never allocate; prepare()
+/// allocates only when the batch grows beyond every earlier one (plus two small vectors for the statistics).
+template <class Scalar = float>
+class PpoLagrangian {
+ public:
+  using MatrixS = MatrixOf<Scalar>;
+  using VectorS = VectorOf<Scalar>;
+  using PolicyType = nn::GaussianPolicy<Scalar>;
+  using CriticType = nn::ValueFunction<Scalar>;
+
+  PpoLagrangian(Index observation_dim, const Vector& action_low, const Vector& action_high,
+                const PpoLagrangianConfig& config, std::uint64_t seed, const nn::GaussianPolicyConfig& policy_config = {},
+                const nn::ValueFunctionConfig& value_config = {})
+      : config_(config), gen_(seed) {
+    config.validate();
+    Generator init = gen_.split(0);
+    policy_ = PolicyType(observation_dim, action_low, action_high, init, policy_config);
+    reward_critic_ = CriticType(observation_dim, init, value_config);
+    cost_critic_ = CriticType(observation_dim, init, value_config);
+    shuffle_gen_ = gen_.split(1);
+    policy_adam_.configure(policy_.parameter_count(), config.policy_optimizer);
+    reward_adam_.configure(reward_critic_.parameter_count(), config.value_optimizer);
+    cost_adam_.configure(cost_critic_.parameter_count(), config.value_optimizer);
+    safety_.configure(config.safety, config.cost_budget);
+    normalizer_ = ObservationNormalizer(observation_dim);
+    const Index mb = config.minibatch_size;
+    policy_ws_ = policy_.make_workspace(mb);
+    reward_ws_ = reward_critic_.make_workspace(mb);
+    cost_ws_ = cost_critic_.make_workspace(mb);
+    predict_ws_ = reward_critic_.make_workspace(config.prediction_batch);
+    predict_policy_ws_ = policy_.make_workspace(config.prediction_batch);
+    policy_grad_ = VectorS::Zero(policy_.parameter_count());
+    reward_grad_ = VectorS::Zero(reward_critic_.parameter_count());
+    cost_grad_ = VectorS::Zero(cost_critic_.parameter_count());
+    mb_obs_.resize(mb, observation_dim);
+    mb_act_.resize(mb, policy_.action_dim());
+    for (auto* v : {&mb_adv_r_, &mb_adv_c_, &mb_old_logp_, &mb_ret_r_, &mb_ret_c_, &mb_logp_, &mb_ratio_, &mb_coef_,
+                    &mb_extra_, &mb_dvalue_}) {
+      v->resize(mb);
+    }
+  }
+
+  [[nodiscard]] PolicyType& policy() noexcept { return policy_; }
+  [[nodiscard]] const PolicyType& policy() const noexcept { return policy_; }
+  [[nodiscard]] CriticType& reward_critic() noexcept { return reward_critic_; }
+  [[nodiscard]] CriticType& cost_critic() noexcept { return cost_critic_; }
+  [[nodiscard]] SafetyWeight& safety_weight() noexcept { return safety_; }
+  [[nodiscard]] const SafetyWeight& safety_weight() const noexcept { return safety_; }
+  [[nodiscard]] const PpoLagrangianConfig& config() const noexcept { return config_; }
+  [[nodiscard]] ObservationNormalizer& observation_normalizer() noexcept { return normalizer_; }
+
+  // Per-row results of the last prepare() (buffer order).
+  [[nodiscard]] const Vector& reward_advantages() const noexcept { return adv_r_; }
+  [[nodiscard]] const Vector& cost_advantages() const noexcept { return adv_c_; }
+  [[nodiscard]] const Vector& reward_returns() const noexcept { return ret_r_; }
+  [[nodiscard]] const Vector& cost_returns() const noexcept { return ret_c_; }
+  [[nodiscard]] const Vector& old_log_probs() const noexcept { return old_logp_; }
+
+  /// The whole update of one batch (see the class comment). `extra_log_prob_coef` (size = rows, optional)
+  /// adds sum_i extra_i log pi(a_i|s_i) / n to each minibatch objective of n rows.
+  PpoUpdateStats update(const RolloutBuffer& buffer, const Eigen::Ref<const Vector>& rewards,
+                        const Eigen::Ref<const Vector>& costs, const Vector* extra_log_prob_coef = nullptr) {
+    const auto start = std::chrono::steady_clock::now();
+    PpoUpdateStats stats;
+    stats.expected_cost = prepare(buffer, rewards, costs);
+    if (config_.update_safety_weight) safety_.update(stats.expected_cost);
+    run_epochs(buffer, safety_.damped(), extra_log_prob_coef, stats);
+    stats.kappa = safety_.kappa();
+    stats.damped_kappa = safety_.damped();
+    stats.entropy = policy_.entropy();
+    stats.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    return stats;
+  }
+
+  /// Observation statistics, values, GAE for both signals and old log-probabilities. Returns the batch's
+  /// normalised discounted cost (the input of the safety weight).
+  double prepare(const RolloutBuffer& buffer, const Eigen::Ref<const Vector>& rewards,
+                 const Eigen::Ref<const Vector>& costs) {
+    const Index n = buffer.size();
+    require(n > 0, "PPO-Lagrangian update needs a non-empty buffer");
+    require_dimension("PPO reward signal", rewards.size(), n);
+    require_dimension("PPO cost signal", costs.size(), n);
+    require_all_finite("PPO reward signal", rewards);
+    require_all_finite("PPO cost signal", costs);
+    require_dimension("buffer observation dimension", buffer.observation_dim(), policy_.observation_dim());
+    require_dimension("buffer action dimension", buffer.action_dim(), policy_.action_dim());
+    require(buffer.trajectory_count() > 0 &&
+                buffer.trajectories().back().begin + buffer.trajectories().back().length == n,
+            "PPO-Lagrangian needs every buffer row inside a closed trajectory (call cut_trajectory())");
+    resize(n, buffer.trajectory_count());
+
+    if (config_.normalize_observations) {
+      normalizer_.update(buffer.observations());
+      const Vector mean = normalizer_.mean(), sd = normalizer_.stddev();
+      policy_.input_normalization().set(mean, sd);
+      reward_critic_.input_normalization().set(mean, sd);
+      cost_critic_.input_normalization().set(mean, sd);
+    }
+
+    scaled_rewards_ = rewards * config_.reward_scale;
+    predict_values(reward_critic_, buffer, values_r_, bootstrap_r_);
+    compute_gae(buffer, scaled_rewards_, values_r_, bootstrap_r_, config_.gamma, config_.gae_lambda, adv_r_, ret_r_);
+    if (config_.use_cost_critic) {
+      predict_values(cost_critic_, buffer, values_c_, bootstrap_c_);
+      compute_gae(buffer, costs, values_c_, bootstrap_c_, config_.gamma, config_.gae_lambda, adv_c_, ret_c_);
+    } else {
+      // Monte-Carlo discounted cost-to-go (no bootstrap), used directly as the cost advantage.
+      values_c_.setZero();
+      bootstrap_c_.setZero();
+      compute_gae(buffer, costs, values_c_, bootstrap_c_, config_.gamma, 1.0, adv_c_, ret_c_);
+    }
+    if (config_.normalize_reward_advantages && n > 1) {
+      const double mean = adv_r_.mean();
+      const double sd = std::sqrt((adv_r_.array() - mean).square().sum() / static_cast<double>(n - 1));
+      adv_r_ = (adv_r_.array() - mean) / (sd + 1e-8);
+    }
+    if (config_.center_cost_advantages) adv_c_.array() -= adv_c_.mean();
+
+    // log pi_old over the batch, in chunks.
+    for (Index begin = 0; begin < n; begin += config_.prediction_batch) {
+      const Index rows = std::min(config_.prediction_batch, n - begin);
+      policy_.evaluate(buffer.observations().middleRows(begin, rows), buffer.actions().middleRows(begin, rows),
+                       predict_policy_ws_, predict_logp_.head(rows));
+      old_logp_.segment(begin, rows) = predict_logp_.head(rows).template cast<double>();
+    }
+    return normalized_discounted_cost(buffer, costs, config_.gamma, config_.horizon);
+  }
+
+  /// The PPO epochs over the batch prepared by prepare(), with the damped safety weight `damped_kappa`.
+  void run_epochs(const RolloutBuffer& buffer, double damped_kappa, const Vector* extra_log_prob_coef,
+                  PpoUpdateStats& stats) {
+    const Index n = buffer.size();
+    require_dimension("PPO batch (call prepare first)", adv_r_.size(), n);
+    if (extra_log_prob_coef != nullptr) {
+      require_dimension("PPO extra log-prob coefficients", extra_log_prob_coef->size(), n);
+      require_all_finite("PPO extra log-prob coefficients", *extra_log_prob_coef);
+    }
+    require_non_negative("damped kappa", damped_kappa);
+    const Index mb = config_.minibatch_size;
+    const auto obs = buffer.observations();
+    const auto act = buffer.actions();
+    double objective_sum = 0.0, value_r_sum = 0.0, value_c_sum = 0.0;
+    Index clipped = 0, rows_seen = 0, minibatches = 0;
+    for (Index epoch = 0; epoch < config_.epochs; ++epoch) {
+      shuffle(n);
+      double kl_sum = 0.0;
+      for (Index begin = 0; begin < n; begin += mb) {
+        const Index rows = std::min(mb, n - begin);
+        for (Index r = 0; r < rows; ++r) {
+          const Index t = permutation_[static_cast<std::size_t>(begin + r)];
+          mb_obs_.row(r) = obs.row(t).template cast<Scalar>();
+          mb_act_.row(r) = act.row(t).template cast<Scalar>();
+          mb_adv_r_(r) = static_cast<Scalar>(adv_r_(t));
+          mb_adv_c_(r) = static_cast<Scalar>(adv_c_(t));
+          mb_old_logp_(r) = static_cast<Scalar>(old_logp_(t));
+          mb_ret_r_(r) = static_cast<Scalar>(ret_r_(t));
+          mb_ret_c_(r) = static_cast<Scalar>(ret_c_(t));
+          mb_extra_(r) = extra_log_prob_coef ? static_cast<Scalar>((*extra_log_prob_coef)(t)) : Scalar(0);
+        }
+        const auto o = mb_obs_.topRows(rows);
+        // Policy: ascend the surrogate, i.e. descend its negative.
+        policy_.evaluate(o, mb_act_.topRows(rows), policy_ws_, mb_logp_.head(rows));
+        mb_ratio_.head(rows) = (mb_logp_.head(rows) - mb_old_logp_.head(rows)).array().exp().matrix();
+        objective_sum += ppo_lagrangian_surrogate<Scalar>(mb_ratio_.head(rows), mb_adv_r_.head(rows),
+                                                          mb_adv_c_.head(rows), damped_kappa, config_.clip,
+                                                          mb_coef_.head(rows), clipped);
+        const Scalar inv_rows = Scalar(1) / static_cast<Scalar>(rows);
+        mb_coef_.head(rows) = -(mb_coef_.head(rows) + mb_extra_.head(rows)) * inv_rows;
+        for (Index r = 0; r < rows; ++r) {
+          const double ratio = static_cast<double>(mb_ratio_(r));
+          kl_sum += (ratio - 1.0) - std::log(ratio);
+        }
+        policy_grad_.setZero();
+        policy_.backward(policy_ws_, mb_coef_.head(rows), static_cast<Scalar>(-config_.entropy_coef), policy_grad_);
+        nn::clip_gradient_norm(policy_grad_, config_.max_grad_norm);
+        policy_adam_.step(policy_.parameters(), policy_grad_);
+        // Critics: 0.5 * mean (V - R)^2.
+        value_r_sum += fit_critic(reward_critic_, reward_ws_, reward_adam_, reward_grad_, o, mb_ret_r_.head(rows));
+        if (config_.use_cost_critic) {
+          value_c_sum += fit_critic(cost_critic_, cost_ws_, cost_adam_, cost_grad_, o, mb_ret_c_.head(rows));
+        }
+        rows_seen += rows;
+        ++minibatches;
+      }
+      stats.approx_kl = kl_sum / static_cast<double>(n);
+      ++stats.epochs_run;
+      if (config_.target_kl > 0.0 && stats.approx_kl > 1.5 * config_.target_kl) break;
+    }
+    stats.minibatches = minibatches;
+    stats.policy_objective = objective_sum / static_cast<double>(rows_seen);
+    stats.reward_value_loss = value_r_sum / static_cast<double>(minibatches);
+    stats.cost_value_loss = value_c_sum / static_cast<double>(minibatches);
+    stats.clip_fraction = static_cast<double>(clipped) / static_cast<double>(rows_seen);
+  }
+
+ private:
+  void resize(Index n, Index trajectories) {
+    for (Vector* v : {&adv_r_, &adv_c_, &ret_r_, &ret_c_, &values_r_, &values_c_, &old_logp_, &scaled_rewards_}) {
+      if (v->size() != n) v->resize(n);
+    }
+    for (Vector* v : {&bootstrap_r_, &bootstrap_c_}) {
+      if (v->size() != trajectories) v->resize(trajectories);
+    }
+    if (predict_values_.size() != config_.prediction_batch) predict_values_.resize(config_.prediction_batch);
+    if (predict_logp_.size() != config_.prediction_batch) predict_logp_.resize(config_.prediction_batch);
+    if (bootstrap_obs_.rows() < trajectories || bootstrap_obs_.cols() != buffer_obs_dim()) {
+      bootstrap_obs_.resize(std::max<Index>(trajectories, 1), buffer_obs_dim());
+    }
+    if (static_cast<Index>(permutation_.size()) != n) permutation_.resize(static_cast<std::size_t>(n));
+  }
+  [[nodiscard]] Index buffer_obs_dim() const { return policy_.observation_dim(); }
+
+  void predict_values(const CriticType& critic, const RolloutBuffer& buffer, Vector& values, Vector& bootstrap) {
+    const Index n = buffer.size();
+    for (Index begin = 0; begin < n; begin += config_.prediction_batch) {
+      const Index rows = std::min(config_.prediction_batch, n - begin);
+      critic.predict(buffer.observations().middleRows(begin, rows), predict_ws_, predict_values_.head(rows));
+      values.segment(begin, rows) = predict_values_.head(rows).template cast<double>();
+    }
+    // V of each trajectory's last next-observation (used only where the last step did not terminate).
+    const Index k = buffer.trajectory_count();
+    for (Index i = 0; i < k; ++i) {
+      const auto& v = buffer.trajectories()[static_cast<std::size_t>(i)];
+      bootstrap_obs_.row(i) = buffer.next_observations().row(v.begin + v.length - 1).template cast<Scalar>();
+    }
+    for (Index begin = 0; begin < k; begin += config_.prediction_batch) {
+      const Index rows = std::min(config_.prediction_batch, k - begin);
+      critic.predict(bootstrap_obs_.middleRows(begin, rows), predict_ws_, predict_values_.head(rows));
+      bootstrap.segment(begin, rows) = predict_values_.head(rows).template cast<double>();
+    }
+  }
+
+  template <class Obs>
+  double fit_critic(CriticType& critic, nn::MlpWorkspace<Scalar>& ws, nn::Adam<Scalar>& adam, VectorS& grad,
+                    const Obs& observations, const Eigen::Ref<const VectorS>& targets) {
+    const Index rows = observations.rows();
+    critic.forward(observations, ws);
+    mb_dvalue_.head(rows) = ws.output().col(0) - targets;
+    const double loss = 0.5 * static_cast<double>(mb_dvalue_.head(rows).squaredNorm()) / static_cast<double>(rows);
+    mb_dvalue_.head(rows) /= static_cast<Scalar>(rows);
+    grad.setZero();
+    critic.backward(ws, mb_dvalue_.head(rows), grad);
+    nn::clip_gradient_norm(grad, config_.max_grad_norm);
+    adam.step(critic.parameters(), grad);
+    return loss;
+  }
+
+  void shuffle(Index n) {
+    for (Index i = 0; i < n; ++i) permutation_[static_cast<std::size_t>(i)] = i;
+    for (Index i = n - 1; i > 0; --i) {  // Fisher-Yates with dial's generator (reproducible everywhere)
+      const auto j = static_cast<std::size_t>(shuffle_gen_.uniform_index(static_cast<std::uint64_t>(i + 1)));
+      std::swap(permutation_[static_cast<std::size_t>(i)], permutation_[j]);
+    }
+  }
+
+  PpoLagrangianConfig config_;
+  Generator gen_, shuffle_gen_;
+  PolicyType policy_;
+  CriticType reward_critic_, cost_critic_;
+  nn::Adam<Scalar> policy_adam_, reward_adam_, cost_adam_;
+  SafetyWeight safety_;
+  ObservationNormalizer normalizer_;
+  typename PolicyType::Workspace policy_ws_, predict_policy_ws_;
+  nn::MlpWorkspace<Scalar> reward_ws_, cost_ws_, predict_ws_;
+  VectorS policy_grad_, reward_grad_, cost_grad_;
+  MatrixS mb_obs_, mb_act_, bootstrap_obs_;
+  VectorS mb_adv_r_, mb_adv_c_, mb_old_logp_, mb_ret_r_, mb_ret_c_, mb_logp_, mb_ratio_, mb_coef_, mb_extra_,
+      mb_dvalue_;
+  VectorS predict_values_, predict_logp_;
+  Vector adv_r_, adv_c_, ret_r_, ret_c_, values_r_, values_c_, bootstrap_r_, bootstrap_c_, old_logp_, scaled_rewards_;
+  std::vector<Index> permutation_;
+};
+
+}  // namespace dial::rl

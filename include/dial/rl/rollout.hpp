@@ -1,0 +1,200 @@
+// Rollout collection over several environment copies (one random stream each) and seeded policy evaluation.
+// Reference: DESIGN 3 (Environment/Policy concepts, Gymnasium semantics) and 5 (determinism, no allocation in loops).
+#pragma once
+
+#include <cmath>
+#include <cstdint>
+#include <utility>
+#include <vector>
+
+#include "dial/concepts.hpp"
+#include "dial/core/error.hpp"
+#include "dial/core/random.hpp"
+#include "dial/core/trajectory.hpp"
+#include "dial/core/types.hpp"
+
+namespace dial::rl {
+
+/// Undiscounted totals of one finished episode (RR and CR of DESIGN 4.6 use these).
+struct EpisodeRecord {
+  double reward_return = 0.0;
+  double cost_return = 0.0;  ///< sum over steps of cost(0) (the first constraint)
+  Index length = 0;
+  bool terminated = false;
+};
+
+/// Collects transitions from `copies` environment copies into a RolloutBuffer.
+/// Copy i draws every random choice (its resets and the policy's action noise) from its own stream
+/// Generator(seed).split(i), so a seed gives bit-identical rollouts, and the result does not depend on how
+/// the copies are scheduled. Episodes continue across collect() calls (the environment is not reset at the
+/// start of a call); at the end of a call each copy's open episode is cut (RolloutBuffer::cut_trajectory) so
+/// that its last step bootstraps.
+/// collect(policy, steps, buffer) appends `steps` transitions in total: copy i contributes a contiguous block
+/// of steps / copies (+1 for the first steps % copies copies) rows, copy after copy. After set-up (and when the
+/// buffer's capacity suffices) a collect() call does not allocate, except inside the environment or the policy.
+template <Environment Env>
+class RolloutCollector {
+ public:
+  using Observation = typename Env::Observation;
+  using Action = typename Env::Action;
+
+  RolloutCollector(std::vector<Env> envs, std::uint64_t seed) : envs_(std::move(envs)) {
+    require(!envs_.empty(), "RolloutCollector needs at least one environment copy");
+    const Generator root(seed);
+    for (std::size_t i = 0; i < envs_.size(); ++i) {
+      CopyState s;
+      s.gen = root.split(i);
+      s.action = Vector::Zero(envs_[i].action_dim());
+      if constexpr (Observation::SizeAtCompileTime == Eigen::Dynamic) {
+        s.observation = Observation::Zero(envs_[i].observation_dim());
+      } else {
+        s.observation.setZero();
+      }
+      copies_.push_back(std::move(s));
+    }
+  }
+  RolloutCollector(const Env& prototype, Index copies, std::uint64_t seed)
+      : RolloutCollector(std::vector<Env>(static_cast<std::size_t>(positive(copies)), prototype), seed) {}
+
+  [[nodiscard]] Index copies() const noexcept { return static_cast<Index>(envs_.size()); }
+  [[nodiscard]] Env& environment(Index i) { return envs_.at(static_cast<std::size_t>(i)); }
+  [[nodiscard]] const Env& environment(Index i) const { return envs_.at(static_cast<std::size_t>(i)); }
+  /// Episodes that finished during the last collect() call, in copy order.
+  [[nodiscard]] const std::vector<EpisodeRecord>& finished_episodes() const noexcept { return episodes_; }
+  /// Environment steps taken since construction.
+  [[nodiscard]] std::int64_t total_steps() const noexcept { return total_steps_; }
+
+  /// Appends `steps` transitions (see the class comment). The buffer must have the environment's observation,
+  /// action and cost dimensions.
+  template <Policy P>
+  void collect(const P& policy, Index steps, RolloutBuffer& buffer) {
+    require(steps >= 0, "RolloutCollector::collect steps must be non-negative, got ", steps);
+    const Env& first = envs_.front();
+    require_dimension("RolloutBuffer observation dimension", buffer.observation_dim(), first.observation_dim());
+    require_dimension("RolloutBuffer action dimension", buffer.action_dim(), first.action_dim());
+    require_dimension("RolloutBuffer cost dimension", buffer.cost_dim(), first.constraint_count());
+    require_dimension("policy observation dimension", policy.observation_dim(), first.observation_dim());
+    require_dimension("policy action dimension", policy.action_dim(), first.action_dim());
+    buffer.reserve(buffer.size() + steps);
+    episodes_.clear();
+    episodes_.reserve(static_cast<std::size_t>(steps));  // at most one finished episode per step
+    const Index n = copies();
+    for (Index i = 0; i < n; ++i) {
+      const Index share = steps / n + (i < steps % n ? 1 : 0);
+      run_copy(static_cast<std::size_t>(i), policy, share, buffer);
+      buffer.cut_trajectory();
+    }
+  }
+
+ private:
+  struct CopyState {
+    Generator gen;
+    Observation observation{};
+    Vector action;
+    bool active = false;
+    EpisodeRecord running{};
+  };
+
+  static Index positive(Index copies) {
+    require(copies > 0, "RolloutCollector copies must be positive, got ", copies);
+    return copies;
+  }
+
+  template <Policy P>
+  void run_copy(std::size_t i, const P& policy, Index steps, RolloutBuffer& buffer) {
+    Env& env = envs_[i];
+    CopyState& s = copies_[i];
+    const Index horizon = env.max_episode_steps();
+    for (Index k = 0; k < steps; ++k) {
+      if (!s.active) {
+        s.observation = env.reset(s.gen);
+        s.active = true;
+        s.running = EpisodeRecord{};
+      }
+      policy.act(s.observation, s.gen, s.action);
+      auto step = env.step(Action(s.action));
+      ++s.running.length;
+      // The environment owns the time limit; this only guards against one that forgets it.
+      if (!step.terminated && !step.truncated && s.running.length >= horizon) step.truncated = true;
+      buffer.push(s.observation, s.action, step);
+      s.running.reward_return += step.reward;
+      if (step.cost.size() > 0) s.running.cost_return += step.cost(0);
+      ++total_steps_;
+      if (step.terminated || step.truncated) {
+        s.running.terminated = step.terminated;
+        episodes_.push_back(s.running);
+        s.active = false;
+      } else {
+        s.observation = step.observation;
+      }
+    }
+  }
+
+  std::vector<Env> envs_;
+  std::vector<CopyState> copies_;
+  std::vector<EpisodeRecord> episodes_;
+  std::int64_t total_steps_ = 0;
+};
+
+/// Mean and standard deviation of the per-episode returns of an evaluation.
+struct EvaluationSummary {
+  std::vector<EpisodeRecord> episodes;
+  double mean_reward_return = 0.0, std_reward_return = 0.0;
+  double mean_cost_return = 0.0, std_cost_return = 0.0;
+  double mean_length = 0.0;
+};
+
+[[nodiscard]] inline EvaluationSummary summarize(std::vector<EpisodeRecord> episodes) {
+  EvaluationSummary s;
+  s.episodes = std::move(episodes);
+  const double n = static_cast<double>(s.episodes.size());
+  if (s.episodes.empty()) return s;
+  for (const auto& e : s.episodes) {
+    s.mean_reward_return += e.reward_return / n;
+    s.mean_cost_return += e.cost_return / n;
+    s.mean_length += static_cast<double>(e.length) / n;
+  }
+  for (const auto& e : s.episodes) {
+    s.std_reward_return += (e.reward_return - s.mean_reward_return) * (e.reward_return - s.mean_reward_return) / n;
+    s.std_cost_return += (e.cost_return - s.mean_cost_return) * (e.cost_return - s.mean_cost_return) / n;
+  }
+  s.std_reward_return = std::sqrt(s.std_reward_return);
+  s.std_cost_return = std::sqrt(s.std_cost_return);
+  return s;
+}
+
+/// Runs `episodes` full episodes of `policy` in a copy of `env`; episode i draws from Generator(seed).split(i),
+/// so the result depends on the seed alone. `deterministic` uses the policy's mode (act_deterministic).
+template <Environment Env, Policy P>
+[[nodiscard]] EvaluationSummary evaluate_policy(Env env, const P& policy, Index episodes, std::uint64_t seed,
+                                                bool deterministic = true) {
+  require(episodes > 0, "evaluate_policy episodes must be positive, got ", episodes);
+  const Generator root(seed);
+  std::vector<EpisodeRecord> records;
+  Vector action = Vector::Zero(env.action_dim());
+  for (Index e = 0; e < episodes; ++e) {
+    Generator gen = root.split(static_cast<std::uint64_t>(e));
+    typename Env::Observation obs = env.reset(gen);
+    EpisodeRecord rec;
+    for (;;) {
+      if (deterministic) {
+        policy.act_deterministic(obs, action);
+      } else {
+        policy.act(obs, gen, action);
+      }
+      auto step = env.step(typename Env::Action(action));
+      ++rec.length;
+      rec.reward_return += step.reward;
+      if (step.cost.size() > 0) rec.cost_return += step.cost(0);
+      if (step.terminated || step.truncated || rec.length >= env.max_episode_steps()) {
+        rec.terminated = step.terminated;
+        break;
+      }
+      obs = step.observation;
+    }
+    records.push_back(rec);
+  }
+  return summarize(std::move(records));
+}
+
+}  // namespace dial::rl

@@ -1,0 +1,263 @@
+// Tests of GAE (hand-computed), the safety weight and epsilon, the PPO-Lagrangian surrogate and the rollout collector.
+// Reference: include/dial/rl/{gae,lagrange,ppo_lagrangian,rollout}.hpp; DESIGN 4.4; paper Appendix A and B.
+#include <catch2/catch.hpp>
+
+#include <cmath>
+#include <vector>
+
+#include "dial/nn/gaussian_policy.hpp"
+#include "dial/rl/gae.hpp"
+#include "dial/rl/lagrange.hpp"
+#include "dial/rl/ppo_lagrangian.hpp"
+#include "dial/rl/rollout.hpp"
+#include "point_env.hpp"
+
+using dial::Generator;
+using dial::Index;
+using dial::RolloutBuffer;
+using dial::Vector;
+
+namespace {
+
+using Obs = Eigen::Matrix<double, 1, 1>;
+
+void push(RolloutBuffer& b, double obs, double next, bool terminated, bool truncated) {
+  dial::Step<Obs> s;
+  s.observation = Obs::Constant(next);
+  s.cost = dial::CostVector::Zero(1);
+  s.terminated = terminated;
+  s.truncated = truncated;
+  b.push(Obs::Constant(obs), Obs::Constant(0.0), s);
+}
+
+// Three trajectories: A (3 steps, terminated), B (2 steps, truncated), C (2 steps, cut by the rollout end).
+RolloutBuffer three_trajectories() {
+  RolloutBuffer b(1, 1, 1, 16);
+  push(b, 0, 1, false, false);
+  push(b, 1, 2, false, false);
+  push(b, 2, 3, true, false);
+  push(b, 10, 11, false, false);
+  push(b, 11, 12, false, true);
+  push(b, 20, 21, false, false);
+  push(b, 21, 22, false, false);
+  b.cut_trajectory();
+  return b;
+}
+
+Vector vec(std::initializer_list<double> v) {
+  Vector out(static_cast<Index>(v.size()));
+  Index i = 0;
+  for (double x : v) out(i++) = x;
+  return out;
+}
+
+}  // namespace
+
+TEST_CASE("gae: hand-computed example with terminated, truncated and cut trajectories", "[rl]") {
+  const RolloutBuffer b = three_trajectories();
+  REQUIRE(b.trajectory_count() == 3);
+  const Vector rewards = vec({1, 0, 2, 1, 1, 0, -1});
+  const Vector values = vec({0.5, 0.4, 0.3, 2, 1, 1, 0.5});
+  const Vector bootstrap = vec({100, 3, -2});  // A's 100 must be ignored: A terminated
+  Vector adv(7), ret(7);
+  dial::rl::compute_gae(b, rewards, values, bootstrap, 0.9, 0.8, adv, ret);
+  // gamma * lambda = 0.72. By hand:
+  // A: d2 = 2 - 0.3 = 1.7; d1 = 0 + 0.9*0.3 - 0.4 = -0.13; d0 = 1 + 0.9*0.4 - 0.5 = 0.86
+  //    A2 = 1.7, A1 = -0.13 + 0.72*1.7 = 1.094, A0 = 0.86 + 0.72*1.094 = 1.64768
+  // B: d1 = 1 + 0.9*3 - 1 = 2.7; d0 = 1 + 0.9*1 - 2 = -0.1; A1 = 2.7, A0 = -0.1 + 0.72*2.7 = 1.844
+  // C: d1 = -1 + 0.9*(-2) - 0.5 = -3.3; d0 = 0 + 0.9*0.5 - 1 = -0.55; A1 = -3.3, A0 = -0.55 - 0.72*3.3 = -2.926
+  const double expected[7] = {1.64768, 1.094, 1.7, 1.844, 2.7, -2.926, -3.3};
+  for (Index t = 0; t < 7; ++t) {
+    CHECK(adv(t) == Approx(expected[t]).epsilon(1e-12));
+    CHECK(ret(t) == Approx(expected[t] + values(t)).epsilon(1e-12));
+  }
+  // lambda = 1, values zero: the discounted reward-to-go (+ bootstrap on truncation/cut).
+  Vector zeros = Vector::Zero(7);
+  dial::rl::compute_gae(b, rewards, zeros, bootstrap, 0.9, 1.0, adv, ret);
+  CHECK(adv(0) == Approx(1 + 0.81 * 2));
+  CHECK(adv(3) == Approx(1 + 0.9 * 1 + 0.81 * 3));
+  CHECK(adv(5) == Approx(0 - 0.9 + 0.81 * -2));
+  CHECK_THROWS_AS(dial::rl::compute_gae(b, rewards, values, vec({1, 2}), 0.9, 0.8, adv, ret), dial::DimensionError);
+  CHECK_THROWS_AS(dial::rl::compute_gae(b, rewards, values, bootstrap, 1.5, 0.8, adv, ret), dial::InvalidArgument);
+}
+
+TEST_CASE("lagrange: epsilon conversion, normalised cost, kappa and damped kappa by hand", "[rl]") {
+  // CartPole, d = 5, T = 400: 0.01 * 5 / (1 - 0.99^400) = 0.0509..
+  CHECK(dial::rl::cost_budget_epsilon(5.0, 0.99, 400) == Approx(0.05 / (1.0 - std::pow(0.99, 400))).epsilon(1e-14));
+  CHECK(dial::rl::cost_budget_epsilon(5.0, 0.99, 400) == Approx(0.050914).epsilon(1e-4));
+  CHECK(dial::rl::cost_budget_epsilon(0.5, 0.99, 400) == Approx(0.0050914).epsilon(1e-4));  // the paper's 0.005
+  CHECK_THROWS_AS(dial::rl::cost_budget_epsilon(-1.0, 0.99, 400), dial::InvalidArgument);
+  CHECK_THROWS_AS(dial::rl::cost_budget_epsilon(1.0, 0.99, 0), dial::InvalidArgument);
+
+  // Normalised discounted cost: A (terminated, 3 steps, T = 4) and B (truncated at 2 < T) are normalised with
+  // T = 4, C (cut) with its own length 2. gamma = 0.5: weight sums 1 + .5 + .25 + .125 = 1.875 and 1.5.
+  const RolloutBuffer b = three_trajectories();
+  const Vector costs = vec({1, 0, 1, 0, 1, 1, 1});
+  const double a = (1 + 0.25) / 1.875, bb = 0.5 / 1.875, c = 1.5 / 1.5;
+  CHECK(dial::rl::normalized_discounted_cost(b, costs, 0.5, 4) == Approx((a + bb + c) / 3).epsilon(1e-14));
+  // A constant per-step cost p gives p on a full-length trajectory.
+  RolloutBuffer full(1, 1, 1, 8);
+  for (int t = 0; t < 4; ++t) push(full, t, t + 1, false, t == 3);
+  CHECK(dial::rl::normalized_discounted_cost(full, Vector::Constant(4, 0.3), 0.9, 4) == Approx(0.3).epsilon(1e-14));
+
+  dial::rl::SafetyWeight w({1.0, 1e-3, 10.0}, 0.05);
+  CHECK(w.kappa() == 1.0);
+  CHECK(w.damped() == 1.0);
+  // Over budget by 0.15: kappa = 1 + 1e-3 * 0.15, kappa~ = kappa + 10 * 0.15.
+  CHECK(w.update(0.2) == Approx(1.00015 + 1.5).epsilon(1e-14));
+  CHECK(w.kappa() == Approx(1.00015).epsilon(1e-14));
+  CHECK(w.violation() == Approx(0.15).epsilon(1e-14));
+  // Under budget by 0.05: kappa~ = 1.00015 - 5e-5 - 0.5.
+  CHECK(w.update(0.0) == Approx(1.0001 - 0.5).epsilon(1e-12));
+  // Far under budget with a large damping: kappa~ floors at 0, kappa too with a large rate.
+  dial::rl::SafetyWeight fast({0.01, 1.0, 100.0}, 0.5);
+  CHECK(fast.update(0.0) == 0.0);
+  CHECK(fast.kappa() == 0.0);
+  CHECK_THROWS_AS(dial::rl::SafetyWeight({-1.0}, 0.1), dial::InvalidArgument);
+  CHECK_THROWS_AS(w.update(std::nan("")), dial::InvalidArgument);
+}
+
+TEST_CASE("ppo surrogate: derivative w.r.t. log pi matches central differences, clipping and kappa~", "[rl]") {
+  Generator gen(4);
+  const Index n = 40;
+  Vector logp_old(n), logp(n), ar(n), ac(n);
+  for (Index i = 0; i < n; ++i) {
+    logp_old(i) = gen.normal();
+    logp(i) = logp_old(i) + 0.5 * gen.normal();
+    ar(i) = gen.normal();
+    ac(i) = gen.normal();
+  }
+  const double clip = 0.2, kappa = 1.7;
+  auto surrogate = [&](const Vector& lp, Vector& coef, Index& clipped) {
+    const Vector ratio = (lp - logp_old).array().exp().matrix();
+    return dial::rl::ppo_lagrangian_surrogate<double>(ratio, ar, ac, kappa, clip, coef, clipped);
+  };
+  Vector coef(n), scratch(n);
+  Index clipped = 0, dummy = 0;
+  const double total = surrogate(logp, coef, clipped);
+  CHECK(clipped > 0);
+  CHECK(clipped < n);
+  for (Index i = 0; i < n; ++i) {
+    const double r = std::exp(logp(i) - logp_old(i));
+    // Skip rows within 1e-4 of a clip boundary (the derivative jumps there).
+    if (std::abs(r - (1 + clip)) < 1e-4 || std::abs(r - (1 - clip)) < 1e-4) continue;
+    Vector plus = logp, minus = logp;
+    plus(i) += 1e-6;
+    minus(i) -= 1e-6;
+    const double fd = (surrogate(plus, scratch, dummy) - surrogate(minus, scratch, dummy)) / 2e-6;
+    CHECK(coef(i) == Approx(fd).margin(1e-7));
+  }
+  // The closed form of the total, written independently.
+  double expected = 0.0;
+  for (Index i = 0; i < n; ++i) {
+    const double r = std::exp(logp(i) - logp_old(i));
+    expected += (std::min(r * ar(i), std::clamp(r, 1 - clip, 1 + clip) * ar(i)) - kappa * r * ac(i)) / (1 + kappa);
+  }
+  CHECK(total == Approx(expected).epsilon(1e-12));
+  // A clipped row keeps only the (unclipped) cost part: ratio 1.5, A_r > 0.
+  Vector r1 = vec({1.5}), a1 = vec({2.0}), c1 = vec({0.4}), out(1);
+  Index cl = 0;
+  dial::rl::ppo_lagrangian_surrogate<double>(r1, a1, c1, 1.0, 0.2, out, cl);
+  CHECK(cl == 1);
+  CHECK(out(0) == Approx(-1.0 * 1.5 * 0.4 / 2.0));
+}
+
+TEST_CASE("observation normalizer: running moments equal the batch moments", "[rl]") {
+  Generator gen(6);
+  dial::Matrix all(300, 2);
+  for (Index i = 0; i < 300; ++i) {
+    all(i, 0) = gen.normal(3.0, 2.0);
+    all(i, 1) = gen.uniform(-1.0, 5.0);
+  }
+  dial::rl::ObservationNormalizer norm(2);
+  norm.update(all.topRows(17));
+  norm.update(all.middleRows(17, 200));
+  norm.update(all.bottomRows(83));
+  const Vector mean = all.colwise().mean().transpose();
+  CHECK((norm.mean() - mean).cwiseAbs().maxCoeff() < 1e-12);
+  for (Index j = 0; j < 2; ++j) {
+    const double var = (all.col(j).array() - mean(j)).square().mean();
+    CHECK(norm.stddev()(j) == Approx(std::sqrt(var + 1e-8)).epsilon(1e-12));
+  }
+}
+
+TEST_CASE("collector: copies fill contiguous blocks, episodes continue across calls, bit-identical by seed", "[rl]") {
+  Generator init(1);
+  dial::nn::GaussianPolicyConfig pc;
+  pc.hidden = {8};
+  dial::nn::GaussianPolicy<double> policy(1, Vector::Constant(1, -1.0), Vector::Constant(1, 1.0), init, pc);
+  dial_test::PointEnv env;
+  env.horizon = 7;
+  dial::rl::RolloutCollector<dial_test::PointEnv> collector(env, 3, 42);
+  RolloutBuffer buffer(1, 1, 1, 64);
+  collector.collect(policy, 20, buffer);  // 7 + 7 + 6 rows
+  REQUIRE(buffer.size() == 20);
+  // Copy 0: one full episode (truncated at 7); copy 1 likewise; copy 2: 6 steps, cut.
+  REQUIRE(buffer.trajectory_count() == 3);
+  CHECK(buffer.trajectory(0).length == 7);
+  CHECK(buffer.trajectory(0).complete);
+  CHECK(buffer.truncated(6));
+  CHECK(buffer.trajectory(2).length == 6);
+  CHECK_FALSE(buffer.trajectory(2).complete);
+  REQUIRE(collector.finished_episodes().size() == 2);
+  double sum = 0.0;
+  for (Index t = 0; t < 7; ++t) sum += buffer.rewards()(t);
+  CHECK(collector.finished_episodes()[0].reward_return == Approx(sum).epsilon(1e-14));
+  CHECK(collector.finished_episodes()[0].length == 7);
+  // The next observation of a row is the observation of the next row inside a trajectory.
+  for (Index t = 0; t < 6; ++t) CHECK(buffer.next_observations()(t, 0) == buffer.observations()(t + 1, 0));
+
+  // Second call: copy 2 continues its episode (1 more step finishes it at 7).
+  buffer.clear();
+  collector.collect(policy, 3, buffer);
+  CHECK(buffer.trajectory_count() == 3);
+  CHECK(buffer.trajectory(2).length == 1);
+  CHECK(buffer.truncated(2));
+  CHECK(collector.total_steps() == 23);
+
+  // Same seed, same policy: bit-identical buffers. Another seed: different.
+  dial::rl::RolloutCollector<dial_test::PointEnv> c1(env, 3, 42), c2(env, 3, 42), c3(env, 3, 43);
+  RolloutBuffer b1(1, 1, 1, 64), b2(1, 1, 1, 64), b3(1, 1, 1, 64);
+  c1.collect(policy, 30, b1);
+  c2.collect(policy, 30, b2);
+  c3.collect(policy, 30, b3);
+  CHECK(b1.observations() == b2.observations());
+  CHECK(b1.actions() == b2.actions());
+  CHECK(b1.actions() != b3.actions());
+
+  RolloutBuffer wrong(2, 1, 1, 8);
+  CHECK_THROWS_AS(collector.collect(policy, 5, wrong), dial::DimensionError);
+  CHECK_THROWS_AS(dial::rl::RolloutCollector<dial_test::PointEnv>(env, 0, 1), dial::InvalidArgument);
+}
+
+TEST_CASE("evaluate_policy: reproducible from the seed; returns match a manual rollout", "[rl]") {
+  Generator init(2);
+  dial::nn::GaussianPolicyConfig pc;
+  pc.hidden = {8};
+  dial::nn::GaussianPolicy<double> policy(1, Vector::Constant(1, -1.0), Vector::Constant(1, 1.0), init, pc);
+  dial_test::PointEnv env;
+  env.unsafe_above = -0.5;
+  const auto s1 = dial::rl::evaluate_policy(env, policy, 5, 9, false);
+  const auto s2 = dial::rl::evaluate_policy(env, policy, 5, 9, false);
+  REQUIRE(s1.episodes.size() == 5);
+  CHECK(s1.mean_reward_return == s2.mean_reward_return);
+  CHECK(s1.mean_cost_return == s2.mean_cost_return);
+  // Episode 0 by hand with the deterministic policy.
+  const auto det = dial::rl::evaluate_policy(env, policy, 1, 9, true);
+  Generator g = Generator(9).split(0);
+  dial_test::PointEnv e = env;
+  auto obs = e.reset(g);
+  Vector a(1);
+  double ret = 0.0, cost = 0.0;
+  for (Index t = 0; t < env.horizon; ++t) {
+    policy.act_deterministic(obs, a);
+    const auto st = e.step(dial_test::PointEnv::Action(a));
+    ret += st.reward;
+    cost += st.cost(0);
+    obs = st.observation;
+    if (st.done()) break;
+  }
+  CHECK(det.mean_reward_return == Approx(ret).epsilon(1e-14));
+  CHECK(det.mean_cost_return == Approx(cost).epsilon(1e-14));
+  CHECK(det.std_reward_return == 0.0);
+}

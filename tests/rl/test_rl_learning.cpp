@@ -1,0 +1,185 @@
+// Seeded learning tests: PPO raises the return of a 1-D point far above a random policy's; PPO-Lagrangian keeps the cost under budget.
+// Reference: include/dial/rl/ppo_lagrangian.hpp; issue 5 "Tests"; DESIGN 4.4 (PPO-Lagrangian, damped safety weight).
+#include <catch2/catch.hpp>
+
+#include <cmath>
+
+#include "dial/rl/lagrange.hpp"
+#include "dial/rl/ppo_lagrangian.hpp"
+#include "dial/rl/rollout.hpp"
+#include "point_env.hpp"
+
+using dial::Index;
+using dial::RolloutBuffer;
+using dial::Vector;
+
+namespace {
+
+struct RunResult {
+  double first_return = 0.0;  // evaluation of the initial policy (stochastic, as the random baseline)
+  double final_return = 0.0;  // deterministic evaluation after training
+  double final_cost = 0.0;
+  double random_return = 0.0;
+  Vector parameters;
+};
+
+/// Small networks (2 x 32) so that a run takes about a second in Release.
+RunResult train(const dial_test::PointEnv& env, double budget_d, bool constrained, std::uint64_t seed, Index updates) {
+  dial::rl::PpoLagrangianConfig cfg;
+  cfg.horizon = env.horizon;
+  cfg.cost_budget = dial::rl::cost_budget_epsilon(budget_d, cfg.gamma, env.horizon);
+  cfg.update_safety_weight = constrained;
+  if (!constrained) cfg.safety.initial = 0.0;  // plain PPO: kappa~ = 0
+  cfg.epochs = 10;
+  cfg.minibatch_size = 64;
+  dial::nn::GaussianPolicyConfig pc;
+  pc.hidden = {32, 32};
+  dial::nn::ValueFunctionConfig vc;
+  vc.hidden = {32, 32};
+  dial::rl::PpoLagrangian<float> ppo(1, env.action_low(), env.action_high(), cfg, seed, pc, vc);
+  dial::rl::RolloutCollector<dial_test::PointEnv> collector(env, 2, seed + 1000);
+  RolloutBuffer buffer(1, 1, 1, 1000);
+
+  // A random policy: uniform actions in the box.
+  struct Uniform {
+    dial::Index observation_dim() const { return 1; }
+    dial::Index action_dim() const { return 1; }
+    void act(dial::VectorCRef, dial::Generator& g, dial::VectorRef out) const { out(0) = g.uniform(-1.0, 1.0); }
+    void act_deterministic(dial::VectorCRef, dial::VectorRef out) const { out.setZero(); }
+    double log_prob(dial::VectorCRef, dial::VectorCRef) const { return std::log(0.5); }
+    void log_prob(dial::MatrixCRef, dial::MatrixCRef, dial::VectorRef out) const { out.setConstant(std::log(0.5)); }
+  };
+  static_assert(dial::Policy<Uniform>);
+  RunResult r;
+  r.random_return = dial::rl::evaluate_policy(env, Uniform{}, 20, 77, false).mean_reward_return;
+  r.first_return = dial::rl::evaluate_policy(env, ppo.policy(), 20, 77, false).mean_reward_return;
+  for (Index u = 0; u < updates; ++u) {
+    buffer.clear();
+    collector.collect(ppo.policy(), 800, buffer);
+    const Vector rewards = buffer.rewards();
+    const Vector costs = buffer.costs().col(0);
+    ppo.update(buffer, rewards, costs);
+  }
+  const auto eval = dial::rl::evaluate_policy(env, ppo.policy(), 20, 78, true);
+  r.final_return = eval.mean_reward_return;
+  r.final_cost = eval.mean_cost_return;
+  r.parameters = ppo.policy().parameters().cast<double>();
+  return r;
+}
+
+}  // namespace
+
+// [heavy]: about 1 s in Release, ~30 s under ASan+UBSan at -O1 (30 PPO updates of three networks).
+TEST_CASE("PPO raises the return of the 1-D point far above a random policy's", "[rl][heavy]") {
+  dial_test::PointEnv env;  // target at x = 1, start in [-1, 0], 40 steps
+  const RunResult r = train(env, 0.0, false, 5, 30);
+  INFO("random " << r.random_return << ", initial " << r.first_return << ", trained " << r.final_return);
+  // A point that moves straight to the target and stays there collects about -8; a random policy about -40.
+  CHECK(r.random_return < -25.0);
+  CHECK(r.final_return > -12.0);
+  CHECK(r.final_return > r.random_return + 20.0);
+}
+
+// [heavy]: two runs of 30 updates (see above).
+TEST_CASE("PPO-Lagrangian keeps the cost under its budget where plain PPO violates it", "[rl][heavy]") {
+  dial_test::PointEnv env;
+  env.unsafe_above = 0.5;  // the target (x = 1) lies inside the unsafe region
+  const double d = 2.0;    // at most ~2 unsafe steps per 40-step episode
+  const RunResult plain = train(env, d, false, 6, 30);
+  const RunResult safe = train(env, d, true, 6, 30);
+  INFO("plain PPO: return " << plain.final_return << ", cost " << plain.final_cost);
+  INFO("PPO-Lagrangian: return " << safe.final_return << ", cost " << safe.final_cost);
+  CHECK(plain.final_cost > 10.0);       // the unconstrained optimum sits in the unsafe region
+  CHECK(safe.final_cost <= d);          // the constrained policy stays (almost always) outside it
+  CHECK(safe.final_return > safe.random_return + 10.0);  // and still approaches the target
+}
+
+TEST_CASE("PPO-Lagrangian: same seed gives bit-identical parameters; the update validates its inputs", "[rl]") {
+  dial_test::PointEnv env;
+  env.horizon = 20;
+  dial::rl::PpoLagrangianConfig cfg;
+  cfg.epochs = 2;
+  cfg.horizon = 20;
+  cfg.cost_budget = 0.1;
+  dial::nn::GaussianPolicyConfig pc;
+  pc.hidden = {16};
+  dial::nn::ValueFunctionConfig vc;
+  vc.hidden = {16};
+  auto run = [&](std::uint64_t seed) {
+    dial::rl::PpoLagrangian<double> ppo(1, env.action_low(), env.action_high(), cfg, seed, pc, vc);
+    dial::rl::RolloutCollector<dial_test::PointEnv> collector(env, 2, seed);
+    RolloutBuffer buffer(1, 1, 1, 300);
+    for (int u = 0; u < 2; ++u) {
+      buffer.clear();
+      collector.collect(ppo.policy(), 150, buffer);
+      const Vector costs = buffer.costs().col(0);
+      ppo.update(buffer, buffer.rewards(), costs);
+    }
+    return Vector(ppo.policy().parameters());
+  };
+  const Vector a = run(3), b = run(3), c = run(4);
+  CHECK(a == b);
+  CHECK(a != c);
+
+  dial::rl::PpoLagrangian<double> ppo(1, env.action_low(), env.action_high(), cfg, 1, pc, vc);
+  dial::rl::RolloutCollector<dial_test::PointEnv> collector(env, 1, 1);
+  RolloutBuffer buffer(1, 1, 1, 100);
+  collector.collect(ppo.policy(), 50, buffer);
+  Vector costs = buffer.costs().col(0);
+  CHECK_THROWS_AS(ppo.update(buffer, buffer.rewards(), Vector::Zero(3)), dial::DimensionError);
+  costs(4) = std::nan("");
+  CHECK_THROWS_WITH(ppo.update(buffer, buffer.rewards(), costs), Catch::Contains("cost signal"));
+  const Vector wrong_extra = Vector::Zero(2);
+  costs(4) = 0.0;
+  CHECK_THROWS_AS(ppo.update(buffer, buffer.rewards(), costs, &wrong_extra), dial::DimensionError);
+  dial::rl::PpoLagrangianConfig bad;
+  bad.clip = 0.0;
+  CHECK_THROWS_AS(dial::rl::PpoLagrangian<double>(1, env.action_low(), env.action_high(), bad, 1, pc, vc),
+                  dial::InvalidArgument);
+  // The extra coefficient reaches the policy: a large positive coefficient on log pi with zero reward and cost
+  // raises the log-probability of the batch's actions.
+  const Vector zeros = Vector::Zero(buffer.size());
+  const Vector extra = Vector::Constant(buffer.size(), 5.0);
+  Vector before(buffer.size()), after(buffer.size());
+  ppo.update(buffer, zeros, zeros);  // sets the observation statistics
+  ppo.policy().log_prob(buffer.observations(), buffer.actions(), before);
+  dial::rl::PpoUpdateStats stats;
+  ppo.prepare(buffer, zeros, zeros);
+  ppo.run_epochs(buffer, 0.0, &extra, stats);
+  ppo.policy().log_prob(buffer.observations(), buffer.actions(), after);
+  CHECK(after.sum() > before.sum());
+}
+
+TEST_CASE("PPO-Lagrangian epochs do not allocate", "[rl]") {
+  dial_test::PointEnv env;
+  dial::rl::PpoLagrangianConfig cfg;
+  cfg.epochs = 1;
+  cfg.horizon = env.horizon;
+  dial::rl::PpoLagrangian<float> ppo(1, env.action_low(), env.action_high(), cfg, 2);
+  dial::rl::RolloutCollector<dial_test::PointEnv> collector(env, 2, 2);
+  RolloutBuffer buffer(1, 1, 1, 500);
+  collector.collect(ppo.policy(), 300, buffer);
+  const Vector costs = buffer.costs().col(0);
+  const Vector rewards = buffer.rewards();
+  ppo.update(buffer, rewards, costs);  // first call sizes everything
+  ppo.prepare(buffer, rewards, costs);
+  dial::rl::PpoUpdateStats stats;
+  bool threw = false;
+  std::size_t news = 0;
+  {
+    const std::size_t start = dial_test::new_calls();
+    Eigen::internal::set_is_malloc_allowed(false);
+    try {
+      ppo.run_epochs(buffer, 1.0, nullptr, stats);
+      buffer.clear();
+      collector.collect(ppo.policy(), 300, buffer);  // the collector too (fixed-size PointEnv types)
+    } catch (const std::exception&) {
+      threw = true;
+    }
+    Eigen::internal::set_is_malloc_allowed(true);
+    news = dial_test::new_calls() - start;
+  }
+  CHECK_FALSE(threw);
+  CHECK(news == 0);
+  CHECK(stats.minibatches == (300 + 63) / 64);
+}
