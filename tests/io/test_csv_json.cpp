@@ -276,3 +276,34 @@ TEST_CASE("write_json output is read back exactly by Python's json module", "[io
   CHECK(std::system(command.c_str()) == 0);
 #endif
 }
+
+TEST_CASE("evaluation summaries and episodes export to JSON and CSV under the paper's names", "[io]") {
+  std::vector<dial::metrics::EpisodeStats> episodes(2);
+  episodes[0].reward_return = 10.0;
+  episodes[0].cost_return = dial::CostVector::Constant(1, 1.0);
+  episodes[0].length = 400;
+  episodes[0].truncated = true;
+  episodes[1].reward_return = 20.0;
+  episodes[1].cost_return = dial::CostVector::Constant(1, 3.0);
+  episodes[1].length = 120;
+  episodes[1].terminated = true;
+  const auto summary = dial::metrics::summarize(episodes, 0.005, 400);  // CR / T: 0.0025, 0.0075
+  CHECK(io::to_json(summary).dump(0) ==
+        "{\"episodes\":2,\"RR\":{\"mean\":15.0,\"std\":5.0},\"CR\":{\"mean\":2.0,\"std\":1.0},"
+        "\"CR_per_constraint\":[{\"mean\":2.0,\"std\":1.0}],\"CV\":{\"mean\":0.5,\"std\":0.5},"
+        "\"CV_per_constraint\":[0.5],\"SE\":{\"mean\":null,\"std\":null},\"length\":{\"mean\":260.0,\"std\":140.0}}");
+
+  TempPath file(".csv");
+  io::write_episodes_csv(file, episodes);
+  const auto t = io::read_csv(file);
+  REQUIRE(t.columns == std::vector<std::string>{"episode", "RR", "CR", "length", "terminated", "truncated", "SE"});
+  REQUIRE(t.rows() == 2);
+  CHECK(t.column("RR")(1) == 20.0);
+  CHECK(t.column("CR")(1) == 3.0);
+  CHECK(t.column("length")(0) == 400.0);
+  CHECK(t.column("terminated")(1) == 1.0);
+  CHECK(t.column("truncated")(0) == 1.0);
+  CHECK(std::isnan(t.column("SE")(0)));
+  episodes[1].cost_return = dial::CostVector::Zero(2);
+  CHECK_THROWS_AS(io::write_episodes_csv(file, episodes), dial::DimensionError);
+}

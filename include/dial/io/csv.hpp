@@ -17,6 +17,7 @@
 #include "dial/core/types.hpp"
 #include "dial/io/number_format.hpp"
 #include "dial/metrics/maps.hpp"
+#include "dial/metrics/statistics.hpp"
 
 namespace dial::io {
 
@@ -314,6 +315,35 @@ inline void write_map_csv(const std::string& path, const metrics::GridMap& map, 
       writer.write_row({static_cast<double>(i), static_cast<double>(j), map.x_center(i), map.y_center(j),
                         map.values(i, j)});
     }
+  }
+  writer.close();
+}
+
+/// Writes one line per evaluation episode: episode, RR, CR (one column "CR" for one constraint, "CR_0", "CR_1",
+/// ... for several), length, terminated, truncated (0 / 1) and SE (nan when it was not computed).
+/// Throws DimensionError when the episodes disagree on the number of constraints.
+inline void write_episodes_csv(const std::string& path, std::span<const metrics::EpisodeStats> episodes) {
+  const Index k = episodes.empty() ? 1 : episodes.front().cost_return.size();
+  std::vector<std::string> columns{"episode", "RR"};
+  for (Index j = 0; j < k; ++j) columns.push_back(k == 1 ? std::string("CR") : "CR_" + std::to_string(j));
+  for (const char* name : {"length", "terminated", "truncated", "SE"}) columns.emplace_back(name);
+  CsvWriter writer(path, columns, false);
+  std::vector<double> row(columns.size());
+  for (std::size_t e = 0; e < episodes.size(); ++e) {
+    const auto& s = episodes[e];
+    if (s.cost_return.size() != k) {
+      throw DimensionError(message("write_episodes_csv: episode ", e, " has ", s.cost_return.size(),
+                                   " cost returns, episode 0 has ", k));
+    }
+    std::size_t c = 0;
+    row[c++] = static_cast<double>(e);
+    row[c++] = s.reward_return;
+    for (Index j = 0; j < k; ++j) row[c++] = s.cost_return(j);
+    row[c++] = static_cast<double>(s.length);
+    row[c++] = s.terminated ? 1.0 : 0.0;
+    row[c++] = s.truncated ? 1.0 : 0.0;
+    row[c++] = s.state_entropy;
+    writer.write_row(row);
   }
   writer.close();
 }

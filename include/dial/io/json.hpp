@@ -20,6 +20,7 @@
 #include "dial/core/error.hpp"
 #include "dial/core/types.hpp"
 #include "dial/io/number_format.hpp"
+#include "dial/metrics/statistics.hpp"
 
 namespace dial::io {
 
@@ -259,6 +260,29 @@ class Json {
 
   std::variant<std::nullptr_t, bool, std::int64_t, std::uint64_t, double, std::string, Array, Object> value_{nullptr};
 };
+
+/// {"mean": m, "std": s}; a NaN entry (a metric that was not computed) becomes null.
+[[nodiscard]] inline Json to_json(const metrics::Statistic& statistic) {
+  auto number = [](double v) { return std::isnan(v) ? Json(nullptr) : Json(v); };
+  return Json::object({{"mean", number(statistic.mean)}, {"std", number(statistic.std)}});
+}
+
+/// The evaluation summary under the paper's names: {"episodes", "RR", "CR", "CR_per_constraint", "CV",
+/// "CV_per_constraint", "SE", "length"}; RR, CR, CV, SE and length as {"mean", "std"} (SE null when not computed).
+[[nodiscard]] inline Json to_json(const metrics::EvaluationSummary& summary) {
+  Json per_constraint = Json::array();
+  for (const auto& s : summary.cost_return_per_constraint) per_constraint.push_back(to_json(s));
+  Json rates = Json::array();
+  for (double r : summary.violation_rate_per_constraint) rates.push_back(r);
+  return Json::object({{"episodes", summary.episodes},
+                       {"RR", to_json(summary.reward_return)},
+                       {"CR", to_json(summary.cost_return)},
+                       {"CR_per_constraint", std::move(per_constraint)},
+                       {"CV", to_json(summary.constraint_violation)},
+                       {"CV_per_constraint", std::move(rates)},
+                       {"SE", to_json(summary.state_entropy)},
+                       {"length", to_json(summary.length)}});
+}
 
 /// Writes `value.dump(indent)` to `path` (created or truncated). Throws IoError when the file cannot be
 /// written, InvalidArgument for values JSON cannot hold (see Json). Nothing is written when dump() throws.
