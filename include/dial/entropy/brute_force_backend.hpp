@@ -16,7 +16,7 @@ namespace dial::entropy {
 
 /// Tuning of the brute-force search; the defaults were measured on the benchmark machine (docs/performance.md).
 struct BruteForceConfig {
-  Index row_block = 256;     ///< rows of one GEMM block
+  Index row_block = 128;     ///< rows of one GEMM block
   Index column_block = 1024; ///< columns of one GEMM block (row_block x column_block floats stay in L2)
   int extra_candidates = 3;  ///< candidates kept per point beyond k+1 for the exact re-check
 };
@@ -71,13 +71,11 @@ inline void screen_block(BruteForceWorkspace& ws, int capacity, Index i0, Index 
     for (; c + kChunk <= cols; c += kChunk) {
       const float ti = thr[i];
       const float* tj = thr + j0 + c;
-      unsigned hit = 0;
-      if (symmetric_update) {
-        for (Index u = 0; u < kChunk; ++u) hit |= static_cast<unsigned>(g[c + u] < ti) | static_cast<unsigned>(g[c + u] < tj[u]);
-      } else {
-        for (Index u = 0; u < kChunk; ++u) hit |= static_cast<unsigned>(g[c + u] < ti);
-      }
-      if (hit == 0) continue;
+      // Fixed-size Eigen reductions vectorise; g < t_j exactly when g - t_j < 0 (also for t_j = +inf).
+      const Eigen::Map<const Eigen::Array<float, kChunk, 1>> gv(g + c);
+      bool hit = gv.minCoeff() < ti;
+      if (symmetric_update && !hit) hit = (gv - Eigen::Map<const Eigen::Array<float, kChunk, 1>>(tj)).minCoeff() < 0.0f;
+      if (!hit) continue;
       for (Index u = 0; u < kChunk; ++u) {
         const float v = g[c + u];
         const Index j = j0 + c + u;
