@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
+#include <filesystem>
 #include <fstream>
 #include <limits>
 #include <sstream>
@@ -146,6 +147,7 @@ TEST_CASE("malformed CSV files raise IoError naming the file and the problem", "
   CHECK_THROWS_WITH(io::read_csv(file), Contains("line 2") && Contains("malformed quoted field"));
   put(file, "a\n1e999\n");
   CHECK_THROWS_AS(io::read_csv(file), dial::IoError);  // out of the double range
+  CHECK_THROWS_AS(io::read_csv(std::filesystem::temp_directory_path().string()), dial::IoError);  // a directory
 }
 
 TEST_CASE("CsvWriter rejects bad columns, wrong row sizes and unwritable paths", "[io]") {
@@ -230,6 +232,8 @@ TEST_CASE("Json escapes strings and rejects invalid UTF-8 and non-finite numbers
     io::Json b = io::Json::object({{"text", std::string(bad)}});
     CHECK_THROWS_WITH(b.dump(), Contains("$.text") && Contains("UTF-8"));
   }
+  io::Json twice = io::Json::object({{"run", io::Json::object({{"a", 1}, {"a", 2}})}});
+  CHECK_THROWS_WITH(twice.dump(), Contains("$.run") && Contains("'a' twice"));
   CHECK_THROWS_AS(io::write_json("/nonexistent-dir-dial/x.json", io::Json(1)), dial::IoError);
 }
 

@@ -236,6 +236,8 @@ TEST_CASE("missing, empty, corrupt and truncated files raise IoError naming the 
   TempPath file(".hdf5"), copy(".hdf5");
   CHECK_THROWS_AS(io::load_demonstrations(file), dial::IoError);
   CHECK_THROWS_WITH(io::load_demonstrations(file), Contains(file.str()) && Contains("does not exist"));
+  const std::string directory = std::filesystem::temp_directory_path().string();
+  CHECK_THROWS_WITH(io::load_demonstrations(directory), Contains(directory) && Contains("is not a file"));
   write_bytes(file, "");
   CHECK_THROWS_WITH(io::load_demonstrations(file), Contains(file.str()) && Contains("is empty"));
   write_bytes(file, std::string(4096, 'x'));

@@ -4,12 +4,15 @@
 
 #include <algorithm>
 #include <cstddef>
+#include <exception>
+#include <filesystem>
 #include <fstream>
 #include <initializer_list>
 #include <iterator>
 #include <span>
 #include <string>
 #include <string_view>
+#include <system_error>
 #include <utility>
 #include <vector>
 
@@ -229,9 +232,16 @@ inline std::string_view trim_spaces(std::string_view s) {
 /// duplicate column name, a row with the wrong number of fields, an unterminated quote or a field that is
 /// not a number.
 [[nodiscard]] inline CsvTable read_csv(const std::string& path) {
+  std::error_code ec;
+  if (std::filesystem::is_directory(path, ec)) throw IoError(message("read_csv: '", path, "' is a directory"));
   std::ifstream in(path, std::ios::in | std::ios::binary);
   if (!in) throw IoError(message("read_csv: cannot open '", path, "'"));
-  const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  std::string text;
+  try {
+    text.assign(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+  } catch (const std::exception& error) {  // libstdc++ reports some read errors by throwing from underflow()
+    throw IoError(message("read_csv: reading '", path, "' failed: ", error.what()));
+  }
   if (in.bad()) throw IoError(message("read_csv: reading '", path, "' failed"));
   std::string_view rest(text);
   if (rest.substr(0, 3) == "\xEF\xBB\xBF") rest.remove_prefix(3);

@@ -26,9 +26,9 @@ namespace dial::io {
 
 /// A JSON value: null, boolean, integer, floating-point number, string, array or object. Objects keep their
 /// members in insertion order (so files diff well). Doubles are written in shortest round-trip form and always
-/// as floating-point text ("3.0", "-0.0", "1e-300"), integers as integers. Strings must be valid UTF-8; numbers
-/// must be finite (JSON
-/// has no NaN or infinity): dump() throws InvalidArgument naming the offending value's path otherwise.
+/// as floating-point text ("3.0", "-0.0", "1e-300"), integers as integers. Strings must be valid UTF-8, numbers
+/// finite (JSON has no NaN or infinity) and keys unique: dump() throws InvalidArgument naming the offending
+/// value's path otherwise.
 ///
 ///     Json summary = Json::object({{"environment", "MountainCar"}, {"seed", 3}});
 ///     summary["RR"] = Json::object({{"mean", 92.9}, {"std", 1.5}});
@@ -178,6 +178,11 @@ class Json {
       out += '{';
       const std::size_t path_size = path.size();
       for (std::size_t k = 0; k < o.size(); ++k) {
+        for (std::size_t m = 0; m < k; ++m) {
+          if (o[m].first == o[k].first) {
+            throw InvalidArgument(message("Json: the object at ", path, " has the key '", o[k].first, "' twice"));
+          }
+        }
         if (k > 0) out += ',';
         newline(out, indent, depth + 1);
         path += '.';
