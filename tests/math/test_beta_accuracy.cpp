@@ -1,9 +1,10 @@
-// Accuracy of the Beta CVaR kernels over the grid a, b in [0.05, 200], lambda in [1e-4, 1]: values against a
-// long-double tanh-sinh quadrature of E[X | X <= VaR], gradients against central differences. DESIGN.md 4.1.
+// Accuracy of the Beta CVaR kernels over a, b in [0.05, 200], lambda in [1e-4, 1]: values vs long-double quadrature,
+// gradients vs central differences and vs quadrature of the integral form. Reference: DESIGN.md 4.1.
 #include <catch2/catch.hpp>
 
 #include <boost/math/quadrature/tanh_sinh.hpp>
 #include <boost/math/special_functions/beta.hpp>
+#include <boost/math/special_functions/digamma.hpp>
 #include <boost/math/special_functions/gamma.hpp>
 #include <cmath>
 #include <vector>
@@ -40,6 +41,30 @@ class Reference {
     // The requested tail is the larger side: its complement is integrated and subtracted from the totals.
     const Moments other = lower ? integrate_from_one(y) : integrate_from_zero(x);
     return {1.0L - other.mass, mean - other.first};
+  }
+
+  struct Gradient {
+    Real d_a = 0, d_b = 0;
+  };
+
+  /// The integral form of DESIGN 4.1 over the same tail: integral (t - x) df/dtheta dt with
+  /// df/da = f (ln t - psi(a) + psi(a+b)), df/db = f (ln(1-t) - psi(b) + psi(a+b)); over the whole of [0, 1] these
+  /// are d(mean)/da = b/(a+b)^2 and d(mean)/db = -a/(a+b)^2, which give the larger side by complement.
+  Gradient tail_gradient(Real x, Real y, bool lower) const {
+    using boost::math::digamma;
+    const Real shift_a = digamma(a_ + b_) - digamma(a_), shift_b = digamma(a_ + b_) - digamma(b_);
+    const auto direct_low = [&] {  // integral_0^x, in t
+      return Gradient{run([&](Real t) { return (t - x) * std::exp(log_density(t, 1 - t)) * (std::log(t) + shift_a); }, x),
+                      run([&](Real t) { return (t - x) * std::exp(log_density(t, 1 - t)) * (std::log1p(-t) + shift_b); }, x)};
+    };
+    const auto direct_high = [&] {  // integral_x^1, in s = 1 - t, with t - x = y - s
+      return Gradient{run([&](Real s) { return (y - s) * std::exp(log_density(1 - s, s)) * (std::log1p(-s) + shift_a); }, y),
+                      run([&](Real s) { return (y - s) * std::exp(log_density(1 - s, s)) * (std::log(s) + shift_b); }, y)};
+    };
+    if (lower == (x <= 0.5L)) return lower ? direct_low() : direct_high();
+    const Gradient other = lower ? direct_high() : direct_low();
+    const Real apb = a_ + b_;
+    return {b_ / (apb * apb) - other.d_a, -a_ / (apb * apb) - other.d_b};
   }
 
  private:
@@ -189,4 +214,49 @@ TEST_CASE("CVaR gradients match central differences to 1e-6 over the grid", "[ma
   WARN("CVaR gradient vs central differences: " << compared << " compared, " << skipped
                                                 << " skipped as ill-conditioned, max relative error " << worst);
   CHECK(compared + skipped == 2 * 2 * 810);
+}
+
+TEST_CASE("CVaR gradients match a long-double quadrature of the integral form over the grid", "[math]") {
+  // An independent route to the same derivative (DESIGN 4.1): (1/lambda) integral over the tail of
+  // (t - q) df/dtheta, by tanh-sinh in long double, at the long-double quantile. Where the gradient is tiny
+  // against the terms it is made of (|gradient| < 1e-9 (1 + |d mean|), e.g. the upper CVaR within 1e-10 of 1)
+  // the comparison is absolute instead.
+  double worst = 0.0;
+  int relative_points = 0, absolute_points = 0;
+  for (const double a : kShapes) {
+    for (const double b : kShapes) {
+      Reference reference(a, b);
+      for (const double lambda : kLevels) {
+        if (lambda == 1.0) continue;  // the mean: checked in closed form in test_beta.cpp
+        const Real l = lambda;
+        for (const bool upper : {false, true}) {
+          Real y = 0;
+          const Real x = upper ? boost::math::ibetac_inv(Real(a), Real(b), l, &y)
+                               : boost::math::ibeta_inv(Real(a), Real(b), l, &y);
+          const auto ref = reference.tail_gradient(x, y, !upper);
+          const auto got = upper ? dial::math::beta_upper_cvar_with_gradient(a, b, lambda)
+                                 : dial::math::beta_cvar_with_gradient(a, b, lambda);
+          const Real scale = 1 + std::fabs(Real(b) / ((Real(a) + Real(b)) * (Real(a) + Real(b))));
+          for (const auto& [analytic, expected] : {std::pair{got.d_a, ref.d_a / l}, std::pair{got.d_b, ref.d_b / l}}) {
+            INFO((upper ? "upper" : "lower") << " a=" << a << " b=" << b << " lambda=" << lambda << " analytic="
+                                             << analytic << " quadrature=" << static_cast<double>(expected));
+            if (std::fabs(expected) >= 1e-9L * scale) {
+              ++relative_points;
+              const double e = relative(analytic, expected);
+              CHECK(e <= 1e-8);
+              worst = std::max(worst, e);
+            } else {
+              ++absolute_points;
+              CHECK(std::fabs(analytic - expected) <= 1e-15L * scale);
+            }
+          }
+        }
+      }
+    }
+  }
+  WARN("CVaR gradient vs long-double quadrature of the integral form: " << relative_points
+       << " compared relatively, max relative error " << worst << "; " << absolute_points
+       << " tiny gradients compared absolutely (<= 1e-15)");
+  CHECK(relative_points + absolute_points == 9 * 9 * 9 * 2 * 2);
+  CHECK(relative_points >= 2500);
 }

@@ -1,6 +1,5 @@
 // Derivatives of the regularized incomplete beta I_x(a, b) with respect to a and b at fixed x (Boost has none).
-// Reference: DESIGN.md 4.1; positive hypergeometric series (Abramowitz & Stegun 26.5.4 / DLMF 8.17.8) differentiated
-// term by term, in the spirit of Boik & Robinson-Cox (1998); method and accuracy in docs/math.md.
+// Reference: DESIGN.md 4.1; series DLMF 8.17.8 differentiated term by term (after Boik & Robinson-Cox 1998).
 #pragma once
 
 #include <cmath>
@@ -20,7 +19,7 @@ struct IbetaDerivatives {
 
 namespace detail {
 
-/// The series S(A, B, x) = sum_{n >= 0} t_n with t_0 = 1, t_{n+1} = t_n x (A+B+n) / (A+1+n), so that
+/// The series S(A, B, x) (DLMF 8.17.8) = sum_{n >= 0} t_n with t_0 = 1, t_{n+1} = t_n x (A+B+n) / (A+1+n), so that
 ///   B_x(A, B) = integral_0^x t^(A-1) (1-t)^(B-1) dt = x^A (1-x)^B S / A,
 /// together with S - 1 (summed without cancellation) and the derivatives dS/dA, dS/dB, summed term by term from
 /// d ln t_n / dA = sum_{k<n} [1/(A+B+k) - 1/(A+1+k)] and d ln t_n / dB = sum_{k<n} 1/(A+B+k).
@@ -84,9 +83,10 @@ template <bool WithDerivatives>
 /// I_x(a, b) and its derivatives in a and b at fixed x, for a, b > 0 and x in [0, 1].
 /// Method: the positive series of detail::beta_series in x when it converges faster than its mirror, otherwise
 /// the mirror series in 1 - x through I_x(a, b) = 1 - I_{1-x}(b, a); the prefix x^a (1-x)^b / B(a, b) is formed
-/// in logarithms with lbeta. Relative accuracy about 1e-13 for a, b in [0.05, 200] (measured against finite
-/// differences of Boost's long-double ibeta in tests/math/test_special.cpp); cost O(number of terms), about
-/// 40 / (1 - rate) with rate < 1 - 2/(a+b) in the worst case near the mean.
+/// in logarithms with lbeta, so its relative error grows like eps (a |ln x| + b |ln(1-x)| + |ln B|). Measured in
+/// tests/math/test_special.cpp over a, b in [0.05, 200], x in [1e-6, 1 - 1e-6]: values within 1.4e-13 of Boost's
+/// long-double ibeta, derivatives within 2.5e-12 of Richardson-extrapolated differences of it. Cost: one division
+/// per term, about 50 + 9 sqrt(a + b) terms in the worst case (x near the mean; 223 at a = b = 200).
 [[nodiscard]] inline IbetaDerivatives ibeta_derivatives(double a, double b, double x) {
   detail::require_shape("ibeta_derivatives", "a", a);
   detail::require_shape("ibeta_derivatives", "b", b);
