@@ -309,3 +309,41 @@ TEST_CASE("end to end: dH/dlog pi(a_t|s_t) matches central differences through t
     REQUIRE(entropy_of(shifted) == Approx(entropy_of(log_ratios)).epsilon(1e-12));
   }
 }
+
+TEST_CASE("the documented example compiles and runs", "[entropy]") {
+  // Set-up the snippet in docs/entropy.md assumes: a buffer of trajectories and per-step log-ratios.
+  dial::Generator gen(5);
+  dial::RolloutBuffer buffer(2, 1, 1, 256);
+  for (int episode = 0; episode < 4; ++episode) {
+    Vector s = Vector::Zero(2);
+    for (int t = 0; t < 50; ++t) {
+      dial::Step<Vector> step;
+      step.observation = s + Vector::NullaryExpr(2, [&] { return 0.1 * gen.normal(); });
+      step.cost = dial::CostVector::Zero(1);
+      step.truncated = (t == 49);
+      buffer.push(s, Vector::Constant(1, gen.normal()), step);
+      s = step.observation;
+    }
+  }
+  const Index n = buffer.size();
+  Vector log_ratios(n);
+  for (Index t = 0; t < n; ++t) log_ratios(t) = 0.01 * gen.normal();
+  const double delta = 0.1;
+
+  // --- docs/entropy.md, verbatim ---
+  dial::entropy::KnnEntropy estimator;                 // k = 4, backend chosen by dimension
+  estimator.prepare(buffer.next_observations());       // rows = particles s_1..s_T of every trajectory
+  const double h0 = estimator.entropy();               // Eq. 9
+
+  dial::Vector w(n), dh_dlogw(n), c(n);
+  dial::entropy::importance_weights(log_ratios, buffer.trajectories(), w);  // log pi - log pi_old per step
+  if (estimator.kl(w) <= delta) {                                             // trust region
+    const double h = estimator.entropy_and_gradient(w, dh_dlogw);            // Eq. 10 and dH/dlog w
+    dial::entropy::log_prob_coefficients(w, dh_dlogw, buffer.trajectories(), c);
+    // policy gradient of H: sum_t c(t) * grad_theta log pi_theta(a_t | s_t)
+    REQUIRE(std::abs(h - h0) < 0.1);  // small log-ratios: a small change of the estimate
+  }
+  // --- end of the snippet ---
+  REQUIRE(estimator.kl(w) <= delta);
+  REQUIRE(c.allFinite());
+}
