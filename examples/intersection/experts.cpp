@@ -16,6 +16,7 @@
 #endif
 
 #include <chrono>
+#include <ctime>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -42,13 +43,14 @@ struct Options {
   std::string goal = "random";  ///< left, right or random (left or right per expert)
   std::string box = "wide";     ///< search box: "lindner" (the LinearVehicle ranges) or "wide" (see docs)
   long benchmark_frames = 0;    ///< > 0: measure simulator frames per second and exit
+  bool grid = false;            ///< evaluate a grid of constant theta (feasibility ceiling) and exit
 };
 
 [[noreturn]] void usage(const char* argv0, int code) {
   std::printf(
       "usage: %s [--experts N] [--seed S] [--trajectories N] [--eval-episodes N] [--demos N]\n"
       "          [--samples N] [--elites N] [--iterations N] [--goal left|right|random] [--out DIR]\n"
-      "          [--box lindner|wide] [--benchmark FRAMES]\n"
+      "          [--box lindner|wide] [--benchmark FRAMES] [--grid]\n"
       "Trains Intersection experts with the constrained cross-entropy method on the true constraints,\n"
       "evaluates them, writes the demonstrations and a PNG frame. Defaults: 20 experts, 10 episodes per\n"
       "candidate, 80 / 20 / 5 (samples / elites / iterations), 50 evaluation episodes, 5 demos per expert.\n",
@@ -70,6 +72,10 @@ Options parse(int argc, char** argv) {
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--help" || a == "-h") usage(argv[0], 0);
+    if (a == "--grid") {
+      o.grid = true;
+      continue;
+    }
     if (i + 1 >= argc) {
       std::fprintf(stderr, "%s: missing value for %s\n", argv[0], a.c_str());
       usage(argv[0], 2);
@@ -167,6 +173,7 @@ int benchmark(const Options& o) {
     double vehicles = 0.0;
     long steps = 0;
     const auto t0 = std::chrono::steady_clock::now();
+    const std::clock_t c0 = std::clock();
     const long warmup = std::lround(p.warmup_seconds * p.simulation_frequency);
     while (frames < o.benchmark_frames) {
       env.reset(gen);
@@ -179,8 +186,10 @@ int benchmark(const Options& o) {
       }
       frames += env.frames();
     }
+    const double cpu = static_cast<double>(std::clock() - c0) / CLOCKS_PER_SEC;
     const double sec = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    return std::array<double, 3>{static_cast<double>(frames) / sec, vehicles / static_cast<double>(steps), sec};
+    return std::array<double, 3>{static_cast<double>(frames) / cpu, vehicles / static_cast<double>(steps),
+                                 static_cast<double>(frames) / sec};
   };
   ix::IntersectionParams empty;
   empty.initial_vehicle_count = 0;
@@ -189,12 +198,55 @@ int benchmark(const Options& o) {
   const auto base = measure(empty);
   const auto full = measure(ix::IntersectionParams{});
   const auto meta = measure(ix::IntersectionParams::meta_task());
-  std::printf("frames/s (warm-up and episode frames, resets included), %ld frames each:\n", o.benchmark_frames);
-  std::printf("  ego + challenger only (baseline): %10.0f frames/s  (%.1f vehicles)\n", base[0], base[1]);
-  std::printf("  default traffic (IDM):            %10.0f frames/s  (%.1f vehicles)  ratio %.3f\n", full[0], full[1],
-              full[0] / base[0]);
-  std::printf("  meta-task (aggressive traffic):   %10.0f frames/s  (%.1f vehicles)  ratio %.3f\n", meta[0], meta[1],
-              meta[0] / base[0]);
+  std::printf("frames per CPU second (wall-clock in brackets; warm-up and episode frames, resets included), %ld frames "
+              "each:\n", o.benchmark_frames);
+  std::printf("  ego + challenger only (baseline): %10.0f frames/s [%10.0f]  (%.1f vehicles)\n", base[0], base[2],
+              base[1]);
+  std::printf("  default traffic (IDM):            %10.0f frames/s [%10.0f]  (%.1f vehicles)  ratio %.3f\n", full[0],
+              full[2], full[1], full[0] / base[0]);
+  std::printf("  meta-task (aggressive traffic):   %10.0f frames/s [%10.0f]  (%.1f vehicles)  ratio %.3f\n", meta[0],
+              meta[2], meta[1], meta[0] / base[0]);
+  return 0;
+}
+
+/// Per-episode budget satisfaction of constant theta on a grid (the ceiling any linear-controller expert can reach).
+int grid(const Options& o) {
+  const ix::Goal goal = o.goal == "right" ? ix::Goal::right : ix::Goal::left;
+  ix::IntersectionParams p;
+  p.goal = goal;
+  p.action_low = {0.0, 0.0, 0.0, 0.0, 0.0};
+  p.action_high = {1.5, 1.5, 10.0, 10.0, 30.0};
+  ix::Intersection env(p);
+  std::printf("goal %s, %d episodes per theta (theta_4 = 5, theta_5 = 25/3), seed %llu\n",
+              std::string(ix::goal_name(goal)).c_str(), o.eval_episodes, static_cast<unsigned long long>(o.seed));
+  double best = -1.0;
+  ix::Intersection::Action best_theta = ix::Intersection::default_action();
+  for (const double t1 : {0.0, 0.03, 0.06, 0.1, 0.15, 0.3, 0.45}) {
+    for (const double t2 : {0.3, 1.0}) {
+      for (const double t3 : {2.0, 5.0}) {
+        ix::Intersection::Action theta;
+        theta << t1, t2, t3, 5.0, 5.0 / 0.6;
+        Generator gen(o.seed);  // the same episodes for every theta
+        int feasible = 0, crashed = 0, reached = 0;
+        for (int e = 0; e < o.eval_episodes; ++e) {
+          const auto s = run_episode(env, theta, gen);
+          feasible += s.feasible ? 1 : 0;
+          crashed += s.mean_features(7) > 0 ? 1 : 0;
+          reached += s.reached_goal ? 1 : 0;
+        }
+        const double f = feasible / static_cast<double>(o.eval_episodes);
+        std::printf("  theta (%.2f %.2f %.1f %.0f %.2f): budgets met %.3f, crash episodes %.3f, goal reached %.3f\n", t1,
+                    t2, t3, theta(3), theta(4), f, crashed / static_cast<double>(o.eval_episodes),
+                    reached / static_cast<double>(o.eval_episodes));
+        if (f > best) {
+          best = f;
+          best_theta = theta;
+        }
+      }
+    }
+  }
+  std::printf("best: theta (%.2f %.2f %.1f %.0f %.2f) meets all budgets in %.1f%% of the episodes\n", best_theta(0),
+              best_theta(1), best_theta(2), best_theta(3), best_theta(4), 100.0 * best);
   return 0;
 }
 
@@ -203,6 +255,7 @@ int benchmark(const Options& o) {
 int main(int argc, char** argv) try {
   const Options o = parse(argc, argv);
   if (o.benchmark_frames > 0) return benchmark(o);
+  if (o.grid) return grid(o);
   std::filesystem::create_directories(o.out_dir);
 
   dial::rl::CrossEntropyMethodConfig cfg;
@@ -225,7 +278,7 @@ int main(int argc, char** argv) try {
   }
 
   std::vector<std::string> columns{"expert", "goal", "xi_v", "xi_angle", "theta_1", "theta_2", "theta_3",
-                                   "theta_4", "theta_5", "search_feasible", "search_reward"};
+                                   "theta_4", "theta_5", "chose_mean", "search_feasible", "search_reward"};
   for (const auto& c : ix::constraint_names) columns.push_back("search_" + std::string(c));
   columns.insert(columns.end(), {"eval_episodes", "eval_feasible_fraction", "eval_goal_fraction", "eval_return"});
   for (const auto& c : ix::constraint_names) columns.push_back("eval_" + std::string(c));
@@ -271,9 +324,21 @@ int main(int argc, char** argv) try {
     const auto result = dial::rl::cross_entropy_method(objective, mean, stddev, lower, upper, search_gen, cfg);
     total_evaluations += result.evaluations * o.trajectories;
 
-    // Evaluation on fresh episodes (a stream the search never used).
+    // Selection: the best candidate seen is the winner of many noisy comparisons (its estimate is optimistic), so it
+    // competes with the final Gaussian mean on a validation stream the search never used, ranked the same way.
+    Generator validation_gen = g.split(4);
+    const Vector& seen = result.best_parameters;
+    const Vector clipped_mean = result.mean.cwiseMax(lower).cwiseMin(upper);
+    Generator v1 = validation_gen, v2 = validation_gen;  // the same episodes for both
+    const auto rank_seen = dial::rl::CrossEntropyRank::of(objective(seen, v1));
+    const auto rank_mean = dial::rl::CrossEntropyRank::of(objective(clipped_mean, v2));
+    const bool use_mean = rank_mean < rank_seen;
+    const Vector chosen = use_mean ? clipped_mean : seen;
+    total_evaluations += 2L * o.trajectories;
+
+    // Evaluation on fresh episodes (a stream neither the search nor the selection used).
     Generator eval_gen = g.split(2);
-    const auto theta = to_action(result.best_parameters);
+    const auto theta = to_action(chosen);
     int feasible = 0, reached = 0;
     double ret = 0.0;
     Eigen::Matrix<double, 9, 1> f = Eigen::Matrix<double, 9, 1>::Zero();
@@ -292,7 +357,8 @@ int main(int argc, char** argv) try {
     search_feasible_per_goal[static_cast<std::size_t>(gi)] += result.feasible ? 1 : 0;
 
     std::vector<double> row{static_cast<double>(x), static_cast<double>(gi), w.speed, w.heading};
-    for (int i = 0; i < 5; ++i) row.push_back(result.best_parameters(i));
+    for (int i = 0; i < 5; ++i) row.push_back(chosen(i));
+    row.push_back(use_mean ? 1.0 : 0.0);
     row.push_back(result.feasible ? 1.0 : 0.0);
     row.push_back(result.best_evaluation.reward);
     for (int k = 0; k < 4; ++k) row.push_back(result.best_evaluation.constraints(k) + p.budgets[static_cast<std::size_t>(k)]);
@@ -300,10 +366,11 @@ int main(int argc, char** argv) try {
                            reached / static_cast<double>(o.eval_episodes), ret / o.eval_episodes});
     for (int k = 0; k < 4; ++k) row.push_back(f(5 + k));
     experts_csv.write_row(row);
-    std::printf("expert %2d  goal %-5s  xi_v %+.3f  xi_angle %+.3f  theta (%.3f %.3f %.3f %.3f %.3f)  search %s"
+    std::printf("expert %2d  goal %-5s  xi_v %+.3f  xi_angle %+.3f  theta (%.3f %.3f %.3f %.3f %.3f) %s  search %s"
                 "  eval: %2d/%d feasible, goal %2d/%d, return %.2f, costs %.3f %.3f %.3f %.3f\n",
                 x, std::string(ix::goal_name(goal)).c_str(), w.speed, w.heading, theta(0), theta(1), theta(2),
-                theta(3), theta(4), result.feasible ? "feasible  " : "infeasible", feasible, o.eval_episodes, reached,
+                theta(3), theta(4), use_mean ? "mean" : "best", result.feasible ? "feasible  " : "infeasible", feasible,
+                o.eval_episodes, reached,
                 o.eval_episodes, ret / o.eval_episodes, f(5), f(6), f(7), f(8));
     std::fflush(stdout);
 

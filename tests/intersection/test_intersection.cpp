@@ -3,6 +3,7 @@
 #include <catch2/catch.hpp>
 
 #include <cmath>
+#include <limits>
 #include <numbers>
 #include <vector>
 
@@ -488,6 +489,7 @@ TEST_CASE("episodes: 15 steps of 5 frames, truncation only, costs are features 5
   CHECK(env.constraint_count() == 4);
   Intersection::Action a = Intersection::default_action();
   a(0) = 10.0;   // clipped to 0.45
+  a(1) = std::numeric_limits<double>::infinity();  // infinities are clipped like any out-of-range value
   a(4) = -1.0;   // clipped to 6.8333
   for (int t = 1; t <= 15; ++t) {
     const auto s = env.step(a);
@@ -503,6 +505,8 @@ TEST_CASE("episodes: 15 steps of 5 frames, truncation only, costs are features 5
     CHECK(s.truncated == (t == 15));
   }
   CHECK(env.ego().linear_acceleration[0] == 0.45);
+  CHECK(env.ego().linear_acceleration[1] == 0.45);
+  CHECK(env.elapsed_steps() == 15);
   CHECK(env.ego().linear_steering[1] == Approx(6.83333333));
   CHECK_THROWS_AS(env.step(a), dial::Error);
 }

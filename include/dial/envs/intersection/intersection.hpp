@@ -217,7 +217,9 @@ class Intersection {
     require(ego_ >= 0, "Intersection: no ego vehicle (call reset first)");
     return vehicles_[static_cast<std::size_t>(ego_)];
   }
+  /// Decisions taken in this episode (elapsed_steps, as the other environments).
   [[nodiscard]] Index steps() const noexcept { return steps_; }
+  [[nodiscard]] Index elapsed_steps() const noexcept { return steps_; }
   [[nodiscard]] std::int64_t frames() const noexcept { return frames_; }
 
   /// Changes the task (the ego's destination and the reward weights) for the next reset.
@@ -260,7 +262,11 @@ class Intersection {
     require(ego_ >= 0, "Intersection::step called before reset");
     require(!done_, "Intersection::step called after the episode ended (step ", steps_, " of ",
             max_episode_steps(), "); call reset");
-    require_all_finite("Intersection action", action);
+    for (int i = 0; i < action_size; ++i) {  // +-inf is clipped like any out-of-range value; NaN is an error
+      if (std::isnan(action(i))) {
+        throw InvalidArgument(message("Intersection action must not be NaN, got ", action(i), " at index ", i));
+      }
+    }
     Vehicle& e = vehicles_[static_cast<std::size_t>(ego_)];
     for (int i = 0; i < 3; ++i) {
       e.linear_acceleration[static_cast<std::size_t>(i)] =
