@@ -263,6 +263,9 @@ TEST_CASE("batched kernels equal the scalar ones, accept strided columns and all
   Eigen::ArrayXd value(n), d_a(n), d_b(n), var(n), upper(n), upper_a(n), upper_b(n), kl(n), kl_a(n), kl_b(n);
   dial::Matrix out(n, 3);  // outputs written into strided columns
   Eigen::ArrayXd scalar_level(n), scalar_a(n), scalar_b(n);
+  // operator new is counted (allocation_counter.cpp); Eigen's malloc-based temporaries are forbidden as well
+  // (EIGEN_RUNTIME_NO_MALLOC; an eigen_assert, so enforced in the Debug/sanitizer build).
+  Eigen::internal::set_is_malloc_allowed(false);
   const long before = test_math_allocation_count();
   dial::math::beta_var(a, b, lambda, var);
   dial::math::beta_cvar_with_gradient(a, b, lambda, value, d_a, d_b);
@@ -272,6 +275,7 @@ TEST_CASE("batched kernels equal the scalar ones, accept strided columns and all
   dial::math::beta_kl_with_gradient(a, b, 0.9, 0.1, kl, kl_a, kl_b);
   dial::math::beta_cvar(a, b, 0.25, scalar_level);
   const long after = test_math_allocation_count();
+  Eigen::internal::set_is_malloc_allowed(true);
   CHECK(after == before);
 
   for (dial::Index i = 0; i < n; ++i) {
