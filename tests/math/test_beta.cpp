@@ -339,3 +339,29 @@ TEST_CASE("invalid input raises dial::Error naming the value", "[math]") {
   CHECK_THROWS_AS(dial::math::beta_kl(a, b, 1.0, 1.0, short_out), dial::DimensionError);
   CHECK_THROWS_AS(dial::math::beta_var(a, b, lambda.head(2), out), dial::DimensionError);
 }
+
+TEST_CASE("the docs/math.md example", "[math]") {
+  // Kept identical to the example in docs/math.md.
+  // One Beta feasibility per row, as the constraint network outputs it: a row-major N x 2 matrix (alpha1, alpha2).
+  dial::Matrix alpha(3, 2);
+  alpha << 2.0, 5.0,
+           0.5, 0.5,
+           30.0, 3.0;
+  const double lambda = 0.3;  // one risk level for the whole batch
+  Eigen::ArrayXd gamma(3), d_alpha1(3), d_alpha2(3);
+  dial::math::beta_cvar_with_gradient(alpha.col(0).array(), alpha.col(1).array(), lambda,
+                                      gamma, d_alpha1, d_alpha2);  // strided columns: no copy, no allocation
+  // gamma[i] = CVaR_0.3 of Beta(alpha(i, 0), alpha(i, 1)); d_alpha1[i], d_alpha2[i] its partial derivatives.
+
+  const dial::math::ValueGradient one = dial::math::beta_cvar_with_gradient(2.0, 5.0, 0.3);  // value, d_a, d_b
+  const double var = dial::math::beta_var(2.0, 5.0, 0.3);      // the 0.3-quantile
+  const double kl = dial::math::beta_kl(2.0, 5.0, 0.9, 0.1);   // KL(Beta(2, 5) || Beta(0.9, 0.1))
+
+  CHECK(gamma[0] == one.value);
+  CHECK(d_alpha1[0] == one.d_a);
+  CHECK(d_alpha2[0] == one.d_b);
+  CHECK(one.value < var);
+  CHECK(one.d_a > 0.0);
+  CHECK(one.d_b < 0.0);
+  CHECK(kl > 0.0);
+}
