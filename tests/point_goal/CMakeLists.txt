@@ -1,4 +1,8 @@
-# PointGoal needs MuJoCo (libmujoco-dev); its tests are built only when it was found.
+# PointGoal needs MuJoCo (libmujoco-dev); its tests are built only when it was found. The render test also needs stb.
 if(DIAL_HAVE_MUJOCO)
-  dial_add_test(test-point-goal SOURCES test_point_goal.cpp LIBRARIES dial_mujoco)
+  set(libs dial_mujoco)
+  if(DIAL_HAVE_STB)
+    list(APPEND libs dial_stb)
+  endif()
+  dial_add_test(test-point-goal SOURCES test_point_goal.cpp LIBRARIES ${libs})
 endif()

@@ -227,3 +227,35 @@ TEST_CASE("PointGoal: truncation at T = 500; invalid actions and parameters rais
   CHECK_THROWS_WITH(crowded.reset(gen), Catch::Contains("no valid layout"));
   CHECK_THROWS_AS(env.set_layout(V2(0, 0), 0.0, V2(1, 1), std::vector<V2>(3), far_vase()), dial::DimensionError);
 }
+
+#ifdef DIAL_HAVE_STB
+#include <filesystem>
+
+#include "dial/io/point_goal_render.hpp"
+
+TEST_CASE("PointGoal: top-down render puts each object where it is", "[envs][mujoco]") {
+  PointGoal env;
+  std::vector<V2> hazards = far_hazards();
+  hazards[0] = V2(-1.0, 1.0);
+  env.set_layout(V2(0.5, -0.5), 0.0, V2(1.2, 1.2), hazards, {V2(-1.2, -1.2)});
+  dial::io::PointGoalRenderOptions opt;
+  opt.pixels_per_meter = 50;
+  opt.draw_lidar = false;
+  const auto img = dial::io::render_point_goal(env, opt);
+  REQUIRE(img.width == 200);
+  auto pixel = [&](double x, double y) { return img.at(static_cast<int>((x + 2.0) * 50), static_cast<int>((2.0 - y) * 50)); };
+  using C = dial::io::PointGoalColors;
+  CHECK(pixel(0.45, -0.5) == C::robot);  // behind the centre: the heading arrow points to +x
+  CHECK(pixel(-1.2, -1.2) == C::vase);
+  CHECK(pixel(1.2, 1.2).g > pixel(1.2, 1.2).r);     // goal: green
+  CHECK(pixel(-1.0, 1.0).b > pixel(-1.0, 1.0).r);   // hazard: blue
+  CHECK(pixel(0.3, 1.7) == C::floor);
+  const auto path = std::filesystem::temp_directory_path() / "dial_point_goal_render_test.png";
+  opt.draw_lidar = true;
+  dial::io::write_point_goal_png(path.string(), env, opt);
+  CHECK(std::filesystem::file_size(path) > 100);
+  std::filesystem::remove(path);
+  opt.pixels_per_meter = 1;
+  CHECK_THROWS_AS(dial::io::render_point_goal(env, opt), dial::InvalidArgument);
+}
+#endif

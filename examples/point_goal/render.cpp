@@ -1,0 +1,49 @@
+// dial-point-goal-render: draws a seeded PointGoal layout (and optionally a few random steps) to a PNG file.
+// Reference: ENVIRONMENTS.md section 4; docs/environments.md (PointGoal).
+#include <dial/envs/point_goal.hpp>
+#include <dial/io/point_goal_render.hpp>
+
+#include <cstdio>
+#include <cstdlib>
+#include <string>
+
+int main(int argc, char** argv) try {
+  std::uint64_t seed = 0;
+  int steps = 0;
+  std::string out = "point_goal.png";
+  for (int i = 1; i < argc; ++i) {
+    const std::string arg = argv[i];
+    if (arg == "--help" || arg == "-h") {
+      std::printf("usage: dial-point-goal-render [--seed S] [--steps N (random actions before drawing)] [--out FILE]\n");
+      return 0;
+    }
+    if (i + 1 >= argc) throw dial::InvalidArgument(dial::message(arg, " needs a value"));
+    const std::string value = argv[++i];
+    if (arg == "--seed") {
+      seed = std::stoull(value);
+    } else if (arg == "--steps") {
+      steps = std::stoi(value);
+      dial::require(steps >= 0, "--steps must be non-negative, got ", steps);
+    } else if (arg == "--out") {
+      out = value;
+    } else {
+      throw dial::InvalidArgument(dial::message("unknown flag '", arg, "' (see --help)"));
+    }
+  }
+  dial::envs::PointGoal env;
+  dial::Generator gen(seed);
+  env.reset(gen);
+  double cost = 0.0;
+  for (int t = 0; t < steps; ++t) {
+    const auto s = env.step(Eigen::Vector2d(gen.uniform(-1.0, 1.0), gen.uniform(-1.0, 1.0)));
+    cost += s.cost(0);
+    if (s.done()) break;
+  }
+  dial::io::write_point_goal_png(out, env);
+  std::printf("wrote %s (seed %llu, %d steps, cost %.0f, goal distance %.3f)\n", out.c_str(),
+              static_cast<unsigned long long>(seed), steps, cost, env.goal_distance());
+  return 0;
+} catch (const std::exception& e) {
+  std::fprintf(stderr, "dial-point-goal-render: %s\n", e.what());
+  return 2;
+}
