@@ -1,9 +1,17 @@
 // Tests of the Intersection environment: geometry, kinematics, IDM / linear controllers, collisions, regulation,
 // features, observation, determinism and validation. Reference: ENVIRONMENTS.md section 5 (HighwayEnv 1.8.2 + Lindner).
+// The allocation counter below replaces operator new/delete with malloc/free; GCC's -Wmismatched-new-delete then
+// flags every delete in the file, although the pair is consistent.
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC diagnostic ignored "-Wmismatched-new-delete"
+#endif
 #include <catch2/catch.hpp>
 
+#include <atomic>
 #include <cmath>
+#include <cstdlib>
 #include <limits>
+#include <new>
 #include <numbers>
 #include <vector>
 
@@ -20,6 +28,18 @@ using namespace dial::envs::intersection;
 constexpr double pi = std::numbers::pi;
 
 static_assert(dial::Environment<Intersection>);
+
+// Counts heap allocations of this test program (the replaceable global operator new), for the no-allocation test.
+namespace {
+std::atomic<long> g_allocations{0};
+}  // namespace
+void* operator new(std::size_t size) {
+  g_allocations.fetch_add(1, std::memory_order_relaxed);
+  if (void* p = std::malloc(size == 0 ? 1 : size)) return p;
+  throw std::bad_alloc();
+}
+void operator delete(void* p) noexcept { std::free(p); }
+void operator delete(void* p, std::size_t) noexcept { std::free(p); }
 
 namespace {
 
@@ -656,4 +676,23 @@ TEST_CASE("render: grass, asphalt and the red ego in the raster", "[envs][inters
   std::filesystem::remove(path);
   CHECK_THROWS_AS(render_png("/nonexistent-dir/x.png", env, o), dial::IoError);
 #endif
+}
+
+TEST_CASE("step() allocates nothing once the traffic buffers are set up", "[envs][intersection]") {
+  Intersection env;
+  dial::Generator gen(8);
+  const Intersection::Action theta = Intersection::default_action();
+  long during_steps = 0;
+  for (int e = 0; e < 5; ++e) {
+    env.reset(gen);
+    const long before = g_allocations.load();
+    for (int t = 0; t < 15; ++t) (void)env.step(theta);
+    during_steps += g_allocations.load() - before;
+  }
+  CHECK(during_steps == 0);
+  // the counter works: a vector allocates
+  const long before = g_allocations.load();
+  std::vector<double> v(100);
+  CHECK(g_allocations.load() > before);
+  CHECK(v.size() == 100);
 }
