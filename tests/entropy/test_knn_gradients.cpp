@@ -347,3 +347,22 @@ TEST_CASE("the documented example compiles and runs", "[entropy]") {
   REQUIRE(estimator.kl(w) <= delta);
   REQUIRE(c.allFinite());
 }
+
+TEST_CASE("the smallest batches (M = k+1, k+2) work on both backends", "[entropy]") {
+  for (Index m : {5, 6, 9}) {
+    for (Index d : {1, 3, 36}) {
+      const Matrix x = random_points(m, d, 300 + static_cast<std::uint64_t>(m * d), true);
+      const NeighbourTable expected = naive_neighbours(x, 4);
+      NeighbourTable tree;
+      NeighbourTable brute;
+      BruteForceWorkspace workspace;
+      dial::entropy::kd_tree_neighbours(x, 4, tree);
+      const auto stats = dial::entropy::brute_force_neighbours(x, 4, brute, workspace);
+      INFO("M = " << m << ", d = " << d);
+      REQUIRE(tree.indices == expected.indices);
+      REQUIRE(brute.indices == expected.indices);
+      require_same_distances(brute, expected);
+      if (m <= 8) REQUIRE(stats.exact_fallback_rows == 0);  // M <= k+1+3: every point is a candidate
+    }
+  }
+}

@@ -180,7 +180,7 @@ inline BruteForceStats brute_force_neighbours(MatrixCRef points, int k, Neighbou
       const double d2 = detail::squared_distance(base + i * stride, base + static_cast<Index>(j) * stride, d);
       detail::insert_sorted(ws.exact_distance.data(), ws.exact_index.data(), kept, capacity, d2, j);
     }
-    bool certified = count < capacity;  // every point was a candidate
+    bool certified = count < capacity || capacity == m;  // every point was a candidate
     if (!certified) {
       const double kth = ws.exact_distance[static_cast<std::size_t>(kk - 1)];
       // Every non-candidate j has approximate distance >= threshold, so exact >= threshold - margin.
