@@ -38,8 +38,25 @@ void* operator new(std::size_t size) {
   if (void* p = std::malloc(size == 0 ? 1 : size)) return p;
   throw std::bad_alloc();
 }
+void* operator new[](std::size_t size) {
+  g_allocations.fetch_add(1, std::memory_order_relaxed);
+  if (void* p = std::malloc(size == 0 ? 1 : size)) return p;
+  throw std::bad_alloc();
+}
+void* operator new(std::size_t size, const std::nothrow_t&) noexcept {
+  g_allocations.fetch_add(1, std::memory_order_relaxed);
+  return std::malloc(size == 0 ? 1 : size);
+}
+void* operator new[](std::size_t size, const std::nothrow_t&) noexcept {
+  g_allocations.fetch_add(1, std::memory_order_relaxed);
+  return std::malloc(size == 0 ? 1 : size);
+}
 void operator delete(void* p) noexcept { std::free(p); }
 void operator delete(void* p, std::size_t) noexcept { std::free(p); }
+void operator delete(void* p, const std::nothrow_t&) noexcept { std::free(p); }
+void operator delete[](void* p, const std::nothrow_t&) noexcept { std::free(p); }
+void operator delete[](void* p) noexcept { std::free(p); }
+void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
 
 namespace {
 
@@ -531,7 +548,7 @@ TEST_CASE("episodes: 15 steps of 5 frames, truncation only, costs are features 5
   CHECK_THROWS_AS(env.step(a), dial::Error);
 }
 
-TEST_CASE("same seed gives identical episodes; the reset draws everything from its generator", "[envs][intersection]") {
+TEST_CASE("same seed gives identical episodes: the reset draws everything from its generator", "[envs][intersection]") {
   const auto run = [](std::uint64_t seed, IntersectionParams p) {
     Intersection env(p);
     dial::Generator gen(seed);

@@ -175,6 +175,8 @@ struct IntersectionParams {
 /// - Features (9, Lindner's wrapper) are computed once per step, after the step; costs are features 5-8
 ///   (indicators), so the constraint "mean over the steps <= budget" is Lindner's per-step mean.
 /// - reset(gen) takes one spawned generator from gen; it drives every random draw of the episode.
+/// - step() allocates nothing; observe() sorts in an internal buffer, so one environment is not to be used from several
+///   threads at once (give each thread its own copy, as for any environment).
 class Intersection {
  public:
   static constexpr int vehicles_observed = 15;
@@ -190,7 +192,7 @@ class Intersection {
 
   explicit Intersection(const IntersectionParams& params = {}) : params_(validated(params)), road_(params_.road) {
     vehicles_.reserve(static_cast<std::size_t>(params_.max_vehicles) + 1);
-    predictions_.reserve(static_cast<std::size_t>(params_.max_vehicles));
+    predictions_.reserve(static_cast<std::size_t>(params_.max_vehicles) + 1);
   }
 
   [[nodiscard]] Index observation_dim() const noexcept { return observation_size; }
