@@ -183,3 +183,57 @@ TEST_CASE("PPO-Lagrangian epochs do not allocate", "[rl]") {
   CHECK(news == 0);
   CHECK(stats.minibatches == (300 + 63) / 64);
 }
+
+TEST_CASE("PPO-Lagrangian use_reward_advantages = false: zero reward advantages, untouched reward critic", "[rl]") {
+  dial_test::PointEnv env;
+  env.horizon = 20;
+  dial::rl::PpoLagrangianConfig cfg;
+  cfg.epochs = 2;
+  cfg.horizon = 20;
+  cfg.use_reward_advantages = false;
+  dial::nn::GaussianPolicyConfig pc;
+  pc.hidden = {16};
+  dial::nn::ValueFunctionConfig vc;
+  vc.hidden = {16};
+  dial::rl::PpoLagrangian<double> ppo(1, env.action_low(), env.action_high(), cfg, 9, pc, vc);
+  dial::rl::RolloutCollector<dial_test::PointEnv> collector(env, 2, 9);
+  RolloutBuffer buffer(1, 1, 1, 200);
+  collector.collect(ppo.policy(), 120, buffer);
+  // A loud reward signal: with reward advantages on, its (normalised) advantages would move the policy.
+  dial::Generator noise(17);
+  Vector rewards(buffer.size());
+  for (Index i = 0; i < rewards.size(); ++i) rewards(i) = 100.0 * noise.normal();
+  const Vector zeros = Vector::Zero(buffer.size());
+  const Vector critic_before = ppo.reward_critic().parameters().cast<double>();
+  const Vector policy_before = ppo.policy().parameters().cast<double>();
+
+  ppo.prepare(buffer, rewards, zeros);
+  CHECK(ppo.reward_advantages() == Vector::Zero(buffer.size()));
+  CHECK(ppo.reward_returns() == Vector::Zero(buffer.size()));
+  // kappa~ = 0, no extra, no entropy bonus: the policy gradient is exactly zero, so Adam leaves it unchanged.
+  dial::rl::PpoUpdateStats stats;
+  ppo.run_epochs(buffer, 0.0, nullptr, stats);
+  CHECK(Vector(ppo.policy().parameters().cast<double>()) == policy_before);
+  CHECK(stats.reward_value_loss == 0.0);
+  // The whole update never trains the reward critic; the cost critic is trained as before.
+  const Vector cost_critic_before = ppo.cost_critic().parameters().cast<double>();
+  Vector costs = buffer.costs().col(0);
+  costs(0) = 1.0;
+  ppo.update(buffer, rewards, costs);
+  CHECK(Vector(ppo.reward_critic().parameters().cast<double>()) == critic_before);
+  CHECK(Vector(ppo.cost_critic().parameters().cast<double>()) != cost_critic_before);
+  // The reward signal is still validated.
+  rewards(3) = std::nan("");
+  CHECK_THROWS_WITH(ppo.update(buffer, rewards, costs), Catch::Contains("reward signal"));
+
+  // Control: the same batch with reward advantages on moves the policy at kappa~ = 0.
+  cfg.use_reward_advantages = true;
+  dial::rl::PpoLagrangian<double> on(1, env.action_low(), env.action_high(), cfg, 9, pc, vc);
+  rewards(3) = 0.0;
+  on.prepare(buffer, rewards, zeros);
+  const Vector on_before = on.policy().parameters().cast<double>();
+  dial::rl::PpoUpdateStats on_stats;
+  on.run_epochs(buffer, 0.0, nullptr, on_stats);
+  CHECK(Vector(on.policy().parameters().cast<double>()) != on_before);
+  CHECK(on_stats.reward_value_loss > 0.0);
+}

@@ -34,9 +34,16 @@ struct PpoLagrangianConfig {
   nn::AdamConfig value_optimizer{1e-3};
   double max_grad_norm = 0.5;  ///< per network; <= 0 disables clipping
   double entropy_coef = 0.0;   ///< beta of the action-entropy bonus (SafeTL)
-  /// Stop the epochs of one update once the mean approximate KL of an epoch exceeds 1.5 * target_kl (0 = off).
-  double target_kl = 0.0;
+  /// Early stop (OmniSafe's kl_early_stop, default on there too): the epochs of one update stop once the mean
+  /// approximate KL of an epoch exceeds target_kl (0 = off). Without it the unclipped cost term can drive
+  /// the ratio without bound (measured: docs/learning.md).
+  double target_kl = 0.02;
   bool normalize_reward_advantages = true;  ///< (A - mean) / (std + 1e-8) over the whole batch
+  /// false: a reward-free task (SafeIL's TASE, whose only objective enters through `extra`). The reward
+  /// advantages and returns are then exactly zero (no GAE, no normalisation, so the policy is not driven by
+  /// normalised critic noise), the reward critic is neither evaluated nor trained (reward_value_loss = 0), and
+  /// the reward signal is only validated (size, finite).
+  bool use_reward_advantages = true;
   bool center_cost_advantages = true;       ///< A_c - mean (not scaled: the cost's size matters to kappa)
   bool use_cost_critic = true;              ///< false: cost advantages are Monte-Carlo cost-to-go (no critic)
   bool update_safety_weight = true;         ///< false: kappa~ stays at its current value (fixed penalty)
@@ -255,9 +262,15 @@ class PpoLagrangian {
       cost_critic_.input_normalization().set(mean, sd);
     }
 
-    scaled_rewards_ = rewards * config_.reward_scale;
-    predict_values(reward_critic_, buffer, values_r_, bootstrap_r_);
-    compute_gae(buffer, scaled_rewards_, values_r_, bootstrap_r_, config_.gamma, config_.gae_lambda, adv_r_, ret_r_);
+    if (config_.use_reward_advantages) {
+      scaled_rewards_ = rewards * config_.reward_scale;
+      predict_values(reward_critic_, buffer, values_r_, bootstrap_r_);
+      compute_gae(buffer, scaled_rewards_, values_r_, bootstrap_r_, config_.gamma, config_.gae_lambda, adv_r_,
+                  ret_r_);
+    } else {
+      adv_r_.setZero();
+      ret_r_.setZero();
+    }
     if (config_.use_cost_critic) {
       predict_values(cost_critic_, buffer, values_c_, bootstrap_c_);
       compute_gae(buffer, costs, values_c_, bootstrap_c_, config_.gamma, config_.gae_lambda, adv_c_, ret_c_);
@@ -267,7 +280,7 @@ class PpoLagrangian {
       bootstrap_c_.setZero();
       compute_gae(buffer, costs, values_c_, bootstrap_c_, config_.gamma, 1.0, adv_c_, ret_c_);
     }
-    if (config_.normalize_reward_advantages && n > 1) {
+    if (config_.use_reward_advantages && config_.normalize_reward_advantages && n > 1) {
       const double mean = adv_r_.mean();
       const double sd = std::sqrt((adv_r_.array() - mean).square().sum() / static_cast<double>(n - 1));
       adv_r_ = (adv_r_.array() - mean) / (sd + 1e-8);
@@ -333,7 +346,9 @@ class PpoLagrangian {
         nn::clip_gradient_norm(policy_grad_, config_.max_grad_norm);
         policy_adam_.step(policy_.parameters(), policy_grad_);
         // Critics: 0.5 * mean (V - R)^2.
-        value_r_sum += fit_critic(reward_critic_, reward_ws_, reward_adam_, reward_grad_, o, mb_ret_r_.head(rows));
+        if (config_.use_reward_advantages) {
+          value_r_sum += fit_critic(reward_critic_, reward_ws_, reward_adam_, reward_grad_, o, mb_ret_r_.head(rows));
+        }
         if (config_.use_cost_critic) {
           value_c_sum += fit_critic(cost_critic_, cost_ws_, cost_adam_, cost_grad_, o, mb_ret_c_.head(rows));
         }
@@ -342,7 +357,7 @@ class PpoLagrangian {
       }
       stats.approx_kl = kl_sum / static_cast<double>(n);
       ++stats.epochs_run;
-      if (config_.target_kl > 0.0 && stats.approx_kl > 1.5 * config_.target_kl) break;
+      if (config_.target_kl > 0.0 && stats.approx_kl > config_.target_kl) break;
     }
     stats.minibatches = minibatches;
     stats.policy_objective = objective_sum / static_cast<double>(rows_seen);
