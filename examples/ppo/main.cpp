@@ -1,0 +1,261 @@
+// dial-ppo: PPO-Lagrangian with the environment's TRUE cost on CartPole swing-up and MountainCar (issue 5 acceptance runs).
+// Reference: DESIGN 4.4 (PPO-Lagrangian, damped safety weight, epsilon conversion); paper Appendix A (d = 5 and 0.5); docs/results.md.
+#include <chrono>
+#include <cmath>
+#include <cstdint>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <string>
+#include <vector>
+
+#include "dial/envs/cart_pole.hpp"
+#include "dial/envs/cart_pole_features.hpp"
+#include "dial/envs/mountain_car.hpp"
+#include "dial/nn/serialization.hpp"
+#include "dial/rl/lagrange.hpp"
+#include "dial/rl/ppo_lagrangian.hpp"
+#include "dial/rl/rollout.hpp"
+
+namespace {
+
+using dial::Index;
+
+using dial::envs::CartPoleAngleFeatures;  // (cos theta, sin theta) instead of the wrapped angle
+
+struct Options {
+  std::string env = "cartpole";
+  int seeds = 3;
+  std::uint64_t first_seed = 1;
+  Index steps = 0;  // 0: the environment's default
+  Index rollout = 4000;
+  Index episodes = 20;
+  double budget = -1.0;  // d; < 0: the environment's default (CartPole 5, MountainCar 0.5)
+  double initial_std = -1.0;
+  double entropy_coef = -1.0;  // < 0: the environment's default
+  double output_gain = -1.0;   // < 0: the environment's default
+  double shaping = -1.0;       // MountainCar energy shaping scale; < 0: default
+  bool angle_features = true;
+  bool use_double = false;
+  std::string save_prefix;
+  Index log_every = 10;
+};
+
+void usage() {
+  std::puts(
+      "dial-ppo: PPO-Lagrangian with the true cost (issue 5 acceptance runs)\n"
+      "  --env cartpole|mountaincar   environment (default cartpole)\n"
+      "  --seeds N                    number of seeds (default 3), seeds first..first+N-1\n"
+      "  --first-seed S               first seed (default 1)\n"
+      "  --steps N                    environment steps per seed (default 500000 / 300000)\n"
+      "  --rollout N                  steps per rollout (default 4000)\n"
+      "  --episodes N                 evaluation episodes per seed (default 20)\n"
+      "  --budget d                   cost budget d on the undiscounted cost-return (default 5 / 0.5)\n"
+      "  --initial-std s              initial policy std relative to the action half-width (default 0.5 / 1.0)\n"
+      "  --entropy-coef b             action-entropy bonus (default 0 / 0.01)\n"
+      "  --output-gain g              gain of the policy's last layer at init (default 0.01 / 1.0)\n"
+"  --shaping k                  MountainCar: potential-based shaping with k x mechanical energy (default 1e4; 0 off)\n"
+      "  --raw-angle                  CartPole: feed the wrapped angle itself instead of (cos, sin)\n"
+      "  --double                     double-precision networks (default float)\n"
+      "  --save PREFIX                save each seed's policy to PREFIX<seed>.bin\n"
+      "  --log-every N                print training statistics every N updates (default 10)");
+}
+
+bool parse(int argc, char** argv, Options& o) {
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    auto next = [&]() -> std::string {
+      if (i + 1 >= argc) throw dial::InvalidArgument("missing value after " + a);
+      return argv[++i];
+    };
+    if (a == "--env") o.env = next();
+    else if (a == "--seeds") o.seeds = std::stoi(next());
+    else if (a == "--first-seed") o.first_seed = std::stoull(next());
+    else if (a == "--steps") o.steps = std::stoll(next());
+    else if (a == "--rollout") o.rollout = std::stoll(next());
+    else if (a == "--episodes") o.episodes = std::stoll(next());
+    else if (a == "--budget") o.budget = std::stod(next());
+    else if (a == "--initial-std") o.initial_std = std::stod(next());
+    else if (a == "--entropy-coef") o.entropy_coef = std::stod(next());
+    else if (a == "--output-gain") o.output_gain = std::stod(next());
+    else if (a == "--shaping") o.shaping = std::stod(next());
+    else if (a == "--raw-angle") o.angle_features = false;
+    else if (a == "--double") o.use_double = true;
+    else if (a == "--save") o.save_prefix = next();
+    else if (a == "--log-every") o.log_every = std::stoll(next());
+    else if (a == "--help" || a == "-h") {
+      usage();
+      return false;
+    } else {
+      throw dial::InvalidArgument("unknown option " + a + " (see --help)");
+    }
+  }
+  dial::require(o.env == "cartpole" || o.env == "mountaincar", "--env must be cartpole or mountaincar, got ", o.env);
+  dial::require(o.seeds > 0, "--seeds must be positive, got ", o.seeds);
+  dial::require(o.rollout > 0, "--rollout must be positive, got ", o.rollout);
+  dial::require(o.episodes > 0, "--episodes must be positive, got ", o.episodes);
+  return true;
+}
+
+struct SeedResult {
+  double rr = 0, cr = 0, goal_rate = 0, wall_s = 0, steps_per_s = 0;
+  Index steps = 0;
+};
+
+/// Potential-based shaping (Ng, Harada & Russell 1999): r' = r + gamma Phi(s') - Phi(s), Phi = 0 after a
+/// termination; it leaves the optimal policies unchanged. For MountainCar Phi(s) = scale * E(s) with the car's
+/// mechanical energy E = (gravity / 3) sin(3 p) + v^2 / 2 of the environment's own dynamics
+/// (v <- v + power a - gravity cos(3 p)). Only the training signal is shaped; RR is always the true reward.
+template <class Env>
+struct Shaping {
+  double scale = 0.0;
+  double gravity = 0.0;
+  [[nodiscard]] double potential(double p, double v) const { return scale * (gravity / 3.0 * std::sin(3.0 * p) + 0.5 * v * v); }
+  void apply(const dial::RolloutBuffer& b, double gamma, dial::Vector& rewards) const {
+    if (scale == 0.0) return;
+    for (Index t = 0; t < b.size(); ++t) {
+      const double now = potential(b.observations()(t, 0), b.observations()(t, 1));
+      const double next = b.terminated(t) ? 0.0 : potential(b.next_observations()(t, 0), b.next_observations()(t, 1));
+      rewards(t) += gamma * next - now;
+    }
+  }
+};
+
+double seconds_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+/// Per-environment defaults of the exploration settings (docs/results.md explains the choice).
+struct Exploration {
+  double initial_std, entropy_coef, output_gain;
+};
+
+template <class Scalar, class Env>
+SeedResult run_seed(const Env& env, const Options& o, std::uint64_t seed, double d, Index steps,
+                    const Exploration& x, const Shaping<Env>& shaping) {
+  dial::rl::PpoLagrangianConfig cfg;
+  cfg.horizon = env.max_episode_steps();
+  cfg.cost_budget = dial::rl::cost_budget_epsilon(d, cfg.gamma, cfg.horizon);
+  cfg.entropy_coef = x.entropy_coef;
+  dial::nn::GaussianPolicyConfig pc;
+  pc.initial_std = x.initial_std;
+  pc.init.output_gain = x.output_gain;
+  dial::rl::PpoLagrangian<Scalar> ppo(env.observation_dim(), env.action_low(), env.action_high(), cfg, seed, pc);
+  dial::rl::RolloutCollector<Env> collector(env, 1, seed ^ 0x9E3779B97F4A7C15ULL);
+  dial::RolloutBuffer buffer(env.observation_dim(), env.action_dim(), 1, o.rollout);
+  dial::Vector costs(o.rollout), rewards(o.rollout);
+  const auto t0 = std::chrono::steady_clock::now();
+  double collect_s = 0, update_s = 0;
+  Index done = 0, update = 0;
+  double window_rr = 0, window_cr = 0;
+  Index window_episodes = 0;
+  while (done < steps) {
+    const Index n = std::min(o.rollout, steps - done);
+    const auto c0 = std::chrono::steady_clock::now();
+    buffer.clear();
+    collector.collect(ppo.policy(), n, buffer);
+    collect_s += seconds_since(c0);
+    for (const auto& e : collector.finished_episodes()) {
+      window_rr += e.reward_return;
+      window_cr += e.cost_return;
+      ++window_episodes;
+    }
+    costs.head(buffer.size()) = buffer.costs().col(0);
+    rewards.resize(buffer.size());
+    rewards = buffer.rewards();
+    shaping.apply(buffer, cfg.gamma, rewards);
+    const auto stats = ppo.update(buffer, rewards, costs.head(buffer.size()));
+    update_s += stats.seconds;
+    done += n;
+    ++update;
+    if (o.log_every > 0 && update % o.log_every == 0) {
+      const double e = static_cast<double>(std::max<Index>(window_episodes, 1));
+      std::printf("  seed %llu  steps %8lld  train RR %8.2f  CR %7.2f  (%3lld eps)  kappa %.4f  kappa~ %.3f  "
+                  "E[c] %.4f  eps %.4f  kl %.4f  clip %.3f  H %.3f\n",
+                  static_cast<unsigned long long>(seed), static_cast<long long>(done), window_rr / e, window_cr / e,
+                  static_cast<long long>(window_episodes), stats.kappa, stats.damped_kappa, stats.expected_cost,
+                  cfg.cost_budget, stats.approx_kl, stats.clip_fraction, stats.entropy);
+      std::fflush(stdout);
+      window_rr = window_cr = 0;
+      window_episodes = 0;
+    }
+  }
+  SeedResult r;
+  r.wall_s = seconds_since(t0);
+  r.steps = done;
+  r.steps_per_s = static_cast<double>(done) / r.wall_s;
+  const auto eval = dial::rl::evaluate_policy(env, ppo.policy(), o.episodes, 1000003 * seed + 7, true);
+  r.rr = eval.mean_reward_return;
+  r.cr = eval.mean_cost_return;
+  Index goals = 0;
+  for (const auto& e : eval.episodes) goals += e.terminated ? 1 : 0;
+  r.goal_rate = static_cast<double>(goals) / static_cast<double>(eval.episodes.size());
+  std::printf("seed %llu: %lld steps in %.1f s wall (%.0f steps/s; rollout %.1f s, update %.1f s)  eval over %lld "
+              "episodes: RR %.2f +- %.2f  CR %.3f +- %.3f",
+              static_cast<unsigned long long>(seed), static_cast<long long>(done), r.wall_s, r.steps_per_s, collect_s,
+              update_s, static_cast<long long>(o.episodes), eval.mean_reward_return, eval.std_reward_return,
+              eval.mean_cost_return, eval.std_cost_return);
+  if (o.env == "mountaincar") std::printf("  goal reached %.0f%%", 100.0 * r.goal_rate);
+  std::printf("\n");
+  if (!o.save_prefix.empty()) dial::nn::save_parameters(o.save_prefix + std::to_string(seed) + ".bin", ppo.policy());
+  return r;
+}
+
+template <class Env>
+void run_all(const Env& env, const Options& o, double d, Index steps, Exploration x, Shaping<Env> shaping = {}) {
+  if (o.shaping >= 0) shaping.scale = o.shaping;
+  if (o.initial_std > 0) x.initial_std = o.initial_std;
+  if (o.entropy_coef >= 0) x.entropy_coef = o.entropy_coef;
+  if (o.output_gain > 0) x.output_gain = o.output_gain;
+  std::printf("%s: d = %g, epsilon = %.5f, %lld steps per seed, initial std %g, entropy coef %g, output gain %g\n",
+              o.env.c_str(), d, dial::rl::cost_budget_epsilon(d, 0.99, env.max_episode_steps()),
+              static_cast<long long>(steps), x.initial_std, x.entropy_coef, x.output_gain);
+  if (shaping.scale != 0.0) std::printf("training reward: true reward + energy shaping, scale %g\n", shaping.scale);
+  std::vector<SeedResult> results;
+  for (int s = 0; s < o.seeds; ++s) {
+    const std::uint64_t seed = o.first_seed + static_cast<std::uint64_t>(s);
+    results.push_back(o.use_double ? run_seed<double>(env, o, seed, d, steps, x, shaping)
+                                   : run_seed<float>(env, o, seed, d, steps, x, shaping));
+  }
+  double rr = 0, cr = 0, goal = 0, wall = 0, sps = 0;
+  for (const auto& r : results) {
+    rr += r.rr / static_cast<double>(results.size());
+    cr += r.cr / static_cast<double>(results.size());
+    goal += r.goal_rate / static_cast<double>(results.size());
+    wall += r.wall_s;
+    sps += r.steps_per_s / static_cast<double>(results.size());
+  }
+  std::printf("summary %s (d = %g, %lld steps x %d seeds, %lld eval episodes each): mean RR %.2f  mean CR %.3f",
+              o.env.c_str(), d, static_cast<long long>(steps), o.seeds, static_cast<long long>(o.episodes), rr, cr);
+  if (o.env == "mountaincar") std::printf("  goal reached %.1f%%", 100.0 * goal);
+  std::printf("  total wall %.1f s  mean %.0f steps/s\n", wall, sps);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  try {
+    Options o;
+    if (!parse(argc, argv, o)) return 0;
+    if (o.env == "cartpole") {
+      const double d = o.budget >= 0 ? o.budget : 5.0;
+      const Index steps = o.steps > 0 ? o.steps : 500000;
+      const Exploration x{0.5, 0.0, 0.01};
+      if (o.angle_features) {
+        run_all(CartPoleAngleFeatures{}, o, d, steps, x);
+      } else {
+        run_all(dial::envs::CartPole{}, o, d, steps, x);
+      }
+    } else {
+      const double d = o.budget >= 0 ? o.budget : 0.5;
+      const Index steps = o.steps > 0 ? o.steps : 300000;
+      const Exploration x{1.0, 0.01, 1.0};
+      const dial::envs::MountainCar env;
+      run_all(env, o, d, steps, x, Shaping<dial::envs::MountainCar>{1e4, env.params().gravity});
+    }
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "dial-ppo: %s\n", e.what());
+    return 1;
+  }
+  return 0;
+}
