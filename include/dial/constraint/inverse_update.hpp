@@ -1,0 +1,572 @@
+// The ICRL inverse update shared by the learned constraint models: per-trajectory importance weights in log space,
+// the early-stop KL estimates, and one network-backed model base (feasibility, gradients, Adam step, snapshot).
+// Reference: paper Eq. 4 and Eq. 7 (importance-weighted constraint update); Malik et al. 2021 (ICRL); DESIGN 4.2.
+#pragma once
+
+#include <Eigen/Core>
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "dial/core/error.hpp"
+#include "dial/core/random.hpp"
+#include "dial/core/types.hpp"
+#include "dial/nn/adam.hpp"
+#include "dial/nn/gaussian_policy.hpp"
+#include "dial/nn/mlp.hpp"
+#include "dial/nn/serialization.hpp"
+
+namespace dial::constraint {
+
+/// What one inverse step measured, all at the parameters *before* its Adam step (the values whose gradient the
+/// step followed). "loss" is the minimised quantity: -(expert term - nominal term) + regulariser.
+struct InverseStepStats {
+  double loss = 0.0;
+  /// (1 / N_E) sum over expert rows of log clip(Gamma).
+  double expert_log_feasibility = 0.0;
+  /// (1 / N) sum over nominal rows of w_row log clip(Gamma): the importance-weighted term of the loss.
+  double nominal_log_feasibility = 0.0;
+  /// Mean KL(Beta(alpha) || prior) over expert and nominal rows (0 for models without a Beta prior).
+  double prior_kl = 0.0;
+  /// The regulariser's value in the loss (prior_weight * prior_kl for the Beta model).
+  double regularizer = 0.0;
+  /// ICRL's KL(old || new) estimate, mean_j -log prod_t Gamma/Gamma_snapshot (not a true KL: may be negative).
+  double forward_kl = 0.0;
+  /// ICRL's KL(new || old) estimate, mean_j (w_j - 1) log prod_t Gamma/Gamma_snapshot.
+  double backward_kl = 0.0;
+  double mean_expert_feasibility = 0.0;
+  double mean_nominal_feasibility = 0.0;
+  /// Largest and smallest per-trajectory importance weight (normalised to mean 1).
+  double max_importance_weight = 1.0;
+  double min_importance_weight = 1.0;
+  /// Gradient norm before clipping (0 when the step was skipped).
+  double gradient_norm = 0.0;
+  /// True when a KL estimate exceeded its bound: no parameter changed.
+  bool early_stopped = false;
+};
+
+/// Per-trajectory importance-weight summary (see importance_weights).
+struct ImportanceWeightStats {
+  double forward_kl = 0.0;
+  double backward_kl = 0.0;
+  double max_weight = 1.0;
+  double min_weight = 1.0;
+};
+
+/// ICRL's trajectory importance weights (Malik et al. 2021, `compute_is_weights`), computed in log space.
+/// `log_ratio[j]` = sum over the steps of trajectory j of log Gamma_new - log Gamma_old, i.e. the log of the
+/// product of per-step ratios, which over- or underflows as a plain product for long trajectories.
+/// Writes w_j = J exp(L_j) / sum_k exp(L_k) (mean 1 over the J trajectories, by log-sum-exp) and returns
+///   forward_kl  = mean_j (-L_j)                         (ICRL's kl_old_new)
+///   backward_kl = mean_j (w_j - 1) L_j                  (ICRL's kl_new_old, = mean((p - mean p) log p) / mean p)
+/// ICRL adds eps = 1e-5 inside these logs and sums; in log space no eps is needed and the values are exact.
+/// Throws InvalidArgument on an empty or non-finite input, DimensionError on a size mismatch. No allocation.
+inline ImportanceWeightStats importance_weights(const Eigen::Ref<const Vector>& log_ratio, Eigen::Ref<Vector> weights) {
+  const Index n = log_ratio.size();
+  require(n > 0, "importance_weights needs at least one trajectory, got ", n);
+  require_dimension("importance_weights output", weights.size(), n);
+  require_all_finite("importance_weights log_ratio", log_ratio);
+  const double top = log_ratio.maxCoeff();
+  weights = (log_ratio.array() - top).exp().matrix();
+  const double sum = weights.sum();  // >= 1: the largest term is exp(0)
+  weights *= static_cast<double>(n) / sum;
+  ImportanceWeightStats s;
+  const double mean = log_ratio.mean();
+  s.forward_kl = -mean;
+  // sum_j (w_j - 1) = 0, so centring L changes nothing but the rounding error.
+  s.backward_kl = ((weights.array() - 1.0) * (log_ratio.array() - mean)).mean();
+  s.max_weight = weights.maxCoeff();
+  s.min_weight = weights.minCoeff();
+  return s;
+}
+
+namespace detail {
+
+template <class Views>
+Index check_views(const Views& views, Index rows, std::string_view who, std::string_view what) {
+  Index expected_begin = 0, count = 0;
+  for (const auto& v : views) {
+    const Index begin = static_cast<Index>(v.begin), length = static_cast<Index>(v.length);
+    require<DimensionError>(begin == expected_begin, who, what, ": trajectory ", count, " begins at row ", begin,
+                            ", expected ", expected_begin, " (views must tile the nominal rows in order)");
+    require<DimensionError>(length > 0, who, what, ": trajectory ", count, " has length ", length,
+                            ", expected a positive length");
+    expected_begin = begin + length;
+    ++count;
+  }
+  require<DimensionError>(count > 0, who, what, ": no nominal trajectories for ", rows, " nominal rows");
+  require<DimensionError>(expected_begin == rows, who, what, ": the trajectories cover ", expected_begin,
+                          " rows, the nominal batch has ", rows);
+  return count;
+}
+
+}  // namespace detail
+
+/// Throws DimensionError unless `views` (anything iterable whose elements have `begin` and `length`, such as
+/// RolloutBuffer::trajectories()) tile rows [0, rows) in order with non-empty trajectories. Returns their count.
+template <class Views>
+Index check_trajectory_views(const Views& views, Index rows) {
+  return detail::check_views(views, rows, "check_trajectory_views", "");
+}
+
+namespace detail {
+
+/// Settings every network-backed constraint model shares (each public config fills one).
+struct ModelSettings {
+  nn::AdamConfig optimizer{};
+  double max_grad_norm = 0.0;
+  double feasibility_floor = 1e-5;
+  double forward_kl_bound = 10.0;
+  double backward_kl_bound = 10.0;
+  Index max_batch = 32768;
+};
+
+inline void validate_settings(const ModelSettings& s, std::string_view who) {
+  s.optimizer.validate();
+  require_non_negative(message(who, " max_grad_norm"), s.max_grad_norm);
+  require(s.feasibility_floor > 0.0 && s.feasibility_floor < 1.0, who, " feasibility_floor must lie in (0, 1), got ",
+          s.feasibility_floor);
+  require_positive(message(who, " forward_kl_bound"), s.forward_kl_bound);
+  require_positive(message(who, " backward_kl_bound"), s.backward_kl_bound);
+  require(s.max_batch > 0, who, " max_batch must be positive, got ", s.max_batch);
+}
+
+/// Grows `v` to at least n entries (allocation only when it grows); callers use head(n).
+inline void grow(Vector& v, Index n) {
+  if (v.size() < n) v.resize(n);
+}
+inline void grow(Matrix& m, Index rows, Index cols) {
+  if (m.rows() < rows || m.cols() != cols) m.resize(std::max(rows, m.rows()), cols);
+}
+
+/// A constraint model made of an MLP and a feasibility head (CRTP: Derived supplies the head). It holds the
+/// network, its input normalisation, a snapshot copy (Gamma_old of the importance weights), the gradient of the
+/// objective to *maximise*, Adam, and every buffer, so that after the first call of each size (or `reserve`)
+/// nothing allocates.
+///
+/// Derived provides (may be private; befriend this class):
+///   static constexpr Index kOutputs;                          network outputs per row
+///   static constexpr bool kRegularizerIsKl;                   the regulariser is a KL to a prior (stats.prior_kl)
+///   const char* model_name() const;                           for messages
+///   void reserve_head(Index rows);                            head scratch for `rows` rows (set-up)
+///   void head_values(const Eigen::Map<const Matrix>& out, double lambda, VectorRef value) const;
+///   void head_gradients(const Eigen::Map<const Matrix>& out, double lambda, VectorRef value, MatrixRef d_value);
+///   double head_regularizer(const Eigen::Map<const Matrix>& out, MatrixRef d_reg);   sum of per-row terms
+///   std::pair<double, double> regularizer_row_weights(Index expert_rows, Index nominal_rows) const;
+template <class Derived>
+class LearnedConstraint {
+ public:
+  [[nodiscard]] Index input_dim() const noexcept { return net_.input_dim(); }
+  [[nodiscard]] Index parameter_count() const noexcept { return net_.parameter_count(); }
+  [[nodiscard]] const nn::Mlp<double>& network() const noexcept { return net_; }
+  /// The parameters phi (flat, nn/mlp.hpp layout). Changing them is allowed between calls.
+  [[nodiscard]] Vector& parameters() noexcept { return net_.parameters(); }
+  [[nodiscard]] const Vector& parameters() const noexcept { return net_.parameters(); }
+  /// The parameters captured by the last snapshot() (Gamma_old of the importance weights).
+  [[nodiscard]] const Vector& snapshot_parameters() const noexcept { return snapshot_net_.parameters(); }
+  /// Gradient of the objective accumulated since zero_gradient() (ascent direction; clipped by apply_gradient).
+  [[nodiscard]] const Vector& gradient() const noexcept { return gradient_; }
+  [[nodiscard]] const nn::Adam<double>& optimizer() const noexcept { return adam_; }
+  /// Rows are normalised as (row - shift) * inv_scale before the network (identity by default). Set it once
+  /// (e.g. from the expert rows' mean and standard deviation) before training; it is saved with the model.
+  [[nodiscard]] nn::InputNormalization<double>& input_normalization() noexcept { return normalization_; }
+  [[nodiscard]] const nn::InputNormalization<double>& input_normalization() const noexcept { return normalization_; }
+  [[nodiscard]] const ModelSettings& settings() const noexcept { return settings_; }
+
+  /// Gamma^lambda(row) for every row into `out` (rows.rows() entries). Throws DimensionError on a wrong width
+  /// or output size, InvalidArgument on lambda outside (0, 1] or a non-finite row entry. Allocation-free once
+  /// the buffers have grown to the batch (chunks of max_batch rows). Not thread-safe (shared workspace).
+  void feasibility(MatrixCRef rows, double lambda, VectorRef out) const {
+    check_rows(rows, "feasibility");
+    check_lambda(lambda);
+    require<DimensionError>(out.size() == rows.rows(), name(), "::feasibility output has ", out.size(),
+                            " entries, expected ", rows.rows());
+    for_chunks(rows.rows(), [&](Index begin, Index n) {
+      net_.forward(normalization_.apply(rows.middleRows(begin, n)), ws_);
+      derived().head_values(ws_.output(), lambda, out.segment(begin, n));
+    });
+  }
+
+  /// The learned per-step cost 1 - Gamma^lambda(row).
+  void cost(MatrixCRef rows, double lambda, VectorRef out) const {
+    feasibility(rows, lambda, out);
+    out.array() = 1.0 - out.array();
+  }
+
+  /// Adds d/dphi of sum_i weights_i log clip(Gamma_i, floor, 1) to gradient() and returns that sum (the
+  /// ConstraintModel member). The gradient of a clipped row is 0 (as torch.clamp).
+  double accumulate_gradient(MatrixCRef rows, VectorCRef weights, double lambda) {
+    check_rows(rows, "accumulate_gradient");
+    check_lambda(lambda);
+    require<DimensionError>(weights.size() == rows.rows(), name(), "::accumulate_gradient weights have ",
+                            weights.size(), " entries, expected ", rows.rows());
+    check_finite(weights, "accumulate_gradient weights");
+    double total = 0.0;
+    for_chunks(rows.rows(), [&](Index begin, Index n) {
+      total += log_feasibility_pass(rows.middleRows(begin, n), lambda, weights.segment(begin, n), 0.0, true, nullptr);
+    });
+    return total;
+  }
+
+  void zero_gradient() noexcept { gradient_.setZero(); }
+
+  /// One Adam ascent step on the accumulated objective: clip the gradient's norm to max_grad_norm (in place;
+  /// torch.nn.utils.clip_grad_norm_), then step. Returns the norm before clipping. Throws NumericalError (and
+  /// changes nothing) on a non-finite gradient.
+  double apply_gradient() {
+    if (!gradient_.allFinite()) {
+      for (Index i = 0; i < gradient_.size(); ++i) {
+        if (!std::isfinite(gradient_(i))) {
+          throw NumericalError(message(name(), " gradient entry ", i, " is ", gradient_(i)));
+        }
+      }
+    }
+    const double norm = nn::clip_gradient_norm(gradient_, settings_.max_grad_norm);
+    descent_ = -gradient_;
+    adam_.step(net_.parameters(), descent_);
+    return norm;
+  }
+
+  /// Captures the current parameters as Gamma_old of the importance weights (call at the start of an epoch:
+  /// the weights are then exactly 1 until the parameters move).
+  void snapshot() noexcept { snapshot_net_.parameters() = net_.parameters(); }
+
+  /// Pre-sizes every buffer for batches of up to `rows` rows in `trajectories` nominal trajectories, so that the
+  /// first calls do not allocate either (calls with more rows grow the buffers once).
+  void reserve(Index rows, Index trajectories = 1) const {
+    require(rows >= 0 && trajectories >= 0, name(), "::reserve arguments must be non-negative, got ", rows, ", ",
+            trajectories);
+    ensure_chunk(std::min(rows, settings_.max_batch));
+    grow(row_feasibility_, rows);
+    grow(row_log_old_, rows);
+    grow(row_log_new_, rows);
+    grow(row_d_value_, rows, Derived::kOutputs);
+    grow(row_d_reg_, rows, Derived::kOutputs);
+    grow(trajectory_log_ratio_, trajectories);
+    grow(trajectory_weight_, trajectories);
+  }
+
+  /// One complete inverse step (Eq. 7 + the model's regulariser), what the drivers call G times per epoch:
+  ///   zero the gradient; Gamma and Gamma_old (the snapshot) on the nominal rows; per-trajectory importance
+  ///   weights in log space (importance_weights); if forward_kl > forward_kl_bound or backward_kl >
+  ///   backward_kl_bound, stop early: no step, stats.early_stopped = true; otherwise ascend
+  ///     J = (1/N_E) sum_expert log cG - (1/N) sum_nominal w_traj(row) log cG - regulariser
+  ///   with cG = clip(Gamma^lambda, floor, 1), N_E / N the expert / nominal row counts, by one Adam step.
+  /// `nominal_trajectories` tile the nominal rows (e.g. RolloutBuffer::trajectories()).
+  template <class Views>
+  InverseStepStats inverse_step(MatrixCRef expert_rows, MatrixCRef nominal_rows, const Views& nominal_trajectories,
+                                double lambda) {
+    check_rows(expert_rows, "inverse_step expert rows");
+    check_rows(nominal_rows, "inverse_step nominal rows");
+    check_lambda(lambda);
+    const Index n_e = expert_rows.rows(), n_n = nominal_rows.rows();
+    require(n_e > 0, name(), "::inverse_step needs expert rows, got ", n_e);
+    require(n_n > 0, name(), "::inverse_step needs nominal rows, got ", n_n);
+    const Index n_traj = check_views(nominal_trajectories, n_n, name(), "::inverse_step");
+    reserve(std::max(n_e, n_n), n_traj);
+    zero_gradient();
+    const auto [reg_w_e, reg_w_n] = derived().regularizer_row_weights(n_e, n_n);
+    InverseStepStats stats;
+
+    // Pass 1 over the nominal rows: Gamma_old (snapshot) and Gamma with its gradient, kept per row.
+    double reg_sum_n = 0.0, feas_sum_n = 0.0;
+    const bool one_chunk = n_n <= settings_.max_batch;
+    for_chunks(n_n, [&](Index begin, Index n) {
+      const auto x = normalization_.apply(nominal_rows.middleRows(begin, n));
+      snapshot_net_.forward(x, ws_);
+      derived().head_values(ws_.output(), lambda, row_feasibility_.segment(begin, n));
+      for (Index i = 0; i < n; ++i) row_log_old_(begin + i) = clipped_log(row_feasibility_(begin + i));
+      net_.forward(x, ws_);  // the current parameters last: a single chunk can be back-propagated directly
+      derived().head_gradients(ws_.output(), lambda, row_feasibility_.segment(begin, n),
+                               row_d_value_.middleRows(begin, n));
+      reg_sum_n += derived().head_regularizer(ws_.output(), row_d_reg_.middleRows(begin, n));
+      for (Index i = 0; i < n; ++i) {
+        const double g = row_feasibility_(begin + i);
+        feas_sum_n += g;
+        row_log_new_(begin + i) = clipped_log(g);
+        if (!passes_clip(g)) row_d_value_.row(begin + i).setZero();
+        else row_d_value_.row(begin + i) /= g;  // d log Gamma / d output
+      }
+    });
+
+    // Importance weights per trajectory, in log space.
+    Index t = 0;
+    for (const auto& v : nominal_trajectories) {
+      const Index b = static_cast<Index>(v.begin), l = static_cast<Index>(v.length);
+      trajectory_log_ratio_(t++) = row_log_new_.segment(b, l).sum() - row_log_old_.segment(b, l).sum();
+    }
+    const ImportanceWeightStats iw =
+        importance_weights(trajectory_log_ratio_.head(n_traj), trajectory_weight_.head(n_traj));
+    stats.forward_kl = iw.forward_kl;
+    stats.backward_kl = iw.backward_kl;
+    stats.max_importance_weight = iw.max_weight;
+    stats.min_importance_weight = iw.min_weight;
+    stats.early_stopped = iw.forward_kl > settings_.forward_kl_bound || iw.backward_kl > settings_.backward_kl_bound;
+    const bool step = !stats.early_stopped;
+
+    // Nominal term: coefficient -w_row / N on d log Gamma, -reg_w_n on the regulariser's gradient.
+    double nominal_sum = 0.0;
+    t = 0;
+    for (const auto& v : nominal_trajectories) {
+      const Index b = static_cast<Index>(v.begin), l = static_cast<Index>(v.length);
+      const double w = trajectory_weight_(t++);
+      nominal_sum += w * row_log_new_.segment(b, l).sum();
+      if (step) {
+        row_d_value_.middleRows(b, l) *= -w / static_cast<double>(n_n);
+        row_d_value_.middleRows(b, l) -= reg_w_n * row_d_reg_.middleRows(b, l);
+      }
+    }
+    if (step) {
+      for_chunks(n_n, [&](Index begin, Index n) {
+        if (!one_chunk) net_.forward(normalization_.apply(nominal_rows.middleRows(begin, n)), ws_);
+        net_.backward(ws_, row_d_value_.middleRows(begin, n), gradient_);
+      });
+    }
+
+    // Expert term: coefficient +1 / N_E per row (and -reg_w_e on the regulariser).
+    double expert_sum = 0.0, reg_sum_e = 0.0, feas_sum_e = 0.0;
+    for_chunks(n_e, [&](Index begin, Index n) {
+      expert_sum += log_feasibility_pass(expert_rows.middleRows(begin, n), lambda,
+                                         Vector::Constant(n, 1.0 / static_cast<double>(n_e)), reg_w_e, step,
+                                         &reg_sum_e, &feas_sum_e, true);
+    });
+
+    stats.expert_log_feasibility = expert_sum;
+    stats.nominal_log_feasibility = nominal_sum / static_cast<double>(n_n);
+    stats.regularizer = reg_w_e * reg_sum_e + reg_w_n * reg_sum_n;
+    stats.prior_kl = Derived::kRegularizerIsKl ? (reg_sum_e + reg_sum_n) / static_cast<double>(n_e + n_n) : 0.0;
+    stats.loss = -(stats.expert_log_feasibility - stats.nominal_log_feasibility) + stats.regularizer;
+    stats.mean_expert_feasibility = feas_sum_e / static_cast<double>(n_e);
+    stats.mean_nominal_feasibility = feas_sum_n / static_cast<double>(n_n);
+    if (step) stats.gradient_norm = apply_gradient();
+    return stats;
+  }
+
+ protected:
+  LearnedConstraint() = default;
+
+  /// Builds the network `input_dim -> hidden... -> Derived::kOutputs` (ReLU hidden layers, `output_activation`),
+  /// initialised from `gen`, then sets the output bias to `output_bias`.
+  void build(Index input_dim, const std::vector<Index>& hidden, nn::Activation output_activation,
+             const nn::Initialization& init, const Eigen::Ref<const Vector>& output_bias, const ModelSettings& settings,
+             Generator& gen) {
+    validate_settings(settings, name());
+    require(input_dim > 0, name(), " input_dim must be positive, got ", input_dim);
+    require(!hidden.empty(), name(), " needs at least one hidden layer");
+    for (std::size_t i = 0; i < hidden.size(); ++i) {
+      require(hidden[i] > 0, name(), " hidden width ", i, " must be positive, got ", hidden[i]);
+    }
+    settings_ = settings;
+    net_ = nn::Mlp<double>(nn::MlpLayout::make(input_dim, hidden, Derived::kOutputs, nn::Activation::relu,
+                                               output_activation),
+                           gen, init);
+    net_.bias(net_.layout().layer_count()) = output_bias;
+    snapshot_net_ = net_;
+    normalization_.reset(input_dim);
+    gradient_ = Vector::Zero(net_.parameter_count());
+    descent_ = Vector::Zero(net_.parameter_count());
+    adam_.configure(net_.parameter_count(), settings.optimizer);
+    ws_ = nn::MlpWorkspace<double>();
+  }
+
+  /// The parameter-file blocks every model writes: kind, layout, parameters, normalisation, settings.
+  std::vector<nn::ParameterBlock> common_blocks(double kind, std::vector<double> model_settings) const {
+    const ModelSettings& s = settings_;
+    std::vector<double> shared{s.optimizer.learning_rate, s.optimizer.beta1, s.optimizer.beta2, s.optimizer.epsilon,
+                               s.optimizer.weight_decay, s.max_grad_norm,   s.feasibility_floor, s.forward_kl_bound,
+                               s.backward_kl_bound,      static_cast<double>(s.max_batch)};
+    return {{"constraint.kind", {kind}},
+            {"constraint.layout", nn::detail::layout_block(net_.layout())},
+            {"constraint.parameters", nn::detail::to_block(net_.parameters())},
+            {"constraint.input_shift", nn::detail::to_block(normalization_.shift)},
+            {"constraint.input_inv_scale", nn::detail::to_block(normalization_.inv_scale)},
+            {"constraint.settings", shared},
+            {"constraint.model_settings", std::move(model_settings)}};
+  }
+
+  /// Reads a file written by common_blocks: checks the kind, returns the blocks, the shared settings and the
+  /// hidden widths. Throws IoError on anything unexpected.
+  static std::vector<nn::ParameterBlock> read_blocks(const std::string& path, double kind, ModelSettings& settings,
+                                                     Index& input_dim, std::vector<Index>& hidden,
+                                                     std::vector<double>& model_settings) {
+    auto blocks = nn::read_parameter_file(path);
+    const auto& k = nn::detail::find_block(blocks, "constraint.kind", path);
+    require<IoError>(k.values.size() == 1 && k.values[0] == kind, "parameter file '", path,
+                     "' holds another kind of constraint model (kind ", k.values.empty() ? -1.0 : k.values[0],
+                     ", expected ", kind, ")");
+    const auto& layout = nn::detail::find_block(blocks, "constraint.layout", path).values;
+    require<IoError>(layout.size() >= 5 && layout.size() % 2 == 1, "parameter file '", path,
+                     "' holds a malformed constraint layout of ", layout.size(), " values");
+    const std::size_t widths = (layout.size() + 1) / 2;
+    for (std::size_t i = 0; i < widths; ++i) {
+      require<IoError>(layout[i] >= 1 && layout[i] == std::floor(layout[i]) && layout[i] < 1e9, "parameter file '",
+                       path, "' holds an invalid layer width ", layout[i]);
+    }
+    input_dim = static_cast<Index>(layout[0]);
+    hidden.clear();
+    for (std::size_t i = 1; i + 1 < widths; ++i) hidden.push_back(static_cast<Index>(layout[i]));
+    require<IoError>(static_cast<Index>(layout[widths - 1]) == Derived::kOutputs, "parameter file '", path,
+                     "' holds a network with ", layout[widths - 1], " outputs, expected ", Derived::kOutputs);
+    const auto& s = nn::detail::find_block(blocks, "constraint.settings", path).values;
+    require<IoError>(s.size() == 10, "parameter file '", path, "' holds ", s.size(),
+                     " shared settings, expected 10");
+    settings.optimizer.learning_rate = s[0];
+    settings.optimizer.beta1 = s[1];
+    settings.optimizer.beta2 = s[2];
+    settings.optimizer.epsilon = s[3];
+    settings.optimizer.weight_decay = s[4];
+    settings.max_grad_norm = s[5];
+    settings.feasibility_floor = s[6];
+    settings.forward_kl_bound = s[7];
+    settings.backward_kl_bound = s[8];
+    settings.max_batch = static_cast<Index>(s[9]);
+    model_settings = nn::detail::find_block(blocks, "constraint.model_settings", path).values;
+    return blocks;
+  }
+
+  /// Loads parameters and normalisation from `blocks` (same layout required); resets the snapshot to them and
+  /// the optimiser's moments. Leaves the model unchanged on failure.
+  void assign_from_blocks(const std::vector<nn::ParameterBlock>& blocks, const std::string& path) {
+    nn::detail::check_block_equals(nn::detail::find_block(blocks, "constraint.layout", path),
+                                   nn::detail::layout_block(net_.layout()), path, "constraint layout");
+    Vector params(net_.parameter_count());
+    nn::InputNormalization<double> norm = normalization_;
+    nn::detail::from_block(nn::detail::find_block(blocks, "constraint.parameters", path), params, path);
+    nn::detail::from_block(nn::detail::find_block(blocks, "constraint.input_shift", path), norm.shift, path);
+    nn::detail::from_block(nn::detail::find_block(blocks, "constraint.input_inv_scale", path), norm.inv_scale, path);
+    for (Index i = 0; i < norm.inv_scale.size(); ++i) {
+      require<IoError>(norm.inv_scale(i) > 0.0, "parameter file '", path, "' holds a non-positive input scale ",
+                       norm.inv_scale(i), " at entry ", i);
+    }
+    net_.parameters() = params;
+    normalization_ = norm;
+    snapshot();
+    adam_.reset();
+    gradient_.setZero();
+  }
+
+  /// Runs the network over `rows` in chunks and calls f(begin, n, outputs) for each (outputs: n x kOutputs).
+  template <class F>
+  void map_outputs(MatrixCRef rows, std::string_view what, F&& f) const {
+    check_rows(rows, what);
+    for_chunks(rows.rows(), [&](Index begin, Index n) {
+      net_.forward(normalization_.apply(rows.middleRows(begin, n)), ws_);
+      f(begin, n, ws_.output());
+    });
+  }
+
+  /// Adds -row_weight * d/dphi sum_i r_i (the head's regulariser terms) to gradient(); returns sum_i r_i.
+  double accumulate_regularizer_gradient(MatrixCRef rows, double row_weight, std::string_view what) {
+    check_rows(rows, what);
+    double total = 0.0;
+    for_chunks(rows.rows(), [&](Index begin, Index n) {
+      net_.forward(normalization_.apply(rows.middleRows(begin, n)), ws_);
+      auto d_reg = chunk_d_reg_.topRows(n);
+      total += derived().head_regularizer(ws_.output(), d_reg);
+      d_reg *= -row_weight;
+      net_.backward(ws_, d_reg, gradient_);
+    });
+    return total;
+  }
+
+  [[nodiscard]] const char* name() const { return derived().model_name(); }
+  [[nodiscard]] double floor_value() const noexcept { return settings_.feasibility_floor; }
+  [[nodiscard]] bool passes_clip(double g) const noexcept { return g >= settings_.feasibility_floor && g <= 1.0; }
+  [[nodiscard]] double clipped_log(double g) const noexcept {
+    return std::log(std::clamp(g, settings_.feasibility_floor, 1.0));
+  }
+
+  ModelSettings settings_{};
+
+ private:
+  [[nodiscard]] Derived& derived() noexcept { return static_cast<Derived&>(*this); }
+  [[nodiscard]] const Derived& derived() const noexcept { return static_cast<const Derived&>(*this); }
+
+  // Checks build their message only on failure, so that a passing check never allocates.
+  void check_rows(const MatrixCRef& rows, std::string_view what) const {
+    if (rows.cols() != input_dim()) {
+      throw DimensionError(message(name(), "::", what, " have ", rows.cols(), " columns, expected ", input_dim()));
+    }
+    check_finite(rows, what);
+  }
+  template <class Derived2>
+  void check_finite(const Eigen::DenseBase<Derived2>& values, std::string_view what) const {
+    if (values.allFinite()) return;
+    for (Index i = 0; i < values.rows(); ++i) {
+      for (Index j = 0; j < values.cols(); ++j) {
+        const double x = values.derived()(i, j);
+        if (!std::isfinite(x)) {
+          throw InvalidArgument(message(name(), "::", what, " must be finite, got ", x, " at (", i, ", ", j, ")"));
+        }
+      }
+    }
+  }
+  void check_lambda(double lambda) const {
+    if (!(lambda > 0.0 && lambda <= 1.0)) {
+      throw InvalidArgument(message(name(), ": lambda must lie in (0, 1], got ", lambda));
+    }
+  }
+
+  /// Grows the workspace and the head scratch to `rows` rows (at most max_batch).
+  void ensure_chunk(Index rows) const {
+    if (rows <= ws_.max_batch()) return;
+    ws_.configure(net_.layout(), rows);
+    grow(chunk_d_value_, rows, Derived::kOutputs);
+    grow(chunk_d_reg_, rows, Derived::kOutputs);
+    grow(chunk_value_, rows);
+    derived().reserve_head(rows);
+  }
+
+  template <class F>
+  void for_chunks(Index rows, F&& f) const {
+    if (rows == 0) return;
+    ensure_chunk(std::min(rows, settings_.max_batch));
+    for (Index begin = 0; begin < rows; begin += settings_.max_batch) f(begin, std::min(settings_.max_batch, rows - begin));
+  }
+
+  /// Forward + head gradient + backward of sum_i w_i log cG_i - reg_weight * sum_i r_i on one chunk; returns
+  /// sum_i w_i log cG_i, adds sum_i r_i and sum_i Gamma_i to the optional sums. Backward only when `step`.
+  template <class Rows, class Weights>
+  double log_feasibility_pass(const Rows& rows, double lambda, const Weights& weights, double reg_weight, bool step,
+                              double* reg_sum, double* feas_sum = nullptr, bool with_regularizer = false) {
+    const Index n = rows.rows();
+    net_.forward(normalization_.apply(rows), ws_);
+    auto value = chunk_value_.head(n);
+    auto d_value = chunk_d_value_.topRows(n);
+    derived().head_gradients(ws_.output(), lambda, value, d_value);
+    double total = 0.0;
+    for (Index i = 0; i < n; ++i) {
+      const double g = value(i), w = weights(i);
+      total += w * clipped_log(g);
+      if (feas_sum) *feas_sum += g;
+      if (passes_clip(g)) d_value.row(i) *= w / g;
+      else d_value.row(i).setZero();
+    }
+    if (with_regularizer) {
+      auto d_reg = chunk_d_reg_.topRows(n);
+      const double r = derived().head_regularizer(ws_.output(), d_reg);
+      if (reg_sum) *reg_sum += r;
+      d_value -= reg_weight * d_reg;
+    }
+    if (step) net_.backward(ws_, d_value, gradient_);
+    return total;
+  }
+
+  nn::Mlp<double> net_;
+  nn::Mlp<double> snapshot_net_;
+  nn::InputNormalization<double> normalization_;
+  nn::Adam<double> adam_;
+  Vector gradient_, descent_;
+  mutable nn::MlpWorkspace<double> ws_;
+  mutable Vector chunk_value_;
+  mutable Matrix chunk_d_value_, chunk_d_reg_;
+  mutable Vector row_feasibility_, row_log_old_, row_log_new_, trajectory_log_ratio_, trajectory_weight_;
+  mutable Matrix row_d_value_, row_d_reg_;
+};
+
+}  // namespace detail
+}  // namespace dial::constraint

@@ -1,0 +1,458 @@
+// Tests of BetaConstraint and LogisticConstraint: gradients of the full loss against central differences, the
+// Adam ascent step, bad input naming the value, parameter files (bit-exact, corrupt -> IoError), determinism.
+// Reference: paper Eq. 7-8 and DESIGN 4.2 (loss, prior), DESIGN 5 (errors, determinism), nn/serialization.hpp.
+#include <catch2/catch.hpp>
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <limits>
+#include <string>
+#include <vector>
+
+#include "constraint_test_support.hpp"
+#include "dial/concepts.hpp"
+#include "dial/constraint/beta_constraint.hpp"
+#include "dial/constraint/logistic_constraint.hpp"
+#include "dial/core/random.hpp"
+
+using namespace constraint_test;
+using dial::constraint::BetaConstraint;
+using dial::constraint::BetaConstraintConfig;
+using dial::constraint::LogisticConstraint;
+using dial::constraint::LogisticConstraintConfig;
+using Catch::Matchers::Contains;
+
+static_assert(dial::ConstraintModel<BetaConstraint>);
+static_assert(dial::ConstraintModel<LogisticConstraint>);
+
+namespace {
+
+BetaConstraintConfig small_beta_config() {
+  BetaConstraintConfig c;
+  c.hidden = {8, 8};
+  c.max_grad_norm = 0.0;  // the test reads the unclipped gradient after the step
+  c.forward_kl_bound = c.backward_kl_bound = 1e9;
+  c.prior_weight = 0.3;   // large enough that the prior's share of the gradient is visible
+  return c;
+}
+
+LogisticConstraintConfig small_logistic_config() {
+  LogisticConstraintConfig c;
+  c.hidden = {8, 8};
+  c.max_grad_norm = 0.0;
+  c.forward_kl_bound = c.backward_kl_bound = 1e9;
+  c.regularizer_weight = 0.2;
+  return c;
+}
+
+/// Central differences of f over every parameter of `probe`, compared entry by entry with `gradient`.
+template <class Model, class F>
+void check_against_central_differences(Model probe, const Vector& gradient, F&& f, double h = 1e-5) {
+  const Vector base = probe.parameters();
+  REQUIRE(gradient.size() == base.size());
+  double worst = 0.0;
+  for (Index k = 0; k < base.size(); ++k) {
+    probe.parameters() = base;
+    probe.parameters()(k) += h;
+    const double up = f(probe);
+    probe.parameters()(k) = base(k) - h;
+    const double down = f(probe);
+    const double fd = (up - down) / (2.0 * h);
+    INFO("parameter " << k << ": analytic " << gradient(k) << ", central difference " << fd);
+    CHECK(std::abs(fd - gradient(k)) <= 1e-7 + 1e-6 * std::abs(fd));
+    worst = std::max(worst, std::abs(gradient(k)));
+  }
+  CHECK(worst > 1e-4);  // the comparison is not vacuous
+}
+
+/// Moves the parameters away from the snapshot so that the importance weights differ from 1.
+template <class Model>
+void perturb(Model& model, double scale, std::uint64_t seed) {
+  dial::Generator g(seed);
+  for (Index k = 0; k < model.parameter_count(); ++k) model.parameters()(k) += scale * g.normal();
+}
+
+}  // namespace
+
+TEST_CASE("BetaConstraint: the inverse step's gradient of Eq. 7 + Eq. 8 matches central differences", "[constraint]") {
+  dial::Generator gen(11);
+  BetaConstraint model(3, small_beta_config(), gen);
+  const Matrix expert = uniform_rows(gen, 24, 3);
+  const Matrix nominal = uniform_rows(gen, 30, 3);
+  const auto views = views_of({7, 12, 4, 7});
+  const double lambda = 0.35;
+  model.snapshot();
+  perturb(model, 0.05, 3);
+
+  // Independent weights: feasibility under the snapshot and the current parameters, as plain products.
+  BetaConstraint old_model = model;
+  old_model.parameters() = model.snapshot_parameters();
+  Vector g_new(nominal.rows()), g_old(nominal.rows());
+  model.feasibility(nominal, lambda, g_new);
+  old_model.feasibility(nominal, lambda, g_old);
+  const PlainWeights w = plain_weights(g_new, g_old, views, model.config().feasibility_floor);
+  const Vector w_rows = row_weights(w, views, nominal.rows());
+  const double j0 = beta_objective(model, expert, nominal, w_rows, lambda);
+
+  const Vector before = model.parameters();
+  const auto stats = model.inverse_step(expert, nominal, views, lambda);
+  REQUIRE_FALSE(stats.early_stopped);
+  CHECK(stats.loss == Approx(-j0).epsilon(1e-12));
+  CHECK(stats.forward_kl == Approx(w.forward_kl).epsilon(1e-9));
+  CHECK(stats.backward_kl == Approx(w.backward_kl).epsilon(1e-9));
+  CHECK(std::abs(stats.forward_kl) > 1e-3);  // the weights are not trivially 1
+  CHECK(stats.prior_kl > 0.0);
+  CHECK(stats.regularizer == Approx(model.config().prior_weight * stats.prior_kl).epsilon(1e-12));
+
+  BetaConstraint probe = model;
+  probe.parameters() = before;
+  check_against_central_differences(probe, model.gradient(), [&](const BetaConstraint& m) {
+    return beta_objective(m, expert, nominal, w_rows, lambda);
+  });
+
+  // The first Adam step from zero moments moves every parameter by lr * sign(gradient) (|g| >> eps): ascent.
+  const double lr = model.config().optimizer.learning_rate;
+  for (Index k = 0; k < before.size(); ++k) {
+    const double g = model.gradient()(k);
+    if (std::abs(g) < 1e-5) continue;
+    CHECK(model.parameters()(k) - before(k) == Approx(lr * (g > 0 ? 1.0 : -1.0)).epsilon(1e-3));
+  }
+}
+
+TEST_CASE("BetaConstraint: accumulate_gradient and accumulate_prior_gradient match central differences",
+          "[constraint]") {
+  dial::Generator gen(5);
+  BetaConstraintConfig config = small_beta_config();
+  config.max_batch = 7;  // several chunks per call
+  BetaConstraint model(4, config, gen);
+  perturb(model, 0.3, 8);  // rows away from the prior
+  const Matrix rows = uniform_rows(gen, 20, 4, -2.0, 2.0);
+  Vector weights(rows.rows());
+  for (Index i = 0; i < weights.size(); ++i) weights(i) = gen.uniform(-1.0, 2.0);
+
+  for (const double lambda : {0.05, 0.5, 1.0}) {
+    DYNAMIC_SECTION("lambda " << lambda) {
+      model.zero_gradient();
+      const double value = model.accumulate_gradient(rows, weights, lambda);
+      const auto objective = [&](const BetaConstraint& m) {
+        Vector g(rows.rows());
+        m.feasibility(rows, lambda, g);
+        double s = 0.0;
+        for (Index i = 0; i < g.size(); ++i) s += weights(i) * std::log(std::clamp(g(i), 1e-5, 1.0));
+        return s;
+      };
+      CHECK(value == Approx(objective(model)).epsilon(1e-12));
+      check_against_central_differences(model, model.gradient(), objective);
+    }
+  }
+
+  SECTION("prior") {
+    model.zero_gradient();
+    const double penalty = model.accumulate_prior_gradient(rows);
+    const auto objective = [&](const BetaConstraint& m) {
+      Matrix a(rows.rows(), 2);
+      m.beta_parameters(rows, a);
+      double kl = 0.0;
+      for (Index i = 0; i < a.rows(); ++i) kl += dial::math::beta_kl(a(i, 0), a(i, 1), 0.9, 0.1);
+      return -m.config().prior_weight * kl / double(a.rows());
+    };
+    CHECK(penalty == Approx(-objective(model)).epsilon(1e-12));
+    CHECK(penalty > 0.0);
+    check_against_central_differences(model, model.gradient(), objective);
+  }
+}
+
+TEST_CASE("BetaConstraint: feasibility is the lower-tail CVaR of the network's Beta", "[constraint]") {
+  dial::Generator gen(21);
+  BetaConstraint model(3, small_beta_config(), gen);
+  perturb(model, 0.5, 2);
+  const Matrix rows = uniform_rows(gen, 9, 3);
+  Matrix ab(rows.rows(), 2);
+  model.beta_parameters(rows, ab);
+  for (const double lambda : {1e-3, 0.2, 0.9, 1.0}) {
+    Vector g(rows.rows()), c(rows.rows());
+    model.feasibility(rows, lambda, g);
+    model.cost(rows, lambda, c);
+    for (Index i = 0; i < rows.rows(); ++i) {
+      CHECK(ab(i, 0) >= 1e-4);
+      CHECK(ab(i, 1) >= 1e-4);
+      CHECK(g(i) == dial::math::beta_cvar(ab(i, 0), ab(i, 1), lambda));
+      CHECK(c(i) == 1.0 - g(i));
+      if (lambda == 1.0) CHECK(g(i) == Approx(ab(i, 0) / (ab(i, 0) + ab(i, 1))).epsilon(1e-14));
+    }
+  }
+}
+
+TEST_CASE("BetaConstraint: a fresh model starts at Beta(ln 2, ln 2), or at the prior when asked", "[constraint]") {
+  dial::Generator gen(1);
+  BetaConstraintConfig config;
+  config.hidden = {64, 64};
+  const Matrix rows = uniform_rows(gen, 50, 5);
+  Matrix ab(rows.rows(), 2);
+  Vector mean(rows.rows());
+  {
+    BetaConstraint model(5, config, gen);
+    model.beta_parameters(rows, ab);
+    // Zero output bias, output gain 0.01: softplus(~0) + floor, spread over (0, 1), mean 1/2.
+    CHECK(ab.col(0).mean() == Approx(std::log(2.0) + 1e-4).epsilon(0.02));
+    CHECK(ab.col(1).mean() == Approx(std::log(2.0) + 1e-4).epsilon(0.02));
+    model.feasibility(rows, 1.0, mean);
+    CHECK(mean.mean() == Approx(0.5).epsilon(0.02));
+  }
+  config.initialize_at_prior = true;
+  BetaConstraint model(5, config, gen);
+  model.beta_parameters(rows, ab);
+  CHECK(ab.col(0).mean() == Approx(0.9).epsilon(0.05));
+  CHECK(ab.col(1).mean() == Approx(0.1).epsilon(0.05));
+  model.feasibility(rows, 1.0, mean);
+  CHECK(mean.mean() == Approx(0.9).epsilon(0.02));
+}
+
+TEST_CASE("LogisticConstraint: the inverse step's gradient matches central differences", "[constraint]") {
+  dial::Generator gen(17);
+  LogisticConstraint model(3, small_logistic_config(), gen);
+  const Matrix expert = uniform_rows(gen, 21, 3);
+  const Matrix nominal = uniform_rows(gen, 25, 3);
+  const auto views = views_of({10, 5, 10});
+  model.snapshot();
+  perturb(model, 0.1, 4);
+  LogisticConstraint old_model = model;
+  old_model.parameters() = model.snapshot_parameters();
+  Vector g_new(nominal.rows()), g_old(nominal.rows());
+  model.feasibility(nominal, 0.7, g_new);
+  old_model.feasibility(nominal, 0.7, g_old);
+  const PlainWeights w = plain_weights(g_new, g_old, views, 1e-5);
+  const Vector w_rows = row_weights(w, views, nominal.rows());
+  const double j0 = logistic_objective(model, expert, nominal, w_rows);
+
+  const Vector before = model.parameters();
+  const auto stats = model.inverse_step(expert, nominal, views, 0.7);
+  REQUIRE_FALSE(stats.early_stopped);
+  CHECK(stats.loss == Approx(-j0).epsilon(1e-12));
+  CHECK(stats.prior_kl == 0.0);
+  CHECK(stats.regularizer > 0.0);
+  CHECK(stats.forward_kl == Approx(w.forward_kl).epsilon(1e-9));
+
+  LogisticConstraint probe = model;
+  probe.parameters() = before;
+  check_against_central_differences(probe, model.gradient(), [&](const LogisticConstraint& m) {
+    return logistic_objective(m, expert, nominal, w_rows);
+  });
+}
+
+TEST_CASE("LogisticConstraint: feasibility is the sigmoid of the logits, lambda is ignored", "[constraint]") {
+  dial::Generator gen(2);
+  LogisticConstraint model(2, small_logistic_config(), gen);
+  perturb(model, 1.0, 9);
+  const Matrix rows = uniform_rows(gen, 12, 2, -3.0, 3.0);
+  Vector z(rows.rows()), a(rows.rows()), b(rows.rows());
+  model.logits(rows, z);
+  model.feasibility(rows, 0.1, a);
+  model.feasibility(rows, 1.0, b);
+  for (Index i = 0; i < rows.rows(); ++i) {
+    CHECK(a(i) == b(i));
+    CHECK(a(i) == Approx(1.0 / (1.0 + std::exp(-z(i)))).epsilon(1e-14));
+  }
+}
+
+TEST_CASE("constraint models: bad input raises dial::Error naming the value", "[constraint]") {
+  dial::Generator gen(3);
+  BetaConstraint beta(3, small_beta_config(), gen);
+  LogisticConstraint logistic(3, small_logistic_config(), gen);
+  const Matrix rows = uniform_rows(gen, 6, 3);
+  Vector out(6);
+
+  for (const double lambda : {0.0, -0.5, 1.5, std::numeric_limits<double>::quiet_NaN()}) {
+    CHECK_THROWS_AS(beta.feasibility(rows, lambda, out), dial::InvalidArgument);
+    CHECK_THROWS_AS(logistic.feasibility(rows, lambda, out), dial::InvalidArgument);
+  }
+  CHECK_THROWS_WITH(beta.feasibility(rows, 1.5, out), Contains("lambda must lie in (0, 1], got 1.5"));
+  CHECK_THROWS_WITH(beta.accumulate_gradient(rows, Vector::Ones(6), 0.0), Contains("got 0"));
+
+  Matrix bad = rows;
+  bad(4, 1) = std::numeric_limits<double>::quiet_NaN();
+  CHECK_THROWS_AS(beta.feasibility(bad, 0.5, out), dial::InvalidArgument);
+  CHECK_THROWS_WITH(beta.feasibility(bad, 0.5, out), Contains("nan") && Contains("(4, 1)"));
+  CHECK_THROWS_WITH(logistic.feasibility(bad, 0.5, out), Contains("nan"));
+
+  const Matrix wide = uniform_rows(gen, 6, 4);
+  CHECK_THROWS_AS(beta.feasibility(wide, 0.5, out), dial::DimensionError);
+  CHECK_THROWS_WITH(beta.feasibility(wide, 0.5, out), Contains("4 columns, expected 3"));
+  Vector short_out(5);
+  CHECK_THROWS_WITH(beta.feasibility(rows, 0.5, short_out), Contains("5 entries, expected 6"));
+  Matrix ab(6, 3);
+  CHECK_THROWS_AS(beta.beta_parameters(rows, ab), dial::DimensionError);
+  CHECK_THROWS_AS(beta.accumulate_gradient(rows, Vector::Ones(5), 0.5), dial::DimensionError);
+  Vector nan_w = Vector::Ones(6);
+  nan_w(2) = std::numeric_limits<double>::infinity();
+  CHECK_THROWS_WITH(beta.accumulate_gradient(rows, nan_w, 0.5), Contains("inf"));
+
+  // Views that do not tile the nominal rows.
+  const Matrix expert = uniform_rows(gen, 4, 3);
+  CHECK_THROWS_WITH(beta.inverse_step(expert, rows, views_of({2, 3}), 0.5), Contains("cover 5 rows") && Contains("6"));
+  CHECK_THROWS_AS(beta.inverse_step(expert, rows, views_of({3, 4}), 0.5), dial::DimensionError);
+  CHECK_THROWS_AS(beta.inverse_step(expert, rows, views_of({3, 0, 3}), 0.5), dial::DimensionError);
+  auto gap = views_of({3, 3});
+  gap[1].begin = 4;
+  CHECK_THROWS_WITH(beta.inverse_step(expert, rows, gap, 0.5), Contains("begins at row 4, expected 3"));
+  CHECK_THROWS_AS(logistic.inverse_step(expert, rows, std::vector<dial::RolloutBuffer::View>{}, 0.5),
+                  dial::DimensionError);
+  CHECK_THROWS_AS(beta.inverse_step(Matrix(0, 3), rows, views_of({6}), 0.5), dial::InvalidArgument);
+  CHECK_THROWS_AS(beta.inverse_step(expert, rows, views_of({6}), 2.0), dial::InvalidArgument);
+  CHECK_THROWS_AS(beta.inverse_step(wide, rows, views_of({6}), 0.5), dial::DimensionError);
+
+  // Configurations.
+  auto c = small_beta_config();
+  c.prior_weight = -1.0;
+  CHECK_THROWS_WITH(BetaConstraint(3, c, gen), Contains("prior_weight") && Contains("-1"));
+  c = small_beta_config();
+  c.feasibility_floor = 0.0;
+  CHECK_THROWS_AS(BetaConstraint(3, c, gen), dial::InvalidArgument);
+  c = small_beta_config();
+  c.alpha_floor = 0.0;
+  CHECK_THROWS_AS(BetaConstraint(3, c, gen), dial::InvalidArgument);
+  c = small_beta_config();
+  c.hidden = {};
+  CHECK_THROWS_AS(BetaConstraint(3, c, gen), dial::InvalidArgument);
+  c = small_beta_config();
+  c.optimizer.learning_rate = 0.0;
+  CHECK_THROWS_AS(BetaConstraint(3, c, gen), dial::InvalidArgument);
+  CHECK_THROWS_WITH(BetaConstraint(0, small_beta_config(), gen), Contains("input_dim") && Contains("0"));
+  auto lc = small_logistic_config();
+  lc.forward_kl_bound = 0.0;
+  CHECK_THROWS_AS(LogisticConstraint(3, lc, gen), dial::InvalidArgument);
+  lc = small_logistic_config();
+  lc.regularizer_weight = std::numeric_limits<double>::quiet_NaN();
+  CHECK_THROWS_AS(LogisticConstraint(3, lc, gen), dial::InvalidArgument);
+
+  // A non-finite gradient is refused before anything changes.
+  const Vector params = beta.parameters();
+  beta.zero_gradient();
+  const_cast<Vector&>(beta.gradient())(3) = std::numeric_limits<double>::quiet_NaN();
+  CHECK_THROWS_AS(beta.apply_gradient(), dial::NumericalError);
+  CHECK(beta.parameters() == params);
+}
+
+namespace {
+
+std::string temp_path(const std::string& name) {
+  const auto dir = std::filesystem::temp_directory_path() / "dial-test-constraint";
+  std::filesystem::create_directories(dir);
+  return (dir / name).string();
+}
+
+template <class Model>
+void train_a_little(Model& model, dial::Generator& gen) {
+  const Matrix expert = uniform_rows(gen, 30, model.input_dim());
+  const Matrix nominal = uniform_rows(gen, 40, model.input_dim());
+  model.snapshot();
+  for (int i = 0; i < 3; ++i) (void)model.inverse_step(expert, nominal, views_of({20, 20}), gen.uniform(0.05, 1.0));
+}
+
+}  // namespace
+
+TEST_CASE("constraint models: save/load round trip is bit-exact; corrupt files raise IoError", "[constraint]") {
+  dial::Generator gen(31);
+  BetaConstraintConfig config = small_beta_config();
+  config.prior_weight = 0.05;
+  config.optimizer.learning_rate = 3e-3;
+  BetaConstraint model(3, config, gen);
+  dial::Vector mean(3), sd(3);
+  mean << 0.1, -0.2, 0.3;
+  sd << 1.5, 0.5, 2.0;
+  model.input_normalization().set(mean, sd);
+  train_a_little(model, gen);
+  const std::string path = temp_path("beta.dialparm");
+  model.save(path);
+
+  const Matrix rows = uniform_rows(gen, 10, 3);
+  Vector expected(10), got(10);
+  model.feasibility(rows, 0.3, expected);
+
+  BetaConstraint loaded = BetaConstraint::load(path);
+  CHECK(loaded.parameters() == model.parameters());
+  CHECK(loaded.snapshot_parameters() == model.parameters());
+  CHECK(loaded.input_normalization().shift == model.input_normalization().shift);
+  CHECK(loaded.input_normalization().inv_scale == model.input_normalization().inv_scale);
+  CHECK(loaded.config().hidden == config.hidden);
+  CHECK(loaded.config().prior_weight == 0.05);
+  CHECK(loaded.config().optimizer.learning_rate == 3e-3);
+  loaded.feasibility(rows, 0.3, got);
+  CHECK(got == expected);
+
+  dial::Generator other(99);
+  BetaConstraint target(3, config, other);
+  target.load_into(path);
+  CHECK(target.parameters() == model.parameters());
+  target.feasibility(rows, 0.3, got);
+  CHECK(got == expected);
+
+  // Corruptions: a flipped byte, a truncated file, a missing file, another model kind, another layout.
+  std::string bytes;
+  {
+    std::ifstream in(path, std::ios::binary);
+    bytes.assign(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+  }
+  const auto write = [&](const std::string& p, const std::string& b) {
+    std::ofstream out(p, std::ios::binary | std::ios::trunc);
+    out.write(b.data(), static_cast<std::streamsize>(b.size()));
+  };
+  std::string flipped = bytes;
+  flipped[bytes.size() / 2] = static_cast<char>(flipped[bytes.size() / 2] ^ 0x20);
+  write(temp_path("flipped.dialparm"), flipped);
+  CHECK_THROWS_AS(BetaConstraint::load(temp_path("flipped.dialparm")), dial::IoError);
+  CHECK_THROWS_WITH(BetaConstraint::load(temp_path("flipped.dialparm")), Contains("corrupt"));
+  write(temp_path("truncated.dialparm"), bytes.substr(0, bytes.size() - 100));
+  CHECK_THROWS_AS(BetaConstraint::load(temp_path("truncated.dialparm")), dial::IoError);
+  write(temp_path("empty.dialparm"), "");
+  CHECK_THROWS_AS(BetaConstraint::load(temp_path("empty.dialparm")), dial::IoError);
+  CHECK_THROWS_AS(BetaConstraint::load(temp_path("does-not-exist.dialparm")), dial::IoError);
+  CHECK_THROWS_WITH(LogisticConstraint::load(path), Contains("another kind"));
+  BetaConstraintConfig wider = config;
+  wider.hidden = {8, 9};
+  BetaConstraint mismatch(3, wider, other);
+  const Vector untouched = mismatch.parameters();
+  CHECK_THROWS_AS(mismatch.load_into(path), dial::IoError);
+  CHECK(mismatch.parameters() == untouched);
+
+  LogisticConstraint logistic(3, small_logistic_config(), gen);
+  train_a_little(logistic, gen);
+  logistic.save(temp_path("logistic.dialparm"));
+  const LogisticConstraint logistic_loaded = LogisticConstraint::load(temp_path("logistic.dialparm"));
+  CHECK(logistic_loaded.parameters() == logistic.parameters());
+  CHECK(logistic_loaded.config().regularizer_weight == logistic.config().regularizer_weight);
+  CHECK_THROWS_AS(BetaConstraint::load(temp_path("logistic.dialparm")), dial::IoError);
+}
+
+TEST_CASE("constraint models: the same seed gives bit-identical parameters after N steps", "[constraint]") {
+  const auto run = [](std::uint64_t seed) {
+    dial::Generator gen(seed);
+    BetaConstraintConfig config;
+    config.hidden = {16, 16};
+    BetaConstraint model(3, config, gen);
+    dial::Generator data(7);
+    const Matrix expert = uniform_rows(data, 40, 3);
+    const Matrix nominal = uniform_rows(data, 60, 3);
+    const auto views = views_of({20, 20, 20});
+    for (int epoch = 0; epoch < 3; ++epoch) {
+      model.snapshot();
+      for (int g = 0; g < 4; ++g) (void)model.inverse_step(expert, nominal, views, data.uniform(0.01, 1.0));
+    }
+    return Vector(model.parameters());
+  };
+  const Vector a = run(42), b = run(42), c = run(43);
+  CHECK(a == b);
+  CHECK(a != c);
+
+  const auto run_logistic = [](std::uint64_t seed) {
+    dial::Generator gen(seed);
+    LogisticConstraintConfig config;
+    config.hidden = {16, 16};
+    LogisticConstraint model(3, config, gen);
+    dial::Generator data(7);
+    train_a_little(model, data);
+    return Vector(model.parameters());
+  };
+  CHECK(run_logistic(5) == run_logistic(5));
+}
