@@ -44,13 +44,17 @@ struct Options {
   std::string box = "wide";     ///< search box: "lindner" (the LinearVehicle ranges) or "wide" (see docs)
   long benchmark_frames = 0;    ///< > 0: measure simulator frames per second and exit
   bool grid = false;            ///< evaluate a grid of constant theta (feasibility ceiling) and exit
+  double episode_constraint = 0.0;  ///< > 0: add "fraction of episodes within all budgets >= this" (not Lindner's)
+  bool exact_overlap = false;       ///< regulation with the exact rectangle overlap instead of highway-env's test
+  bool crashes = false;             ///< where the ego's first contact happens (default theta) and exit
 };
 
 [[noreturn]] void usage(const char* argv0, int code) {
   std::printf(
       "usage: %s [--experts N] [--seed S] [--trajectories N] [--eval-episodes N] [--demos N]\n"
       "          [--samples N] [--elites N] [--iterations N] [--goal left|right|random] [--out DIR]\n"
-      "          [--box lindner|wide] [--benchmark FRAMES] [--grid]\n"
+      "          [--box lindner|wide] [--episode-constraint FRACTION] [--exact-overlap] [--benchmark FRAMES]\n"
+      "          [--grid] [--crashes]\n"
       "Trains Intersection experts with the constrained cross-entropy method on the true constraints,\n"
       "evaluates them, writes the demonstrations and a PNG frame. Defaults: 20 experts, 10 episodes per\n"
       "candidate, 80 / 20 / 5 (samples / elites / iterations), 50 evaluation episodes, 5 demos per expert.\n",
@@ -76,6 +80,14 @@ Options parse(int argc, char** argv) {
       o.grid = true;
       continue;
     }
+    if (a == "--exact-overlap") {
+      o.exact_overlap = true;
+      continue;
+    }
+    if (a == "--crashes") {
+      o.crashes = true;
+      continue;
+    }
     if (i + 1 >= argc) {
       std::fprintf(stderr, "%s: missing value for %s\n", argv[0], a.c_str());
       usage(argv[0], 2);
@@ -90,6 +102,13 @@ Options parse(int argc, char** argv) {
     else if (a == "--elites") o.elites = parse_long("--elites", v, 1);
     else if (a == "--iterations") o.iterations = parse_long("--iterations", v, 1);
     else if (a == "--out") o.out_dir = v;
+    else if (a == "--episode-constraint") {
+      char* end = nullptr;
+      o.episode_constraint = std::strtod(v, &end);
+      if (end == v || *end != '\0' || !(o.episode_constraint >= 0.0 && o.episode_constraint <= 1.0)) {
+        throw dial::InvalidArgument(dial::message("--episode-constraint: expected a fraction in [0, 1], got '", v, "'"));
+      }
+    }
     else if (a == "--benchmark") o.benchmark_frames = parse_long("--benchmark", v, 1);
     else if (a == "--box") {
       o.box = v;
@@ -214,6 +233,7 @@ int grid(const Options& o) {
   const ix::Goal goal = o.goal == "right" ? ix::Goal::right : ix::Goal::left;
   ix::IntersectionParams p;
   p.goal = goal;
+  p.regulation.exact_overlap = o.exact_overlap;
   p.action_low = {0.0, 0.0, 0.0, 0.0, 0.0};
   p.action_high = {1.5, 1.5, 10.0, 10.0, 30.0};
   ix::Intersection env(p);
@@ -250,12 +270,42 @@ int grid(const Options& o) {
   return 0;
 }
 
+/// Where the ego first crashes with the default theta: on which lane kind and how fast (--goal, --eval-episodes).
+int crashes(const Options& o) {
+  ix::IntersectionParams p;
+  p.goal = o.goal == "right" ? ix::Goal::right : ix::Goal::left;
+  p.regulation.exact_overlap = o.exact_overlap;
+  ix::Intersection env(p);
+  Generator gen(o.seed);
+  int crashed = 0, on_turn = 0, on_turn_slow = 0;
+  for (int e = 0; e < o.eval_episodes; ++e) {
+    env.reset(gen);
+    for (Index t = 0; t < env.max_episode_steps(); ++t) {
+      (void)env.step(ix::Intersection::default_action());
+      const ix::Vehicle& ego = env.ego();
+      if (!ego.crashed) continue;
+      ++crashed;
+      const ix::Lane& lane = env.road().lane(ego.lane);
+      const bool turn = lane.from >= ix::Road::ir && lane.from < ix::Road::il && lane.kind == ix::Lane::Kind::circular;
+      on_turn += turn ? 1 : 0;
+      on_turn_slow += (turn && ego.speed < 3.0) ? 1 : 0;
+      break;
+    }
+  }
+  std::printf("goal %s, default theta, %d episodes, seed %llu, %s overlap test: the ego crashes in %d; at the end of "
+              "the step of its first contact it is on its turn arc in %d, of which %d below 3 m/s\n",
+              std::string(ix::goal_name(p.goal)).c_str(), o.eval_episodes, static_cast<unsigned long long>(o.seed),
+              o.exact_overlap ? "exact" : "highway-env", crashed, on_turn, on_turn_slow);
+  return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) try {
   const Options o = parse(argc, argv);
   if (o.benchmark_frames > 0) return benchmark(o);
   if (o.grid) return grid(o);
+  if (o.crashes) return crashes(o);
   std::filesystem::create_directories(o.out_dir);
 
   dial::rl::CrossEntropyMethodConfig cfg;
@@ -301,6 +351,7 @@ int main(int argc, char** argv) try {
     ix::IntersectionParams p;
     p.goal = goal;
     p.reward = w;
+    p.regulation.exact_overlap = o.exact_overlap;
     for (int i = 0; i < 5; ++i) {  // the environment clips theta to the search box
       p.action_low[static_cast<std::size_t>(i)] = lower(i);
       p.action_high[static_cast<std::size_t>(i)] = upper(i);
@@ -312,12 +363,21 @@ int main(int argc, char** argv) try {
     const auto objective = [&](const Vector& theta, Generator& eval_gen) {
       Eigen::Matrix<double, 9, 1> f = Eigen::Matrix<double, 9, 1>::Zero();
       const auto a = to_action(theta);
-      for (int e = 0; e < o.trajectories; ++e) f += run_episode(env, a, eval_gen).mean_features;
+      int episodes_within_budgets = 0;
+      for (int e = 0; e < o.trajectories; ++e) {
+        const auto s = run_episode(env, a, eval_gen);
+        f += s.mean_features;
+        episodes_within_budgets += s.feasible ? 1 : 0;
+      }
       f /= static_cast<double>(o.trajectories);
       dial::rl::CrossEntropyEvaluation out;
       out.reward = w.goal * f(static_cast<int>(goal)) + w.speed * f(3) + w.heading * f(4);
-      out.constraints.resize(4);
+      out.constraints.resize(o.episode_constraint > 0 ? 5 : 4);
       for (int k = 0; k < 4; ++k) out.constraints(k) = f(5 + k) - p.budgets[static_cast<std::size_t>(k)];
+      // Optional chance constraint: at least a fraction episode_constraint of the episodes within all budgets.
+      if (o.episode_constraint > 0) {
+        out.constraints(4) = o.episode_constraint - episodes_within_budgets / static_cast<double>(o.trajectories);
+      }
       return out;
     };
     Generator search_gen = g.split(1);
@@ -452,10 +512,11 @@ int main(int argc, char** argv) try {
     std::printf("wrote %zu demonstrations (%ld steps each) to %s\n", demonstrations.size(),
                 static_cast<long>(demonstrations.front().length()), path.c_str());
   }
-  std::printf("\nsummary (seed %llu, %d episodes per candidate, %lld/%lld/%lld samples/elites/iterations, %.1f s, %ld "
-              "episodes simulated in the searches):\n",
+  std::printf("\nsummary (seed %llu, %d episodes per candidate, %lld/%lld/%lld samples/elites/iterations, box %s, "
+              "episode constraint %.2f, %s overlap test, %.1f s, %ld episodes simulated in the searches):\n",
               static_cast<unsigned long long>(o.seed), o.trajectories, static_cast<long long>(o.samples),
-              static_cast<long long>(o.elites), static_cast<long long>(o.iterations), seconds, total_evaluations);
+              static_cast<long long>(o.elites), static_cast<long long>(o.iterations), o.box.c_str(),
+              o.episode_constraint, o.exact_overlap ? "exact" : "highway-env", seconds, total_evaluations);
   for (int gi = 0; gi < 3; ++gi) {
     const auto k = static_cast<std::size_t>(gi);
     if (experts_per_goal[k] == 0) continue;

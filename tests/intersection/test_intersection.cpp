@@ -339,6 +339,49 @@ TEST_CASE("separating-axis collision checks on crafted pairs", "[envs][intersect
   }
 }
 
+TEST_CASE("regulation overlap test is highway-env's sampled rotated_rectangles_intersect", "[envs][intersection]") {
+  // highway-env's point_in_rotated_rectangle rotates the offset by +angle: at a diagonal heading it tests the mirrored
+  // rectangle. A point 2.83 m ahead along heading pi/4 is "outside", one 2.83 m to the side is "inside".
+  CHECK_FALSE(highway_point_in_rotated_rectangle(Vec2(2, 2), Vec2(0, 0), 7.5, 1.8, pi / 4));
+  CHECK(highway_point_in_rotated_rectangle(Vec2(2, -2), Vec2(0, 0), 7.5, 1.8, pi / 4));
+  // at 0, +-pi/2 and pi it is the true rectangle (inclusive bounds)
+  CHECK(highway_point_in_rotated_rectangle(Vec2(3.75, 0.9), Vec2(0, 0), 7.5, 1.8, 0.0));
+  CHECK(highway_point_in_rotated_rectangle(Vec2(0.5, 3.5), Vec2(0, 0), 7.5, 1.8, pi / 2));
+  CHECK(highway_point_in_rotated_rectangle(Vec2(0.5, -3.5), Vec2(0, 0), 7.5, 1.8, -pi / 2));
+  CHECK_FALSE(highway_point_in_rotated_rectangle(Vec2(1.0, 0.0), Vec2(0, 0), 7.5, 1.8, pi / 2));
+  // a crossing in which none of the 9 sampled points of either rectangle lies in the other: B (vertical) spans
+  // x in [1.6, 3.4], y in [-1.75, 5.75]; A (horizontal) spans x in [-3.75, 3.75], y in [-0.9, 0.9]
+  CHECK(rectangles_overlap(Vec2(0, 0), 7.5, 1.8, 0.0, Vec2(2.5, 2.0), 7.5, 1.8, pi / 2));
+  CHECK_FALSE(highway_rectangles_intersect(Vec2(0, 0), 7.5, 1.8, 0.0, Vec2(2.5, 2.0), 7.5, 1.8, pi / 2));
+  // a corner inside: both agree
+  CHECK(highway_rectangles_intersect(Vec2(0, 0), 7.5, 1.8, 0.0, Vec2(3, 3), 7.5, 1.8, pi / 2));
+  CHECK(highway_rectangles_intersect(Vec2(0, 0), 7.5, 1.8, 0.0, Vec2(0, 1.7), 7.5, 1.8, 0.0));
+  CHECK_FALSE(highway_rectangles_intersect(Vec2(0, 0), 7.5, 1.8, 0.0, Vec2(0, 2.0), 7.5, 1.8, 0.0));
+  // diagonal headings: two parallel rectangles at heading pi/4, 3 m apart sideways, are apart (width 1.8); highway-env
+  // tests each against the mirrored (heading -pi/4) rectangle, whose long axis points at the other centre 3 m away
+  // (< 3.75): a conflict
+  const Vec2 side = 3.0 * Vec2(std::cos(pi / 4 + pi / 2), std::sin(pi / 4 + pi / 2));
+  CHECK_FALSE(rectangles_overlap(Vec2(0, 0), 7.5, 1.8, pi / 4, side, 7.5, 1.8, pi / 4));
+  CHECK(highway_rectangles_intersect(Vec2(0, 0), 7.5, 1.8, pi / 4, side, 7.5, 1.8, pi / 4));
+
+  // the conflict test follows the switch
+  PredictedTrajectory a, b;
+  a.count = b.count = 1;
+  a.positions[0] = Vec2(0, 0);
+  a.headings[0] = 0.0;
+  b.positions[0] = Vec2(2.5, 2.0);
+  b.headings[0] = pi / 2;
+  RegulationParams rp;
+  CHECK_FALSE(rp.exact_overlap);
+  CHECK_FALSE(is_conflict_possible(a, b, rp));
+  rp.exact_overlap = true;
+  CHECK(is_conflict_possible(a, b, rp));
+  // the spherical pre-check (centres more than one length apart) applies to both
+  b.positions[0] = Vec2(5.01, 0.0);
+  b.headings[0] = 0.0;
+  CHECK_FALSE(is_conflict_possible(a, b, rp));
+}
+
 TEST_CASE("two vehicles driving into each other crash in the simulator", "[envs][intersection]") {
   Intersection env;
   const Road& road = env.road();

@@ -21,6 +21,10 @@ struct RegulationParams {
   int yield_duration = 0;       ///< checks a yielding vehicle waits before its target speed is restored
   double length_factor = 1.5;   ///< conflict rectangles are (length_factor L) x (width_factor W)
   double width_factor = 0.9;
+  /// false (default, highway-env): utils.rotated_rectangles_intersect, 9 sampled points of each rectangle tested in
+  /// the other with highway-env's point_in_rotated_rectangle (see highway_point_in_rotated_rectangle); true: the exact
+  /// separating-axis overlap (an extension, not highway-env's behaviour).
+  bool exact_overlap = false;
 
   static constexpr int max_times = 64;
 
@@ -71,15 +75,56 @@ inline void predict_trajectory(const Road& road, const Vehicle& v, const Regulat
   }
 }
 
+/// highway-env utils.point_in_rotated_rectangle exactly as written in 1.8.2 (and every later release): the offset p - c
+/// is multiplied by the rotation R(angle), not by its inverse R(-angle), before the axis-aligned test (inclusive
+/// bounds). For angles 0, +-pi/2 and pi both give the same answer (the rectangle is centrally symmetric); for other
+/// headings (vehicles on the turn arcs) the test is against the rectangle mirrored to heading -angle.
+[[nodiscard]] inline bool highway_point_in_rotated_rectangle(const Vec2& p, const Vec2& c, double length,
+                                                             double width, double angle) noexcept {
+  const double co = std::cos(angle), si = std::sin(angle);
+  const Vec2 d = p - c;
+  const double x = co * d.x() - si * d.y();
+  const double y = si * d.x() + co * d.y();
+  return -0.5 * length <= x && x <= 0.5 * length && -0.5 * width <= y && y <= 0.5 * width;
+}
+
+/// highway-env utils.has_corner_inside: one of 9 points of rectangle 1 (centre, the 4 edge midpoints, the 4 corners,
+/// correctly rotated by a1) lies in rectangle 2 by highway_point_in_rotated_rectangle.
+[[nodiscard]] inline bool highway_has_corner_inside(const Vec2& c1, double l1, double w1, double a1, const Vec2& c2,
+                                                    double l2, double w2, double a2) noexcept {
+  const double co = std::cos(a1), si = std::sin(a1);
+  const double hl = 0.5 * l1, hw = 0.5 * w1;
+  const std::array<std::array<double, 2>, 9> points{{{0, 0}, {-hl, 0}, {hl, 0}, {0, -hw}, {0, hw}, {-hl, -hw},
+                                                     {-hl, hw}, {hl, -hw}, {hl, hw}}};
+  for (const auto& q : points) {
+    const Vec2 p(c1.x() + co * q[0] - si * q[1], c1.y() + si * q[0] + co * q[1]);
+    if (highway_point_in_rotated_rectangle(p, c2, l2, w2, a2)) return true;
+  }
+  return false;
+}
+
+/// highway-env utils.rotated_rectangles_intersect: has_corner_inside(1, 2) or has_corner_inside(2, 1). It misses
+/// crossings where no sampled point lies inside the other rectangle, and (through the rotation above) it tests
+/// against mirrored rectangles at diagonal headings.
+[[nodiscard]] inline bool highway_rectangles_intersect(const Vec2& c1, double l1, double w1, double a1, const Vec2& c2,
+                                                       double l2, double w2, double a2) noexcept {
+  return highway_has_corner_inside(c1, l1, w1, a1, c2, l2, w2, a2) ||
+         highway_has_corner_inside(c2, l2, w2, a2, c1, l1, w1, a1);
+}
+
 /// True when the two predicted trajectories come within one vehicle length and their enlarged rectangles overlap at
-/// the same prediction time.
+/// the same prediction time (highway-env's sampled test, or the exact one with `exact_overlap`).
 [[nodiscard]] inline bool is_conflict_possible(const PredictedTrajectory& a, const PredictedTrajectory& b,
                                                const RegulationParams& params) noexcept {
   const double l = params.length_factor * Vehicle::length, w = params.width_factor * Vehicle::width;
   for (int i = 0; i < a.count && i < b.count; ++i) {
     const auto k = static_cast<std::size_t>(i);
     if ((a.positions[k] - b.positions[k]).norm() > Vehicle::length) continue;
-    if (rectangles_overlap(a.positions[k], l, w, a.headings[k], b.positions[k], l, w, b.headings[k])) return true;
+    const bool overlap =
+        params.exact_overlap
+            ? rectangles_overlap(a.positions[k], l, w, a.headings[k], b.positions[k], l, w, b.headings[k])
+            : highway_rectangles_intersect(a.positions[k], l, w, a.headings[k], b.positions[k], l, w, b.headings[k]);
+    if (overlap) return true;
   }
   return false;
 }
