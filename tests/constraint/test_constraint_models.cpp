@@ -456,3 +456,46 @@ TEST_CASE("constraint models: the same seed gives bit-identical parameters after
   };
   CHECK(run_logistic(5) == run_logistic(5));
 }
+
+TEST_CASE("the docs/constraint.md example", "[constraint]") {
+  // Set-up the snippet assumes: expert rows in x < 0.3, nominal trajectories of 25 steps, half in x > 0.5.
+  dial::Generator data(3);
+  Matrix expert_rows(100, 2), nominal_rows(200, 2);
+  for (Index i = 0; i < 100; ++i) expert_rows.row(i) << data.uniform(-1.0, 0.3), data.uniform(-1.0, 1.0);
+  for (Index i = 0; i < 200; ++i) {
+    const bool inside = (i / 25) % 2 == 0;
+    nominal_rows.row(i) << (inside ? data.uniform(0.5, 1.0) : data.uniform(-1.0, 0.3)), data.uniform(-1.0, 1.0);
+  }
+  const auto views = views_of(std::vector<Index>(8, 25));
+  const std::string path = (std::filesystem::temp_directory_path() / "dial-docs-constraint.dialparm").string();
+
+  // --- docs/constraint.md, verbatim ---
+  dial::Generator gen(7);
+  dial::constraint::BetaConstraintConfig config;  // 2x256 ReLU, softplus head, prior Beta(0.9, 0.1), eta_C = 1e-2
+  config.hidden = {64, 64};                       // smaller than the paper's 2x256, for the example
+  dial::constraint::BetaConstraint model(2, config, gen);
+
+  // expert_rows: N_E x 2, nominal_rows: N x 2, views: one RolloutBuffer::View per nominal trajectory, in order.
+  for (int epoch = 0; epoch < 5; ++epoch) {
+    model.snapshot();                             // Gamma_old of the importance weights: the weights start at 1
+    for (int g = 0; g < 10; ++g) {
+      const double lambda = 1.0 - gen.uniform();  // lambda ~ U(0, 1], one per gradient step (safe IL)
+      const auto stats = model.inverse_step(expert_rows, nominal_rows, views, lambda);
+      if (stats.early_stopped) break;             // ICRL: the weights left their KL bounds, nothing changed
+    }
+  }
+  dial::Vector cost(nominal_rows.rows());
+  model.cost(nominal_rows, 0.5, cost);            // 1 - CVaR_0.5: the learned per-step cost at a fixed lambda (safe TL)
+  model.save(path);                               // path: a std::string
+  const auto loaded = dial::constraint::BetaConstraint::load(path);
+  // --- end of the snippet ---
+
+  // The rows inside the unsafe region cost more than the nominal rows outside it, and the file reloads exactly.
+  double inside = 0.0, outside = 0.0;
+  for (Index i = 0; i < 200; ++i) ((i / 25) % 2 == 0 ? inside : outside) += cost(i) / 100.0;
+  INFO("mean learned cost at lambda 0.5: inside " << inside << ", outside " << outside);
+  CHECK(inside > outside + 0.3);
+  Vector reloaded(nominal_rows.rows());
+  loaded.cost(nominal_rows, 0.5, reloaded);
+  CHECK(reloaded == cost);
+}

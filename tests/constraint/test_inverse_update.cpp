@@ -257,50 +257,75 @@ TEST_CASE("inverse_step: experts avoid a region, nominal rows enter it: expert f
   CHECK(r1 < 0.5 * e1);
 }
 
-TEST_CASE("constraint models: no allocation in feasibility, gradients and inverse_step after set-up", "[constraint]") {
-  if (!DIAL_TEST_COUNT_ALLOCATIONS) {
-    WARN("allocation counting is off under the sanitizers");
-    return;
-  }
+namespace {
+
+/// Every hot call of both models once (the set-up pass grows the buffers on the first call of each size).
+template <class Beta, class Logistic>
+void hot_calls(Beta& beta, Logistic& logistic, const Matrix& expert, const Matrix& nominal,
+               const std::vector<dial::RolloutBuffer::View>& views, const Vector& weights, Vector& out, Matrix& ab) {
+  beta.snapshot();
+  beta.feasibility(nominal, 0.3, out);
+  beta.cost(nominal, 0.7, out);
+  beta.beta_parameters(nominal, ab);
+  beta.zero_gradient();
+  (void)beta.accumulate_gradient(expert, weights, 0.4);
+  (void)beta.accumulate_prior_gradient(nominal);
+  (void)beta.apply_gradient();
+  (void)beta.inverse_step(expert, nominal, views, 0.25);
+  (void)beta.inverse_step(expert, nominal, views, 1.0);
+  logistic.snapshot();
+  logistic.feasibility(nominal, 1.0, out);
+  logistic.logits(nominal, out);
+  (void)logistic.accumulate_gradient(expert, weights, 1.0);
+  (void)logistic.accumulate_prior_gradient(nominal);
+  (void)logistic.inverse_step(expert, nominal, views, 1.0);
+}
+
+}  // namespace
+
+TEST_CASE("constraint models: no allocation in feasibility, gradients and inverse_step after the first call",
+          "[constraint]") {
   dial::Generator gen(6);
   const Matrix expert = uniform_rows(gen, 150, 3);
   const Matrix nominal = uniform_rows(gen, 200, 3);
   const auto views = views_of({50, 70, 80});
   const Vector weights = Vector::Constant(150, 0.5);
   for (const Index max_batch : {Index(64), Index(32768)}) {  // chunked and single-chunk paths
-    DYNAMIC_SECTION("max_batch " << max_batch) {
-      BetaConstraintConfig config;
-      config.hidden = {16, 16};
-      config.max_batch = max_batch;
-      BetaConstraint beta(3, config, gen);
-      LogisticConstraintConfig lc;
-      lc.hidden = {16, 16};
-      lc.max_batch = max_batch;
-      LogisticConstraint logistic(3, lc, gen);
-      Vector out(200);
-      Matrix ab(200, 2);
-      beta.reserve(200, 3);
-      logistic.reserve(200, 3);
+    for (const bool reserved : {false, true}) {
+      DYNAMIC_SECTION("max_batch " << max_batch << (reserved ? ", reserve()" : ", first call as set-up")) {
+        BetaConstraintConfig config;
+        config.hidden = {16, 16};
+        config.max_batch = max_batch;
+        BetaConstraint beta(3, config, gen);
+        LogisticConstraintConfig lc;
+        lc.hidden = {16, 16};
+        lc.max_batch = max_batch;
+        LogisticConstraint logistic(3, lc, gen);
+        Vector out(200);
+        Matrix ab(200, 2);
+        if (reserved) {
+          beta.reserve(200, 3);
+          logistic.reserve(200, 3);
+        } else {
+          hot_calls(beta, logistic, expert, nominal, views, weights, out, ab);
+        }
 
-      const long before = dial_test::allocation_count.load();
-      for (int repeat = 0; repeat < 2; ++repeat) {
-        beta.snapshot();
-        beta.feasibility(nominal, 0.3, out);
-        beta.cost(nominal, 0.7, out);
-        beta.beta_parameters(nominal, ab);
-        beta.zero_gradient();
-        (void)beta.accumulate_gradient(expert, weights, 0.4);
-        (void)beta.accumulate_prior_gradient(nominal);
-        (void)beta.apply_gradient();
-        (void)beta.inverse_step(expert, nominal, views, 0.25);
-        (void)beta.inverse_step(expert, nominal, views, 1.0);
-        logistic.snapshot();
-        logistic.feasibility(nominal, 1.0, out);
-        logistic.logits(nominal, out);
-        (void)logistic.accumulate_gradient(expert, weights, 1.0);
-        (void)logistic.inverse_step(expert, nominal, views, 1.0);
+        const long before = dial_test::allocation_count.load();
+        Eigen::internal::set_is_malloc_allowed(false);
+        for (int repeat = 0; repeat < 2; ++repeat) hot_calls(beta, logistic, expert, nominal, views, weights, out, ab);
+        Eigen::internal::set_is_malloc_allowed(true);
+        CHECK(dial_test::allocation_count.load() - before == 0);
+
+        // The counter is live: a batch larger than any before grows the buffers (Eigen's malloc, counted where
+        // malloc is interposed).
+        if (DIAL_TEST_COUNT_MALLOC && max_batch > 200) {
+          const Matrix more = uniform_rows(gen, 300, 3);
+          Vector more_out(300);
+          const long grown = dial_test::allocation_count.load();
+          beta.feasibility(more, 0.5, more_out);
+          CHECK(dial_test::allocation_count.load() > grown);
+        }
       }
-      CHECK(dial_test::allocation_count.load() - before == 0);
     }
   }
 }

@@ -26,16 +26,17 @@ struct BetaConstraintConfig {
   /// ReLU hidden layers; the output layer is a softplus to (alpha1, alpha2), plus alpha_floor.
   std::vector<Index> hidden{256, 256};
   double alpha_floor = 1e-4;
-  /// The Eq. 8 prior over the feasibility: the paper's [0.1, 0.9] over the unsafe probability is
-  /// Beta(0.9, 0.1) over feasibility (mean 0.9, as in VICRL; DESIGN 4.2).
+  /// The Eq. 8 prior over the feasibility: prior_alpha is its alpha1, prior_beta its alpha2. The paper's
+  /// [0.1, 0.9] is read as the prior over the unsafe probability 1 - zeta, i.e. Beta(0.9, 0.1) over the
+  /// feasibility (mean 0.9, VICRL's orientation; DESIGN 4.2, docs/constraint.md).
   double prior_alpha = 0.9, prior_beta = 0.1;
   /// eta_P: weight of the mean KL-to-prior in the loss.
   double prior_weight = 1e-2;
   /// eta_C = 1e-2 is the paper's constraint learning rate (appendix, unified hyper-parameters).
   nn::AdamConfig optimizer{1e-2};
-  /// Gradient-norm clip before each Adam step (0 disables). The row-mean loss keeps typical norms at O(0.1-1)
-  /// (docs/constraints.md); the clip only stops the rare spike of a row near the feasibility floor, where
-  /// d log Gamma = dGamma / Gamma is up to 1e5 times larger.
+  /// Gradient-norm clip before each Adam step (0 disables; dial's choice, ICRL has none): it stops the spike of a
+  /// row just above the feasibility floor, where d log Gamma = dGamma / Gamma is up to 1e5 times dGamma
+  /// (docs/constraint.md).
   double max_grad_norm = 10.0;
   /// Gamma is clipped to [feasibility_floor, 1] before the log (the gradient of a clipped row is 0).
   double feasibility_floor = 1e-5;
