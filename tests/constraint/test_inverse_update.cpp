@@ -3,7 +3,10 @@
 // Reference: paper Eq. 7 and Algorithm 1; Malik et al. 2021 (compute_is_weights, early stop); DESIGN 4.2 and 5.
 #include <catch2/catch.hpp>
 
+#include <algorithm>
+#include <chrono>
 #include <cmath>
+#include <iostream>
 #include <limits>
 #include <vector>
 
@@ -351,4 +354,34 @@ TEST_CASE("inverse_step: takes RolloutBuffer::trajectories() directly", "[constr
   const auto s = model.inverse_step(uniform_rows(gen, 10, 3), rows, buffer.trajectories(), 0.5);
   CHECK_FALSE(s.early_stopped);
   CHECK(s.forward_kl == 0.0);
+}
+
+TEST_CASE("timing of the paper-size Beta model (hidden: run with [timing], Release only)", "[.][timing]") {
+  // 2x256 MLP, input width 5 (e.g. CartPole's 4 observations + 1 action), one SafeIL epoch's nominal buffer of
+  // N = 20 trajectories x 200 steps and a 1,000-row expert batch. Prints the median of 7 repeats; asserts nothing.
+  dial::Generator gen(1);
+  BetaConstraint model(5, BetaConstraintConfig{}, gen);
+  const Matrix expert = uniform_rows(gen, 1000, 5);
+  const Matrix nominal = uniform_rows(gen, 4000, 5);
+  const auto views = views_of(std::vector<Index>(20, 200));
+  Vector out(4000);
+  model.snapshot();
+  (void)model.inverse_step(expert, nominal, views, 0.5);  // set-up
+  const auto median_seconds = [](auto&& f) {
+    std::vector<double> t;
+    for (int r = 0; r < 7; ++r) {
+      const auto start = std::chrono::steady_clock::now();
+      f();
+      t.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
+    }
+    std::sort(t.begin(), t.end());
+    return t[3];
+  };
+  const double step = median_seconds([&] { (void)model.inverse_step(expert, nominal, views, 0.5); });
+  const double feas = median_seconds([&] { model.feasibility(nominal, 0.5, out); });
+  const double cost = median_seconds([&] { model.cost(nominal, 1.0, out); });
+  std::cout << "inverse_step (1000 expert + 4000 nominal rows, 20 trajectories, 2x256): " << 1e3 * step << " ms\n"
+            << "feasibility lambda 0.5 (4000 rows): " << 1e3 * feas << " ms (" << 4000.0 / feas << " rows/s)\n"
+            << "cost lambda 1 (4000 rows): " << 1e3 * cost << " ms (" << 4000.0 / cost << " rows/s)\n";
+  CHECK(out.allFinite());
 }
