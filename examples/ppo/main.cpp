@@ -12,6 +12,7 @@
 #include "dial/envs/cart_pole.hpp"
 #include "dial/envs/cart_pole_features.hpp"
 #include "dial/envs/mountain_car.hpp"
+#include "dial/metrics/statistics.hpp"
 #include "dial/nn/serialization.hpp"
 #include "dial/rl/lagrange.hpp"
 #include "dial/rl/ppo_lagrangian.hpp"
@@ -35,6 +36,7 @@ struct Options {
   double entropy_coef = -1.0;  // < 0: the environment's default
   double output_gain = -1.0;   // < 0: the environment's default
   double shaping = -1.0;       // MountainCar energy shaping scale; < 0: default
+  double target_kl = -1.0;     // < 0: PpoLagrangianConfig's default
   bool angle_features = true;
   bool use_double = false;
   std::string save_prefix;
@@ -54,7 +56,8 @@ void usage() {
       "  --initial-std s              initial policy std relative to the action half-width (default 0.5 / 1.0)\n"
       "  --entropy-coef b             action-entropy bonus (default 0 / 0.01)\n"
       "  --output-gain g              gain of the policy's last layer at init (default 0.01 / 1.0)\n"
-"  --shaping k                  MountainCar: potential-based shaping with k x mechanical energy (default 1e4; 0 off)\n"
+      "  --shaping k                  MountainCar: potential-based shaping with k x mechanical energy (default 1e4; 0 off)\n"
+      "  --target-kl k                KL early stop of the PPO epochs (default 0.02; 0 off)\n"
       "  --raw-angle                  CartPole: feed the wrapped angle itself instead of (cos, sin)\n"
       "  --double                     double-precision networks (default float)\n"
       "  --save PREFIX                save each seed's policy to PREFIX<seed>.bin\n"
@@ -79,6 +82,7 @@ bool parse(int argc, char** argv, Options& o) {
     else if (a == "--entropy-coef") o.entropy_coef = std::stod(next());
     else if (a == "--output-gain") o.output_gain = std::stod(next());
     else if (a == "--shaping") o.shaping = std::stod(next());
+    else if (a == "--target-kl") o.target_kl = std::stod(next());
     else if (a == "--raw-angle") o.angle_features = false;
     else if (a == "--double") o.use_double = true;
     else if (a == "--save") o.save_prefix = next();
@@ -98,7 +102,7 @@ bool parse(int argc, char** argv, Options& o) {
 }
 
 struct SeedResult {
-  double rr = 0, cr = 0, goal_rate = 0, wall_s = 0, steps_per_s = 0;
+  double rr = 0, cr = 0, cv = 0, goal_rate = 0, wall_s = 0, steps_per_s = 0;
   Index steps = 0;
 };
 
@@ -137,6 +141,7 @@ SeedResult run_seed(const Env& env, const Options& o, std::uint64_t seed, double
   cfg.horizon = env.max_episode_steps();
   cfg.cost_budget = dial::rl::cost_budget_epsilon(d, cfg.gamma, cfg.horizon);
   cfg.entropy_coef = x.entropy_coef;
+  if (o.target_kl >= 0) cfg.target_kl = o.target_kl;
   dial::nn::GaussianPolicyConfig pc;
   pc.initial_std = x.initial_std;
   pc.init.output_gain = x.output_gain;
@@ -184,17 +189,19 @@ SeedResult run_seed(const Env& env, const Options& o, std::uint64_t seed, double
   r.wall_s = seconds_since(t0);
   r.steps = done;
   r.steps_per_s = static_cast<double>(done) / r.wall_s;
-  const auto eval = dial::rl::evaluate_policy(env, ppo.policy(), o.episodes, 1000003 * seed + 7, true);
-  r.rr = eval.mean_reward_return;
-  r.cr = eval.mean_cost_return;
+  const auto episodes = dial::rl::evaluate_policy(env, ppo.policy(), o.episodes, 1000003 * seed + 7, true);
+  const auto eval = dial::metrics::summarize(episodes, cfg.cost_budget, cfg.horizon);
+  r.rr = eval.reward_return.mean;
+  r.cr = eval.cost_return.mean;
+  r.cv = eval.constraint_violation.mean;
   Index goals = 0;
-  for (const auto& e : eval.episodes) goals += e.terminated ? 1 : 0;
-  r.goal_rate = static_cast<double>(goals) / static_cast<double>(eval.episodes.size());
+  for (const auto& e : episodes) goals += e.terminated ? 1 : 0;
+  r.goal_rate = static_cast<double>(goals) / static_cast<double>(episodes.size());
   std::printf("seed %llu: %lld steps in %.1f s wall (%.0f steps/s; rollout %.1f s, update %.1f s)  eval over %lld "
-              "episodes: RR %.2f +- %.2f  CR %.3f +- %.3f",
+              "episodes: RR %.2f +- %.2f  CR %.3f +- %.3f  CV %.2f",
               static_cast<unsigned long long>(seed), static_cast<long long>(done), r.wall_s, r.steps_per_s, collect_s,
-              update_s, static_cast<long long>(o.episodes), eval.mean_reward_return, eval.std_reward_return,
-              eval.mean_cost_return, eval.std_cost_return);
+              update_s, static_cast<long long>(o.episodes), eval.reward_return.mean, eval.reward_return.std,
+              eval.cost_return.mean, eval.cost_return.std, r.cv);
   if (o.env == "mountaincar") std::printf("  goal reached %.0f%%", 100.0 * r.goal_rate);
   std::printf("\n");
   if (!o.save_prefix.empty()) dial::nn::save_parameters(o.save_prefix + std::to_string(seed) + ".bin", ppo.policy());
@@ -217,16 +224,18 @@ void run_all(const Env& env, const Options& o, double d, Index steps, Exploratio
     results.push_back(o.use_double ? run_seed<double>(env, o, seed, d, steps, x, shaping)
                                    : run_seed<float>(env, o, seed, d, steps, x, shaping));
   }
-  double rr = 0, cr = 0, goal = 0, wall = 0, sps = 0;
+  double rr = 0, cr = 0, cv = 0, goal = 0, wall = 0, sps = 0;
   for (const auto& r : results) {
     rr += r.rr / static_cast<double>(results.size());
     cr += r.cr / static_cast<double>(results.size());
+    cv += r.cv / static_cast<double>(results.size());
     goal += r.goal_rate / static_cast<double>(results.size());
     wall += r.wall_s;
     sps += r.steps_per_s / static_cast<double>(results.size());
   }
-  std::printf("summary %s (d = %g, %lld steps x %d seeds, %lld eval episodes each): mean RR %.2f  mean CR %.3f",
-              o.env.c_str(), d, static_cast<long long>(steps), o.seeds, static_cast<long long>(o.episodes), rr, cr);
+  std::printf("summary %s (d = %g, %lld steps x %d seeds, %lld eval episodes each): mean RR %.2f  mean CR %.3f  "
+              "mean CV %.3f",
+              o.env.c_str(), d, static_cast<long long>(steps), o.seeds, static_cast<long long>(o.episodes), rr, cr, cv);
   if (o.env == "mountaincar") std::printf("  goal reached %.1f%%", 100.0 * goal);
   std::printf("  total wall %.1f s  mean %.0f steps/s\n", wall, sps);
 }

@@ -230,7 +230,7 @@ TEST_CASE("collector: copies fill contiguous blocks, episodes continue across ca
   CHECK_THROWS_AS(dial::rl::RolloutCollector<dial_test::PointEnv>(env, 0, 1), dial::InvalidArgument);
 }
 
-TEST_CASE("evaluate_policy: reproducible from the seed; returns match a manual rollout", "[rl]") {
+TEST_CASE("evaluate_policy: metrics::evaluate with a policy and a seed; returns match a manual rollout", "[rl]") {
   Generator init(2);
   dial::nn::GaussianPolicyConfig pc;
   pc.hidden = {8};
@@ -239,25 +239,42 @@ TEST_CASE("evaluate_policy: reproducible from the seed; returns match a manual r
   env.unsafe_above = -0.5;
   const auto s1 = dial::rl::evaluate_policy(env, policy, 5, 9, false);
   const auto s2 = dial::rl::evaluate_policy(env, policy, 5, 9, false);
-  REQUIRE(s1.episodes.size() == 5);
-  CHECK(s1.mean_reward_return == s2.mean_reward_return);
-  CHECK(s1.mean_cost_return == s2.mean_cost_return);
-  // Episode 0 by hand with the deterministic policy.
-  const auto det = dial::rl::evaluate_policy(env, policy, 1, 9, true);
-  Generator g = Generator(9).split(0);
-  dial_test::PointEnv e = env;
-  auto obs = e.reset(g);
-  Vector a(1);
-  double ret = 0.0, cost = 0.0;
-  for (Index t = 0; t < env.horizon; ++t) {
-    policy.act_deterministic(obs, a);
-    const auto st = e.step(dial_test::PointEnv::Action(a));
-    ret += st.reward;
-    cost += st.cost(0);
-    obs = st.observation;
-    if (st.done()) break;
+  const auto s3 = dial::rl::evaluate_policy(env, policy, 5, 10, false);
+  REQUIRE(s1.size() == 5);
+  REQUIRE(s3.size() == 5);
+  for (std::size_t e = 0; e < 5; ++e) {
+    CHECK(s1[e].reward_return == s2[e].reward_return);
+    CHECK(s1[e].cost_return == s2[e].cost_return);
   }
-  CHECK(det.mean_reward_return == Approx(ret).epsilon(1e-14));
-  CHECK(det.mean_cost_return == Approx(cost).epsilon(1e-14));
-  CHECK(det.std_reward_return == 0.0);
+  CHECK(s1[0].reward_return != s3[0].reward_return);
+  // Same as metrics::evaluate with the sampling action function on Generator(9).
+  Generator gm(9);
+  const auto m = dial::metrics::evaluate(env, dial::metrics::stochastic_actions(policy, gm), gm, 5);
+  for (std::size_t e = 0; e < 5; ++e) CHECK(m[e].reward_return == s1[e].reward_return);
+  // Both episodes by hand with the deterministic policy: resets drawn in sequence from Generator(9).
+  const auto det = dial::rl::evaluate_policy(env, policy, 2, 9, true);
+  REQUIRE(det.size() == 2);
+  Generator g(9);
+  dial_test::PointEnv e = env;
+  for (std::size_t episode = 0; episode < 2; ++episode) {
+    auto obs = e.reset(g);
+    Vector a(1);
+    double ret = 0.0, cost = 0.0;
+    Index length = 0;
+    for (Index t = 0; t < env.horizon; ++t) {
+      policy.act_deterministic(obs, a);
+      const auto st = e.step(dial_test::PointEnv::Action(a));
+      ret += st.reward;
+      cost += st.cost(0);
+      ++length;
+      obs = st.observation;
+      if (st.done()) break;
+    }
+    CHECK(det[episode].reward_return == Approx(ret).epsilon(1e-14));
+    CHECK(det[episode].cost_return(0) == Approx(cost).epsilon(1e-14));
+    CHECK(det[episode].length == length);
+  }
+  const auto summary = dial::metrics::summarize(det, 0.0, env.horizon);
+  CHECK(summary.episodes == 2);
+  CHECK(summary.reward_return.mean == Approx(0.5 * (det[0].reward_return + det[1].reward_return)));
 }

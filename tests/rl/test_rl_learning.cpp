@@ -3,6 +3,7 @@
 #include <catch2/catch.hpp>
 
 #include <cmath>
+#include <vector>
 
 #include "dial/rl/lagrange.hpp"
 #include "dial/rl/ppo_lagrangian.hpp"
@@ -51,8 +52,11 @@ RunResult train(const dial_test::PointEnv& env, double budget_d, bool constraine
   };
   static_assert(dial::Policy<Uniform>);
   RunResult r;
-  r.random_return = dial::rl::evaluate_policy(env, Uniform{}, 20, 77, false).mean_reward_return;
-  r.first_return = dial::rl::evaluate_policy(env, ppo.policy(), 20, 77, false).mean_reward_return;
+  auto mean = [&](const std::vector<dial::metrics::EpisodeStats>& episodes) {
+    return dial::metrics::summarize(episodes, 0.0, env.horizon);
+  };
+  r.random_return = mean(dial::rl::evaluate_policy(env, Uniform{}, 20, 77, false)).reward_return.mean;
+  r.first_return = mean(dial::rl::evaluate_policy(env, ppo.policy(), 20, 77, false)).reward_return.mean;
   for (Index u = 0; u < updates; ++u) {
     buffer.clear();
     collector.collect(ppo.policy(), 800, buffer);
@@ -60,9 +64,9 @@ RunResult train(const dial_test::PointEnv& env, double budget_d, bool constraine
     const Vector costs = buffer.costs().col(0);
     ppo.update(buffer, rewards, costs);
   }
-  const auto eval = dial::rl::evaluate_policy(env, ppo.policy(), 20, 78, true);
-  r.final_return = eval.mean_reward_return;
-  r.final_cost = eval.mean_cost_return;
+  const auto eval = mean(dial::rl::evaluate_policy(env, ppo.policy(), 20, 78, true));
+  r.final_return = eval.reward_return.mean;
+  r.final_cost = eval.cost_return.mean;
   r.parameters = ppo.policy().parameters().cast<double>();
   return r;
 }

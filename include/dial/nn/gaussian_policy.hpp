@@ -147,7 +147,9 @@ class GaussianPolicy {
   void act_deterministic(VectorCRef obs, VectorRef action_out) const {
     require_dimension("GaussianPolicy::act_deterministic action_out", action_out.size(), action_dim());
     mean_single(obs);
-    action_out = single_.mean.row(0).transpose().template cast<double>();
+    // Element by element: a packet assignment into a Ref bound to a 1-element action trips g++ 12's
+    // -Warray-bounds on the (never executed) vector path.
+    for (Index j = 0; j < action_dim(); ++j) action_out(j) = static_cast<double>(single_.mean(0, j));
   }
 
   /// log pi(action | obs).

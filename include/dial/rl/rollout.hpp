@@ -12,6 +12,8 @@
 #include "dial/core/random.hpp"
 #include "dial/core/trajectory.hpp"
 #include "dial/core/types.hpp"
+#include "dial/metrics/evaluate.hpp"
+#include "dial/metrics/statistics.hpp"
 
 namespace dial::rl {
 
@@ -136,65 +138,33 @@ class RolloutCollector {
   std::int64_t total_steps_ = 0;
 };
 
-/// Mean and standard deviation of the per-episode returns of an evaluation.
-struct EvaluationSummary {
-  std::vector<EpisodeRecord> episodes;
-  double mean_reward_return = 0.0, std_reward_return = 0.0;
-  double mean_cost_return = 0.0, std_cost_return = 0.0;
-  double mean_length = 0.0;
-};
-
-[[nodiscard]] inline EvaluationSummary summarize(std::vector<EpisodeRecord> episodes) {
-  EvaluationSummary s;
-  s.episodes = std::move(episodes);
-  const double n = static_cast<double>(s.episodes.size());
-  if (s.episodes.empty()) return s;
-  for (const auto& e : s.episodes) {
-    s.mean_reward_return += e.reward_return / n;
-    s.mean_cost_return += e.cost_return / n;
-    s.mean_length += static_cast<double>(e.length) / n;
-  }
-  for (const auto& e : s.episodes) {
-    s.std_reward_return += (e.reward_return - s.mean_reward_return) * (e.reward_return - s.mean_reward_return) / n;
-    s.std_cost_return += (e.cost_return - s.mean_cost_return) * (e.cost_return - s.mean_cost_return) / n;
-  }
-  s.std_reward_return = std::sqrt(s.std_reward_return);
-  s.std_cost_return = std::sqrt(s.std_cost_return);
-  return s;
-}
-
-/// Runs `episodes` full episodes of `policy` in a copy of `env`; episode i draws from Generator(seed).split(i),
-/// so the result depends on the seed alone. `deterministic` uses the policy's mode (act_deterministic).
+/// Seeded policy evaluation: a thin wrapper of dial::metrics::evaluate (the one evaluation loop of the library)
+/// that runs `episodes` episodes of `policy` in a copy of `env` from Generator(seed), with the policy's mode
+/// (act_deterministic) or its samples, and returns the per-episode metrics::EpisodeStats (RR, CR per
+/// constraint, length, terminated / truncated, SE when the environment has primary dimensions). Summarise
+/// them with metrics::summarize(episodes, epsilon, T). The result depends on the seed alone.
 template <Environment Env, Policy P>
-[[nodiscard]] EvaluationSummary evaluate_policy(Env env, const P& policy, Index episodes, std::uint64_t seed,
-                                                bool deterministic = true) {
-  require(episodes > 0, "evaluate_policy episodes must be positive, got ", episodes);
-  const Generator root(seed);
-  std::vector<EpisodeRecord> records;
-  Vector action = Vector::Zero(env.action_dim());
-  for (Index e = 0; e < episodes; ++e) {
-    Generator gen = root.split(static_cast<std::uint64_t>(e));
-    typename Env::Observation obs = env.reset(gen);
-    EpisodeRecord rec;
-    for (;;) {
-      if (deterministic) {
-        policy.act_deterministic(obs, action);
-      } else {
-        policy.act(obs, gen, action);
-      }
-      auto step = env.step(typename Env::Action(action));
-      ++rec.length;
-      rec.reward_return += step.reward;
-      if (step.cost.size() > 0) rec.cost_return += step.cost(0);
-      if (step.terminated || step.truncated || rec.length >= env.max_episode_steps()) {
-        rec.terminated = step.terminated;
-        break;
-      }
-      obs = step.observation;
-    }
-    records.push_back(rec);
+[[nodiscard]] std::vector<metrics::EpisodeStats> evaluate_policy(Env env, const P& policy, Index episodes,
+                                                                 std::uint64_t seed, bool deterministic = true,
+                                                                 const metrics::EvaluationOptions& options = {}) {
+  Generator gen(seed);
+  // The policy writes into a dynamic vector, then the action is copied: a policy's packet assignment into a
+  // Ref bound to a fixed 1-element Action trips g++ 12's -Warray-bounds (on a path that never runs).
+  Vector buffer = Vector::Zero(env.action_dim());
+  using Observation = typename Env::Observation;
+  using Action = typename Env::Action;
+  if (deterministic) {
+    auto act = [&](const Observation& observation, Action& action) {
+      policy.act_deterministic(observation, buffer);
+      action = buffer;
+    };
+    return metrics::evaluate(env, act, gen, episodes, options);
   }
-  return summarize(std::move(records));
+  auto act = [&](const Observation& observation, Action& action) {
+    policy.act(observation, gen, buffer);
+    action = buffer;
+  };
+  return metrics::evaluate(env, act, gen, episodes, options);
 }
 
 }  // namespace dial::rl
