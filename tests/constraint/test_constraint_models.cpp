@@ -170,7 +170,8 @@ TEST_CASE("BetaConstraint: feasibility is the lower-tail CVaR of the network's B
   const Matrix rows = uniform_rows(gen, 9, 3);
   Matrix ab(rows.rows(), 2);
   model.beta_parameters(rows, ab);
-  for (const double lambda : {1e-3, 0.2, 0.9, 1.0}) {
+  // 0x1p-53: the smallest lambda = 1 - uniform() can draw (SafeIL samples lambda that way).
+  for (const double lambda : {0x1p-53, 1e-3, 0.2, 0.9, 1.0}) {
     Vector g(rows.rows()), c(rows.rows());
     model.feasibility(rows, lambda, g);
     model.cost(rows, lambda, c);
@@ -179,9 +180,23 @@ TEST_CASE("BetaConstraint: feasibility is the lower-tail CVaR of the network's B
       CHECK(ab(i, 1) >= 1e-4);
       CHECK(g(i) == dial::math::beta_cvar(ab(i, 0), ab(i, 1), lambda));
       CHECK(c(i) == 1.0 - g(i));
+      CHECK(g(i) >= 0.0);
+      CHECK(g(i) <= ab(i, 0) / (ab(i, 0) + ab(i, 1)) * (1.0 + 1e-12));  // CVaR <= mean
       if (lambda == 1.0) CHECK(g(i) == Approx(ab(i, 0) / (ab(i, 0) + ab(i, 1))).epsilon(1e-14));
     }
   }
+}
+
+TEST_CASE("BetaConstraint: the inverse step is finite at the smallest drawable lambda", "[constraint]") {
+  dial::Generator gen(23);
+  BetaConstraint model(3, small_beta_config(), gen);
+  perturb(model, 0.3, 5);
+  const Matrix expert = uniform_rows(gen, 20, 3), nominal = uniform_rows(gen, 30, 3);
+  model.snapshot();
+  const auto s = model.inverse_step(expert, nominal, views_of({10, 20}), 0x1p-53);
+  CHECK(std::isfinite(s.loss));
+  CHECK(std::isfinite(s.gradient_norm));
+  CHECK(model.parameters().allFinite());
 }
 
 TEST_CASE("BetaConstraint: a fresh model starts at Beta(ln 2, ln 2), or at the prior when asked", "[constraint]") {
