@@ -72,7 +72,7 @@ template <bool WithGradient>
     slope_b = log_y - boost::math::digamma(b, BoostPolicy()) + psi_ab;
   }
   const double inv_apb2 = 1.0 / (apb * apb);
-  if (series_rate(a, b, x) <= series_rate(b, a, y)) {
+  if (use_lower_series(a, b, x, y)) {
     // Lower tail: p = prefix S / a and E[X; X <= x] = prefix (S - 1) / (a + b).
     const auto s = beta_series<WithGradient>(a, b, x);
     m.lower_mean = a * s.sum_minus_one / (apb * s.sum);

@@ -2,6 +2,7 @@
 // Reference: DESIGN.md 4.1; series DLMF 8.17.8 differentiated term by term (after Boik & Robinson-Cox 1998).
 #pragma once
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 
@@ -24,9 +25,10 @@ namespace detail {
 /// together with S - 1 (summed without cancellation) and the derivatives dS/dA, dS/dB, summed term by term from
 /// d ln t_n / dA = sum_{k<n} [1/(A+B+k) - 1/(A+1+k)] and d ln t_n / dB = sum_{k<n} 1/(A+B+k).
 /// All terms are positive (the derivative terms have one sign each), so the sums lose no digits to cancellation.
-/// The ratios t_{n+1}/t_n move monotonically from x (A+B)/(A+1) towards x; the series is used only where the
-/// larger of the two is below 1 (see series_rate), and it stops once the bound on the remaining tail is below
-/// 2^-60 of each sum.
+/// The ratios t_{n+1}/t_n move monotonically from x (A+B)/(A+1) towards x < 1, so the series converges for every
+/// x in [0, 1); callers pick it or its mirror by use_lower_series. It stops once the bound on the remaining tail
+/// (the terms shrink at least geometrically at the current ratio, once that is below 1) is below 2^-60 of each
+/// sum.
 struct BetaSeries {
   double sum = 1.0;            // S
   double sum_minus_one = 0.0;  // S - 1
@@ -34,16 +36,40 @@ struct BetaSeries {
   double d_second = 0.0;       // dS/dB
 };
 
-/// Worst geometric rate of the series of (A, B, x): its terms never shrink more slowly than this.
+/// Worst geometric rate of the series of (A, B, x) once its terms shrink: max(x (A+B)/(A+1), x). A rate below 1
+/// means x lies below the bulk of Beta(A+1, B), where I_x(A, B) is the smaller tail.
 [[nodiscard]] inline double series_rate(double A, double B, double x) noexcept {
   const double first = x * (A + B) / (A + 1.0);
   return first > x ? first : x;
 }
 
+/// Estimated number of terms the series of (A, B, x) needs, given y = 1 - x. Its ratios r_n = x (A+B+n)/(A+1+n)
+/// are monotone: for B <= 1 they rise towards x and the terms shrink at least like x^n (about 42 / (1 - x) terms
+/// for 2^-60); for B > 1 they fall from x (A+B)/(A+1) towards x, so the terms first grow until the peak
+/// n* = (x (A+B) - A - 1) / y (where r_n = 1), then shrink ever faster: about sqrt(84 D / y) terms with
+/// D = A + 1 + n* while the ratios are still near 1, then the geometric tail.
+[[nodiscard]] inline double series_cost(double A, double B, double x, double y) noexcept {
+  const double geometric = 42.0 / y;
+  if (B <= 1.0) return geometric;
+  const double peak = std::max(0.0, (x * (A + B) - A - 1.0) / y);
+  return peak + std::sqrt(84.0 * (A + 1.0 + peak) / y) + geometric;
+}
+
+/// Whether to sum the series in x (true) or its mirror in y = 1 - x for Beta(a, b). The slower rate picks the
+/// side whose tail is the smaller one, which is summed directly and keeps its relative accuracy (the other tail
+/// follows by complement); that choice is overruled only where its series would need far more terms than the
+/// mirror's (for a = 7e6, b = 4, x = 1 - 7e-7 the series in x needs ~1e8 terms, its mirror ~60).
+[[nodiscard]] inline bool use_lower_series(double a, double b, double x, double y) noexcept {
+  const double lower_cost = series_cost(a, b, x, y), upper_cost = series_cost(b, a, y, x);
+  if (series_rate(a, b, x) <= series_rate(b, a, y)) return !(lower_cost > 8.0 * upper_cost + 1000.0);
+  return upper_cost > 8.0 * lower_cost + 1000.0;
+}
+
 template <bool WithDerivatives>
 [[nodiscard]] inline BetaSeries beta_series(double A, double B, double x) {
   constexpr double kTolerance = 0x1.0p-60;
-  // A rate r needs about 40 / (1 - r) terms; 10^7 is far beyond any rate the callers accept for a, b <= 1e8.
+  // The worst case the callers meet (x near the mean) needs about 50 + 9 sqrt(a + b) terms: the limit is reached
+  // only beyond a + b ~ 1e12.
   constexpr std::int64_t kMaxTerms = 10'000'000;
   BetaSeries s;
   double term = 1.0, grow_first = 0.0, grow_second = 0.0;
@@ -104,7 +130,7 @@ template <bool WithDerivatives>
   const double slope_b = log_y - digamma(b) + psi_ab;  // d ln prefix / db
   const double log_prefix = a * log_x + b * log_y - lbeta(a, b);
   const double prefix = std::exp(log_prefix);
-  if (detail::series_rate(a, b, x) <= detail::series_rate(b, a, y)) {
+  if (detail::use_lower_series(a, b, x, y)) {
     // I = prefix * S / a.
     const auto s = detail::beta_series<true>(a, b, x);
     out.value = prefix * s.sum / a;
