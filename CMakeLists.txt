@@ -37,7 +37,9 @@ target_link_libraries(dial INTERFACE Eigen3::Eigen Boost::headers nanoflann::nan
 # Warnings for dial's own targets (tests, examples, benchmarks); never imposed on users.
 add_library(dial_warnings INTERFACE)
 target_compile_options(dial_warnings INTERFACE -Wall -Wextra -Wpedantic $<$<BOOL:${DIAL_WERROR}>:-Werror>
-                                               $<$<BOOL:${DIAL_NATIVE_ARCH}>:-march=native>)
+                                               $<$<BOOL:${DIAL_NATIVE_ARCH}>:-march=native>
+                                               # g++ 12 reports spurious maybe-uninitialized inside Eigen's AVX-512 kernels
+                                               $<$<BOOL:${DIAL_NATIVE_ARCH}>:-Wno-maybe-uninitialized>)
 
 # Optional dependencies matter only for dial's own programs, never for a project that consumes dial.
 if(DIAL_BUILD_TESTS OR DIAL_BUILD_EXAMPLES OR DIAL_BUILD_BENCHMARKS)
