@@ -367,7 +367,7 @@ void train_a_little(Model& model, dial::Generator& gen) {
 
 }  // namespace
 
-TEST_CASE("constraint models: save/load round trip is bit-exact; corrupt files raise IoError", "[constraint]") {
+TEST_CASE("constraint models: save/load round trip is bit-exact, corrupt files raise IoError", "[constraint]") {
   dial::Generator gen(31);
   BetaConstraintConfig config = small_beta_config();
   config.prior_weight = 0.05;
