@@ -37,6 +37,9 @@ struct Options {
   double output_gain = -1.0;   // < 0: the environment's default
   double shaping = -1.0;       // MountainCar energy shaping scale; < 0: default
   double target_kl = -1.0;     // < 0: PpoLagrangianConfig's default
+  bool energy_gain = false;
+  bool kl_per_minibatch = false;    // MountainCar: non-invariant energy-gain shaping instead of potential-based
+  double kappa_init = -1.0, kappa_lr = -1.0, kappa_damping = -1.0;  // < 0: the paper's defaults (1, 1e-3, 10)
   bool angle_features = true;
   bool use_double = false;
   std::string save_prefix;
@@ -57,7 +60,11 @@ void usage() {
       "  --entropy-coef b             action-entropy bonus (default 0 / 0.01)\n"
       "  --output-gain g              gain of the policy's last layer at init (default 0.01 / 1.0)\n"
       "  --shaping k                  MountainCar: potential-based shaping with k x mechanical energy (default 1e4; 0 off)\n"
+      "  --energy-gain                MountainCar: shape with Phi(s') - Phi(s) (not policy-invariant) instead\n"
+      "                               of the potential-based gamma Phi(s') - Phi(s)\n"
+      "  --kl-per-minibatch           also stop an update at the first minibatch whose KL exceeds target_kl\n"
       "  --target-kl k                KL early stop of the PPO epochs (default 0.02; 0 off)\n"
+      "  --kappa-init k0 / --kappa-lr eta / --kappa-damping kd   safety weight (default 1 / 1e-3 / 10, the paper's)\n"
       "  --raw-angle                  CartPole: feed the wrapped angle itself instead of (cos, sin)\n"
       "  --double                     double-precision networks (default float)\n"
       "  --save PREFIX                save each seed's policy to PREFIX<seed>.bin\n"
@@ -83,6 +90,11 @@ bool parse(int argc, char** argv, Options& o) {
     else if (a == "--output-gain") o.output_gain = std::stod(next());
     else if (a == "--shaping") o.shaping = std::stod(next());
     else if (a == "--target-kl") o.target_kl = std::stod(next());
+    else if (a == "--energy-gain") o.energy_gain = true;
+    else if (a == "--kl-per-minibatch") o.kl_per_minibatch = true;
+    else if (a == "--kappa-init") o.kappa_init = std::stod(next());
+    else if (a == "--kappa-lr") o.kappa_lr = std::stod(next());
+    else if (a == "--kappa-damping") o.kappa_damping = std::stod(next());
     else if (a == "--raw-angle") o.angle_features = false;
     else if (a == "--double") o.use_double = true;
     else if (a == "--save") o.save_prefix = next();
@@ -115,12 +127,19 @@ struct Shaping {
   double scale = 0.0;
   double gravity = 0.0;
   [[nodiscard]] double potential(double p, double v) const { return scale * (gravity / 3.0 * std::sin(3.0 * p) + 0.5 * v * v); }
+  /// false (--energy-gain): r' = r + Phi(s') - Phi(s), Phi(s') kept after a termination: a plain reward for
+  /// energy gained, NOT policy-invariant (it pays for holding energy under discounting), bounded by max Phi.
+  bool invariant = true;
   void apply(const dial::RolloutBuffer& b, double gamma, dial::Vector& rewards) const {
     if (scale == 0.0) return;
     for (Index t = 0; t < b.size(); ++t) {
       const double now = potential(b.observations()(t, 0), b.observations()(t, 1));
-      const double next = b.terminated(t) ? 0.0 : potential(b.next_observations()(t, 0), b.next_observations()(t, 1));
-      rewards(t) += gamma * next - now;
+      const double next_raw = potential(b.next_observations()(t, 0), b.next_observations()(t, 1));
+      if (invariant) {
+        rewards(t) += gamma * (b.terminated(t) ? 0.0 : next_raw) - now;
+      } else {
+        rewards(t) += next_raw - now;
+      }
     }
   }
 };
@@ -142,6 +161,10 @@ SeedResult run_seed(const Env& env, const Options& o, std::uint64_t seed, double
   cfg.cost_budget = dial::rl::cost_budget_epsilon(d, cfg.gamma, cfg.horizon);
   cfg.entropy_coef = x.entropy_coef;
   if (o.target_kl >= 0) cfg.target_kl = o.target_kl;
+  cfg.kl_stop_per_minibatch = o.kl_per_minibatch;
+  if (o.kappa_init >= 0) cfg.safety.initial = o.kappa_init;
+  if (o.kappa_lr >= 0) cfg.safety.learning_rate = o.kappa_lr;
+  if (o.kappa_damping >= 0) cfg.safety.damping = o.kappa_damping;
   dial::nn::GaussianPolicyConfig pc;
   pc.initial_std = x.initial_std;
   pc.init.output_gain = x.output_gain;
@@ -211,13 +234,24 @@ SeedResult run_seed(const Env& env, const Options& o, std::uint64_t seed, double
 template <class Env>
 void run_all(const Env& env, const Options& o, double d, Index steps, Exploration x, Shaping<Env> shaping = {}) {
   if (o.shaping >= 0) shaping.scale = o.shaping;
+  shaping.invariant = !o.energy_gain;
   if (o.initial_std > 0) x.initial_std = o.initial_std;
   if (o.entropy_coef >= 0) x.entropy_coef = o.entropy_coef;
   if (o.output_gain > 0) x.output_gain = o.output_gain;
   std::printf("%s: d = %g, epsilon = %.5f, %lld steps per seed, initial std %g, entropy coef %g, output gain %g\n",
               o.env.c_str(), d, dial::rl::cost_budget_epsilon(d, 0.99, env.max_episode_steps()),
               static_cast<long long>(steps), x.initial_std, x.entropy_coef, x.output_gain);
-  if (shaping.scale != 0.0) std::printf("training reward: true reward + energy shaping, scale %g\n", shaping.scale);
+  {
+    const dial::rl::SafetyWeightConfig paper{};
+    std::printf("safety weight: kappa_0 %g, eta_kappa %g, kappa_d %g; target_kl %g\n",
+                o.kappa_init >= 0 ? o.kappa_init : paper.initial, o.kappa_lr >= 0 ? o.kappa_lr : paper.learning_rate,
+                o.kappa_damping >= 0 ? o.kappa_damping : paper.damping,
+                o.target_kl >= 0 ? o.target_kl : dial::rl::PpoLagrangianConfig{}.target_kl);
+  }
+  if (shaping.scale != 0.0) {
+    std::printf("training reward: true reward + %s shaping, scale %g\n",
+                shaping.invariant ? "potential-based energy" : "energy-gain (not invariant)", shaping.scale);
+  }
   std::vector<SeedResult> results;
   for (int s = 0; s < o.seeds; ++s) {
     const std::uint64_t seed = o.first_seed + static_cast<std::uint64_t>(s);

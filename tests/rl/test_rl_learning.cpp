@@ -241,3 +241,37 @@ TEST_CASE("PPO-Lagrangian use_reward_advantages = false: zero reward advantages,
   CHECK(Vector(on.policy().parameters().cast<double>()) != on_before);
   CHECK(on_stats.reward_value_loss > 0.0);
 }
+
+TEST_CASE("PPO-Lagrangian KL early stop: after the epoch by default, at the minibatch with kl_stop_per_minibatch",
+          "[rl]") {
+  dial_test::PointEnv env;
+  dial::rl::PpoLagrangianConfig cfg;
+  cfg.epochs = 5;
+  cfg.horizon = env.horizon;
+  cfg.target_kl = 1e-7;  // any step exceeds it
+  dial::nn::GaussianPolicyConfig pc;
+  pc.hidden = {16};
+  dial::nn::ValueFunctionConfig vc;
+  vc.hidden = {16};
+  auto run = [&](bool per_minibatch) {
+    cfg.kl_stop_per_minibatch = per_minibatch;
+    dial::rl::PpoLagrangian<double> ppo(1, env.action_low(), env.action_high(), cfg, 4, pc, vc);
+    dial::rl::RolloutCollector<dial_test::PointEnv> collector(env, 2, 4);
+    RolloutBuffer buffer(1, 1, 1, 400);
+    collector.collect(ppo.policy(), 320, buffer);
+    const Vector costs = buffer.costs().col(0);
+    return ppo.update(buffer, buffer.rewards(), costs);
+  };
+  const auto epoch_stop = run(false);
+  CHECK(epoch_stop.epochs_run == 1);
+  CHECK(epoch_stop.minibatches == 5);  // 320 rows / 64
+  CHECK(epoch_stop.approx_kl > 1e-7);
+  const auto minibatch_stop = run(true);
+  CHECK(minibatch_stop.epochs_run == 1);
+  CHECK(minibatch_stop.minibatches == 1);  // the first step (ratio 1, KL ~ 0) runs, the second minibatch stops
+  CHECK(minibatch_stop.approx_kl > 1e-7);
+  cfg.target_kl = 0.0;  // off: every epoch runs
+  const auto all = run(true);
+  CHECK(all.epochs_run == 5);
+  CHECK(all.minibatches == 25);
+}

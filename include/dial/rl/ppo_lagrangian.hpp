@@ -38,6 +38,9 @@ struct PpoLagrangianConfig {
   /// approximate KL of an epoch exceeds target_kl (0 = off). Without it the unclipped cost term can drive
   /// the ratio without bound (measured: docs/learning.md).
   double target_kl = 0.02;
+  /// Also check each minibatch's mean approximate KL before its step and stop the update there once it
+  /// exceeds target_kl (Stable-Baselines3's check); false: only the epoch mean is checked, after the epoch.
+  bool kl_stop_per_minibatch = false;
   bool normalize_reward_advantages = true;  ///< (A - mean) / (std + 1e-8) over the whole batch
   /// false: a reward-free task (SafeIL's TASE, whose only objective enters through `extra`). The reward
   /// advantages and returns are then exactly zero (no GAE, no normalisation, so the policy is not driven by
@@ -81,7 +84,9 @@ struct PpoUpdateStats {
   double policy_objective = 0.0;  ///< mean of the surrogate (A_r-part clipped - kappa~ ratio A_c) / (1 + kappa~)
   double reward_value_loss = 0.0;
   double cost_value_loss = 0.0;
-  double approx_kl = 0.0;      ///< mean of (ratio - 1) - log ratio (Schulman's k3 estimator), last epoch
+  /// mean of (ratio - 1) - log ratio (Schulman's k3 estimator) over the last epoch; with kl_stop_per_minibatch,
+  /// that of the minibatch that stopped the update
+  double approx_kl = 0.0;
   double clip_fraction = 0.0;  ///< share of rows whose reward term was clipped
   double entropy = 0.0;
   double expected_cost = 0.0;  ///< normalised discounted cost of the batch (fed to the safety weight)
@@ -312,6 +317,7 @@ class PpoLagrangian {
     const auto act = buffer.actions();
     double objective_sum = 0.0, value_r_sum = 0.0, value_c_sum = 0.0;
     Index clipped = 0, rows_seen = 0, minibatches = 0;
+    bool stopped = false;
     for (Index epoch = 0; epoch < config_.epochs; ++epoch) {
       shuffle(n);
       double kl_sum = 0.0;
@@ -332,15 +338,24 @@ class PpoLagrangian {
         // Policy: ascend the surrogate, i.e. descend its negative.
         policy_.evaluate(o, mb_act_.topRows(rows), policy_ws_, mb_logp_.head(rows));
         mb_ratio_.head(rows) = (mb_logp_.head(rows) - mb_old_logp_.head(rows)).array().exp().matrix();
+        double mb_kl = 0.0;
+        for (Index r = 0; r < rows; ++r) {
+          const double ratio = static_cast<double>(mb_ratio_(r));
+          const double k3 = (ratio - 1.0) - std::log(ratio);
+          kl_sum += k3;
+          mb_kl += k3;
+        }
+        mb_kl /= static_cast<double>(rows);
+        if (config_.kl_stop_per_minibatch && config_.target_kl > 0.0 && mb_kl > config_.target_kl) {
+          stats.approx_kl = mb_kl;  // this minibatch takes no step (neither do the critics)
+          stopped = true;
+          break;
+        }
         objective_sum += ppo_lagrangian_surrogate<Scalar>(mb_ratio_.head(rows), mb_adv_r_.head(rows),
                                                           mb_adv_c_.head(rows), damped_kappa, config_.clip,
                                                           mb_coef_.head(rows), clipped);
         const Scalar inv_rows = Scalar(1) / static_cast<Scalar>(rows);
         mb_coef_.head(rows) = -(mb_coef_.head(rows) + mb_extra_.head(rows)) * inv_rows;
-        for (Index r = 0; r < rows; ++r) {
-          const double ratio = static_cast<double>(mb_ratio_(r));
-          kl_sum += (ratio - 1.0) - std::log(ratio);
-        }
         policy_grad_.setZero();
         policy_.backward(policy_ws_, mb_coef_.head(rows), static_cast<Scalar>(-config_.entropy_coef), policy_grad_);
         nn::clip_gradient_norm(policy_grad_, config_.max_grad_norm);
@@ -355,15 +370,18 @@ class PpoLagrangian {
         rows_seen += rows;
         ++minibatches;
       }
-      stats.approx_kl = kl_sum / static_cast<double>(n);
       ++stats.epochs_run;
+      if (stopped) break;
+      stats.approx_kl = kl_sum / static_cast<double>(n);
       if (config_.target_kl > 0.0 && stats.approx_kl > config_.target_kl) break;
     }
     stats.minibatches = minibatches;
-    stats.policy_objective = objective_sum / static_cast<double>(rows_seen);
-    stats.reward_value_loss = value_r_sum / static_cast<double>(minibatches);
-    stats.cost_value_loss = value_c_sum / static_cast<double>(minibatches);
-    stats.clip_fraction = static_cast<double>(clipped) / static_cast<double>(rows_seen);
+    const double seen = static_cast<double>(std::max<Index>(rows_seen, 1));
+    const double steps = static_cast<double>(std::max<Index>(minibatches, 1));
+    stats.policy_objective = objective_sum / seen;
+    stats.reward_value_loss = value_r_sum / steps;
+    stats.cost_value_loss = value_c_sum / steps;
+    stats.clip_fraction = static_cast<double>(clipped) / seen;
   }
 
  private:
