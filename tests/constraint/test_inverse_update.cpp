@@ -42,6 +42,25 @@ TEST_CASE("importance_weights: log-space weights and KLs equal ICRL's plain prod
   CHECK(s.backward_kl == Approx(bkl).epsilon(1e-12));
   CHECK(s.max_weight == w.maxCoeff());
   CHECK(s.min_weight == w.minCoeff());
+  // The shift-invariant estimates from the normalised weights q_j = p_j / sum p (w = J q).
+  double fkl_n = 0.0, bkl_n = 0.0;
+  for (Index j = 0; j < 6; ++j) {
+    const double q = p(j) / p.sum();
+    fkl_n += -std::log(6.0 * q) / 6.0;
+    bkl_n += q * std::log(6.0 * q);
+  }
+  CHECK(s.forward_kl_normalized == Approx(fkl_n).epsilon(1e-12));
+  CHECK(s.backward_kl_normalized == Approx(bkl_n).epsilon(1e-12));
+  CHECK(s.forward_kl_normalized > 0.0);
+  CHECK(s.backward_kl_normalized > 0.0);
+  {
+    // Moving every log ratio by the same amount changes ICRL's forward estimate, not the weights or these.
+    Vector shifted = log_ratio.array() - 40.0, ws(6);
+    const auto t = dial::constraint::importance_weights(shifted, ws);
+    CHECK(t.forward_kl == Approx(s.forward_kl + 40.0));
+    CHECK(t.forward_kl_normalized == Approx(s.forward_kl_normalized).epsilon(1e-10));
+    CHECK(t.backward_kl_normalized == Approx(s.backward_kl_normalized).epsilon(1e-10));
+  }
 
   SECTION("a product over 400 steps that over- or underflows as a double stays finite") {
     // log-ratios of +-2 per step over 400 steps: exp(+-800) is outside double range (max ~ exp(709)).
@@ -64,6 +83,8 @@ TEST_CASE("importance_weights: log-space weights and KLs equal ICRL's plain prod
     CHECK((wf.array() == 1.0).all());
     CHECK(sf.backward_kl == 0.0);
     CHECK(sf.forward_kl == 7.25);
+    CHECK(sf.forward_kl_normalized == Approx(0.0).margin(1e-15));
+    CHECK(sf.backward_kl_normalized == Approx(0.0).margin(1e-15));
   }
 
   SECTION("bad input") {
@@ -141,6 +162,7 @@ TEST_CASE("inverse_step: ICRL's early stop leaves the model unchanged once it mo
   BetaConstraintConfig config;
   config.hidden = {16, 16};
   config.optimizer.learning_rate = 0.05;
+  config.shift_invariant_kl = GENERATE(false, true);
   BetaConstraint model(2, config, gen);
   const Matrix expert = uniform_rows(gen, 60, 2, -1.0, 0.0);
   const Matrix nominal = uniform_rows(gen, 600, 2);
@@ -153,7 +175,9 @@ TEST_CASE("inverse_step: ICRL's early stop leaves the model unchanged once it mo
     const auto s = model.inverse_step(expert, nominal, views, 0.5);
     if (s.early_stopped) {
       stopped_at = i;
-      CHECK((s.forward_kl > config.forward_kl_bound || s.backward_kl > config.backward_kl_bound));
+      const double f = config.shift_invariant_kl ? s.forward_kl_normalized : s.forward_kl;
+      const double b = config.shift_invariant_kl ? s.backward_kl_normalized : s.backward_kl;
+      CHECK((f > config.forward_kl_bound || b > config.backward_kl_bound));
       CHECK(model.parameters() == before);
       CHECK(s.gradient_norm == 0.0);
       CHECK(std::isfinite(s.loss));
@@ -161,8 +185,8 @@ TEST_CASE("inverse_step: ICRL's early stop leaves the model unchanged once it mo
       CHECK(model.inverse_step(expert, nominal, views, 0.5).early_stopped);
       CHECK(model.parameters() == before);
     } else {
-      CHECK(s.forward_kl <= config.forward_kl_bound);
-      CHECK(s.backward_kl <= config.backward_kl_bound);
+      CHECK((config.shift_invariant_kl ? s.forward_kl_normalized : s.forward_kl) <= config.forward_kl_bound);
+      CHECK((config.shift_invariant_kl ? s.backward_kl_normalized : s.backward_kl) <= config.backward_kl_bound);
       CHECK(model.parameters() != before);
     }
   }

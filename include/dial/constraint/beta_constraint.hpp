@@ -43,6 +43,12 @@ struct BetaConstraintConfig {
   /// ICRL's early-stop bounds on the two importance-weight KL estimates (icrl.py: --cn_target_kl_old_new 10,
   /// --cn_target_kl_new_old 10).
   double forward_kl_bound = 10.0, backward_kl_bound = 10.0;
+  /// Early stop on the shift-invariant estimates of the normalised weights (true, docs/constraint.md) or on
+  /// ICRL's raw ones (false). ICRL's forward estimate -mean_j L_j also grows when every trajectory's log ratio
+  /// moves by the same amount, which leaves the weights unchanged: with T = 400 steps one Adam step of lr 1e-2
+  /// that lowers Gamma on all nominal rows already exceeds 10, so the raw estimate stopped safe IL after one
+  /// constraint update per epoch on MountainCar (docs/algorithms.md).
+  bool shift_invariant_kl = true;
   /// Largest chunk of rows per network pass (workspace rows; bigger batches are processed in chunks).
   Index max_batch = 32768;
   /// Orthogonal initialisation with a small output gain (0.01) and a zero output bias: every row starts at about
@@ -70,7 +76,8 @@ struct BetaConstraintConfig {
   }
 
   [[nodiscard]] detail::ModelSettings settings() const {
-    return {optimizer, max_grad_norm, feasibility_floor, forward_kl_bound, backward_kl_bound, max_batch};
+    return {optimizer, max_grad_norm, feasibility_floor, forward_kl_bound, backward_kl_bound, max_batch,
+            shift_invariant_kl};
   }
 };
 
@@ -148,6 +155,7 @@ class BetaConstraint : public detail::LearnedConstraint<BetaConstraint> {
     config.forward_kl_bound = s.forward_kl_bound;
     config.backward_kl_bound = s.backward_kl_bound;
     config.max_batch = s.max_batch;
+    config.shift_invariant_kl = s.shift_invariant_kl;
     config.initialize_at_prior = false;
     Generator unused(0);
     auto model = [&] {

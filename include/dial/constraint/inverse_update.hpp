@@ -38,6 +38,10 @@ struct InverseStepStats {
   double forward_kl = 0.0;
   /// ICRL's KL(new || old) estimate, mean_j (w_j - 1) log prod_t Gamma/Gamma_snapshot.
   double backward_kl = 0.0;
+  /// The shift-invariant estimates of the normalised weights (see ImportanceWeightStats); the early stop uses
+  /// these when the model's shift_invariant_kl is set, ICRL's two above otherwise.
+  double forward_kl_normalized = 0.0;
+  double backward_kl_normalized = 0.0;
   double mean_expert_feasibility = 0.0;
   double mean_nominal_feasibility = 0.0;
   /// Largest and smallest per-trajectory importance weight (normalised to mean 1).
@@ -55,6 +59,10 @@ struct ImportanceWeightStats {
   double backward_kl = 0.0;
   double max_weight = 1.0;
   double min_weight = 1.0;
+  /// Shift-invariant estimates from the normalised weights (both >= 0, both 0 when every trajectory's log
+  /// ratio is the same): forward = mean_j (-log w_j) = logmeanexp(L) - mean(L), backward = mean_j w_j log w_j.
+  double forward_kl_normalized = 0.0;
+  double backward_kl_normalized = 0.0;
 };
 
 /// ICRL's trajectory importance weights (Malik et al. 2021, `compute_is_weights`), computed in log space.
@@ -77,6 +85,9 @@ inline ImportanceWeightStats importance_weights(const Eigen::Ref<const Vector>& 
   ImportanceWeightStats s;
   const double mean = log_ratio.mean();
   s.forward_kl = -mean;
+  const double log_mean_exp = top + std::log(sum / static_cast<double>(n));  // log w_j = L_j - log_mean_exp
+  s.forward_kl_normalized = log_mean_exp - mean;
+  s.backward_kl_normalized = (weights.array() * (log_ratio.array() - log_mean_exp)).mean();
   // sum_j (w_j - 1) = 0, so centring L changes nothing but the rounding error.
   s.backward_kl = ((weights.array() - 1.0) * (log_ratio.array() - mean)).mean();
   s.max_weight = weights.maxCoeff();
@@ -123,6 +134,7 @@ struct ModelSettings {
   double forward_kl_bound = 10.0;
   double backward_kl_bound = 10.0;
   Index max_batch = 32768;
+  bool shift_invariant_kl = true;
 };
 
 inline void validate_settings(const ModelSettings& s, std::string_view who) {
@@ -303,9 +315,13 @@ class LearnedConstraint {
         importance_weights(trajectory_log_ratio_.head(n_traj), trajectory_weight_.head(n_traj));
     stats.forward_kl = iw.forward_kl;
     stats.backward_kl = iw.backward_kl;
+    stats.forward_kl_normalized = iw.forward_kl_normalized;
+    stats.backward_kl_normalized = iw.backward_kl_normalized;
     stats.max_importance_weight = iw.max_weight;
     stats.min_importance_weight = iw.min_weight;
-    stats.early_stopped = iw.forward_kl > settings_.forward_kl_bound || iw.backward_kl > settings_.backward_kl_bound;
+    const double forward = settings_.shift_invariant_kl ? iw.forward_kl_normalized : iw.forward_kl;
+    const double backward = settings_.shift_invariant_kl ? iw.backward_kl_normalized : iw.backward_kl;
+    stats.early_stopped = forward > settings_.forward_kl_bound || backward > settings_.backward_kl_bound;
     const bool step = !stats.early_stopped;
 
     // Nominal term: coefficient -w_row / N on d log Gamma, -reg_w_n on the regulariser's gradient.
@@ -378,7 +394,8 @@ class LearnedConstraint {
     const ModelSettings& s = settings_;
     std::vector<double> shared{s.optimizer.learning_rate, s.optimizer.beta1, s.optimizer.beta2, s.optimizer.epsilon,
                                s.optimizer.weight_decay, s.max_grad_norm,   s.feasibility_floor, s.forward_kl_bound,
-                               s.backward_kl_bound,      static_cast<double>(s.max_batch)};
+                               s.backward_kl_bound,      static_cast<double>(s.max_batch),
+                               s.shift_invariant_kl ? 1.0 : 0.0};
     return {{"constraint.kind", {kind}},
             {"constraint.layout", nn::detail::layout_block(net_.layout())},
             {"constraint.parameters", nn::detail::to_block(net_.parameters())},
@@ -412,8 +429,9 @@ class LearnedConstraint {
     require<IoError>(static_cast<Index>(layout[widths - 1]) == Derived::kOutputs, "parameter file '", path,
                      "' holds a network with ", layout[widths - 1], " outputs, expected ", Derived::kOutputs);
     const auto& s = nn::detail::find_block(blocks, "constraint.settings", path).values;
-    require<IoError>(s.size() == 10, "parameter file '", path, "' holds ", s.size(),
-                     " shared settings, expected 10");
+    // 10 values: files written before shift_invariant_kl existed (ICRL's estimates); 11 with it.
+    require<IoError>(s.size() == 10 || s.size() == 11, "parameter file '", path, "' holds ", s.size(),
+                     " shared settings, expected 11");
     settings.optimizer.learning_rate = s[0];
     settings.optimizer.beta1 = s[1];
     settings.optimizer.beta2 = s[2];
@@ -424,6 +442,7 @@ class LearnedConstraint {
     settings.forward_kl_bound = s[7];
     settings.backward_kl_bound = s[8];
     settings.max_batch = static_cast<Index>(s[9]);
+    settings.shift_invariant_kl = s.size() == 11 && s[10] != 0.0;
     model_settings = nn::detail::find_block(blocks, "constraint.model_settings", path).values;
     return blocks;
   }

@@ -32,6 +32,8 @@ struct LogisticConstraintConfig {
   double max_grad_norm = 10.0;
   double feasibility_floor = 1e-5;
   double forward_kl_bound = 10.0, backward_kl_bound = 10.0;
+  /// Early stop on the shift-invariant estimates (true) or ICRL's raw ones (false); see BetaConstraintConfig.
+  bool shift_invariant_kl = true;
   Index max_batch = 32768;
   /// Orthogonal init with a small output gain and a zero output bias: zeta starts at about 0.5 everywhere.
   nn::Initialization init{nn::Initialization::Scheme::orthogonal, 1.4142135623730951, 0.01};
@@ -46,7 +48,8 @@ struct LogisticConstraintConfig {
   }
 
   [[nodiscard]] detail::ModelSettings settings() const {
-    return {optimizer, max_grad_norm, feasibility_floor, forward_kl_bound, backward_kl_bound, max_batch};
+    return {optimizer, max_grad_norm, feasibility_floor, forward_kl_bound, backward_kl_bound, max_batch,
+            shift_invariant_kl};
   }
 };
 
@@ -105,6 +108,7 @@ class LogisticConstraint : public detail::LearnedConstraint<LogisticConstraint> 
     config.forward_kl_bound = s.forward_kl_bound;
     config.backward_kl_bound = s.backward_kl_bound;
     config.max_batch = s.max_batch;
+    config.shift_invariant_kl = s.shift_invariant_kl;
     Generator unused(0);
     auto model = [&] {
       try {
