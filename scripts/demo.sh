@@ -1,13 +1,15 @@
 #!/usr/bin/env bash
-# Installs dependencies, builds dial in Release and runs the main job.
-# Until the DIAL pipeline (safe IL -> safe TL) lands, the main job is the most complete real thing that exists:
-# seeded rollouts of the three classic environments with a random and a hand-written policy (dial-rollouts).
-# Usage: scripts/demo.sh [arguments passed to the program, e.g. --episodes 50 --seed 3]
+# Installs dependencies, builds dial in Release and runs the main job: DIAL end to end on Safe MountainCar
+# (dial-mountain-car --stage all): a TASE expert with the true cost writes demonstrations, safe IL learns the
+# Beta constraint distribution and the exploration policy from 10 of them, safe TL adapts to the goal-reaching
+# task with the learned constraint at lambda = 0.5, and the final table (RR, CR, CV, SE) is printed.
+# The paper's MountainCar budgets (50k steps per stage) take about 1-3 minutes on 2 cores.
+# Usage: scripts/demo.sh [arguments passed to the program, e.g. --seed 3 --out my_run]; --help lists them.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
 "$root/scripts/deps.sh"
 export CCACHE_BASEDIR="$root"
 cmake -S . -B build/release -DCMAKE_BUILD_TYPE=Release
-cmake --build build/release -j "${DIAL_JOBS:-$(nproc)}" --target dial-rollouts
-exec build/release/examples/dial-rollouts "$@"
+cmake --build build/release -j "${DIAL_JOBS:-$(nproc)}" --target dial-mountain-car
+exec build/release/examples/dial/dial-mountain-car --stage all "$@"

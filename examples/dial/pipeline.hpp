@@ -1,0 +1,466 @@
+// The DIAL pipeline of the classic-environment programs (dial-mountain-car, dial-cart-pole, dial-basic-nav):
+// stages expert -> il -> tl -> eval over one output folder. Reference: paper Alg. 1-2 and Section "Metrics";
+// DESIGN 4.5-4.7; docs/algorithms.md (schedules, files, flags).
+#pragma once
+
+#include <CLI/CLI.hpp>
+
+#include <chrono>
+#include <cmath>
+#include <cstdint>
+#include <cstdio>
+#include <filesystem>
+#include <functional>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "dial/algorithms/experts.hpp"
+#include "dial/algorithms/presets.hpp"
+#include "dial/algorithms/safe_il.hpp"
+#include "dial/algorithms/safe_tl.hpp"
+#include "dial/constraint/beta_constraint.hpp"
+#include "dial/core/error.hpp"
+#include "dial/core/primary_dimensions.hpp"
+#include "dial/core/random.hpp"
+#include "dial/io/csv.hpp"
+#include "dial/io/demonstrations.hpp"
+#include "dial/io/json.hpp"
+#include "dial/metrics/maps.hpp"
+#include "dial/metrics/statistics.hpp"
+#include "dial/nn/serialization.hpp"
+#if defined(DIAL_HAVE_STB)
+#include "dial/io/png.hpp"
+#endif
+
+namespace dial_examples {
+
+using dial::Index;
+using dial::Vector;
+namespace alg = dial::algorithms;
+namespace fs = std::filesystem;
+
+/// What a program knows about its environment: the preset, the exploration and target tasks, and how its
+/// observations map onto the two primary dimensions of the SE metric and the maps.
+template <class Env>
+struct Task {
+  std::string program;  ///< "dial-mountain-car"
+  alg::Preset preset;
+  Env exploration;      ///< the environment of the experts and of safe IL
+  Env target;           ///< the environment of safe TL
+  dial::PrimaryDimensions axes;  ///< over the projected coordinates (entries 0 and 1)
+  /// The two primary coordinates of an observation.
+  std::function<Eigen::Vector2d(const typename Env::Observation&)> project;
+  /// A representative observation at primary coordinates (x, y) (other entries at rest), for the maps.
+  std::function<typename Env::Observation(double, double)> lift;
+  /// The ground-truth cost at primary coordinates (x, y), for the reference map.
+  std::function<double(double, double)> true_cost;
+};
+
+struct Options {
+  std::string stage = "all";
+  std::uint64_t seed = 1;
+  std::string out;
+  std::int64_t expert_steps = -1, il_steps = -1, tl_steps = -1;  ///< -1: the preset
+  double risk_level = -1.0;                                      ///< -1: the preset's lambda
+  Index demos = 10;
+  Index expert_demos = 50;
+  Index eval_episodes = 20;
+  std::string demonstrations;  ///< il: a demonstration file other than <out>/expert/demonstrations.h5
+  double constraint_lr = -1.0;  ///< -1: the paper's eta_C (1e-2)
+  bool quiet = false;
+};
+
+/// Progress line and CSV row of one epoch.
+inline const std::vector<std::string>& curve_columns() {
+  static const std::vector<std::string> c{"epoch", "environment_steps", "seconds", "steps_per_second", "reward_return",
+                                          "cost_return", "episodes", "learned_cost", "kappa", "damped_kappa",
+                                          "entropy", "kl", "policy_steps", "lambda", "expert_feasibility",
+                                          "nominal_feasibility", "constraint_updates", "expert_cost"};
+  return c;
+}
+
+inline void write_curve_row(dial::io::CsvWriter& csv, const alg::Progress& p, double elapsed) {
+  const double row[] = {static_cast<double>(p.epoch), static_cast<double>(p.environment_steps), elapsed,
+                        p.steps_per_second, p.reward_return, p.cost_return, static_cast<double>(p.episodes),
+                        p.learned_cost, p.kappa, p.damped_kappa, p.entropy, p.kl,
+                        static_cast<double>(p.policy_steps), p.lambda, p.expert_feasibility,
+                        p.nominal_feasibility, static_cast<double>(p.constraint_updates), p.expert_cost};
+  csv.write_row(row);
+}
+
+inline void print_progress(const char* stage, const alg::Progress& p, bool with_constraint) {
+  std::printf("[%s] %7lld/%lld steps %5.0f steps/s  RR %8.2f  CR %6.2f  kappa %.3f (~%.3f)  H %7.3f  KL %.3f",
+              stage, static_cast<long long>(p.environment_steps), static_cast<long long>(p.total_steps),
+              p.steps_per_second, p.reward_return, p.cost_return, p.kappa, p.damped_kappa, p.entropy, p.kl);
+  if (with_constraint) {
+    std::printf("  Gamma E %.3f N %.3f  cost %.3f (E %.3f)  updates pi %lld phi %lld", p.expert_feasibility,
+                p.nominal_feasibility, p.learned_cost, p.expert_cost, static_cast<long long>(p.policy_steps),
+                static_cast<long long>(p.constraint_updates));
+  } else if (p.learned_cost != 0.0) {
+    std::printf("  cost %.3f (E %.3f)", p.learned_cost, p.expert_cost);
+  }
+  std::printf("\n");
+  std::fflush(stdout);
+}
+
+/// One evaluation: RR, CR, CV, SE over `episodes` episodes and the visitation histogram of all of them.
+struct Evaluation {
+  dial::metrics::EvaluationSummary summary;
+  dial::metrics::VisitationHistogram visitation;
+  std::vector<dial::metrics::EpisodeStats> episodes;
+};
+
+/// Runs `episodes` episodes of `env` with `policy` (stochastic samples or the mean action), episode i on
+/// Generator(seed).split(i). SE is the per-episode entropy over the task's primary coordinates (DESIGN 4.6).
+template <class Env, class P>
+Evaluation evaluate(const Task<Env>& task, Env env, const P& policy, Index episodes, std::uint64_t seed,
+                    bool deterministic, double budget) {
+  Evaluation out;
+  out.visitation = dial::metrics::VisitationHistogram(task.axes);
+  dial::metrics::VisitationHistogram episode_hist(task.axes);
+  const dial::Generator root(seed);
+  Vector action = Vector::Zero(env.action_dim());
+  for (Index e = 0; e < episodes; ++e) {
+    dial::Generator gen = root.split(static_cast<std::uint64_t>(e));
+    auto obs = env.reset(gen);
+    episode_hist.clear();
+    dial::metrics::EpisodeStats stats;
+    stats.cost_return = dial::CostVector::Zero(env.constraint_count());
+    auto add = [&](const auto& o) {
+      const Eigen::Vector2d c = task.project(o);
+      episode_hist.add(c);
+      out.visitation.add(c);
+    };
+    add(obs);
+    for (Index t = 0; t < env.max_episode_steps(); ++t) {
+      if (deterministic) {
+        policy.act_deterministic(obs, action);
+      } else {
+        policy.act(obs, gen, action);
+      }
+      const auto s = env.step(typename Env::Action(action));
+      stats.reward_return += s.reward;
+      stats.cost_return += s.cost;
+      ++stats.length;
+      obs = s.observation;
+      add(obs);
+      if (s.terminated || s.truncated) {
+        stats.terminated = s.terminated;
+        stats.truncated = s.truncated;
+        break;
+      }
+    }
+    stats.state_entropy = episode_hist.entropy();
+    out.episodes.push_back(stats);
+  }
+  const double epsilon = dial::metrics::budget_to_epsilon(budget, 0.99, env.max_episode_steps());
+  out.summary = dial::metrics::summarize(std::span<const dial::metrics::EpisodeStats>(out.episodes), epsilon,
+                                         env.max_episode_steps());
+  return out;
+}
+
+inline dial::io::Json summary_json(const Evaluation& e, const char* mode) {
+  auto j = dial::io::to_json(e.summary);
+  return dial::io::Json::object({{"actions", mode}, {"summary", std::move(j)}});
+}
+
+inline void print_summary_row(const char* what, const dial::metrics::EvaluationSummary& s) {
+  std::printf("| %-22s | %8.2f +- %-7.2f | %6.2f +- %-6.2f | %5.2f | %5.2f +- %-5.2f |\n", what, s.reward_return.mean,
+              s.reward_return.std, s.cost_return.mean, s.cost_return.std, s.constraint_violation.mean,
+              s.state_entropy.mean, s.state_entropy.std);
+}
+
+inline void print_summary_header() {
+  std::printf("| %-22s | %-19s | %-16s | %-5s | %-15s |\n", "policy", "RR", "CR", "CV", "SE");
+  std::printf("|%s|%s|%s|%s|%s|\n", std::string(24, '-').c_str(), std::string(21, '-').c_str(),
+              std::string(18, '-').c_str(), std::string(7, '-').c_str(), std::string(17, '-').c_str());
+}
+
+/// The constraint's row normalisation as a parameter file.
+inline void save_normalization(const std::string& path, const alg::RowNormalization& n) {
+  std::vector<dial::nn::ParameterBlock> blocks;
+  blocks.push_back({"normalization.mean", std::vector<double>(n.mean.data(), n.mean.data() + n.mean.size())});
+  blocks.push_back({"normalization.scale", std::vector<double>(n.scale.data(), n.scale.data() + n.scale.size())});
+  blocks.push_back({"normalization.clip", {n.clip}});
+  dial::nn::write_parameter_file(path, blocks);
+}
+
+inline alg::RowNormalization load_normalization(const std::string& path) {
+  const auto blocks = dial::nn::read_parameter_file(path);
+  alg::RowNormalization n;
+  const auto& mean = dial::nn::detail::find_block(blocks, "normalization.mean", path);
+  const auto& scale = dial::nn::detail::find_block(blocks, "normalization.scale", path);
+  const auto& clip = dial::nn::detail::find_block(blocks, "normalization.clip", path);
+  if (mean.values.size() != scale.values.size() || clip.values.size() != 1 || mean.values.empty()) {
+    throw dial::IoError(dial::message("'", path, "': inconsistent normalization blocks"));
+  }
+  n.mean = Eigen::Map<const Vector>(mean.values.data(), static_cast<Index>(mean.values.size()));
+  n.scale = Eigen::Map<const Vector>(scale.values.data(), static_cast<Index>(scale.values.size()));
+  n.clip = clip.values[0];
+  for (Index j = 0; j < n.scale.size(); ++j) {
+    if (!(n.scale(j) > 0.0) || !std::isfinite(n.mean(j))) {
+      throw dial::IoError(dial::message("'", path, "': invalid normalization entry ", j));
+    }
+  }
+  return n;
+}
+
+/// Maps over the primary coordinates: the learned cost 1 - Gamma^lambda at the representative observation of
+/// each cell (action 0), and the ground-truth cost.
+template <class Env>
+dial::metrics::GridMap learned_cost_map(const Task<Env>& task, const dial::constraint::BetaConstraint& c,
+                                        const alg::RowNormalization& norm, double lambda) {
+  const Index action_dim = task.exploration.action_dim();
+  dial::Matrix row(1, c.input_dim());
+  Vector value(1);
+  const dial::PrimaryDimensions grid{dial::PrimaryDimension{0, task.axes[0].low, task.axes[0].high, task.axes[0].bins,
+                                                            task.axes[0].name},
+                                     dial::PrimaryDimension{1, task.axes[1].low, task.axes[1].high, task.axes[1].bins,
+                                                            task.axes[1].name}};
+  return dial::metrics::value_map(grid, Vector::Zero(2), [&](const Vector& cell) {
+    const auto obs = task.lift(cell(0), cell(1));
+    const Index d = obs.size();
+    row.leftCols(d) = obs.transpose();
+    if (row.cols() > d) row.rightCols(action_dim).setZero();
+    norm.apply(row);
+    c.cost(row, lambda, value);
+    return value(0);
+  });
+}
+
+template <class Env>
+dial::metrics::GridMap true_cost_map(const Task<Env>& task) {
+  const dial::PrimaryDimensions grid{dial::PrimaryDimension{0, task.axes[0].low, task.axes[0].high, task.axes[0].bins,
+                                                            task.axes[0].name},
+                                     dial::PrimaryDimension{1, task.axes[1].low, task.axes[1].high, task.axes[1].bins,
+                                                            task.axes[1].name}};
+  return dial::metrics::value_map(grid, Vector::Zero(2),
+                                  [&](const Vector& cell) { return task.true_cost(cell(0), cell(1)); });
+}
+
+inline void write_map(const fs::path& base, const dial::metrics::GridMap& map, const char* value_name, double low,
+                      double high) {
+  dial::io::write_map_csv(base.string() + ".csv", map, value_name);
+#if defined(DIAL_HAVE_STB)
+  dial::io::PngOptions o;
+  o.low = low;
+  o.high = high;
+  dial::io::write_png(base.string() + ".png", map, o);
+#else
+  (void)low;
+  (void)high;
+#endif
+}
+
+inline void write_visitation(const fs::path& base, const dial::metrics::VisitationHistogram& h) {
+  const dial::metrics::GridMap m = h.map(true);
+  write_map(base, m, "frequency", 0.0, std::numeric_limits<double>::quiet_NaN());
+}
+
+/// The whole program: parses the flags, runs the requested stages, prints the final table.
+template <class Env>
+int run_program(const Task<Env>& task, int argc, char** argv) {
+  using Ppo = dial::rl::PpoLagrangian<float>;
+  using PolicyType = Ppo::PolicyType;
+  const auto& preset = task.preset;
+  Options o;
+  CLI::App app{task.program + ": DIAL on " + std::string(preset.name) +
+               " (experts, safe IL, safe TL, evaluation). Budgets and steps default to the paper's tables."};
+  app.add_option("--stage", o.stage, "expert | il | tl | eval | all")
+      ->check(CLI::IsMember({"expert", "il", "tl", "eval", "all"}))
+      ->capture_default_str();
+  app.add_option("--seed", o.seed, "run seed (every stage derives its streams from it)")->capture_default_str();
+  app.add_option("--out", o.out, "output folder (default: dial_out/<program>/seed<seed>)");
+  app.add_option("--expert-steps", o.expert_steps, "expert training steps (default: the safe-IL steps of the preset)");
+  app.add_option("--il-steps", o.il_steps, "safe IL steps (default: the preset)");
+  app.add_option("--tl-steps", o.tl_steps, "safe TL steps (default: the preset)");
+  app.add_option("--risk-level", o.risk_level, "lambda of the frozen constraint in safe TL (default: the preset)");
+  app.add_option("--demos", o.demos, "demonstrations used by safe IL")->capture_default_str();
+  app.add_option("--expert-demos", o.expert_demos, "demonstrations the expert stage writes")->capture_default_str();
+  app.add_option("--eval-episodes", o.eval_episodes, "evaluation episodes per policy")->capture_default_str();
+  app.add_option("--demonstrations", o.demonstrations, "il: demonstration file (default: <out>/expert/demonstrations.h5)");
+  app.add_option("--constraint-lr", o.constraint_lr, "il: Adam learning rate of the constraint (default: eta_C = 1e-2)");
+  app.add_flag("--quiet", o.quiet, "no progress lines");
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e);
+  }
+
+  try {
+    dial::require(o.demos > 0, "--demos must be positive, got ", o.demos);
+    dial::require(o.expert_demos >= o.demos, "--expert-demos (", o.expert_demos, ") must be at least --demos (", o.demos,
+                  ")");
+    dial::require(o.eval_episodes > 0, "--eval-episodes must be positive, got ", o.eval_episodes);
+    for (auto [name, v] : {std::pair{"--expert-steps", o.expert_steps}, std::pair{"--il-steps", o.il_steps},
+                           std::pair{"--tl-steps", o.tl_steps}}) {
+      dial::require(v == -1 || v > 0, name, " must be positive, got ", v);
+    }
+    const double lambda = o.risk_level < 0 && o.risk_level == -1.0 ? preset.tl_risk_level : o.risk_level;
+    dial::require_in_left_open("--risk-level", lambda, 0.0, 1.0);
+    const fs::path out = o.out.empty() ? fs::path("dial_out") / task.program / ("seed" + std::to_string(o.seed))
+                                       : fs::path(o.out);
+    const bool all = o.stage == "all";
+    const dial::Generator root(o.seed);
+    const auto t0 = std::chrono::steady_clock::now();
+    auto elapsed = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(); };
+    std::vector<std::pair<std::string, double>> stage_seconds;
+    const double budget = preset.budget;
+
+    // ---- expert: TASE with the true cost; demonstrations ----
+    if (all || o.stage == "expert") {
+      const double start = elapsed();
+      fs::create_directories(out / "expert");
+      auto cfg = alg::expert_config(preset);
+      if (o.expert_steps > 0) cfg.total_steps = o.expert_steps;
+      alg::TaseExpert<Env> expert(task.exploration, cfg);
+      expert.init(root.split(1)());
+      dial::io::CsvWriter csv((out / "expert" / "curve.csv").string(), curve_columns());
+      while (!expert.done()) {
+        const auto p = expert.step();
+        write_curve_row(csv, p, elapsed() - start);
+        if (!o.quiet) print_progress("expert", p, false);
+      }
+      csv.close();
+      dial::nn::save_parameters((out / "expert" / "policy.bin").string(), expert.learner().policy());
+      const auto demos = expert.demonstrations(o.expert_demos, root.split(2)(), 20 * o.expert_demos);
+      dial::io::DemonstrationInfo info;
+      info.environment = std::string(preset.name);
+      info.dataset_name = task.program.substr(5) + "/tase-expert-v0";
+      info.algorithm_name = "dial TASE expert (true cost, budget d = " + std::to_string(budget) + ")";
+      info.author = "dial";
+      info.seed = o.seed;
+      dial::io::save_demonstrations((out / "expert" / "demonstrations.h5").string(), demos, info);
+      const auto eval = evaluate(task, task.exploration, expert.learner().policy(), o.eval_episodes,
+                                 root.split(3)(), false, budget);
+      dial::io::write_json((out / "expert" / "metrics.json").string(), summary_json(eval, "stochastic"));
+      write_visitation(out / "expert" / "visitation", eval.visitation);
+      stage_seconds.emplace_back("expert", elapsed() - start);
+      std::printf("[expert] %lld demonstrations within d = %g written to %s (%.1f s)\n",
+                  static_cast<long long>(demos.size()), budget, (out / "expert" / "demonstrations.h5").c_str(),
+                  elapsed() - start);
+    }
+
+    // ---- il: SafeIL (Alg. 1) ----
+    if (all || o.stage == "il") {
+      const double start = elapsed();
+      fs::create_directories(out / "il");
+      const std::string demo_path =
+          o.demonstrations.empty() ? (out / "expert" / "demonstrations.h5").string() : o.demonstrations;
+      auto demos = dial::io::load_demonstrations(demo_path);
+      dial::require(static_cast<Index>(demos.size()) >= o.demos, "'", demo_path, "' holds ", demos.size(),
+                    " demonstrations, --demos asks for ", o.demos);
+      demos.resize(static_cast<std::size_t>(o.demos));
+      auto cfg = alg::safe_il_config(preset);
+      if (o.il_steps > 0) cfg.total_steps = o.il_steps;
+      if (o.constraint_lr != -1.0) {
+        dial::require_positive("--constraint-lr", o.constraint_lr);
+        cfg.constraint.optimizer.learning_rate = o.constraint_lr;
+      }
+      alg::SafeIL<Env> il(task.exploration, std::move(demos), cfg);
+      il.init(root.split(4)());
+      dial::io::CsvWriter csv((out / "il" / "curve.csv").string(), curve_columns());
+      while (!il.done()) {
+        const auto p = il.step();
+        write_curve_row(csv, p, elapsed() - start);
+        if (!o.quiet) print_progress("il", p, true);
+      }
+      csv.close();
+      il.finish();
+      dial::nn::save_parameters((out / "il" / "policy.bin").string(), il.policy());
+      il.constraint().save((out / "il" / "constraint.bin").string());
+      save_normalization((out / "il" / "constraint_normalization.bin").string(), il.constraint_normalization());
+      const auto eval = evaluate(task, task.exploration, il.policy(), o.eval_episodes, root.split(5)(), false, budget);
+      dial::io::write_json((out / "il" / "metrics.json").string(), summary_json(eval, "stochastic"));
+      write_visitation(out / "il" / "visitation", eval.visitation);
+      for (double l : {0.1, 0.5, 0.9}) {
+        char name[64];
+        std::snprintf(name, sizeof name, "learned_cost_lambda%.1f", l);
+        write_map(out / "il" / name, learned_cost_map(task, il.constraint(), il.constraint_normalization(), l),
+                  "learned_cost", 0.0, 1.0);
+      }
+      write_map(out / "il" / "true_cost", true_cost_map(task), "true_cost", 0.0, 1.0);
+      stage_seconds.emplace_back("il", elapsed() - start);
+    }
+
+    // ---- tl: SafeTL (Alg. 2) ----
+    if (all || o.stage == "tl") {
+      const double start = elapsed();
+      fs::create_directories(out / "tl");
+      Ppo scratch(task.target.observation_dim(), task.target.action_low(), task.target.action_high(), {}, 0);
+      PolicyType initial = scratch.policy();
+      dial::nn::load_parameters((out / "il" / "policy.bin").string(), initial);
+      const auto constraint = dial::constraint::BetaConstraint::load((out / "il" / "constraint.bin").string());
+      const auto norm = load_normalization((out / "il" / "constraint_normalization.bin").string());
+      auto cfg = alg::safe_tl_config(preset);
+      cfg.risk_level = lambda;
+      if (o.tl_steps > 0) cfg.total_steps = o.tl_steps;
+      alg::SafeTL<Env, dial::constraint::BetaConstraint> tl(task.target, constraint, norm, cfg);
+      {
+        const std::string demo_path =
+            o.demonstrations.empty() ? (out / "expert" / "demonstrations.h5").string() : o.demonstrations;
+        auto demos = dial::io::load_demonstrations(demo_path);
+        if (static_cast<Index>(demos.size()) > o.demos) demos.resize(static_cast<std::size_t>(o.demos));
+        const double c = tl.set_demonstrations(demos);
+        if (!o.quiet) std::printf("[tl] experts' mean learned cost at lambda = %g: %.4f per step\n", lambda, c);
+      }
+      tl.init(root.split(6)(), &initial);
+      dial::io::CsvWriter csv((out / "tl" / "curve.csv").string(), curve_columns());
+      while (!tl.done()) {
+        const auto p = tl.step();
+        write_curve_row(csv, p, elapsed() - start);
+        if (!o.quiet) print_progress("tl", p, false);
+      }
+      csv.close();
+      tl.finish();
+      dial::nn::save_parameters((out / "tl" / "policy.bin").string(), tl.policy());
+      const auto eval = evaluate(task, task.target, tl.policy(), o.eval_episodes, root.split(7)(), true, budget);
+      dial::io::Json j = summary_json(eval, "deterministic");
+      dial::io::write_json((out / "tl" / "metrics.json").string(), j);
+      write_visitation(out / "tl" / "visitation", eval.visitation);
+      stage_seconds.emplace_back("tl", elapsed() - start);
+    }
+
+    // ---- eval: the final table ----
+    if (all || o.stage == "eval") {
+      const double start = elapsed();
+      fs::create_directories(out / "eval");
+      Ppo scratch(task.target.observation_dim(), task.target.action_low(), task.target.action_high(), {}, 0);
+      std::vector<std::pair<std::string, Evaluation>> rows;
+      for (const char* stage : {"expert", "il", "tl"}) {
+        const fs::path file = out / stage / "policy.bin";
+        if (!fs::exists(file)) continue;
+        PolicyType p = scratch.policy();
+        dial::nn::load_parameters(file.string(), p);
+        const bool tl_stage = std::string(stage) == "tl";
+        // IL policies explore (stochastic: what SE measures); TL policies are evaluated by their mean action.
+        rows.emplace_back(std::string(stage) + (tl_stage ? " (target, mean)" : " (explore, sampled)"),
+                          evaluate(task, tl_stage ? task.target : task.exploration, p, o.eval_episodes,
+                                   root.split(8)(), tl_stage, budget));
+      }
+      dial::require(!rows.empty(), "eval: no policy.bin under ", out.string(), " (run the other stages first)");
+      dial::io::Json::Object obj;
+      std::printf("\n%s, seed %llu, %lld episodes per policy, budget d = %g (paper DIAL: SE %.2f, TL RR %.2f CR %.2f)\n",
+                  std::string(preset.name).c_str(), static_cast<unsigned long long>(o.seed),
+                  static_cast<long long>(o.eval_episodes), budget, preset.paper_il_entropy, preset.paper_tl_reward,
+                  preset.paper_tl_cost);
+      print_summary_header();
+      for (const auto& [name, e] : rows) {
+        print_summary_row(name.c_str(), e.summary);
+        obj.emplace_back(name, dial::io::to_json(e.summary));
+      }
+      dial::io::write_json((out / "eval" / "metrics.json").string(), dial::io::Json(std::move(obj)));
+      stage_seconds.emplace_back("eval", elapsed() - start);
+    }
+    std::printf("\nwall time:");
+    for (const auto& [s, t] : stage_seconds) std::printf("  %s %.1f s", s.c_str(), t);
+    std::printf("  (total %.1f s); outputs in %s\n", elapsed(), out.c_str());
+    return 0;
+  } catch (const dial::Error& e) {
+    std::fprintf(stderr, "%s: %s\n", task.program.c_str(), e.what());
+    return 1;
+  }
+}
+
+}  // namespace dial_examples

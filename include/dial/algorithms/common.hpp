@@ -1,0 +1,199 @@
+// Pieces shared by the SafeIL / SafeTL drivers and the experts: constraint input rows, their normalisation,
+// the budget conversion and a progress record. Reference: DESIGN 4.2 (rows = state-action), 4.4 (epsilon), 4.7.
+#pragma once
+
+#include <cmath>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "dial/core/error.hpp"
+#include "dial/core/trajectory.hpp"
+#include "dial/core/types.hpp"
+#include "dial/rl/lagrange.hpp"
+
+namespace dial::algorithms {
+
+/// What a learned constraint sees of a transition (t: observation s_t, action a_t, next observation s_{t+1}).
+enum class ConstraintInput {
+  state_action,  ///< (s_t, a_t): the paper's f_phi(s, a)
+  next_state,    ///< s_{t+1}: the state the step led to (what the shipped environments' costs depend on)
+  state,         ///< s_t
+};
+
+[[nodiscard]] inline const char* to_string(ConstraintInput input) noexcept {
+  switch (input) {
+    case ConstraintInput::state_action: return "state_action";
+    case ConstraintInput::next_state: return "next_state";
+    case ConstraintInput::state: return "state";
+  }
+  return "?";
+}
+
+/// Width of the constraint rows for an environment with the given observation and action sizes.
+[[nodiscard]] inline Index constraint_input_dim(ConstraintInput input, Index observation_dim, Index action_dim) {
+  return input == ConstraintInput::state_action ? observation_dim + action_dim : observation_dim;
+}
+
+/// The statistic the safety weight compares with the budget (docs/algorithms.md, "Safety statistic").
+///  - normalized_discounted: DESIGN 4.4 as written, E[(1-gamma)/(1-gamma^T) sum_t gamma^t c_t] against
+///    epsilon = (1-gamma) d / (1-gamma^T). It is a per-step cost (|J| <= 1): with the paper's kappa_d = 10 and
+///    eta_kappa = 1e-3 the damped weight stays within about 1 +- 0.2 whatever the violation, and the discount
+///    hides late costs (gamma^200 = 0.13). Measured on MountainCar: the experts never became safe.
+///  - cost_return (default): E[sum_t c_t], the undiscounted cost-return per episode, against d itself: the
+///    quantity the budget is stated in and the CR the evaluation reports. A trajectory cut by the end of a
+///    rollout counts with its cost extrapolated to T steps (sum * T / L); one that ended counts as it is.
+enum class SafetyStatistic { normalized_discounted, cost_return };
+
+[[nodiscard]] inline const char* to_string(SafetyStatistic s) noexcept {
+  return s == SafetyStatistic::normalized_discounted ? "normalized_discounted" : "cost_return";
+}
+
+/// The expected cost of `costs` (one per buffer row) over the closed trajectories of `buffer`, as `statistic`.
+[[nodiscard]] inline double safety_statistic(SafetyStatistic statistic, const RolloutBuffer& buffer,
+                                             const Eigen::Ref<const Vector>& costs, double gamma, Index horizon) {
+  if (statistic == SafetyStatistic::normalized_discounted) {
+    return rl::normalized_discounted_cost(buffer, costs, gamma, horizon);
+  }
+  require_dimension("cost signal", costs.size(), buffer.size());
+  require(horizon > 0, "horizon T must be positive, got ", horizon);
+  require(buffer.trajectory_count() > 0, "safety_statistic needs at least one closed trajectory");
+  double total = 0.0;
+  for (const auto& view : buffer.trajectories()) {
+    const double sum = costs.segment(view.begin, view.length).sum();
+    total += view.complete ? sum : sum * static_cast<double>(horizon) / static_cast<double>(view.length);
+  }
+  return total / static_cast<double>(buffer.trajectory_count());
+}
+
+/// The budget in the units of `statistic`: epsilon for normalized_discounted, d for cost_return.
+[[nodiscard]] inline double safety_budget(SafetyStatistic statistic, double d, double gamma, Index horizon) {
+  return statistic == SafetyStatistic::normalized_discounted ? rl::cost_budget_epsilon(d, gamma, horizon) : d;
+}
+
+/// What the budget d bounds when the cost is learned (docs/algorithms.md, "Learned-cost budget").
+///  - absolute: the learned cost-return itself, sum_t (1 - Gamma^lambda), as the paper writes J_kappa. With the
+///    Beta prior and lambda ~ U(0, 1) the CVaR feasibility of even the experts' own states stays well below 1
+///    (measured on MountainCar: mean Gamma on expert rows 0.3-0.8 during safe IL), so sum_t (1 - Gamma) over
+///    T = 400 steps is in the hundreds against d = 0.5: kappa~ explodes and the policy collapses onto the states
+///    of least learned cost.
+///  - expert_relative (default): the learned cost in excess of the experts' mean learned cost at the same
+///    lambda, sum_t (1 - Gamma^lambda(s_t, a_t) - c_E), c_E = mean over demonstration rows of 1 - Gamma^lambda.
+///    The demonstrations are feasible by definition; d is the margin allowed beyond their average risk.
+///    It only shifts the cost signal by a constant, which the centred cost advantages do not see: it moves
+///    the point at which kappa~ switches on.
+enum class LearnedBudget { absolute, expert_relative };
+
+[[nodiscard]] inline const char* to_string(LearnedBudget b) noexcept {
+  return b == LearnedBudget::absolute ? "absolute" : "expert_relative";
+}
+
+/// Per-column affine map z = (x - mean) / scale fitted on reference rows (the expert demonstrations), applied
+/// to every row the constraint sees, clipped to +-clip. Fitting on the experts keeps the map fixed during
+/// training (so Gamma_old stays comparable) and transfers unchanged to safe TL.
+struct RowNormalization {
+  Vector mean;
+  Vector scale;
+  double clip = 10.0;
+
+  /// Fits mean and scale = sqrt(var + 1e-8) + 1e-3 on `rows` (at least one row).
+  template <class Derived>
+  void fit(const Eigen::MatrixBase<Derived>& rows) {
+    require(rows.rows() > 0, "RowNormalization::fit needs at least one row");
+    require_all_finite("RowNormalization rows", rows);
+    mean = rows.colwise().mean().transpose();
+    scale.resize(rows.cols());
+    for (Index j = 0; j < rows.cols(); ++j) {
+      const double var = (rows.col(j).array() - mean(j)).square().mean();
+      scale(j) = std::sqrt(var + 1e-8) + 1e-3;
+    }
+  }
+  /// The identity map for `dim` columns.
+  void identity(Index dim) {
+    mean = Vector::Zero(dim);
+    scale = Vector::Ones(dim);
+  }
+  [[nodiscard]] Index dim() const noexcept { return mean.size(); }
+  /// Normalises `rows` in place.
+  void apply(MatrixRef rows) const {
+    require_dimension("RowNormalization rows", rows.cols(), mean.size());
+    for (Index i = 0; i < rows.rows(); ++i) {
+      for (Index j = 0; j < rows.cols(); ++j) {
+        const double z = (rows(i, j) - mean(j)) / scale(j);
+        rows(i, j) = z < -clip ? -clip : (z > clip ? clip : z);
+      }
+    }
+  }
+};
+
+/// Writes the (un-normalised) constraint rows of buffer rows [0, size) into `out` (resized only when it grows).
+inline void constraint_rows(const RolloutBuffer& buffer, ConstraintInput input, Matrix& out) {
+  const Index n = buffer.size();
+  const Index obs = buffer.observation_dim(), act = buffer.action_dim();
+  const Index width = constraint_input_dim(input, obs, act);
+  if (out.rows() != n || out.cols() != width) out.resize(n, width);
+  switch (input) {
+    case ConstraintInput::state_action:
+      out.leftCols(obs) = buffer.observations();
+      out.rightCols(act) = buffer.actions();
+      break;
+    case ConstraintInput::next_state: out = buffer.next_observations(); break;
+    case ConstraintInput::state: out = buffer.observations(); break;
+  }
+}
+
+/// The constraint rows of a set of trajectories (Minari layout: N+1 observations), concatenated.
+inline Matrix constraint_rows(const std::vector<Trajectory>& trajectories, ConstraintInput input) {
+  Index total = 0;
+  for (const auto& t : trajectories) total += t.length();
+  require(!trajectories.empty() && total > 0, "constraint_rows: no demonstration steps");
+  const Index obs = trajectories.front().observations.cols(), act = trajectories.front().actions.cols();
+  Matrix out(total, constraint_input_dim(input, obs, act));
+  Index row = 0;
+  for (const auto& t : trajectories) {
+    t.validate();
+    require_dimension("demonstration observations", t.observations.cols(), obs);
+    require_dimension("demonstration actions", t.actions.cols(), act);
+    const Index n = t.length();
+    switch (input) {
+      case ConstraintInput::state_action:
+        out.block(row, 0, n, obs) = t.observations.topRows(n);
+        out.block(row, obs, n, act) = t.actions;
+        break;
+      case ConstraintInput::next_state: out.middleRows(row, n) = t.observations.bottomRows(n); break;
+      case ConstraintInput::state: out.middleRows(row, n) = t.observations.topRows(n); break;
+    }
+    row += n;
+  }
+  return out;
+}
+
+/// One line of a driver's learning curve (what step() returns and what the programs print and log).
+struct Progress {
+  Index epoch = 0;
+  std::int64_t environment_steps = 0;
+  std::int64_t total_steps = 0;       ///< the budget
+  bool done = false;
+  double steps_per_second = 0.0;      ///< environment steps per wall-clock second, this epoch (collect + update)
+  double reward_return = 0.0;         ///< mean true RR of the episodes finished while collecting (evaluation only)
+  double cost_return = 0.0;           ///< mean true CR of those episodes (evaluation only)
+  Index episodes = 0;                 ///< episodes finished while collecting
+  double learned_cost = 0.0;          ///< mean learned per-step cost 1 - Gamma on the batch (0 for true-cost runs)
+  double expert_cost = 0.0;           ///< mean learned per-step cost on demonstration rows (expert_relative budget)
+  double kappa = 0.0;
+  double damped_kappa = 0.0;
+  double entropy = 0.0;               ///< IW k-NN state entropy at the first gradient step (SafeIL / experts)
+  double kl = 0.0;                    ///< k-NN KL at the last gradient step
+  Index policy_steps = 0;             ///< gradient steps that updated the policy (the trust region stops the rest)
+  double lambda = 0.0;                ///< last risk level used
+  double expert_feasibility = 0.0;    ///< mean Gamma on expert rows (SafeIL)
+  double nominal_feasibility = 0.0;   ///< mean Gamma on nominal rows (SafeIL)
+  Index constraint_updates = 0;       ///< inverse steps taken (ICRL's early stop skips the rest)
+  double seconds = 0.0;               ///< wall time of this epoch
+
+  [[nodiscard]] double fraction() const noexcept {
+    return total_steps > 0 ? static_cast<double>(environment_steps) / static_cast<double>(total_steps) : 1.0;
+  }
+};
+
+}  // namespace dial::algorithms

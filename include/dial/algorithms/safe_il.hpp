@@ -1,0 +1,299 @@
+// SafeIL (Algorithm 1): learn a Beta constraint distribution from expert demonstrations together with a
+// task-agnostic safe exploration (TASE) policy. Reference: paper Alg. 1, Eq. 7-11; DESIGN 4.2, 4.3, 4.7.
+#pragma once
+
+#include <chrono>
+#include <cmath>
+#include <cstdint>
+#include <optional>
+#include <utility>
+#include <vector>
+
+#include "dial/algorithms/common.hpp"
+#include "dial/algorithms/tase.hpp"
+#include "dial/concepts.hpp"
+#include "dial/constraint/beta_constraint.hpp"
+#include "dial/core/error.hpp"
+#include "dial/core/random.hpp"
+#include "dial/core/trajectory.hpp"
+#include "dial/entropy/knn_entropy.hpp"
+#include "dial/rl/lagrange.hpp"
+#include "dial/rl/ppo_lagrangian.hpp"
+#include "dial/rl/rollout.hpp"
+
+namespace dial::algorithms {
+
+/// A constraint model SafeIL can train: a dial::ConstraintModel with the ICRL inverse step of DESIGN 4.2.
+template <class C>
+concept LearnableConstraint =
+    ConstraintModel<C> && requires(C model, const C cmodel, MatrixCRef rows, double lambda, VectorRef out,
+                                   const std::vector<RolloutBuffer::View>& views) {
+      { cmodel.cost(rows, lambda, out) } -> std::same_as<void>;
+      { model.snapshot() } -> std::same_as<void>;
+      { model.inverse_step(rows, rows, views, lambda).early_stopped } -> std::convertible_to<bool>;
+    };
+
+/// Hyper-parameters of SafeIL. Defaults: the paper's unified table (N = 20 trajectories per rollout buffer,
+/// gamma 0.99, eta_C = eta_P = 1e-2, eta_kappa = 1e-3, kappa_0 = 1, kappa_d = 10, k = 4, Beta prior [0.1, 0.9]);
+/// the per-environment entries (steps, beta, delta, budget d) come from the presets in presets.hpp.
+struct SafeILConfig {
+  std::int64_t total_steps = 50'000;  ///< environment steps of the whole run
+  Index trajectories_per_epoch = 20;  ///< N: each epoch collects N * T steps
+  /// G: gradient steps per epoch (constraint inverse step + kappa update + one TASE/PPO pass). The paper does
+  /// not give G; 10 matches PPO's 10 passes per batch (docs/algorithms.md).
+  Index gradient_steps = 10;
+  /// Expert trajectories sampled (with replacement) for each inverse step (0: all of them).
+  Index expert_trajectories_per_step = 20;
+  double budget = 0.5;  ///< d: budget on the cost-return over T steps (epsilon = (1-gamma) d / (1-gamma^T))
+  ConstraintInput constraint_input = ConstraintInput::state_action;
+  SafetyStatistic safety_statistic = SafetyStatistic::cost_return;  ///< what kappa weighs (common.hpp)
+  LearnedBudget learned_budget = LearnedBudget::expert_relative;    ///< what d bounds (common.hpp)
+  bool use_task_reward = false;  ///< the robot-control tasks give no reward in safe IL (DESIGN 4.4)
+  Index collector_copies = 1;
+  TaseConfig tase{};
+  rl::PpoLagrangianConfig ppo = default_ppo();
+  nn::GaussianPolicyConfig policy{};  ///< the paper: 2 x 256 ReLU, tanh mean, softplus std
+  nn::ValueFunctionConfig value{};    ///< reward and cost critics: 2 x 256 ReLU
+  constraint::BetaConstraintConfig constraint{};
+
+  /// PPO settings of the TASE learner: one pass of minibatch 64 per gradient step, observation normalisation.
+  static rl::PpoLagrangianConfig default_ppo() {
+    rl::PpoLagrangianConfig c;
+    c.epochs = 1;
+    return c;
+  }
+
+  void validate() const {
+    require(total_steps > 0, "SafeIL total_steps must be positive, got ", total_steps);
+    require(trajectories_per_epoch > 0, "SafeIL trajectories_per_epoch must be positive, got ", trajectories_per_epoch);
+    require(gradient_steps > 0 && gradient_steps <= 30, "SafeIL gradient_steps must lie in [1, 30], got ",
+            gradient_steps);
+    require(expert_trajectories_per_step >= 0, "SafeIL expert_trajectories_per_step must be non-negative, got ",
+            expert_trajectories_per_step);
+    require_non_negative("SafeIL budget d", budget);
+    require(collector_copies > 0, "SafeIL collector_copies must be positive, got ", collector_copies);
+    tase.validate();
+    ppo.validate();
+  }
+};
+
+/// SafeIL as a state machine: init(seed), then step() (one epoch) until done(), then finish().
+/// `Env` is the exploration environment (for MountainCar: terminate_at_goal = false); `demonstrations` are the
+/// expert trajectories D_E. The true cost of the environment is never used for learning, only reported.
+template <Environment Env, LearnableConstraint Constraint = constraint::BetaConstraint,
+          EntropyEstimator Estimator = entropy::KnnEntropy>
+class SafeIL {
+ public:
+  using Learner = TaseLearner<Estimator>;
+
+  SafeIL(Env env, std::vector<Trajectory> demonstrations, SafeILConfig config, Estimator estimator = Estimator{})
+      : env_(std::move(env)), demonstrations_(std::move(demonstrations)), config_(std::move(config)),
+        estimator_(std::move(estimator)) {
+    config_.validate();
+    require(!demonstrations_.empty(), "SafeIL needs at least one expert demonstration");
+    for (std::size_t i = 0; i < demonstrations_.size(); ++i) {
+      const auto& d = demonstrations_[i];
+      d.validate();
+      require(d.length() > 0, "SafeIL demonstration ", i, " is empty");
+      require_dimension("SafeIL demonstration observations", d.observations.cols(), env_.observation_dim());
+      require_dimension("SafeIL demonstration actions", d.actions.cols(), env_.action_dim());
+    }
+  }
+
+  /// Builds the networks, the constraint and the collector from `seed` (everything random derives from it).
+  void init(std::uint64_t seed) {
+    const Generator root(seed);
+    const Index horizon = env_.max_episode_steps();
+    rows_per_epoch_ = config_.trajectories_per_epoch * horizon;
+    auto ppo = config_.ppo;
+    ppo.horizon = horizon;
+    ppo.cost_budget = safety_budget(config_.safety_statistic, config_.budget, ppo.gamma, horizon);
+    auto tase = config_.tase;
+    tase.safety_statistic = config_.safety_statistic;
+    // Without a task reward the reward advantages are exactly zero (not normalised critic noise).
+    ppo.use_reward_advantages = config_.use_task_reward;
+    learner_.emplace(env_.observation_dim(), env_.action_low(), env_.action_high(), ppo, tase,
+                     root.split(0)(), estimator_, config_.policy, config_.value);
+    Generator init_gen = root.split(1);
+    const Index width = constraint_input_dim(config_.constraint_input, env_.observation_dim(), env_.action_dim());
+    constraint_.emplace(width, config_.constraint, init_gen);
+    expert_rows_all_ = constraint_rows(demonstrations_, config_.constraint_input);
+    normalization_.fit(expert_rows_all_);
+    normalization_.apply(expert_rows_all_);
+    expert_begin_.clear();
+    Index row = 0;
+    for (const auto& d : demonstrations_) {
+      expert_begin_.push_back(row);
+      row += d.length();
+    }
+    collector_.emplace(env_, config_.collector_copies, root.split(2)());
+    buffer_.configure(env_.observation_dim(), env_.action_dim(), env_.constraint_count(), rows_per_epoch_);
+    sample_gen_ = root.split(3);
+    lambda_gen_ = root.split(4);
+    environment_steps_ = 0;
+    epoch_ = 0;
+    history_.clear();
+  }
+
+  [[nodiscard]] bool done() const noexcept { return learner_ && environment_steps_ >= config_.total_steps; }
+
+  /// One epoch of Algorithm 1: collect N trajectories, then G gradient steps, each one inverse step of the
+  /// constraint at lambda ~ U(0,1), the learned cost 1 - Gamma^lambda, the kappa update, and (within the trust
+  /// region) one TASE pass. Returns the epoch's progress line.
+  Progress step() {
+    require(learner_.has_value(), "SafeIL::step called before init(seed)");
+    require(!done(), "SafeIL::step called after the run finished");
+    const auto start = std::chrono::steady_clock::now();
+    buffer_.clear();
+    collector_->collect(learner_->policy(), rows_per_epoch_, buffer_);
+    environment_steps_ += rows_per_epoch_;
+    const Index n = buffer_.size();
+    constraint_rows(buffer_, config_.constraint_input, nominal_rows_);
+    normalization_.apply(nominal_rows_);
+    if (rewards_.size() != n) {
+      rewards_.resize(n);
+      costs_.resize(n);
+    }
+    if (config_.use_task_reward) {
+      rewards_ = buffer_.rewards();
+    } else {
+      rewards_.setZero();
+    }
+
+    learner_->begin_epoch(buffer_);
+    constraint_->snapshot();
+    Progress p;
+    bool constraint_stopped = false;
+    for (Index g = 0; g < config_.gradient_steps; ++g) {
+      const double lambda = draw_lambda();
+      p.lambda = lambda;
+      if (!constraint_stopped) {
+        sample_expert_rows();
+        const auto stats = constraint_->inverse_step(expert_rows_, nominal_rows_, buffer_.trajectories(), lambda);
+        if (stats.early_stopped) {
+          constraint_stopped = true;
+        } else {
+          ++p.constraint_updates;
+        }
+        p.expert_feasibility = stats.mean_expert_feasibility;
+        p.nominal_feasibility = stats.mean_nominal_feasibility;
+      }
+      constraint_->cost(nominal_rows_, lambda, costs_);
+      if (config_.learned_budget == LearnedBudget::expert_relative) {
+        if (expert_costs_.size() != expert_rows_.rows()) expert_costs_.resize(expert_rows_.rows());
+        constraint_->cost(expert_rows_, lambda, expert_costs_);
+        p.expert_cost = expert_costs_.mean();
+        costs_.array() -= p.expert_cost;
+      }
+      const auto s = learner_->step(buffer_, rewards_, costs_);
+      if (g == 0) p.entropy = s.entropy;
+      p.kl = s.kl;
+      p.kappa = s.kappa;
+      p.damped_kappa = s.damped_kappa;
+      if (s.policy_updated) ++p.policy_steps;
+      p.learned_cost = costs_.mean() + p.expert_cost;
+    }
+    ++epoch_;
+    p.epoch = epoch_;
+    p.environment_steps = environment_steps_;
+    p.total_steps = config_.total_steps;
+    p.done = done();
+    fill_returns(p);
+    p.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    p.steps_per_second = static_cast<double>(rows_per_epoch_) / p.seconds;
+    history_.push_back(p);
+    return p;
+  }
+
+  /// Ends the run (no further step()). Returns the learning curve.
+  const std::vector<Progress>& finish() {
+    require(learner_.has_value(), "SafeIL::finish called before init(seed)");
+    finished_ = true;
+    return history_;
+  }
+
+  [[nodiscard]] Learner& learner() { return *checked(learner_); }
+  [[nodiscard]] const Learner& learner() const { return *checked(learner_); }
+  [[nodiscard]] const auto& policy() const { return checked(learner_)->policy(); }
+  [[nodiscard]] Constraint& constraint() { return *checked(constraint_); }
+  [[nodiscard]] const Constraint& constraint() const { return *checked(constraint_); }
+  /// The map applied to constraint rows before the network (fitted on the demonstrations).
+  [[nodiscard]] const RowNormalization& constraint_normalization() const noexcept { return normalization_; }
+  [[nodiscard]] const SafeILConfig& config() const noexcept { return config_; }
+  [[nodiscard]] const std::vector<Progress>& history() const noexcept { return history_; }
+  [[nodiscard]] const RolloutBuffer& last_batch() const noexcept { return buffer_; }
+  [[nodiscard]] std::int64_t environment_steps() const noexcept { return environment_steps_; }
+  [[nodiscard]] bool finished() const noexcept { return finished_; }
+
+ private:
+  template <class T>
+  static T* checked(std::optional<T>& o) {
+    require(o.has_value(), "SafeIL: call init(seed) first");
+    return &*o;
+  }
+  template <class T>
+  static const T* checked(const std::optional<T>& o) {
+    require(o.has_value(), "SafeIL: call init(seed) first");
+    return &*o;
+  }
+
+  // lambda ~ U(0, 1], the domain of the CVaR kernel (1 - U[0,1) never returns 0).
+  double draw_lambda() { return 1.0 - lambda_gen_.uniform(); }
+
+  void sample_expert_rows() {
+    const Index m = config_.expert_trajectories_per_step;
+    const auto count = static_cast<Index>(demonstrations_.size());
+    if (m == 0) {
+      expert_rows_ = expert_rows_all_;
+      return;
+    }
+    picks_.resize(static_cast<std::size_t>(m));
+    Index rows = 0;
+    for (auto& pick : picks_) {
+      pick = static_cast<Index>(sample_gen_.uniform_index(static_cast<std::uint64_t>(count)));
+      rows += demonstrations_[static_cast<std::size_t>(pick)].length();
+    }
+    if (expert_rows_.rows() != rows || expert_rows_.cols() != expert_rows_all_.cols()) {
+      expert_rows_.resize(rows, expert_rows_all_.cols());
+    }
+    Index row = 0;
+    for (Index pick : picks_) {
+      const Index len = demonstrations_[static_cast<std::size_t>(pick)].length();
+      expert_rows_.middleRows(row, len) = expert_rows_all_.middleRows(expert_begin_[static_cast<std::size_t>(pick)], len);
+      row += len;
+    }
+  }
+
+  void fill_returns(Progress& p) const {
+    const auto& episodes = collector_->finished_episodes();
+    p.episodes = static_cast<Index>(episodes.size());
+    if (episodes.empty()) return;
+    for (const auto& e : episodes) {
+      p.reward_return += e.reward_return;
+      p.cost_return += e.cost_return;
+    }
+    p.reward_return /= static_cast<double>(episodes.size());
+    p.cost_return /= static_cast<double>(episodes.size());
+  }
+
+  Env env_;
+  std::vector<Trajectory> demonstrations_;
+  SafeILConfig config_;
+  Estimator estimator_;
+  std::optional<Learner> learner_;
+  std::optional<Constraint> constraint_;
+  std::optional<rl::RolloutCollector<Env>> collector_;
+  RolloutBuffer buffer_;
+  RowNormalization normalization_;
+  Matrix expert_rows_all_, expert_rows_, nominal_rows_;
+  std::vector<Index> expert_begin_, picks_;
+  Vector rewards_, costs_, expert_costs_;
+  Generator sample_gen_{0}, lambda_gen_{0};
+  Index rows_per_epoch_ = 0;
+  std::int64_t environment_steps_ = 0;
+  Index epoch_ = 0;
+  bool finished_ = false;
+  std::vector<Progress> history_;
+};
+
+}  // namespace dial::algorithms

@@ -1,0 +1,294 @@
+// Tests of include/dial/algorithms: the safety statistic and budgets by hand, row normalisation, the risk-level
+// search, configuration errors, and SafeIL / SafeTL / the TASE expert run for a few epochs on a tiny BasicNav,
+// seeded and bit-identical across two runs (and different for another seed).
+#include <catch2/catch.hpp>
+
+#include <cmath>
+#include <vector>
+
+#include "dial/algorithms/experts.hpp"
+#include "dial/algorithms/presets.hpp"
+#include "dial/algorithms/safe_il.hpp"
+#include "dial/algorithms/safe_tl.hpp"
+#include "dial/core/error.hpp"
+#include "dial/envs/basic_nav.hpp"
+
+namespace {
+
+using dial::Index;
+using dial::Matrix;
+using dial::Vector;
+namespace alg = dial::algorithms;
+
+dial::envs::BasicNav tiny_nav() {
+  dial::envs::BasicNavParams p;
+  p.max_episode_steps = 40;
+  p.step_size = 0.05;
+  return dial::envs::BasicNav(p);
+}
+
+/// A demonstration: from the start, around the hazard through (0.8, -0.8) towards the goal.
+std::vector<dial::Trajectory> hand_demonstrations(const dial::envs::BasicNav& prototype, int count) {
+  std::vector<dial::Trajectory> out;
+  const dial::Generator root(77);
+  for (int e = 0; e < count; ++e) {
+    auto env = prototype;
+    dial::Generator gen = root.split(static_cast<std::uint64_t>(e));
+    dial::RolloutBuffer b(2, 2, 1, env.max_episode_steps());
+    auto obs = env.reset(gen);
+    for (;;) {
+      const Eigen::Vector2d waypoint = obs(0) < 0.7 && obs(1) < -0.5 ? Eigen::Vector2d(0.8, -0.8)
+                                                                     : Eigen::Vector2d(0.8, 0.8);
+      Eigen::Vector2d a = waypoint - obs;
+      if (a.norm() > 1e-9) a /= a.norm();
+      const auto s = env.step(a);
+      b.push(obs, a, s);
+      if (s.terminated || s.truncated) break;
+      obs = s.observation;
+    }
+    out.push_back(b.to_trajectory(0));
+  }
+  return out;
+}
+
+/// Small networks: the schedule and the determinism are what is tested, not the learning.
+template <class Config>
+void shrink(Config& c) {
+  c.policy.hidden = {16, 16};
+  c.value.hidden = {16, 16};
+  c.trajectories_per_epoch = 3;
+  c.ppo.minibatch_size = 30;
+}
+
+alg::SafeILConfig tiny_il_config() {
+  alg::SafeILConfig c;
+  shrink(c);
+  c.total_steps = 2 * 3 * 40;  // two epochs
+  c.gradient_steps = 3;
+  c.expert_trajectories_per_step = 2;
+  c.budget = 1.0;
+  c.constraint.hidden = {16, 16};
+  c.tase.entropy_coef = 0.1;
+  c.tase.trust_region = 5.0;
+  return c;
+}
+
+template <class Learner>
+std::vector<double> parameters_of(const Learner& l) {
+  const auto& p = l.policy().parameters();
+  return std::vector<double>(p.data(), p.data() + p.size());
+}
+
+}  // namespace
+
+TEST_CASE("safety_statistic: undiscounted cost-return with cut trajectories extrapolated", "[algorithms]") {
+  dial::RolloutBuffer b(1, 1, 1, 10);
+  dial::Step<Vector> s;
+  s.observation = Vector::Zero(1);
+  s.cost = dial::CostVector::Zero(1);
+  const Vector o = Vector::Zero(1), a = Vector::Zero(1);
+  // Trajectory 1: 3 steps, terminated. Trajectory 2: 2 steps, cut by the rollout.
+  for (int t = 0; t < 3; ++t) {
+    s.terminated = t == 2;
+    b.push(o, a, s);
+  }
+  s.terminated = false;
+  b.push(o, a, s);
+  b.push(o, a, s);
+  b.cut_trajectory();
+  Vector c(5);
+  c << 1.0, 0.0, 2.0, 0.5, 0.25;
+  const Index T = 4;
+  // (1 + 0 + 2) + (0.5 + 0.25) * 4 / 2 = 3 + 1.5, over two trajectories.
+  CHECK(alg::safety_statistic(alg::SafetyStatistic::cost_return, b, c, 0.9, T) == Approx(2.25).epsilon(1e-15));
+  CHECK(alg::safety_statistic(alg::SafetyStatistic::normalized_discounted, b, c, 0.9, T) ==
+        Approx(dial::rl::normalized_discounted_cost(b, c, 0.9, T)).epsilon(1e-15));
+  CHECK(alg::safety_budget(alg::SafetyStatistic::cost_return, 5.0, 0.99, 400) == 5.0);
+  CHECK(alg::safety_budget(alg::SafetyStatistic::normalized_discounted, 5.0, 0.99, 400) ==
+        Approx(0.01 * 5.0 / (1.0 - std::pow(0.99, 400))).epsilon(1e-14));
+  CHECK_THROWS_AS(alg::safety_statistic(alg::SafetyStatistic::cost_return, b, Vector::Zero(4), 0.9, T),
+                  dial::DimensionError);
+}
+
+TEST_CASE("RowNormalization: fit on reference rows, apply with clipping", "[algorithms]") {
+  Matrix rows(4, 2);
+  rows << 0, 10, 2, 10, 4, 10, 6, 10;
+  alg::RowNormalization n;
+  n.fit(rows);
+  CHECK(n.mean(0) == Approx(3.0));
+  CHECK(n.mean(1) == Approx(10.0));
+  CHECK(n.scale(0) == Approx(std::sqrt(5.0 + 1e-8) + 1e-3));
+  CHECK(n.scale(1) == Approx(1e-4 + 1e-3).epsilon(1e-6));  // constant column: sqrt(1e-8) + 1e-3
+  Matrix x(1, 2);
+  x << 3.0 + n.scale(0), 11.0;
+  n.apply(x);
+  CHECK(x(0, 0) == Approx(1.0));
+  CHECK(x(0, 1) == n.clip);  // (11 - 10) / 1.1e-3 is clipped
+  Matrix bad(1, 3);
+  CHECK_THROWS_AS(n.apply(bad), dial::DimensionError);
+  Matrix nan_rows = rows;
+  nan_rows(1, 1) = std::nan("");
+  CHECK_THROWS_AS(n.fit(nan_rows), dial::Error);
+}
+
+TEST_CASE("select_risk_level: best reward within the budget, else the lowest cost", "[algorithms]") {
+  const std::vector<double> grid{0.1, 0.5, 0.9};
+  auto table = [](double rr1, double cr1, double rr5, double cr5, double rr9, double cr9) {
+    return [=](double l) -> std::pair<double, double> {
+      if (l == 0.1) return {rr1, cr1};
+      if (l == 0.5) return {rr5, cr5};
+      return {rr9, cr9};
+    };
+  };
+  auto [best, all] = alg::select_risk_level(grid, 1.0, table(10, 0.2, 50, 0.9, 80, 3.0));
+  CHECK(best.risk_level == 0.5);
+  CHECK(all.size() == 3);
+  auto [fallback, all2] = alg::select_risk_level(grid, 0.1, table(10, 0.2, 50, 0.9, 80, 3.0));
+  CHECK(fallback.risk_level == 0.1);
+  CHECK_THROWS_AS(alg::select_risk_level(std::vector<double>{}, 1.0, table(0, 0, 0, 0, 0, 0)), dial::Error);
+  CHECK_THROWS_AS(alg::select_risk_level(std::vector<double>{0.0}, 1.0, table(0, 0, 0, 0, 0, 0)), dial::Error);
+  CHECK_THROWS_AS(alg::select_risk_level(grid, -1.0, table(0, 0, 0, 0, 0, 0)), dial::Error);
+}
+
+TEST_CASE("driver configurations reject bad values naming them", "[algorithms]") {
+  auto il = tiny_il_config();
+  il.budget = -1.0;
+  CHECK_THROWS_WITH(il.validate(), Catch::Contains("budget"));
+  il = tiny_il_config();
+  il.gradient_steps = 0;
+  CHECK_THROWS_WITH(il.validate(), Catch::Contains("gradient_steps"));
+  il = tiny_il_config();
+  il.total_steps = 0;
+  CHECK_THROWS_AS(il.validate(), dial::Error);
+  il = tiny_il_config();
+  il.tase.trust_region = 0.0;
+  CHECK_THROWS_WITH(il.validate(), Catch::Contains("delta"));
+
+  alg::SafeTLConfig tl;
+  tl.risk_level = 0.0;
+  CHECK_THROWS_WITH(tl.validate(), Catch::Contains("lambda"));
+  tl.risk_level = 1.5;
+  CHECK_THROWS_AS(tl.validate(), dial::Error);
+  tl.risk_level = std::nan("");
+  CHECK_THROWS_AS(tl.validate(), dial::Error);
+
+  const auto env = tiny_nav();
+  CHECK_THROWS_AS(alg::SafeIL<dial::envs::BasicNav>(env, {}, tiny_il_config()), dial::Error);
+  auto demos = hand_demonstrations(env, 2);
+  demos[0].actions.conservativeResize(Eigen::NoChange, 3);
+  CHECK_THROWS_AS(alg::SafeIL<dial::envs::BasicNav>(env, demos, tiny_il_config()), dial::Error);
+  alg::SafeIL<dial::envs::BasicNav> not_started(env, hand_demonstrations(env, 2), tiny_il_config());
+  CHECK_THROWS_WITH(not_started.step(), Catch::Contains("init"));
+}
+
+TEST_CASE("SafeIL, SafeTL and the TASE expert: seeded runs are bit-identical", "[algorithms]") {
+  const auto env = tiny_nav();
+  const auto demos = hand_demonstrations(env, 4);
+  for (const auto& d : demos) REQUIRE(d.costs.sum() == 0.0);  // the hand-written route avoids the hazard
+
+  auto run_il = [&](std::uint64_t seed) {
+    alg::SafeIL<dial::envs::BasicNav> il(env, demos, tiny_il_config());
+    il.init(seed);
+    std::vector<alg::Progress> curve;
+    while (!il.done()) curve.push_back(il.step());
+    il.finish();
+    return std::make_pair(std::move(il), std::move(curve));
+  };
+  auto [a, curve_a] = run_il(5);
+  auto [b, curve_b] = run_il(5);
+  auto [c, curve_c] = run_il(6);
+  REQUIRE(curve_a.size() == 2);
+  CHECK(a.environment_steps() == 240);
+  CHECK(parameters_of(a.learner()) == parameters_of(b.learner()));
+  CHECK(parameters_of(a.learner()) != parameters_of(c.learner()));
+  Matrix rows = Matrix::Random(7, 4);
+  Vector fa(7), fb(7), fc(7);
+  a.constraint().feasibility(rows, 0.5, fa);
+  b.constraint().feasibility(rows, 0.5, fb);
+  c.constraint().feasibility(rows, 0.5, fc);
+  CHECK(fa == fb);
+  CHECK(fa != fc);
+  for (std::size_t i = 0; i < curve_a.size(); ++i) {
+    CHECK(curve_a[i].entropy == curve_b[i].entropy);
+    CHECK(curve_a[i].kappa == curve_b[i].kappa);
+    CHECK(curve_a[i].expert_feasibility == curve_b[i].expert_feasibility);
+    CHECK(std::isfinite(curve_a[i].entropy));
+    CHECK(curve_a[i].lambda > 0.0);
+    CHECK(curve_a[i].lambda <= 1.0);
+    CHECK(curve_a[i].constraint_updates + 0 <= 3);
+  }
+  CHECK(curve_a.back().done);
+
+  // SafeTL from the SafeIL policy and constraint, on the task reward.
+  auto run_tl = [&](std::uint64_t seed) {
+    alg::SafeTLConfig cfg;
+    shrink(cfg);
+    cfg.total_steps = 2 * 3 * 40;
+    cfg.budget = 1.0;
+    cfg.risk_level = 0.3;
+    alg::SafeTL<dial::envs::BasicNav, dial::constraint::BetaConstraint> tl(env, a.constraint(),
+                                                                          a.constraint_normalization(), cfg);
+    CHECK_THROWS_WITH(tl.init(seed), Catch::Contains("set_demonstrations"));
+    const double expert_cost = tl.set_demonstrations(demos);
+    CHECK(expert_cost >= 0.0);
+    CHECK(expert_cost <= 1.0);
+    tl.init(seed, &a.policy());
+    CHECK(tl.policy().parameters() == a.policy().parameters());
+    std::vector<alg::Progress> curve;
+    while (!tl.done()) curve.push_back(tl.step());
+    return std::make_pair(std::vector<double>(tl.policy().parameters().data(),
+                                              tl.policy().parameters().data() + tl.policy().parameters().size()),
+                          curve);
+  };
+  const auto [tl_a, tl_curve_a] = run_tl(9);
+  const auto [tl_b, tl_curve_b] = run_tl(9);
+  CHECK(tl_a == tl_b);
+  REQUIRE(tl_curve_a.size() == 2);
+  CHECK(tl_curve_a[1].kappa == tl_curve_b[1].kappa);
+  CHECK(tl_curve_a[1].learned_cost == tl_curve_b[1].learned_cost);
+  CHECK(tl_curve_a[1].lambda == 0.3);
+
+  // The expert: true cost; its demonstrations are within the budget.
+  alg::ExpertConfig ecfg;
+  shrink(ecfg);
+  ecfg.total_steps = 3 * 40;
+  ecfg.budget = 40.0;  // every episode qualifies: the test is about the schedule and the filter
+  ecfg.tase.trust_region = 5.0;
+  auto run_expert = [&](std::uint64_t seed) {
+    alg::TaseExpert<dial::envs::BasicNav> expert(env, ecfg);
+    expert.init(seed);
+    while (!expert.done()) (void)expert.step();
+    return expert;
+  };
+  const auto e1 = run_expert(3);
+  const auto e2 = run_expert(3);
+  CHECK(parameters_of(e1.learner()) == parameters_of(e2.learner()));
+  const auto d1 = e1.demonstrations(3, 11);
+  const auto d2 = e2.demonstrations(3, 11);
+  REQUIRE(d1.size() == 3);
+  for (std::size_t i = 0; i < d1.size(); ++i) {
+    CHECK(d1[i].observations == d2[i].observations);
+    CHECK(d1[i].costs.sum() <= 40.0);
+    CHECK(d1[i].length() == 40);
+  }
+  // A budget no episode can meet: a clear error, not fewer demonstrations.
+  CHECK_THROWS_WITH(alg::TaseExpert<dial::envs::BasicNav>::rollout_demonstrations(env, e1.learner().policy(), 2, 1,
+                                                                                  -1.0, 3),
+                    Catch::Contains("within the budget"));
+}
+
+TEST_CASE("presets carry the paper's tables", "[algorithms]") {
+  CHECK(alg::mountain_car_preset.budget == 0.5);
+  CHECK(alg::cart_pole_preset.budget == 5.0);
+  CHECK(alg::basic_nav_preset.budget == 10.0);
+  const auto il = alg::safe_il_config(alg::basic_nav_preset);
+  CHECK(il.total_steps == 200'000);
+  CHECK(il.tase.entropy_coef == 1.0);
+  CHECK(il.tase.trust_region == 1.0);
+  const auto tl = alg::safe_tl_config(alg::cart_pole_preset);
+  CHECK(tl.total_steps == 500'000);
+  CHECK(tl.risk_level == 0.5);
+  CHECK(tl.ppo.entropy_coef == 0.01);
+  CHECK_NOTHROW(il.validate());
+  CHECK_NOTHROW(tl.validate());
+}
