@@ -37,8 +37,8 @@ struct Options {
   double output_gain = -1.0;   // < 0: the environment's default
   double shaping = -1.0;       // MountainCar energy shaping scale; < 0: default
   double target_kl = -1.0;     // < 0: PpoLagrangianConfig's default
-  bool energy_gain = false;
-  bool kl_per_minibatch = false;    // MountainCar: non-invariant energy-gain shaping instead of potential-based
+  bool energy_gain = false;    // MountainCar: non-invariant energy-gain shaping instead of potential-based
+  int kl_per_minibatch = -1;   // -1: the environment's default (CartPole off, MountainCar on)
   double kappa_init = -1.0, kappa_lr = -1.0, kappa_damping = -1.0;  // < 0: the paper's defaults (1, 1e-3, 10)
   bool angle_features = true;
   bool use_double = false;
@@ -56,13 +56,15 @@ void usage() {
       "  --rollout N                  steps per rollout (default 4000)\n"
       "  --episodes N                 evaluation episodes per seed (default 20)\n"
       "  --budget d                   cost budget d on the undiscounted cost-return (default 5 / 0.5)\n"
-      "  --initial-std s              initial policy std relative to the action half-width (default 0.5 / 1.0)\n"
+      "  --initial-std s              initial policy std relative to the action half-width (default 0.5 / 0.5)\n"
       "  --entropy-coef b             action-entropy bonus (default 0 / 0.01)\n"
       "  --output-gain g              gain of the policy's last layer at init (default 0.01 / 1.0)\n"
-      "  --shaping k                  MountainCar: potential-based shaping with k x mechanical energy (default 1e4; 0 off)\n"
+      "  --shaping k                  MountainCar: potential-based shaping with k x mechanical energy (default 1e5; 0 off)\n"
       "  --energy-gain                MountainCar: shape with Phi(s') - Phi(s) (not policy-invariant) instead\n"
       "                               of the potential-based gamma Phi(s') - Phi(s)\n"
       "  --kl-per-minibatch           also stop an update at the first minibatch whose KL exceeds target_kl\n"
+      "  --kl-per-epoch               check the KL only after each epoch (default CartPole / MountainCar:\n"
+      "                               per epoch / per minibatch)\n"
       "  --target-kl k                KL early stop of the PPO epochs (default 0.02; 0 off)\n"
       "  --kappa-init k0 / --kappa-lr eta / --kappa-damping kd   safety weight (default 1 / 1e-3 / 10, the paper's)\n"
       "  --raw-angle                  CartPole: feed the wrapped angle itself instead of (cos, sin)\n"
@@ -91,7 +93,8 @@ bool parse(int argc, char** argv, Options& o) {
     else if (a == "--shaping") o.shaping = std::stod(next());
     else if (a == "--target-kl") o.target_kl = std::stod(next());
     else if (a == "--energy-gain") o.energy_gain = true;
-    else if (a == "--kl-per-minibatch") o.kl_per_minibatch = true;
+    else if (a == "--kl-per-minibatch") o.kl_per_minibatch = 1;
+    else if (a == "--kl-per-epoch") o.kl_per_minibatch = 0;
     else if (a == "--kappa-init") o.kappa_init = std::stod(next());
     else if (a == "--kappa-lr") o.kappa_lr = std::stod(next());
     else if (a == "--kappa-damping") o.kappa_damping = std::stod(next());
@@ -151,6 +154,7 @@ double seconds_since(std::chrono::steady_clock::time_point t0) {
 /// Per-environment defaults of the exploration settings (docs/results.md explains the choice).
 struct Exploration {
   double initial_std, entropy_coef, output_gain;
+  bool kl_per_minibatch;
 };
 
 template <class Scalar, class Env>
@@ -161,7 +165,7 @@ SeedResult run_seed(const Env& env, const Options& o, std::uint64_t seed, double
   cfg.cost_budget = dial::rl::cost_budget_epsilon(d, cfg.gamma, cfg.horizon);
   cfg.entropy_coef = x.entropy_coef;
   if (o.target_kl >= 0) cfg.target_kl = o.target_kl;
-  cfg.kl_stop_per_minibatch = o.kl_per_minibatch;
+  cfg.kl_stop_per_minibatch = o.kl_per_minibatch >= 0 ? o.kl_per_minibatch == 1 : x.kl_per_minibatch;
   if (o.kappa_init >= 0) cfg.safety.initial = o.kappa_init;
   if (o.kappa_lr >= 0) cfg.safety.learning_rate = o.kappa_lr;
   if (o.kappa_damping >= 0) cfg.safety.damping = o.kappa_damping;
@@ -199,10 +203,11 @@ SeedResult run_seed(const Env& env, const Options& o, std::uint64_t seed, double
     if (o.log_every > 0 && update % o.log_every == 0) {
       const double e = static_cast<double>(std::max<Index>(window_episodes, 1));
       std::printf("  seed %llu  steps %8lld  train RR %8.2f  CR %7.2f  (%3lld eps)  kappa %.4f  kappa~ %.3f  "
-                  "E[c] %.4f  eps %.4f  kl %.4f  clip %.3f  H %.3f\n",
+                  "E[c] %.4f  eps %.4f  kl %.4f  clip %.3f  H %.3f  minibatch steps %lld\n",
                   static_cast<unsigned long long>(seed), static_cast<long long>(done), window_rr / e, window_cr / e,
                   static_cast<long long>(window_episodes), stats.kappa, stats.damped_kappa, stats.expected_cost,
-                  cfg.cost_budget, stats.approx_kl, stats.clip_fraction, stats.entropy);
+                  cfg.cost_budget, stats.approx_kl, stats.clip_fraction, stats.entropy,
+                  static_cast<long long>(stats.minibatches));
       std::fflush(stdout);
       window_rr = window_cr = 0;
       window_episodes = 0;
@@ -238,9 +243,11 @@ void run_all(const Env& env, const Options& o, double d, Index steps, Exploratio
   if (o.initial_std > 0) x.initial_std = o.initial_std;
   if (o.entropy_coef >= 0) x.entropy_coef = o.entropy_coef;
   if (o.output_gain > 0) x.output_gain = o.output_gain;
-  std::printf("%s: d = %g, epsilon = %.5f, %lld steps per seed, initial std %g, entropy coef %g, output gain %g\n",
+  std::printf("%s: d = %g, epsilon = %.5f, %lld steps per seed, initial std %g, entropy coef %g, output gain %g, "
+              "KL stop per %s\n",
               o.env.c_str(), d, dial::rl::cost_budget_epsilon(d, 0.99, env.max_episode_steps()),
-              static_cast<long long>(steps), x.initial_std, x.entropy_coef, x.output_gain);
+              static_cast<long long>(steps), x.initial_std, x.entropy_coef, x.output_gain,
+              (o.kl_per_minibatch >= 0 ? o.kl_per_minibatch == 1 : x.kl_per_minibatch) ? "minibatch" : "epoch");
   {
     const dial::rl::SafetyWeightConfig paper{};
     std::printf("safety weight: kappa_0 %g, eta_kappa %g, kappa_d %g; target_kl %g\n",
@@ -283,7 +290,7 @@ int main(int argc, char** argv) {
     if (o.env == "cartpole") {
       const double d = o.budget >= 0 ? o.budget : 5.0;
       const Index steps = o.steps > 0 ? o.steps : 500000;
-      const Exploration x{0.5, 0.0, 0.01};
+      const Exploration x{0.5, 0.0, 0.01, false};
       if (o.angle_features) {
         run_all(CartPoleAngleFeatures{}, o, d, steps, x);
       } else {
@@ -292,9 +299,9 @@ int main(int argc, char** argv) {
     } else {
       const double d = o.budget >= 0 ? o.budget : 0.5;
       const Index steps = o.steps > 0 ? o.steps : 300000;
-      const Exploration x{1.0, 0.01, 1.0};
+      const Exploration x{0.5, 0.01, 1.0, true};
       const dial::envs::MountainCar env;
-      run_all(env, o, d, steps, x, Shaping<dial::envs::MountainCar>{1e4, env.params().gravity});
+      run_all(env, o, d, steps, x, Shaping<dial::envs::MountainCar>{1e5, env.params().gravity});
     }
   } catch (const std::exception& e) {
     std::fprintf(stderr, "dial-ppo: %s\n", e.what());
