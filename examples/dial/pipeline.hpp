@@ -68,6 +68,7 @@ struct Options {
   Index eval_episodes = 20;
   std::string demonstrations;  ///< il: a demonstration file other than <out>/expert/demonstrations.h5
   double constraint_lr = -1.0;  ///< -1: the paper's eta_C (1e-2)
+  double constraint_kl_bound = -1.0;  ///< -1: ICRL's 10
   bool quiet = false;
 };
 
@@ -166,14 +167,14 @@ inline dial::io::Json summary_json(const Evaluation& e, const char* mode) {
 }
 
 inline void print_summary_row(const char* what, const dial::metrics::EvaluationSummary& s) {
-  std::printf("| %-22s | %8.2f +- %-7.2f | %6.2f +- %-6.2f | %5.2f | %5.2f +- %-5.2f |\n", what, s.reward_return.mean,
+  std::printf("| %-26s | %8.2f +- %-7.2f | %6.2f +- %-6.2f | %5.2f | %5.2f +- %-5.2f |\n", what, s.reward_return.mean,
               s.reward_return.std, s.cost_return.mean, s.cost_return.std, s.constraint_violation.mean,
               s.state_entropy.mean, s.state_entropy.std);
 }
 
 inline void print_summary_header() {
-  std::printf("| %-22s | %-19s | %-16s | %-5s | %-15s |\n", "policy", "RR", "CR", "CV", "SE");
-  std::printf("|%s|%s|%s|%s|%s|\n", std::string(24, '-').c_str(), std::string(21, '-').c_str(),
+  std::printf("| %-26s | %-19s | %-16s | %-5s | %-15s |\n", "policy", "RR", "CR", "CV", "SE");
+  std::printf("|%s|%s|%s|%s|%s|\n", std::string(28, '-').c_str(), std::string(21, '-').c_str(),
               std::string(18, '-').c_str(), std::string(7, '-').c_str(), std::string(17, '-').c_str());
 }
 
@@ -281,6 +282,8 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
   app.add_option("--eval-episodes", o.eval_episodes, "evaluation episodes per policy")->capture_default_str();
   app.add_option("--demonstrations", o.demonstrations, "il: demonstration file (default: <out>/expert/demonstrations.h5)");
   app.add_option("--constraint-lr", o.constraint_lr, "il: Adam learning rate of the constraint (default: eta_C = 1e-2)");
+  app.add_option("--constraint-kl-bound", o.constraint_kl_bound,
+                 "il: bound of both early-stop KL estimates of the inverse step (default: ICRL's 10)");
   app.add_flag("--quiet", o.quiet, "no progress lines");
   try {
     app.parse(argc, argv);
@@ -357,6 +360,10 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       if (o.constraint_lr != -1.0) {
         dial::require_positive("--constraint-lr", o.constraint_lr);
         cfg.constraint.optimizer.learning_rate = o.constraint_lr;
+      }
+      if (o.constraint_kl_bound != -1.0) {
+        dial::require_positive("--constraint-kl-bound", o.constraint_kl_bound);
+        cfg.constraint.forward_kl_bound = cfg.constraint.backward_kl_bound = o.constraint_kl_bound;
       }
       alg::SafeIL<Env> il(task.exploration, std::move(demos), cfg);
       il.init(root.split(4)());
