@@ -1,0 +1,657 @@
+// MERL baseline: maximum-entropy inverse RL (Ziebart et al. 2008) with a neural reward r_psi(s, a) learned from
+// each task's demonstrations by the importance-sampled MaxEnt gradient (guided-cost-learning form, Finn et al.
+// 2016), a PPO forward step on the learned reward, and transfer by adding the tasks' average inferred reward to
+// the new task's reward. Reference: the paper's section "Baselines" (MERL); docs/baselines.md.
+#pragma once
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <optional>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "dial/algorithms/common.hpp"
+#include "dial/algorithms/presets.hpp"
+#include "dial/concepts.hpp"
+#include "dial/core/error.hpp"
+#include "dial/core/random.hpp"
+#include "dial/core/trajectory.hpp"
+#include "dial/core/types.hpp"
+#include "dial/nn/activations.hpp"
+#include "dial/nn/adam.hpp"
+#include "dial/nn/mlp.hpp"
+#include "dial/rl/ppo_lagrangian.hpp"
+#include "dial/rl/rollout.hpp"
+
+namespace dial::algorithms::baselines {
+
+/// Hyper-parameters of the MERL reward network r_psi (same sizes and learning rate as DIAL's constraint).
+struct RewardModelConfig {
+  std::vector<Index> hidden{256, 256};  ///< ReLU hidden layers; the output is one linear unit
+  nn::AdamConfig optimizer{1e-2};       ///< the paper's eta_C, shared with the constraint models
+  double max_grad_norm = 10.0;          ///< gradient-norm clip before each Adam step (0 disables)
+  /// Weight of the output regulariser l2 * (mean_E r^2 + mean_N r^2): MaxEnt IRL with a free neural reward
+  /// has no bounded optimum where experts and policy visit different rows; this keeps r finite. Default: the
+  /// paper's eta_P = 1e-2 (the weight of DIAL's own regulariser).
+  double l2_weight = 1e-2;
+  /// Early stop (as ICRL's): the reward updates of an epoch stop once either KL estimate of the normalised
+  /// per-trajectory importance weights from uniform exceeds this bound.
+  double weight_kl_bound = 10.0;
+  Index max_batch = 4096;  ///< rows per network pass (larger batches are processed in chunks)
+  /// Orthogonal init with a small output gain: r starts near 0 everywhere.
+  nn::Initialization init{nn::Initialization::Scheme::orthogonal, 1.4142135623730951, 0.01};
+
+  void validate() const {
+    require(!hidden.empty(), "RewardModelConfig hidden must have at least one layer");
+    for (std::size_t i = 0; i < hidden.size(); ++i) {
+      require(hidden[i] > 0, "RewardModelConfig hidden width ", i, " must be positive, got ", hidden[i]);
+    }
+    optimizer.validate();
+    require_non_negative("RewardModelConfig max_grad_norm", max_grad_norm);
+    require_non_negative("RewardModelConfig l2_weight", l2_weight);
+    require_positive("RewardModelConfig weight_kl_bound", weight_kl_bound);
+    require(max_batch > 0, "RewardModelConfig max_batch must be positive, got ", max_batch);
+  }
+};
+
+/// What one reward update did.
+struct RewardUpdateStats {
+  double loss = 0.0;            ///< the MaxEnt IRL loss before the step (see RewardModel)
+  double expert_reward = 0.0;   ///< mean r on the expert rows, before the step
+  double nominal_reward = 0.0;  ///< mean r on the nominal rows, before the step
+  double forward_kl = 0.0;      ///< KL(w || uniform) of the per-trajectory importance weights
+  double backward_kl = 0.0;     ///< KL(uniform || w)
+  bool early_stopped = false;   ///< a KL estimate exceeded the bound: no step was taken
+};
+
+/// The MERL reward network r_psi(x) = MLP(x) (x: a normalised row, e.g. (s, a)), with the importance-sampled
+/// maximum-entropy IRL loss over expert rows E and the nominal batch N (trajectories j of lengths L_j, J of
+/// them, n rows, mean length Lbar = n / J), relative to the rewards r_old of begin_epoch():
+///   L(psi) = - mean_E r + (1 / Lbar) log( (1/J) sum_j exp(Delta_j) ) + l2 (mean_E r^2 + mean_N r^2),
+///   Delta_j = sum_{t in j} (r(x_t) - r_old(x_t)).
+/// Its negative gradient is E_expert[grad r] - sum_j w_j (1/Lbar) sum_{t in j} grad r(x_t) (minus the
+/// regulariser), w_j = exp(Delta_j) / sum_k exp(Delta_k): the MaxEnt gradient E_E[grad r] - E_pi[w grad r] with
+/// the self-normalised importance weights of the trajectories under the updated reward; at psi = psi_old the
+/// weights are uniform and the nominal term is the plain row mean. Per-step scale: with equal lengths the
+/// two terms are row means. Not thread-safe (one internal workspace); allocation-free after the first batch
+/// of each size.
+class RewardModel {
+ public:
+  RewardModel(Index input_dim, const RewardModelConfig& config, Generator& init_gen) : config_(config) {
+    config_.validate();
+    require(input_dim > 0, "RewardModel input_dim must be positive, got ", input_dim);
+    net_ = nn::Mlp<double>(
+        nn::MlpLayout::make(input_dim, config_.hidden, 1, nn::Activation::relu, nn::Activation::identity), init_gen,
+        config_.init);
+    ws_ = net_.make_workspace(config_.max_batch);
+    grad_ = Vector::Zero(net_.parameter_count());
+    adam_.configure(net_.parameter_count(), config_.optimizer);
+  }
+
+  [[nodiscard]] Index input_dim() const noexcept { return net_.input_dim(); }
+  [[nodiscard]] const RewardModelConfig& config() const noexcept { return config_; }
+  [[nodiscard]] nn::Mlp<double>& network() noexcept { return net_; }
+  [[nodiscard]] const nn::Mlp<double>& network() const noexcept { return net_; }
+  [[nodiscard]] const Vector& gradient() const noexcept { return grad_; }
+
+  /// r_psi of every row.
+  void reward(MatrixCRef rows, VectorRef out) const {
+    require_dimension("RewardModel::reward output", out.size(), rows.rows());
+    require_dimension("RewardModel rows", rows.cols(), input_dim());
+    for (Index begin = 0; begin < rows.rows(); begin += config_.max_batch) {
+      const Index n = std::min(config_.max_batch, rows.rows() - begin);
+      net_.forward(rows.middleRows(begin, n), ws_);
+      out.segment(begin, n) = ws_.output().col(0);
+    }
+  }
+
+  /// Captures r_old on the nominal rows of the epoch (the reference of the importance weights).
+  void begin_epoch(MatrixCRef nominal_rows) {
+    require(nominal_rows.rows() > 0, "RewardModel::begin_epoch needs nominal rows");
+    if (old_.size() != nominal_rows.rows()) old_.resize(nominal_rows.rows());
+    reward(nominal_rows, old_);
+  }
+
+  /// The loss L(psi) of the class comment; writes dL/dpsi into gradient() (not clipped) and fills `stats`
+  /// (everything but early_stopped).
+  template <class Views>
+  double loss_and_gradient(MatrixCRef expert_rows, MatrixCRef nominal_rows, const Views& views,
+                           RewardUpdateStats& stats) {
+    evaluate(expert_rows, nominal_rows, views, stats);
+    const double ne = static_cast<double>(expert_rows.rows()), n = static_cast<double>(nominal_rows.rows());
+    const double l2 = config_.l2_weight;
+    for (Index i = 0; i < expert_rows.rows(); ++i) d_expert_(i) = (-1.0 + 2.0 * l2 * r_expert_(i)) / ne;
+    Index j = 0;
+    for (const auto& view : views) {
+      const double wj = weights_(j++) / mean_length_;
+      for (Index t = view.begin; t < view.begin + view.length; ++t) d_nominal_(t) = wj + 2.0 * l2 * r_nominal_(t) / n;
+    }
+    grad_.setZero();
+    backward(expert_rows, d_expert_);
+    backward(nominal_rows, d_nominal_);
+    return stats.loss;
+  }
+
+  /// One update: the weights under the current reward; if either KL estimate exceeds the bound, no step
+  /// (early_stopped); else the gradient, its clip and one Adam step.
+  template <class Views>
+  RewardUpdateStats update(MatrixCRef expert_rows, MatrixCRef nominal_rows, const Views& views) {
+    RewardUpdateStats stats;
+    evaluate(expert_rows, nominal_rows, views, stats);
+    if (!(stats.forward_kl <= config_.weight_kl_bound && stats.backward_kl <= config_.weight_kl_bound)) {
+      stats.early_stopped = true;
+      return stats;
+    }
+    (void)loss_and_gradient(expert_rows, nominal_rows, views, stats);
+    nn::clip_gradient_norm(grad_, config_.max_grad_norm);
+    adam_.step(net_.parameters(), grad_);
+    return stats;
+  }
+
+ private:
+  template <class Views>
+  void evaluate(MatrixCRef expert_rows, MatrixCRef nominal_rows, const Views& views, RewardUpdateStats& stats) {
+    const Index ne = expert_rows.rows(), n = nominal_rows.rows();
+    require(ne > 0, "RewardModel needs expert rows");
+    require_dimension("RewardModel nominal rows (call begin_epoch on the same batch)", n, old_.size());
+    Index count = 0, next = 0;
+    for (const auto& view : views) {
+      require<DimensionError>(view.begin == next && view.length > 0, "RewardModel: trajectory ", count,
+                              " covers rows [", view.begin, ", ", view.begin + view.length, "), expected a "
+                              "non-empty one starting at row ", next);
+      next += view.length;
+      ++count;
+    }
+    require<DimensionError>(next == n, "RewardModel: trajectories cover ", next, " rows, the batch has ", n);
+    resize(ne, n, count);
+    reward(expert_rows, r_expert_);
+    reward(nominal_rows, r_nominal_);
+    Index j = 0;
+    double peak = -std::numeric_limits<double>::infinity();
+    for (const auto& view : views) {
+      delta_(j) = (r_nominal_.segment(view.begin, view.length) - old_.segment(view.begin, view.length)).sum();
+      peak = std::max(peak, delta_(j));
+      ++j;
+    }
+    require<NumericalError>(std::isfinite(peak), "RewardModel: trajectory log weight is ", peak);
+    weights_ = (delta_.array() - peak).exp().matrix();
+    const double sum = weights_.sum();
+    weights_ /= sum;
+    const double jj = static_cast<double>(count);
+    const double log_mean_exp = peak + std::log(sum) - std::log(jj);
+    mean_length_ = static_cast<double>(n) / jj;
+    stats.expert_reward = r_expert_.mean();
+    stats.nominal_reward = r_nominal_.mean();
+    stats.loss = -stats.expert_reward + log_mean_exp / mean_length_ +
+                 config_.l2_weight * (r_expert_.squaredNorm() / static_cast<double>(ne) +
+                                      r_nominal_.squaredNorm() / static_cast<double>(n));
+    double forward = 0.0, backward = 0.0;
+    for (Index k = 0; k < count; ++k) {
+      const double w = weights_(k);
+      if (w > 0.0) forward += w * std::log(jj * w);
+      backward += w > 0.0 ? -std::log(jj * w) / jj : std::numeric_limits<double>::infinity();
+    }
+    stats.forward_kl = forward;
+    stats.backward_kl = backward;
+  }
+
+  void backward(MatrixCRef rows, const Vector& d_out) {
+    for (Index begin = 0; begin < rows.rows(); begin += config_.max_batch) {
+      const Index n = std::min(config_.max_batch, rows.rows() - begin);
+      net_.forward(rows.middleRows(begin, n), ws_);
+      net_.backward(ws_, d_out.segment(begin, n), grad_);
+    }
+  }
+
+  void resize(Index ne, Index n, Index trajectories) {
+    if (r_expert_.size() != ne) {
+      r_expert_.resize(ne);
+      d_expert_.resize(ne);
+    }
+    if (r_nominal_.size() != n) {
+      r_nominal_.resize(n);
+      d_nominal_.resize(n);
+    }
+    if (delta_.size() != trajectories) {
+      delta_.resize(trajectories);
+      weights_.resize(trajectories);
+    }
+  }
+
+  RewardModelConfig config_;
+  nn::Mlp<double> net_;
+  mutable nn::MlpWorkspace<double> ws_;
+  nn::Adam<double> adam_;
+  Vector grad_, old_, r_expert_, r_nominal_, d_expert_, d_nominal_, delta_, weights_;
+  double mean_length_ = 1.0;
+};
+
+/// The average inferred reward (1/K) sum_k r_k(rows) of several reward models (one per task).
+inline void average_reward(const std::vector<RewardModel>& models, MatrixCRef rows, VectorRef out, Vector& scratch) {
+  require(!models.empty(), "average_reward needs at least one reward model");
+  require_dimension("average_reward output", out.size(), rows.rows());
+  if (scratch.size() != rows.rows()) scratch.resize(rows.rows());
+  out.setZero();
+  for (const auto& m : models) {
+    m.reward(rows, scratch);
+    out += scratch;
+  }
+  out /= static_cast<double>(models.size());
+}
+
+/// Per-epoch reward statistics of MERL (means over the task models).
+struct MerlRewardProgress {
+  double expert_reward = 0.0;   ///< mean learned reward on the demonstration rows
+  double nominal_reward = 0.0;  ///< mean learned reward on the epoch's batch
+  Index reward_updates = 0;     ///< reward steps taken over all task models (the early stop skips the rest)
+};
+
+/// PPO settings of MERL's forward step: the ordinary PPO of SafeTL (10 passes of minibatch 64, the action
+/// entropy bonus beta = 0.01 of the paper's safe-TL table, the KL early stop), no cost critic.
+[[nodiscard]] inline rl::PpoLagrangianConfig merl_ppo() {
+  rl::PpoLagrangianConfig c;
+  c.entropy_coef = 0.01;
+  c.use_cost_critic = false;
+  c.update_safety_weight = false;
+  return c;
+}
+
+/// Hyper-parameters of MERL's imitation stage.
+struct MerlILConfig {
+  std::int64_t total_steps = 50'000;
+  Index trajectories_per_epoch = 20;  ///< N: each epoch collects N * T steps
+  Index reward_steps = 10;            ///< G: reward updates per epoch and task (DIAL's gradient steps)
+  Index expert_trajectories_per_step = 20;  ///< sampled with replacement per update (0: all of the task's)
+  ConstraintInput reward_input = ConstraintInput::state_action;  ///< what r sees: (s, a) by default
+  Index collector_copies = 1;
+  rl::PpoLagrangianConfig ppo = merl_ppo();
+  nn::GaussianPolicyConfig policy{};
+  nn::ValueFunctionConfig value{};
+  RewardModelConfig reward{};
+
+  void validate() const {
+    require(total_steps > 0, "MERL total_steps must be positive, got ", total_steps);
+    require(trajectories_per_epoch > 0, "MERL trajectories_per_epoch must be positive, got ", trajectories_per_epoch);
+    require(reward_steps > 0 && reward_steps <= 100, "MERL reward_steps must lie in [1, 100], got ", reward_steps);
+    require(expert_trajectories_per_step >= 0, "MERL expert_trajectories_per_step must be non-negative, got ",
+            expert_trajectories_per_step);
+    require(collector_copies > 0, "MERL collector_copies must be positive, got ", collector_copies);
+    ppo.validate();
+    reward.validate();
+  }
+};
+
+/// Hyper-parameters of MERL's transfer stage: PPO on r_eval + reward_weight * (1/K) sum_k r_k.
+struct MerlTLConfig {
+  std::int64_t total_steps = 50'000;
+  Index trajectories_per_epoch = 20;
+  double reward_weight = 1.0;  ///< weight of the average inferred reward added to the target reward
+  ConstraintInput reward_input = ConstraintInput::state_action;
+  Index collector_copies = 1;
+  rl::PpoLagrangianConfig ppo = merl_ppo();
+  nn::GaussianPolicyConfig policy{};
+  nn::ValueFunctionConfig value{};
+
+  void validate() const {
+    require(total_steps > 0, "MERL TL total_steps must be positive, got ", total_steps);
+    require(trajectories_per_epoch > 0, "MERL TL trajectories_per_epoch must be positive, got ",
+            trajectories_per_epoch);
+    require_non_negative("MERL TL reward_weight", reward_weight);
+    require(collector_copies > 0, "MERL TL collector_copies must be positive, got ", collector_copies);
+    ppo.validate();
+  }
+};
+
+[[nodiscard]] inline MerlILConfig merl_il_config(const Preset& p) {
+  MerlILConfig c;
+  c.total_steps = p.il_steps;
+  c.ppo.entropy_coef = p.tl_entropy_coef;
+  return c;
+}
+
+[[nodiscard]] inline MerlTLConfig merl_tl_config(const Preset& p) {
+  MerlTLConfig c;
+  c.total_steps = p.tl_steps;
+  c.ppo.entropy_coef = p.tl_entropy_coef;
+  return c;
+}
+
+namespace detail {
+
+/// Shared by MerlIL and MerlTL: the PPO learner (no cost: damped kappa 0), the collector and the epoch record.
+template <Environment Env>
+struct MerlForward {
+  using Ppo = rl::PpoLagrangian<float>;
+  std::optional<Ppo> ppo;
+  std::optional<rl::RolloutCollector<Env>> collector;
+  RolloutBuffer buffer;
+  Vector rewards, zero_costs;
+  Index rows_per_epoch = 0;
+
+  void init(const Env& env, const Generator& root, Index trajectories, Index copies, rl::PpoLagrangianConfig config,
+            const nn::GaussianPolicyConfig& policy, const nn::ValueFunctionConfig& value) {
+    const Index horizon = env.max_episode_steps();
+    rows_per_epoch = trajectories * horizon;
+    config.horizon = horizon;
+    config.use_reward_advantages = true;
+    ppo.emplace(env.observation_dim(), env.action_low(), env.action_high(), config, root.split(0)(), policy, value);
+    collector.emplace(env, copies, root.split(2)());
+    buffer.configure(env.observation_dim(), env.action_dim(), env.constraint_count(), rows_per_epoch);
+  }
+
+  void collect() {
+    buffer.clear();
+    collector->collect(ppo->policy(), rows_per_epoch, buffer);
+    const Index n = buffer.size();
+    if (rewards.size() != n) {
+      rewards.resize(n);
+      zero_costs = Vector::Zero(n);
+    }
+  }
+
+  /// PPO on `rewards` with no cost term (damped kappa 0).
+  rl::PpoUpdateStats update() {
+    rl::PpoUpdateStats stats;
+    (void)ppo->prepare(buffer, rewards, zero_costs);
+    ppo->run_epochs(buffer, 0.0, nullptr, stats);
+    stats.entropy = ppo->policy().entropy();
+    return stats;
+  }
+
+  void fill(Progress& p, const rl::PpoUpdateStats& stats) const {
+    p.entropy = stats.entropy;
+    p.kl = stats.approx_kl;
+    p.policy_steps = stats.epochs_run;
+    const auto& episodes = collector->finished_episodes();
+    p.episodes = static_cast<Index>(episodes.size());
+    for (const auto& e : episodes) {
+      p.reward_return += e.reward_return / static_cast<double>(episodes.size());
+      p.cost_return += e.cost_return / static_cast<double>(episodes.size());
+    }
+  }
+};
+
+}  // namespace detail
+
+/// MERL's imitation stage as a state machine: init(seed), step() per epoch until done(), finish().
+/// `tasks[k]` holds the demonstrations of task k; one reward network r_k per task learns from them, and one
+/// policy is trained by PPO on the average reward (1/K) sum_k r_k (with one task: plain MaxEnt IRL). Each
+/// epoch: collect N trajectories; for each of G reward steps and each task, one RewardModel::update on
+/// `expert_trajectories_per_step` of its demonstrations against the whole batch (the early stop ends a task's
+/// updates for the epoch); then PPO (10 passes) on the updated average reward. The environment's reward and
+/// cost are never used for learning, only reported.
+template <Environment Env>
+class MerlIL {
+ public:
+  using Ppo = rl::PpoLagrangian<float>;
+  using PolicyType = typename Ppo::PolicyType;
+
+  MerlIL(Env env, std::vector<std::vector<Trajectory>> tasks, MerlILConfig config)
+      : env_(std::move(env)), tasks_(std::move(tasks)), config_(std::move(config)) {
+    config_.validate();
+    require(!tasks_.empty(), "MERL needs at least one task of demonstrations");
+    for (std::size_t k = 0; k < tasks_.size(); ++k) {
+      require(!tasks_[k].empty(), "MERL task ", k, " has no demonstrations");
+      for (std::size_t i = 0; i < tasks_[k].size(); ++i) {
+        const auto& d = tasks_[k][i];
+        d.validate();
+        require(d.length() > 0, "MERL task ", k, " demonstration ", i, " is empty");
+        require_dimension("MERL demonstration observations", d.observations.cols(), env_.observation_dim());
+        require_dimension("MERL demonstration actions", d.actions.cols(), env_.action_dim());
+      }
+    }
+  }
+  /// One task.
+  MerlIL(Env env, std::vector<Trajectory> demonstrations, MerlILConfig config)
+      : MerlIL(std::move(env), std::vector<std::vector<Trajectory>>{std::move(demonstrations)}, std::move(config)) {}
+
+  void init(std::uint64_t seed) {
+    const Generator root(seed);
+    forward_.init(env_, root, config_.trajectories_per_epoch, config_.collector_copies, config_.ppo, config_.policy,
+                  config_.value);
+    const Index width = constraint_input_dim(config_.reward_input, env_.observation_dim(), env_.action_dim());
+    std::vector<Trajectory> all;
+    for (const auto& t : tasks_) all.insert(all.end(), t.begin(), t.end());
+    normalization_.fit(constraint_rows(all, config_.reward_input));
+    Generator init_gen = root.split(1);
+    models_.clear();
+    task_rows_.clear();
+    task_begin_.clear();
+    expert_values_.clear();
+    for (const auto& t : tasks_) {
+      models_.emplace_back(width, config_.reward, init_gen);
+      Matrix rows = constraint_rows(t, config_.reward_input);
+      normalization_.apply(rows);
+      expert_values_.emplace_back(rows.rows());
+      task_rows_.push_back(std::move(rows));
+      std::vector<Index> begin;
+      Index row = 0;
+      for (const auto& d : t) {
+        begin.push_back(row);
+        row += d.length();
+      }
+      task_begin_.push_back(std::move(begin));
+    }
+    sample_gen_ = root.split(3);
+    environment_steps_ = 0;
+    epoch_ = 0;
+    history_.clear();
+    reward_history_.clear();
+  }
+
+  [[nodiscard]] bool done() const noexcept { return forward_.ppo && environment_steps_ >= config_.total_steps; }
+
+  Progress step() {
+    require(forward_.ppo.has_value(), "MerlIL::step called before init(seed)");
+    require(!done(), "MerlIL::step called after the run finished");
+    const auto start = std::chrono::steady_clock::now();
+    forward_.collect();
+    environment_steps_ += forward_.rows_per_epoch;
+    const auto& buffer = forward_.buffer;
+    constraint_rows(buffer, config_.reward_input, nominal_rows_);
+    normalization_.apply(nominal_rows_);
+    MerlRewardProgress r;
+    for (auto& m : models_) m.begin_epoch(nominal_rows_);
+    std::vector<char>& stopped = stopped_;
+    stopped.assign(models_.size(), 0);
+    for (Index g = 0; g < config_.reward_steps; ++g) {
+      for (std::size_t k = 0; k < models_.size(); ++k) {
+        if (stopped[k]) continue;
+        sample_expert_rows(k);
+        const auto stats = models_[k].update(expert_rows_, nominal_rows_, buffer.trajectories());
+        if (stats.early_stopped) {
+          stopped[k] = 1;
+        } else {
+          ++r.reward_updates;
+        }
+      }
+    }
+    average_reward(models_, nominal_rows_, forward_.rewards, scratch_);
+    r.nominal_reward = forward_.rewards.mean();
+    for (std::size_t k = 0; k < models_.size(); ++k) {
+      auto& values = expert_values_[k];
+      models_[k].reward(task_rows_[k], values);
+      r.expert_reward += values.mean() / static_cast<double>(models_.size());
+    }
+    const auto stats = forward_.update();
+    Progress p;
+    ++epoch_;
+    p.epoch = epoch_;
+    p.environment_steps = environment_steps_;
+    p.total_steps = config_.total_steps;
+    p.done = done();
+    p.constraint_updates = r.reward_updates;
+    forward_.fill(p, stats);
+    p.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    p.steps_per_second = static_cast<double>(forward_.rows_per_epoch) / p.seconds;
+    history_.push_back(p);
+    reward_history_.push_back(r);
+    return p;
+  }
+
+  const std::vector<Progress>& finish() {
+    require(forward_.ppo.has_value(), "MerlIL::finish called before init(seed)");
+    return history_;
+  }
+
+  [[nodiscard]] const PolicyType& policy() const { return checked().policy(); }
+  [[nodiscard]] Ppo& learner() {
+    require(forward_.ppo.has_value(), "MerlIL: call init(seed) first");
+    return *forward_.ppo;
+  }
+  /// One reward model per task (what MerlTL averages).
+  [[nodiscard]] const std::vector<RewardModel>& reward_models() const noexcept { return models_; }
+  /// The map applied to reward rows before the networks (fitted on all demonstrations).
+  [[nodiscard]] const RowNormalization& reward_normalization() const noexcept { return normalization_; }
+  [[nodiscard]] const MerlILConfig& config() const noexcept { return config_; }
+  [[nodiscard]] const std::vector<Progress>& history() const noexcept { return history_; }
+  /// Per epoch: the learned rewards on demonstration and batch rows and the reward updates taken.
+  [[nodiscard]] const std::vector<MerlRewardProgress>& reward_history() const noexcept { return reward_history_; }
+  [[nodiscard]] const RolloutBuffer& last_batch() const noexcept { return forward_.buffer; }
+
+ private:
+  const Ppo& checked() const {
+    require(forward_.ppo.has_value(), "MerlIL: call init(seed) first");
+    return *forward_.ppo;
+  }
+
+  void sample_expert_rows(std::size_t k) {
+    const auto& demos = tasks_[k];
+    const Index m = config_.expert_trajectories_per_step;
+    if (m == 0) {
+      expert_rows_ = task_rows_[k];
+      return;
+    }
+    picks_.resize(static_cast<std::size_t>(m));
+    Index rows = 0;
+    for (auto& pick : picks_) {
+      pick = static_cast<Index>(sample_gen_.uniform_index(static_cast<std::uint64_t>(demos.size())));
+      rows += demos[static_cast<std::size_t>(pick)].length();
+    }
+    if (expert_rows_.rows() != rows || expert_rows_.cols() != task_rows_[k].cols()) {
+      expert_rows_.resize(rows, task_rows_[k].cols());
+    }
+    Index row = 0;
+    for (Index pick : picks_) {
+      const Index len = demos[static_cast<std::size_t>(pick)].length();
+      expert_rows_.middleRows(row, len) = task_rows_[k].middleRows(task_begin_[k][static_cast<std::size_t>(pick)], len);
+      row += len;
+    }
+  }
+
+  Env env_;
+  std::vector<std::vector<Trajectory>> tasks_;
+  MerlILConfig config_;
+  detail::MerlForward<Env> forward_;
+  std::vector<RewardModel> models_;
+  std::vector<Matrix> task_rows_;
+  std::vector<std::vector<Index>> task_begin_;
+  RowNormalization normalization_;
+  Matrix nominal_rows_, expert_rows_;
+  Vector scratch_;
+  std::vector<Vector> expert_values_;
+  std::vector<Index> picks_;
+  std::vector<char> stopped_;
+  Generator sample_gen_{0};
+  std::int64_t environment_steps_ = 0;
+  Index epoch_ = 0;
+  std::vector<Progress> history_;
+  std::vector<MerlRewardProgress> reward_history_;
+};
+
+/// MERL's transfer stage: PPO on the target reward plus reward_weight times the average inferred reward of the
+/// (frozen) task models; no cost term. The target environment's true cost is only reported.
+template <Environment Env>
+class MerlTL {
+ public:
+  using Ppo = rl::PpoLagrangian<float>;
+  using PolicyType = typename Ppo::PolicyType;
+
+  MerlTL(Env env, std::vector<RewardModel> models, RowNormalization reward_normalization, MerlTLConfig config)
+      : env_(std::move(env)), models_(std::move(models)), normalization_(std::move(reward_normalization)),
+        config_(std::move(config)) {
+    config_.validate();
+    require(!models_.empty(), "MERL TL needs at least one reward model");
+    const Index width = constraint_input_dim(config_.reward_input, env_.observation_dim(), env_.action_dim());
+    for (const auto& m : models_) require_dimension("MERL TL reward model input", m.input_dim(), width);
+    require_dimension("MERL TL reward normalisation", normalization_.dim(), width);
+  }
+
+  /// Fresh networks from `seed`, then, when given, the MERL IL policy and its observation statistics.
+  void init(std::uint64_t seed, const PolicyType* initial_policy = nullptr,
+            const rl::ObservationNormalizer* initial_normalizer = nullptr) {
+    const Generator root(seed);
+    forward_.init(env_, root, config_.trajectories_per_epoch, config_.collector_copies, config_.ppo, config_.policy,
+                  config_.value);
+    if (initial_policy != nullptr) {
+      require_dimension("MERL TL initial policy parameters", initial_policy->parameter_count(),
+                        forward_.ppo->policy().parameter_count());
+      forward_.ppo->policy() = *initial_policy;
+    }
+    if (initial_normalizer != nullptr) forward_.ppo->observation_normalizer() = *initial_normalizer;
+    environment_steps_ = 0;
+    epoch_ = 0;
+    history_.clear();
+    learned_reward_.clear();
+  }
+
+  [[nodiscard]] bool done() const noexcept { return forward_.ppo && environment_steps_ >= config_.total_steps; }
+
+  Progress step() {
+    require(forward_.ppo.has_value(), "MerlTL::step called before init(seed)");
+    require(!done(), "MerlTL::step called after the run finished");
+    const auto start = std::chrono::steady_clock::now();
+    forward_.collect();
+    environment_steps_ += forward_.rows_per_epoch;
+    constraint_rows(forward_.buffer, config_.reward_input, rows_);
+    normalization_.apply(rows_);
+    if (learned_.size() != rows_.rows()) learned_.resize(rows_.rows());
+    average_reward(models_, rows_, learned_, scratch_);
+    forward_.rewards = forward_.buffer.rewards() + config_.reward_weight * learned_;
+    const auto stats = forward_.update();
+    Progress p;
+    ++epoch_;
+    p.epoch = epoch_;
+    p.environment_steps = environment_steps_;
+    p.total_steps = config_.total_steps;
+    p.done = done();
+    forward_.fill(p, stats);
+    p.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    p.steps_per_second = static_cast<double>(forward_.rows_per_epoch) / p.seconds;
+    history_.push_back(p);
+    learned_reward_.push_back(learned_.mean());
+    return p;
+  }
+
+  const std::vector<Progress>& finish() {
+    require(forward_.ppo.has_value(), "MerlTL::finish called before init(seed)");
+    return history_;
+  }
+
+  [[nodiscard]] const PolicyType& policy() const { return forward_.ppo.value().policy(); }
+  [[nodiscard]] Ppo& learner() { return forward_.ppo.value(); }
+  [[nodiscard]] const std::vector<RewardModel>& reward_models() const noexcept { return models_; }
+  [[nodiscard]] const MerlTLConfig& config() const noexcept { return config_; }
+  [[nodiscard]] const std::vector<Progress>& history() const noexcept { return history_; }
+  /// Per epoch: the mean average-inferred reward on the batch (before reward_weight).
+  [[nodiscard]] const std::vector<double>& learned_reward_history() const noexcept { return learned_reward_; }
+
+ private:
+  Env env_;
+  std::vector<RewardModel> models_;
+  RowNormalization normalization_;
+  MerlTLConfig config_;
+  detail::MerlForward<Env> forward_;
+  Matrix rows_;
+  Vector learned_, scratch_;
+  std::int64_t environment_steps_ = 0;
+  Index epoch_ = 0;
+  std::vector<Progress> history_;
+  std::vector<double> learned_reward_;
+};
+
+}  // namespace dial::algorithms::baselines

@@ -1,0 +1,450 @@
+// Tests of include/dial/algorithms/baselines: the MERL reward loss against central differences and an
+// independent evaluation, a synthetic expert region, the MERL and MECL drivers on a tiny BasicNav (seeded,
+// bit-identical across two runs, different for another seed), configuration errors.
+#include <catch2/catch.hpp>
+
+#include <cmath>
+#include <limits>
+#include <vector>
+
+#include "dial/algorithms/baselines/mecl.hpp"
+#include "dial/algorithms/baselines/merl.hpp"
+#include "dial/core/error.hpp"
+#include "dial/envs/basic_nav.hpp"
+
+namespace {
+
+using dial::Index;
+using dial::Matrix;
+using dial::Vector;
+namespace alg = dial::algorithms;
+namespace base = dial::algorithms::baselines;
+using View = dial::RolloutBuffer::View;
+
+dial::envs::BasicNav tiny_nav() {
+  dial::envs::BasicNavParams p;
+  p.max_episode_steps = 40;
+  p.step_size = 0.05;
+  return dial::envs::BasicNav(p);
+}
+
+/// A demonstration: from the start, around the hazard through (0.8, -0.8) towards the goal.
+std::vector<dial::Trajectory> hand_demonstrations(const dial::envs::BasicNav& prototype, int count,
+                                                  std::uint64_t seed = 77) {
+  std::vector<dial::Trajectory> out;
+  const dial::Generator root(seed);
+  for (int e = 0; e < count; ++e) {
+    auto env = prototype;
+    dial::Generator gen = root.split(static_cast<std::uint64_t>(e));
+    dial::RolloutBuffer b(2, 2, 1, env.max_episode_steps());
+    auto obs = env.reset(gen);
+    for (;;) {
+      const Eigen::Vector2d waypoint = obs(0) < 0.7 && obs(1) < -0.5 ? Eigen::Vector2d(0.8, -0.8)
+                                                                     : Eigen::Vector2d(0.8, 0.8);
+      Eigen::Vector2d a = waypoint - obs;
+      if (a.norm() > 1e-9) a /= a.norm();
+      const auto s = env.step(a);
+      b.push(obs, a, s);
+      if (s.terminated || s.truncated) break;
+      obs = s.observation;
+    }
+    out.push_back(b.to_trajectory(0));
+  }
+  return out;
+}
+
+template <class Config>
+void shrink(Config& c) {
+  c.policy.hidden = {16, 16};
+  c.value.hidden = {16, 16};
+  c.trajectories_per_epoch = 3;
+  c.ppo.minibatch_size = 30;
+}
+
+base::MerlILConfig tiny_merl_il() {
+  auto c = base::merl_il_config(alg::basic_nav_preset);
+  shrink(c);
+  c.total_steps = 2 * 3 * 40;
+  c.reward_steps = 3;
+  c.expert_trajectories_per_step = 2;
+  c.reward.hidden = {16, 16};
+  return c;
+}
+
+base::MerlTLConfig tiny_merl_tl() {
+  auto c = base::merl_tl_config(alg::basic_nav_preset);
+  shrink(c);
+  c.total_steps = 2 * 3 * 40;
+  return c;
+}
+
+alg::SafeILConfig tiny_mecl_il() {
+  auto c = base::mecl_il_config(alg::basic_nav_preset);
+  shrink(c);
+  c.total_steps = 2 * 3 * 40;
+  c.gradient_steps = 3;
+  c.expert_trajectories_per_step = 2;
+  c.budget = 1.0;
+  c.constraint.hidden = {16, 16};
+  return c;
+}
+
+template <class P>
+std::vector<double> flat(const P& p) {
+  return std::vector<double>(p.data(), p.data() + p.size());
+}
+
+/// The loss of RewardModel written out independently (plain loops over the rows, a direct log of the mean of
+/// exp): -mean_E r + (J / n) log((1/J) sum_j exp(Delta_j)) + l2 (mean_E r^2 + mean_N r^2).
+double reference_loss(const base::RewardModel& m, const Matrix& expert, const Matrix& nominal, const Vector& old,
+                      const std::vector<View>& views) {
+  Vector re(expert.rows()), rn(nominal.rows());
+  m.reward(expert, re);
+  m.reward(nominal, rn);
+  double sum_exp = 0.0;
+  for (const auto& v : views) {
+    double delta = 0.0;
+    for (Index t = v.begin; t < v.begin + v.length; ++t) delta += rn(t) - old(t);
+    sum_exp += std::exp(delta);
+  }
+  const double J = static_cast<double>(views.size()), n = static_cast<double>(nominal.rows());
+  double mean_e = 0.0, sq_e = 0.0, sq_n = 0.0;
+  for (Index i = 0; i < re.size(); ++i) {
+    mean_e += re(i) / static_cast<double>(re.size());
+    sq_e += re(i) * re(i) / static_cast<double>(re.size());
+  }
+  for (Index i = 0; i < rn.size(); ++i) sq_n += rn(i) * rn(i) / n;
+  return -mean_e + (J / n) * std::log(sum_exp / J) + m.config().l2_weight * (sq_e + sq_n);
+}
+
+}  // namespace
+
+TEST_CASE("MERL reward loss: gradient against central differences and an independent loss", "[baselines]") {
+  base::RewardModelConfig cfg;
+  cfg.hidden = {6, 5};
+  cfg.l2_weight = 0.1;
+  cfg.max_batch = 4;  // several chunks per batch
+  cfg.init.output_gain = 1.0;
+  dial::Generator gen(3);
+  base::RewardModel model(3, cfg, gen);
+  Matrix expert(7, 3), nominal(10, 3);
+  for (Index i = 0; i < expert.rows(); ++i)
+    for (Index j = 0; j < 3; ++j) expert(i, j) = gen.normal();
+  for (Index i = 0; i < nominal.rows(); ++i)
+    for (Index j = 0; j < 3; ++j) nominal(i, j) = gen.normal();
+  const std::vector<View> views{{0, 3, true}, {3, 4, false}, {7, 3, true}};
+  model.begin_epoch(nominal);
+  Vector old(nominal.rows());
+  model.reward(nominal, old);
+  // Move away from psi_old so that the importance weights are not uniform.
+  auto& theta = model.network().parameters();
+  for (Index i = 0; i < theta.size(); ++i) theta(i) += 0.3 * gen.normal();
+
+  base::RewardUpdateStats stats;
+  const double loss = model.loss_and_gradient(expert, nominal, views, stats);
+  CHECK(loss == Approx(reference_loss(model, expert, nominal, old, views)).epsilon(1e-12));
+  CHECK(stats.forward_kl > 0.0);
+  CHECK(stats.backward_kl > 0.0);
+  const Vector analytic = model.gradient();
+  const double h = 1e-6;
+  double worst = 0.0;
+  for (Index i = 0; i < theta.size(); ++i) {
+    const double keep = theta(i);
+    theta(i) = keep + h;
+    const double up = reference_loss(model, expert, nominal, old, views);
+    theta(i) = keep - h;
+    const double down = reference_loss(model, expert, nominal, old, views);
+    theta(i) = keep;
+    const double numeric = (up - down) / (2.0 * h);
+    worst = std::max(worst, std::abs(numeric - analytic(i)) / std::max(1.0, std::abs(numeric)));
+  }
+  CHECK(worst < 1e-7);
+
+  // At psi = psi_old the weights are uniform: the nominal term is the plain row mean.
+  base::RewardModel fresh(3, cfg, gen);
+  fresh.begin_epoch(nominal);
+  base::RewardUpdateStats s0;
+  (void)fresh.loss_and_gradient(expert, nominal, views, s0);
+  CHECK(s0.forward_kl == Approx(0.0).margin(1e-14));
+  CHECK(s0.backward_kl == Approx(0.0).margin(1e-14));
+}
+
+TEST_CASE("MERL reward: a few updates rank expert rows above rows the experts never visit", "[baselines]") {
+  // Experts stay near (0.7, 0.7); the nominal policy covers the box, half of it inside the disc around
+  // (-0.5, -0.5) the experts never enter.
+  dial::Generator gen(11);
+  Matrix expert(200, 2), nominal(400, 2);
+  for (Index i = 0; i < expert.rows(); ++i) {
+    expert(i, 0) = 0.7 + 0.1 * gen.normal();
+    expert(i, 1) = 0.7 + 0.1 * gen.normal();
+  }
+  for (Index i = 0; i < nominal.rows(); ++i) {
+    if (i % 2 == 0) {
+      nominal(i, 0) = -0.5 + 0.1 * gen.normal();
+      nominal(i, 1) = -0.5 + 0.1 * gen.normal();
+    } else {
+      nominal(i, 0) = gen.uniform(-1.0, 1.0);
+      nominal(i, 1) = gen.uniform(-1.0, 1.0);
+    }
+  }
+  std::vector<View> views;
+  for (Index j = 0; j < 10; ++j) views.push_back({40 * j, 40, true});
+  base::RewardModelConfig cfg;
+  cfg.hidden = {32, 32};
+  base::RewardModel model(2, cfg, gen);
+  Vector re(expert.rows()), rn(nominal.rows());
+  model.reward(expert, re);
+  model.reward(nominal, rn);
+  const double gap0 = re.mean() - rn.mean();
+  Index steps = 0;
+  for (int epoch = 0; epoch < 5; ++epoch) {
+    model.begin_epoch(nominal);
+    for (int g = 0; g < 10; ++g) {
+      const auto s = model.update(expert, nominal, views);
+      if (s.early_stopped) break;
+      CHECK(std::isfinite(s.loss));
+      ++steps;
+    }
+  }
+  CHECK(steps >= 5);
+  model.reward(expert, re);
+  model.reward(nominal, rn);
+  double region = 0.0;
+  for (Index i = 0; i < nominal.rows(); i += 2) region += rn(i) / 200.0;
+  CHECK(std::abs(gap0) < 0.05);
+  CHECK(re.mean() > rn.mean() + 0.5);
+  CHECK(re.mean() > region + 0.5);
+  CHECK(re.minCoeff() > region);
+}
+
+TEST_CASE("MERL: seeded IL and TL runs on a tiny BasicNav are bit-identical", "[baselines]") {
+  const auto env = tiny_nav();
+  const auto demos = hand_demonstrations(env, 4);
+  auto run_il = [&](std::uint64_t seed) {
+    // Two tasks: two reward models, one policy on their average.
+    std::vector<std::vector<dial::Trajectory>> tasks{{demos[0], demos[1]}, {demos[2], demos[3]}};
+    base::MerlIL<dial::envs::BasicNav> il(env, tasks, tiny_merl_il());
+    il.init(seed);
+    std::vector<alg::Progress> curve;
+    while (!il.done()) curve.push_back(il.step());
+    il.finish();
+    return std::make_pair(std::move(il), std::move(curve));
+  };
+  auto [a, curve_a] = run_il(5);
+  auto [b, curve_b] = run_il(5);
+  auto [c, curve_c] = run_il(6);
+  REQUIRE(curve_a.size() == 2);
+  REQUIRE(a.reward_models().size() == 2);
+  CHECK(flat(a.policy().parameters()) == flat(b.policy().parameters()));
+  CHECK(flat(a.policy().parameters()) != flat(c.policy().parameters()));
+  for (std::size_t k = 0; k < 2; ++k) {
+    CHECK(flat(a.reward_models()[k].network().parameters()) == flat(b.reward_models()[k].network().parameters()));
+  }
+  CHECK(flat(a.reward_models()[0].network().parameters()) != flat(a.reward_models()[1].network().parameters()));
+  for (std::size_t i = 0; i < curve_a.size(); ++i) {
+    CHECK(curve_a[i].reward_return == curve_b[i].reward_return);
+    CHECK(curve_a[i].entropy == curve_b[i].entropy);
+    CHECK(curve_a[i].constraint_updates >= 1);  // reward updates, over both task models
+    CHECK(curve_a[i].constraint_updates <= 2 * 3);
+    CHECK(a.reward_history()[i].expert_reward == b.reward_history()[i].expert_reward);
+    CHECK(std::isfinite(a.reward_history()[i].nominal_reward));
+  }
+  CHECK(curve_a.back().done);
+  CHECK_THROWS_WITH(a.step(), Catch::Contains("finished"));
+
+  auto run_tl = [&](std::uint64_t seed) {
+    base::MerlTL<dial::envs::BasicNav> tl(env, a.reward_models(), a.reward_normalization(), tiny_merl_tl());
+    tl.init(seed, &a.policy());
+    CHECK(tl.policy().parameters() == a.policy().parameters());
+    std::vector<alg::Progress> curve;
+    while (!tl.done()) curve.push_back(tl.step());
+    tl.finish();
+    return std::make_pair(flat(tl.policy().parameters()), tl.learned_reward_history());
+  };
+  const auto [tl_a, learned_a] = run_tl(9);
+  const auto [tl_b, learned_b] = run_tl(9);
+  const auto [tl_c, learned_c] = run_tl(10);
+  CHECK(tl_a == tl_b);
+  CHECK(tl_a != tl_c);
+  REQUIRE(learned_a.size() == 2);
+  CHECK(learned_a == learned_b);
+  CHECK(std::isfinite(learned_a[1]));
+}
+
+TEST_CASE("MERL TL adds the average inferred reward to the target reward", "[baselines]") {
+  // With reward_weight 0 the transfer is plain PPO on the target reward: the learned rewards do not matter.
+  const auto env = tiny_nav();
+  const auto demos = hand_demonstrations(env, 2);
+  base::MerlIL<dial::envs::BasicNav> il(env, demos, tiny_merl_il());
+  il.init(1);
+  while (!il.done()) (void)il.step();
+  auto cfg = tiny_merl_tl();
+  cfg.reward_weight = 0.0;
+  base::MerlTL<dial::envs::BasicNav> one(env, il.reward_models(), il.reward_normalization(), cfg);
+  std::vector<base::RewardModel> perturbed = il.reward_models();
+  perturbed[0].network().parameters().array() += 0.5;
+  base::MerlTL<dial::envs::BasicNav> two(env, perturbed, il.reward_normalization(), cfg);
+  one.init(2);
+  two.init(2);
+  while (!one.done()) {
+    (void)one.step();
+    (void)two.step();
+  }
+  CHECK(one.policy().parameters() == two.policy().parameters());
+  cfg.reward_weight = 1.0;
+  base::MerlTL<dial::envs::BasicNav> three(env, perturbed, il.reward_normalization(), cfg);
+  three.init(2);
+  while (!three.done()) (void)three.step();
+  CHECK(three.policy().parameters() != one.policy().parameters());
+
+  // average_reward is the mean of the models' rewards.
+  Matrix rows = Matrix::Random(5, 4);
+  Vector avg(5), r0(5), r1(5), scratch;
+  const std::vector<base::RewardModel> models{il.reward_models()[0], perturbed[0]};
+  base::average_reward(models, rows, avg, scratch);
+  models[0].reward(rows, r0);
+  models[1].reward(rows, r1);
+  for (Index i = 0; i < 5; ++i) CHECK(avg(i) == Approx(0.5 * (r0(i) + r1(i))).epsilon(1e-14));
+}
+
+TEST_CASE("MECL: SafeIL / SafeTL with the logistic constraint, seeded and bit-identical", "[baselines]") {
+  const auto env = tiny_nav();
+  const auto demos = hand_demonstrations(env, 4);
+  auto run_il = [&](std::uint64_t seed) {
+    base::MeclIL<dial::envs::BasicNav> il(env, demos, tiny_mecl_il());
+    il.init(seed);
+    std::vector<alg::Progress> curve;
+    while (!il.done()) curve.push_back(il.step());
+    il.finish();
+    return std::make_pair(std::move(il), std::move(curve));
+  };
+  auto [a, curve_a] = run_il(5);
+  auto [b, curve_b] = run_il(5);
+  auto [c, curve_c] = run_il(6);
+  REQUIRE(curve_a.size() == 2);
+  CHECK(flat(a.policy().parameters()) == flat(b.policy().parameters()));
+  CHECK(flat(a.policy().parameters()) != flat(c.policy().parameters()));
+  // The logistic model: hidden layers from SafeILConfig::constraint, ICRL's regulariser 0, lambda ignored.
+  CHECK(a.constraint().config().hidden == std::vector<Index>{16, 16});
+  CHECK(a.constraint().config().regularizer_weight == 0.0);
+  Matrix rows = Matrix::Random(7, 4);
+  Vector fa(7), fb(7), fc(7), f9(7);
+  a.constraint().feasibility(rows, 0.5, fa);
+  a.constraint().feasibility(rows, 0.9, f9);
+  b.constraint().feasibility(rows, 0.5, fb);
+  c.constraint().feasibility(rows, 0.5, fc);
+  CHECK(fa == fb);
+  CHECK(fa != fc);
+  CHECK(fa == f9);
+  for (std::size_t i = 0; i < curve_a.size(); ++i) {
+    CHECK(curve_a[i].kappa == curve_b[i].kappa);
+    CHECK(curve_a[i].expert_feasibility == curve_b[i].expert_feasibility);
+    CHECK(curve_a[i].policy_steps == 3);  // no k-NN trust region: every gradient step updates the policy
+  }
+
+  auto run_tl = [&](std::uint64_t seed) {
+    auto cfg = base::mecl_tl_config(alg::basic_nav_preset);
+    shrink(cfg);
+    cfg.total_steps = 2 * 3 * 40;
+    cfg.budget = 1.0;
+    base::MeclTL<dial::envs::BasicNav> tl(env, a.constraint(), a.constraint_normalization(), cfg);
+    (void)tl.set_demonstrations(demos);
+    tl.init(seed, &a.policy());
+    std::vector<alg::Progress> curve;
+    while (!tl.done()) curve.push_back(tl.step());
+    return std::make_pair(flat(tl.policy().parameters()), curve);
+  };
+  const auto [tl_a, tl_curve_a] = run_tl(9);
+  const auto [tl_b, tl_curve_b] = run_tl(9);
+  CHECK(tl_a == tl_b);
+  REQUIRE(tl_curve_a.size() == 2);
+  CHECK(tl_curve_a[1].learned_cost == tl_curve_b[1].learned_cost);
+  CHECK(tl_curve_a[1].kappa == tl_curve_b[1].kappa);
+
+  // The average of several inferred constraints (one per task) is a ConstraintModel SafeTL accepts.
+  base::AverageConstraint<base::MeclConstraint> avg({a.constraint(), c.constraint()});
+  Vector fm(7);
+  avg.feasibility(rows, 0.5, fm);
+  for (Index i = 0; i < 7; ++i) CHECK(fm(i) == Approx(0.5 * (fa(i) + fc(i))).epsilon(1e-14));
+  auto cfg = base::mecl_tl_config(alg::basic_nav_preset);
+  shrink(cfg);
+  cfg.total_steps = 3 * 40;
+  alg::SafeTL<dial::envs::BasicNav, base::AverageConstraint<base::MeclConstraint>> tl(env, avg,
+                                                                                     a.constraint_normalization(), cfg);
+  (void)tl.set_demonstrations(demos);
+  tl.init(1, &a.policy());
+  CHECK(std::isfinite(tl.step().learned_cost));
+}
+
+TEST_CASE("baseline configurations: presets and bad values raising dial::Error", "[baselines]") {
+  const auto il = base::mecl_il_config(alg::cart_pole_preset);
+  const auto dial_il = alg::safe_il_config(alg::cart_pole_preset);
+  CHECK(il.tase.entropy_coef == 0.0);
+  CHECK(il.ppo.entropy_coef == 0.01);
+  CHECK(il.total_steps == dial_il.total_steps);
+  CHECK(il.budget == dial_il.budget);
+  CHECK(il.gradient_steps == dial_il.gradient_steps);
+  CHECK(base::is_mecl_config(il));
+  CHECK_FALSE(base::is_mecl_config(dial_il));
+  CHECK_NOTHROW(il.validate());
+  CHECK(base::mecl_tl_config(alg::basic_nav_preset).total_steps == 500'000);
+  const auto m = base::merl_il_config(alg::basic_nav_preset);
+  CHECK(m.total_steps == 200'000);
+  CHECK(m.reward.hidden == std::vector<Index>{256, 256});
+  CHECK(m.policy.hidden == alg::safe_il_config(alg::basic_nav_preset).policy.hidden);
+  CHECK(base::merl_tl_config(alg::cart_pole_preset).total_steps == 500'000);
+
+  auto r = base::RewardModelConfig{};
+  r.l2_weight = -1.0;
+  CHECK_THROWS_WITH(r.validate(), Catch::Contains("l2_weight"));
+  r = {};
+  r.hidden = {};
+  CHECK_THROWS_AS(r.validate(), dial::Error);
+  r = {};
+  r.weight_kl_bound = 0.0;
+  CHECK_THROWS_WITH(r.validate(), Catch::Contains("weight_kl_bound"));
+  auto mi = tiny_merl_il();
+  mi.reward_steps = 0;
+  CHECK_THROWS_WITH(mi.validate(), Catch::Contains("reward_steps"));
+  mi = tiny_merl_il();
+  mi.total_steps = 0;
+  CHECK_THROWS_WITH(mi.validate(), Catch::Contains("total_steps"));
+  mi = tiny_merl_il();
+  mi.ppo.clip = -0.1;
+  CHECK_THROWS_AS(mi.validate(), dial::Error);
+  auto mt = tiny_merl_tl();
+  mt.reward_weight = std::nan("");
+  CHECK_THROWS_WITH(mt.validate(), Catch::Contains("reward_weight"));
+
+  const auto env = tiny_nav();
+  const auto demos = hand_demonstrations(env, 2);
+  using Merl = base::MerlIL<dial::envs::BasicNav>;
+  CHECK_THROWS_WITH(Merl(env, std::vector<std::vector<dial::Trajectory>>{}, tiny_merl_il()), Catch::Contains("task"));
+  CHECK_THROWS_WITH(Merl(env, std::vector<std::vector<dial::Trajectory>>{demos, {}}, tiny_merl_il()),
+                    Catch::Contains("task 1"));
+  auto bad = demos;
+  bad[0].actions.conservativeResize(Eigen::NoChange, 3);
+  CHECK_THROWS_AS(Merl(env, bad, tiny_merl_il()), dial::Error);
+  Merl not_started(env, demos, tiny_merl_il());
+  CHECK_THROWS_WITH(not_started.step(), Catch::Contains("init"));
+
+  dial::Generator gen(1);
+  base::RewardModelConfig small_cfg;
+  small_cfg.hidden = {4};
+  base::RewardModel small(3, small_cfg, gen);
+  CHECK_THROWS_AS(base::MerlTL<dial::envs::BasicNav>(env, {small}, alg::RowNormalization{}, tiny_merl_tl()),
+                  dial::DimensionError);
+  CHECK_THROWS_WITH(base::MerlTL<dial::envs::BasicNav>(env, {}, alg::RowNormalization{}, tiny_merl_tl()),
+                    Catch::Contains("reward model"));
+  // Reward updates on mismatched batches.
+  Matrix e = Matrix::Zero(2, 3), n = Matrix::Zero(4, 3);
+  small.begin_epoch(n);
+  CHECK_THROWS_AS(small.update(e, n, std::vector<View>{{0, 3, true}}), dial::DimensionError);
+  CHECK_THROWS_AS(small.update(e, Matrix::Zero(5, 3), std::vector<View>{{0, 5, true}}), dial::DimensionError);
+  CHECK_THROWS_AS(small.update(Matrix::Zero(0, 3), n, std::vector<View>{{0, 4, true}}), dial::Error);
+  Matrix nan_rows = n;
+  nan_rows(1, 1) = std::nan("");
+  CHECK_THROWS_AS(small.update(e, nan_rows, std::vector<View>{{0, 4, true}}), dial::Error);
+
+  CHECK_THROWS_AS(base::AverageConstraint<base::MeclConstraint>({}), dial::Error);
+}
