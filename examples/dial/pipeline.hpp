@@ -69,6 +69,7 @@ struct Options {
   std::string demonstrations;  ///< il: a demonstration file other than <out>/expert/demonstrations.h5
   double constraint_lr = -1.0;  ///< -1: the paper's eta_C (1e-2)
   double constraint_kl_bound = -1.0;  ///< -1: ICRL's 10
+  std::string il_statistic = "cost_return", tl_statistic = "cost_return";  ///< SafetyStatistic of il / tl
   bool quiet = false;
 };
 
@@ -259,6 +260,11 @@ inline void write_visitation(const fs::path& base, const dial::metrics::Visitati
   write_map(base, m, "frequency", 0.0, std::numeric_limits<double>::quiet_NaN());
 }
 
+inline alg::SafetyStatistic statistic_of(const std::string& name) {
+  return name == "normalized_discounted" ? alg::SafetyStatistic::normalized_discounted
+                                         : alg::SafetyStatistic::cost_return;
+}
+
 /// The whole program: parses the flags, runs the requested stages, prints the final table.
 template <class Env>
 int run_program(const Task<Env>& task, int argc, char** argv) {
@@ -284,6 +290,12 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
   app.add_option("--constraint-lr", o.constraint_lr, "il: Adam learning rate of the constraint (default: eta_C = 1e-2)");
   app.add_option("--constraint-kl-bound", o.constraint_kl_bound,
                  "il: bound of both early-stop KL estimates of the inverse step (default: ICRL's 10)");
+  app.add_option("--il-statistic", o.il_statistic, "il: safety statistic (cost_return | normalized_discounted)")
+      ->check(CLI::IsMember({"cost_return", "normalized_discounted"}))
+      ->capture_default_str();
+  app.add_option("--tl-statistic", o.tl_statistic, "tl: safety statistic (cost_return | normalized_discounted)")
+      ->check(CLI::IsMember({"cost_return", "normalized_discounted"}))
+      ->capture_default_str();
   app.add_flag("--quiet", o.quiet, "no progress lines");
   try {
     app.parse(argc, argv);
@@ -361,6 +373,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
         dial::require_positive("--constraint-lr", o.constraint_lr);
         cfg.constraint.optimizer.learning_rate = o.constraint_lr;
       }
+      cfg.safety_statistic = statistic_of(o.il_statistic);
       if (o.constraint_kl_bound != -1.0) {
         dial::require_positive("--constraint-kl-bound", o.constraint_kl_bound);
         cfg.constraint.forward_kl_bound = cfg.constraint.backward_kl_bound = o.constraint_kl_bound;
@@ -402,6 +415,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       const auto norm = load_normalization((out / "il" / "constraint_normalization.bin").string());
       auto cfg = alg::safe_tl_config(preset);
       cfg.risk_level = lambda;
+      cfg.safety_statistic = statistic_of(o.tl_statistic);
       if (o.tl_steps > 0) cfg.total_steps = o.tl_steps;
       alg::SafeTL<Env, dial::constraint::BetaConstraint> tl(task.target, constraint, norm, cfg);
       {
