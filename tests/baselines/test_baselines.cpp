@@ -11,6 +11,7 @@
 #include "dial/algorithms/baselines/merl.hpp"
 #include "dial/core/error.hpp"
 #include "dial/envs/basic_nav.hpp"
+#include "dial/envs/mountain_car.hpp"
 
 namespace {
 
@@ -447,4 +448,46 @@ TEST_CASE("baseline configurations: presets and bad values raising dial::Error",
   CHECK_THROWS_AS(small.update(e, nan_rows, std::vector<View>{{0, 4, true}}), dial::Error);
 
   CHECK_THROWS_AS(base::AverageConstraint<base::MeclConstraint>({}), dial::Error);
+}
+
+TEST_CASE("timing of one paper-size IL epoch: MERL, MECL, DIAL on MountainCar (hidden: run with [timing])",
+          "[.][timing]") {
+  // The paper's sizes (2 x 256 networks, N = 20 trajectories of T = 400 steps, G = 10): the first epoch of each
+  // driver from the same demonstrations, timed in the same run.
+  dial::envs::MountainCarParams explore;
+  explore.terminate_at_goal = false;
+  const dial::envs::MountainCar env(explore);
+  // Demonstrations: an energy-pumping controller (push in the direction of the velocity), 10 episodes.
+  std::vector<dial::Trajectory> demos;
+  const dial::Generator root(5);
+  for (int e = 0; e < 10; ++e) {
+    auto copy = env;
+    dial::Generator gen = root.split(static_cast<std::uint64_t>(e));
+    dial::RolloutBuffer b(2, 1, 1, copy.max_episode_steps());
+    auto obs = copy.reset(gen);
+    for (;;) {
+      dial::envs::MountainCar::Action a;
+      a(0) = obs(1) >= 0.0 ? 1.0 : -1.0;
+      const auto s = copy.step(a);
+      b.push(obs, a, s);
+      if (s.terminated || s.truncated) break;
+      obs = s.observation;
+    }
+    demos.push_back(b.to_trajectory(0));
+  }
+  const auto& preset = alg::mountain_car_preset;
+  auto seconds_of = [](auto& driver) {
+    driver.init(1);
+    const auto p = driver.step();
+    return p.seconds;
+  };
+  base::MerlIL<dial::envs::MountainCar> merl(env, demos, base::merl_il_config(preset));
+  base::MeclIL<dial::envs::MountainCar> mecl(env, demos, base::mecl_il_config(preset));
+  alg::SafeIL<dial::envs::MountainCar> dial_il(env, demos, alg::safe_il_config(preset));
+  const double t_merl = seconds_of(merl), t_mecl = seconds_of(mecl), t_dial = seconds_of(dial_il);
+  WARN("one IL epoch (8,000 steps): MERL " << t_merl << " s, MECL " << t_mecl << " s, DIAL " << t_dial
+                                           << " s; MERL reward updates " << merl.history().back().constraint_updates
+                                           << ", MECL constraint updates " << mecl.history().back().constraint_updates
+                                           << ", DIAL " << dial_il.history().back().constraint_updates);
+  CHECK(t_merl > 0.0);
 }
