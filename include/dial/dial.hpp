@@ -35,6 +35,9 @@
 #include "dial/algorithms/safe_il.hpp"
 #include "dial/algorithms/safe_tl.hpp"
 
+#include "dial/algorithms/baselines/mecl.hpp"
+#include "dial/algorithms/baselines/merl.hpp"
+
 #include "dial/envs/basic_nav.hpp"
 #include "dial/envs/cart_pole.hpp"
 #include "dial/envs/cart_pole_features.hpp"
