@@ -59,7 +59,8 @@ void usage() {
       "  --initial-std s              initial policy std relative to the action half-width (default 0.5 / 0.5)\n"
       "  --entropy-coef b             action-entropy bonus (default 0 / 0.01)\n"
       "  --output-gain g              gain of the policy's last layer at init (default 0.01 / 1.0)\n"
-      "  --shaping k                  MountainCar: potential-based shaping with k x mechanical energy (default 1e5; 0 off)\n"
+      "  --shaping k                  MountainCar: potential-based shaping with k x mechanical energy\n"
+      "                               (default 1e5; 0 off)\n"
       "  --energy-gain                MountainCar: shape with Phi(s') - Phi(s) (not policy-invariant) instead\n"
       "                               of the potential-based gamma Phi(s') - Phi(s)\n"
       "  --kl-per-minibatch           also stop an update at the first minibatch whose KL exceeds target_kl\n"
@@ -129,7 +130,9 @@ template <class Env>
 struct Shaping {
   double scale = 0.0;
   double gravity = 0.0;
-  [[nodiscard]] double potential(double p, double v) const { return scale * (gravity / 3.0 * std::sin(3.0 * p) + 0.5 * v * v); }
+  [[nodiscard]] double potential(double p, double v) const {
+    return scale * (gravity / 3.0 * std::sin(3.0 * p) + 0.5 * v * v);
+  }
   /// false (--energy-gain): r' = r + Phi(s') - Phi(s), Phi(s') kept after a termination: a plain reward for
   /// energy gained, NOT policy-invariant (it pays for holding energy under discounting), bounded by max Phi.
   bool invariant = true;

@@ -160,7 +160,7 @@ class ObservationNormalizer {
 /// PPO-Lagrangian learner: a Gaussian policy, a reward critic and a cost critic, each with its own Adam, and the
 /// safety weight. The cost and reward signals are inputs of update() (one entry per buffer row), so the same
 /// learner trains on the environment's true cost (experts, the acceptance runs) or on a learned cost
-/// 1 - Gamma (SafeIL / SafeTL), with the task reward or with zeros.
+/// 1 - Gamma (SafeIL / SafeTL), with the task reward or, for a reward-free task, use_reward_advantages = false.
 ///
 /// update() runs, in order: observation statistics; values and bootstrap values; GAE for both signals;
 /// the safety weight (from normalized_discounted_cost of the cost signal); old log-probabilities; then `epochs`
