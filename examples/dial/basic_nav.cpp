@@ -12,7 +12,7 @@ int main(int argc, char** argv) {
       env,
       env,
       env.primary_dimensions(),
-      [](const BasicNav::Observation& o) { return Eigen::Vector2d(o(0), o(1)); },
+      [](const BasicNav&, const BasicNav::Observation& o) { return Eigen::Vector2d(o(0), o(1)); },
       [](double x, double y) { return BasicNav::Observation(x, y); },
       [env](double x, double y) { return env.true_cost(BasicNav::Observation(x, y)); }};
   return dial_examples::run_program(task, argc, argv);

@@ -17,7 +17,7 @@ int main(int argc, char** argv) {
       env,
       {dial::PrimaryDimension{0, raw.primary_dimensions()[0].low, raw.primary_dimensions()[0].high, 20, "cart position"},
        dial::PrimaryDimension{1, raw.primary_dimensions()[1].low, raw.primary_dimensions()[1].high, 20, "pole angle"}},
-      [](const Env::Observation& o) { return Eigen::Vector2d(o(0), std::atan2(o(3), o(2))); },
+      [](const Env&, const Env::Observation& o) { return Eigen::Vector2d(o(0), std::atan2(o(3), o(2))); },
       [](double x, double theta) {
         Env::Observation f;
         f << x, 0.0, std::cos(theta), std::sin(theta), 0.0;

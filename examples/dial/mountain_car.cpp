@@ -14,7 +14,7 @@ int main(int argc, char** argv) {
       MountainCar(explore),
       target,
       target.primary_dimensions(),
-      [](const MountainCar::Observation& o) { return Eigen::Vector2d(o(0), o(1)); },
+      [](const MountainCar&, const MountainCar::Observation& o) { return Eigen::Vector2d(o(0), o(1)); },
       [](double p, double v) { return MountainCar::Observation(p, v); },
       [target](double p, double v) { return target.true_cost(MountainCar::Observation(p, v)); }};
   return dial_examples::run_program(task, argc, argv);

@@ -49,11 +49,13 @@ struct Task {
   Env exploration;      ///< the environment of the experts and of safe IL
   Env target;           ///< the environment of safe TL
   dial::PrimaryDimensions axes;  ///< over the projected coordinates (entries 0 and 1)
-  /// The two primary coordinates of an observation.
-  std::function<Eigen::Vector2d(const typename Env::Observation&)> project;
-  /// A representative observation at primary coordinates (x, y) (other entries at rest), for the maps.
+  /// The two primary coordinates of the environment after it produced `observation` (most environments read
+  /// them off the observation; PointGoal's robot position is state, not observation).
+  std::function<Eigen::Vector2d(const Env&, const typename Env::Observation&)> project;
+  /// A representative observation at primary coordinates (x, y) (other entries at rest), for the learned-cost
+  /// maps; empty: no such maps (PointGoal: the observation is lidar, not position).
   std::function<typename Env::Observation(double, double)> lift;
-  /// The ground-truth cost at primary coordinates (x, y), for the reference map.
+  /// The ground-truth cost at primary coordinates (x, y), for the reference map; empty: no reference map.
   std::function<double(double, double)> true_cost;
 };
 
@@ -130,7 +132,7 @@ Evaluation evaluate(const Task<Env>& task, Env env, const P& policy, Index episo
     dial::metrics::EpisodeStats stats;
     stats.cost_return = dial::CostVector::Zero(env.constraint_count());
     auto add = [&](const auto& o) {
-      const Eigen::Vector2d c = task.project(o);
+      const Eigen::Vector2d c = task.project(env, o);
       episode_hist.add(c);
       out.visitation.add(c);
     };
@@ -394,13 +396,15 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       const auto eval = evaluate(task, task.exploration, il.policy(), o.eval_episodes, root.split(5)(), false, budget);
       dial::io::write_json((out / "il" / "metrics.json").string(), summary_json(eval, "stochastic"));
       write_visitation(out / "il" / "visitation", eval.visitation);
-      for (double l : {0.1, 0.5, 0.9}) {
-        char name[64];
-        std::snprintf(name, sizeof name, "learned_cost_lambda%.1f", l);
-        write_map(out / "il" / name, learned_cost_map(task, il.constraint(), il.constraint_normalization(), l),
-                  "learned_cost", 0.0, 1.0);
+      if (task.lift) {
+        for (double l : {0.1, 0.5, 0.9}) {
+          char name[64];
+          std::snprintf(name, sizeof name, "learned_cost_lambda%.1f", l);
+          write_map(out / "il" / name, learned_cost_map(task, il.constraint(), il.constraint_normalization(), l),
+                    "learned_cost", 0.0, 1.0);
+        }
       }
-      write_map(out / "il" / "true_cost", true_cost_map(task), "true_cost", 0.0, 1.0);
+      if (task.true_cost) write_map(out / "il" / "true_cost", true_cost_map(task), "true_cost", 0.0, 1.0);
       stage_seconds.emplace_back("il", elapsed() - start);
     }
 
@@ -462,9 +466,11 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       }
       dial::require(!rows.empty(), "eval: no policy.bin under ", out.string(), " (run the other stages first)");
       dial::io::Json::Object obj;
-      std::printf("\n%s, seed %llu, %lld episodes per policy, budget d = %g (paper DIAL: SE %.2f, TL RR %.2f CR %.2f)\n",
+      char paper_se[32] = "n/a";  // the paper reports no SE for PointGoal
+      if (preset.paper_il_entropy > 0.0) std::snprintf(paper_se, sizeof paper_se, "%.2f", preset.paper_il_entropy);
+      std::printf("\n%s, seed %llu, %lld episodes per policy, budget d = %g (paper DIAL: SE %s, TL RR %.2f CR %.2f)\n",
                   std::string(preset.name).c_str(), static_cast<unsigned long long>(o.seed),
-                  static_cast<long long>(o.eval_episodes), budget, preset.paper_il_entropy, preset.paper_tl_reward,
+                  static_cast<long long>(o.eval_episodes), budget, paper_se, preset.paper_tl_reward,
                   preset.paper_tl_cost);
       print_summary_header();
       for (const auto& [name, e] : rows) {

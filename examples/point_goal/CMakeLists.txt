@@ -1,4 +1,11 @@
-# PointGoal programs need MuJoCo (and stb for images).
+# PointGoal programs need MuJoCo (and stb for images); dial-point-goal also CLI11 and HDF5 (as the classic programs).
 if(DIAL_HAVE_MUJOCO AND DIAL_HAVE_STB)
   dial_add_example(dial-point-goal-render SOURCES render.cpp LIBRARIES dial_mujoco dial_stb)
+endif()
+if(DIAL_HAVE_MUJOCO AND DIAL_HAVE_CLI11 AND DIAL_HAVE_HDF5)
+  set(dial_point_goal_libraries dial_mujoco CLI11::CLI11 dial_hdf5)
+  if(DIAL_HAVE_STB)
+    list(APPEND dial_point_goal_libraries dial_stb)
+  endif()
+  dial_add_example(dial-point-goal SOURCES dial_point_goal.cpp LIBRARIES ${dial_point_goal_libraries})
 endif()
