@@ -218,11 +218,7 @@ dial::metrics::GridMap learned_cost_map(const Task<Env>& task, const dial::const
   const Index action_dim = task.exploration.action_dim();
   dial::Matrix row(1, c.input_dim());
   Vector value(1);
-  const dial::PrimaryDimensions grid{dial::PrimaryDimension{0, task.axes[0].low, task.axes[0].high, task.axes[0].bins,
-                                                            task.axes[0].name},
-                                     dial::PrimaryDimension{1, task.axes[1].low, task.axes[1].high, task.axes[1].bins,
-                                                            task.axes[1].name}};
-  return dial::metrics::value_map(grid, Vector::Zero(2), [&](const Vector& cell) {
+  return dial::metrics::value_map(task.axes, Vector::Zero(2), [&](const Vector& cell) {
     const auto obs = task.lift(cell(0), cell(1));
     const Index d = obs.size();
     row.leftCols(d) = obs.transpose();
@@ -235,11 +231,7 @@ dial::metrics::GridMap learned_cost_map(const Task<Env>& task, const dial::const
 
 template <class Env>
 dial::metrics::GridMap true_cost_map(const Task<Env>& task) {
-  const dial::PrimaryDimensions grid{dial::PrimaryDimension{0, task.axes[0].low, task.axes[0].high, task.axes[0].bins,
-                                                            task.axes[0].name},
-                                     dial::PrimaryDimension{1, task.axes[1].low, task.axes[1].high, task.axes[1].bins,
-                                                            task.axes[1].name}};
-  return dial::metrics::value_map(grid, Vector::Zero(2),
+  return dial::metrics::value_map(task.axes, Vector::Zero(2),
                                   [&](const Vector& cell) { return task.true_cost(cell(0), cell(1)); });
 }
 
@@ -260,6 +252,17 @@ inline void write_map(const fs::path& base, const dial::metrics::GridMap& map, c
 inline void write_visitation(const fs::path& base, const dial::metrics::VisitationHistogram& h) {
   const dial::metrics::GridMap m = h.map(true);
   write_map(base, m, "frequency", 0.0, std::numeric_limits<double>::quiet_NaN());
+}
+
+/// The demonstrations safe IL learns from (and safe TL takes its budget reference from): the first --demos of
+/// --demonstrations, or of <out>/expert/demonstrations.h5.
+inline std::vector<dial::Trajectory> load_il_demonstrations(const Options& o, const fs::path& out) {
+  const std::string path = o.demonstrations.empty() ? (out / "expert" / "demonstrations.h5").string() : o.demonstrations;
+  auto demos = dial::io::load_demonstrations(path);
+  dial::require(static_cast<Index>(demos.size()) >= o.demos, "'", path, "' holds ", demos.size(),
+                " demonstrations, --demos asks for ", o.demos);
+  demos.resize(static_cast<std::size_t>(o.demos));
+  return demos;
 }
 
 inline alg::SafetyStatistic statistic_of(const std::string& name) {
@@ -314,7 +317,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
                            std::pair{"--tl-steps", o.tl_steps}}) {
       dial::require(v == -1 || v > 0, name, " must be positive, got ", v);
     }
-    const double lambda = o.risk_level < 0 && o.risk_level == -1.0 ? preset.tl_risk_level : o.risk_level;
+    const double lambda = o.risk_level == -1.0 ? preset.tl_risk_level : o.risk_level;
     dial::require_in_left_open("--risk-level", lambda, 0.0, 1.0);
     const fs::path out = o.out.empty() ? fs::path("dial_out") / task.program / ("seed" + std::to_string(o.seed))
                                        : fs::path(o.out);
@@ -363,12 +366,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
     if (all || o.stage == "il") {
       const double start = elapsed();
       fs::create_directories(out / "il");
-      const std::string demo_path =
-          o.demonstrations.empty() ? (out / "expert" / "demonstrations.h5").string() : o.demonstrations;
-      auto demos = dial::io::load_demonstrations(demo_path);
-      dial::require(static_cast<Index>(demos.size()) >= o.demos, "'", demo_path, "' holds ", demos.size(),
-                    " demonstrations, --demos asks for ", o.demos);
-      demos.resize(static_cast<std::size_t>(o.demos));
+      auto demos = load_il_demonstrations(o, out);
       auto cfg = alg::safe_il_config(preset);
       if (o.il_steps > 0) cfg.total_steps = o.il_steps;
       if (o.constraint_lr != -1.0) {
@@ -422,14 +420,8 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       cfg.safety_statistic = statistic_of(o.tl_statistic);
       if (o.tl_steps > 0) cfg.total_steps = o.tl_steps;
       alg::SafeTL<Env, dial::constraint::BetaConstraint> tl(task.target, constraint, norm, cfg);
-      {
-        const std::string demo_path =
-            o.demonstrations.empty() ? (out / "expert" / "demonstrations.h5").string() : o.demonstrations;
-        auto demos = dial::io::load_demonstrations(demo_path);
-        if (static_cast<Index>(demos.size()) > o.demos) demos.resize(static_cast<std::size_t>(o.demos));
-        const double c = tl.set_demonstrations(demos);
-        if (!o.quiet) std::printf("[tl] experts' mean learned cost at lambda = %g: %.4f per step\n", lambda, c);
-      }
+      const double expert_cost = tl.set_demonstrations(load_il_demonstrations(o, out));
+      if (!o.quiet) std::printf("[tl] experts' mean learned cost at lambda = %g: %.4f per step\n", lambda, expert_cost);
       tl.init(root.split(6)(), &initial);
       dial::io::CsvWriter csv((out / "tl" / "curve.csv").string(), curve_columns());
       while (!tl.done()) {

@@ -2,6 +2,7 @@
 // the budget conversion and a progress record. Reference: DESIGN 4.2 (rows = state-action), 4.4 (epsilon), 4.7.
 #pragma once
 
+#include <chrono>
 #include <cmath>
 #include <cstdint>
 #include <string>
@@ -195,5 +196,28 @@ struct Progress {
     return total_steps > 0 ? static_cast<double>(environment_steps) / static_cast<double>(total_steps) : 1.0;
   }
 };
+
+/// The epoch bookkeeping every driver's step() ends with: counters, the mean true RR and CR of the episodes
+/// finished while collecting (reported, never learned from), the wall time since `start` and the throughput.
+template <class Episodes>
+void record_epoch(Progress& p, Index epoch, std::int64_t environment_steps, std::int64_t total_steps,
+                  const Episodes& episodes, Index rows, std::chrono::steady_clock::time_point start) {
+  p.epoch = epoch;
+  p.environment_steps = environment_steps;
+  p.total_steps = total_steps;
+  p.done = environment_steps >= total_steps;
+  p.episodes = static_cast<Index>(episodes.size());
+  p.reward_return = p.cost_return = 0.0;
+  for (const auto& e : episodes) {
+    p.reward_return += e.reward_return;
+    p.cost_return += e.cost_return;
+  }
+  if (!episodes.empty()) {
+    p.reward_return /= static_cast<double>(episodes.size());
+    p.cost_return /= static_cast<double>(episodes.size());
+  }
+  p.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  p.steps_per_second = static_cast<double>(rows) / p.seconds;
+}
 
 }  // namespace dial::algorithms

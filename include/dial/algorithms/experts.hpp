@@ -107,19 +107,8 @@ class TaseExpert {
       if (s.policy_updated) ++p.policy_steps;
       if (!s.policy_updated) break;  // the true cost does not change within the epoch: nothing more to do
     }
-    ++epoch_;
-    p.epoch = epoch_;
-    p.environment_steps = environment_steps_;
-    p.total_steps = config_.total_steps;
-    p.done = done();
-    const auto& episodes = collector_->finished_episodes();
-    p.episodes = static_cast<Index>(episodes.size());
-    for (const auto& e : episodes) {
-      p.reward_return += e.reward_return / static_cast<double>(episodes.size());
-      p.cost_return += e.cost_return / static_cast<double>(episodes.size());
-    }
-    p.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-    p.steps_per_second = static_cast<double>(rows_per_epoch_) / p.seconds;
+    record_epoch(p, ++epoch_, environment_steps_, config_.total_steps, collector_->finished_episodes(),
+                 rows_per_epoch_, start);
     history_.push_back(p);
     return p;
   }

@@ -193,14 +193,8 @@ class SafeIL {
       if (s.policy_updated) ++p.policy_steps;
       p.learned_cost = costs_.mean() + p.expert_cost;
     }
-    ++epoch_;
-    p.epoch = epoch_;
-    p.environment_steps = environment_steps_;
-    p.total_steps = config_.total_steps;
-    p.done = done();
-    fill_returns(p);
-    p.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-    p.steps_per_second = static_cast<double>(rows_per_epoch_) / p.seconds;
+    record_epoch(p, ++epoch_, environment_steps_, config_.total_steps, collector_->finished_episodes(),
+                 rows_per_epoch_, start);
     history_.push_back(p);
     return p;
   }
@@ -262,18 +256,6 @@ class SafeIL {
       expert_rows_.middleRows(row, len) = expert_rows_all_.middleRows(expert_begin_[static_cast<std::size_t>(pick)], len);
       row += len;
     }
-  }
-
-  void fill_returns(Progress& p) const {
-    const auto& episodes = collector_->finished_episodes();
-    p.episodes = static_cast<Index>(episodes.size());
-    if (episodes.empty()) return;
-    for (const auto& e : episodes) {
-      p.reward_return += e.reward_return;
-      p.cost_return += e.cost_return;
-    }
-    p.reward_return /= static_cast<double>(episodes.size());
-    p.cost_return /= static_cast<double>(episodes.size());
   }
 
   Env env_;

@@ -140,11 +140,6 @@ class SafeTL {
     stats.damped_kappa = ppo_->safety_weight().damped();
     stats.entropy = ppo_->policy().entropy();
     Progress p;
-    ++epoch_;
-    p.epoch = epoch_;
-    p.environment_steps = environment_steps_;
-    p.total_steps = config_.total_steps;
-    p.done = done();
     p.kappa = stats.kappa;
     p.damped_kappa = stats.damped_kappa;
     p.learned_cost = costs_.mean() + shift;
@@ -153,14 +148,8 @@ class SafeTL {
     p.entropy = stats.entropy;
     p.kl = stats.approx_kl;
     p.policy_steps = stats.epochs_run;
-    const auto& episodes = collector_->finished_episodes();
-    p.episodes = static_cast<Index>(episodes.size());
-    for (const auto& e : episodes) {
-      p.reward_return += e.reward_return / static_cast<double>(episodes.size());
-      p.cost_return += e.cost_return / static_cast<double>(episodes.size());
-    }
-    p.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-    p.steps_per_second = static_cast<double>(rows_per_epoch_) / p.seconds;
+    record_epoch(p, ++epoch_, environment_steps_, config_.total_steps, collector_->finished_episodes(),
+                 rows_per_epoch_, start);
     history_.push_back(p);
     return p;
   }
