@@ -24,6 +24,7 @@
 #include "dial/nn/activations.hpp"
 #include "dial/nn/adam.hpp"
 #include "dial/nn/mlp.hpp"
+#include "dial/nn/serialization.hpp"
 #include "dial/rl/ppo_lagrangian.hpp"
 #include "dial/rl/rollout.hpp"
 
@@ -152,6 +153,62 @@ class RewardModel {
     return stats;
   }
 
+  /// Saves the network and its settings in dial's checksummed parameter format (nn/serialization.hpp):
+  /// blocks "reward_model.layout" (widths, then activations), "reward_model.settings" (eta_C, Adam beta1,
+  /// beta2, epsilon, weight decay, max_grad_norm, l2_weight, weight_kl_bound, max_batch) and
+  /// "reward_model.parameters". The Adam moments and the epoch reference r_old are not saved: a loaded model
+  /// is for evaluation (MerlTL) or starts a fresh optimisation.
+  void save(const std::string& path) const {
+    const auto& o = config_.optimizer;
+    nn::write_parameter_file(
+        path, {{"reward_model.layout", nn::detail::layout_block(net_.layout())},
+               {"reward_model.settings",
+                {o.learning_rate, o.beta1, o.beta2, o.epsilon, o.weight_decay, config_.max_grad_norm,
+                 config_.l2_weight, config_.weight_kl_bound, static_cast<double>(config_.max_batch)}},
+               {"reward_model.parameters", nn::detail::to_block(net_.parameters())}});
+  }
+
+  /// Loads a file written by save(); a missing, corrupted or inconsistent file raises IoError naming it.
+  [[nodiscard]] static RewardModel load(const std::string& path) {
+    const auto blocks = nn::read_parameter_file(path);
+    const auto& layout = nn::detail::find_block(blocks, "reward_model.layout", path).values;
+    const auto& settings = nn::detail::find_block(blocks, "reward_model.settings", path).values;
+    const auto& parameters = nn::detail::find_block(blocks, "reward_model.parameters", path);
+    // widths w_0 .. w_L (L + 1 entries) then L activations: 2L + 1 entries, L >= 2 (at least one hidden layer).
+    require<IoError>(layout.size() >= 5 && layout.size() % 2 == 1, "parameter file '", path, "' holds a reward ",
+                     "layout of ", layout.size(), " entries, expected 2L + 1 with L >= 2");
+    require<IoError>(settings.size() == 9, "parameter file '", path, "' holds ", settings.size(),
+                     " reward-model settings, expected 9");
+    const std::size_t layers = (layout.size() - 1) / 2;
+    auto whole = [&](double v, const char* what) {
+      require<IoError>(std::isfinite(v) && v >= 1.0 && v == std::floor(v) && v < 1e9, "parameter file '", path,
+                       "' holds an invalid reward-model ", what, " ", v);
+      return static_cast<Index>(v);
+    };
+    RewardModelConfig config;
+    config.hidden.clear();
+    for (std::size_t l = 1; l < layers; ++l) config.hidden.push_back(whole(layout[l], "hidden width"));
+    require<IoError>(layout[layers] == 1.0, "parameter file '", path, "' holds a reward model with ", layout[layers],
+                     " outputs, expected 1");
+    config.optimizer = nn::AdamConfig{settings[0], settings[1], settings[2], settings[3], settings[4]};
+    config.max_grad_norm = settings[5];
+    config.l2_weight = settings[6];
+    config.weight_kl_bound = settings[7];
+    config.max_batch = whole(settings[8], "max_batch");
+    Generator unused(0);
+    auto model = [&] {
+      try {
+        return RewardModel(whole(layout[0], "input width"), config, unused);
+      } catch (const InvalidArgument& e) {
+        throw IoError(message("parameter file '", path, "' holds an invalid reward-model configuration: ", e.what()));
+      }
+    }();
+    nn::detail::check_block_equals(nn::detail::find_block(blocks, "reward_model.layout", path),
+                                   nn::detail::layout_block(model.net_.layout()), path, "reward-model layout");
+    nn::detail::from_block(parameters, model.net_.parameters(), path);
+    return model;
+  }
+
  private:
   template <class Views>
   void evaluate(MatrixCRef expert_rows, MatrixCRef nominal_rows, const Views& views, RewardUpdateStats& stats) {
@@ -229,6 +286,57 @@ class RewardModel {
   Vector grad_, old_, r_expert_, r_nominal_, d_expert_, d_nominal_, delta_, weights_;
   double mean_length_ = 1.0;
 };
+
+/// Saves the running observation statistics of a PPO learner (what MerlTL::init takes with the IL policy):
+/// blocks "observation_normalizer.mean", "observation_normalizer.stddev" (sqrt(variance + 1e-8), as
+/// ObservationNormalizer::stddev()) and "observation_normalizer.count", in dial's parameter format.
+inline void save_observation_normalizer(const std::string& path, const rl::ObservationNormalizer& n) {
+  nn::write_parameter_file(path, {{"observation_normalizer.mean", nn::detail::to_block(n.mean())},
+                                  {"observation_normalizer.stddev", nn::detail::to_block(n.stddev())},
+                                  {"observation_normalizer.count", {n.count()}}});
+}
+
+/// Loads a file of save_observation_normalizer(). ObservationNormalizer has no setter, so its state is rebuilt
+/// through update(): count - 2 rows at the mean (in chunks), then the two rows mean +- sqrt(m2 / 2) with
+/// m2 = count (stddev^2 - 1e-8); mean, variance and count agree with the saved ones up to rounding, so later
+/// updates weigh new observations as the saved learner would. Bad files raise IoError naming the path.
+[[nodiscard]] inline rl::ObservationNormalizer load_observation_normalizer(const std::string& path) {
+  const auto blocks = nn::read_parameter_file(path);
+  const auto& mean = nn::detail::find_block(blocks, "observation_normalizer.mean", path).values;
+  const auto& sd = nn::detail::find_block(blocks, "observation_normalizer.stddev", path).values;
+  const auto& count_block = nn::detail::find_block(blocks, "observation_normalizer.count", path).values;
+  require<IoError>(!mean.empty() && sd.size() == mean.size() && count_block.size() == 1, "parameter file '", path,
+                   "' holds inconsistent observation-normalizer blocks");
+  const double count = count_block[0];
+  require<IoError>(std::isfinite(count) && count >= 0.0 && count == std::floor(count) && count < 1e12,
+                   "parameter file '", path, "' holds an invalid observation count ", count);
+  const Index dim = static_cast<Index>(mean.size());
+  Vector mu(dim), half_spread(dim);
+  for (Index j = 0; j < dim; ++j) {
+    const auto k = static_cast<std::size_t>(j);
+    require<IoError>(std::isfinite(mean[k]) && std::isfinite(sd[k]) && sd[k] > 0.0, "parameter file '", path,
+                     "' holds an invalid observation statistic at entry ", j, " (mean ", mean[k], ", stddev ", sd[k],
+                     ")");
+    mu(j) = mean[k];
+    const double variance = std::max(sd[k] * sd[k] - 1e-8, 0.0);
+    half_spread(j) = std::sqrt(count * variance / 2.0);
+  }
+  rl::ObservationNormalizer n(dim);
+  if (count == 0.0) return n;
+  if (count == 1.0) {
+    n.update(Matrix(mu.transpose()));
+    return n;
+  }
+  const auto at_mean = static_cast<Index>(count) - 2;
+  const Index chunk = std::min<Index>(4096, std::max<Index>(at_mean, 1));
+  const Matrix rows = mu.transpose().replicate(chunk, 1);
+  for (Index done = 0; done < at_mean; done += chunk) n.update(rows.topRows(std::min(chunk, at_mean - done)));
+  Matrix pair(2, dim);
+  pair.row(0) = (mu + half_spread).transpose();
+  pair.row(1) = (mu - half_spread).transpose();
+  n.update(pair);
+  return n;
+}
 
 /// The average inferred reward (1/K) sum_k r_k(rows) of several reward models (one per task).
 inline void average_reward(const std::vector<RewardModel>& models, MatrixCRef rows, VectorRef out, Vector& scratch) {
