@@ -1,6 +1,7 @@
 // The DIAL pipeline of the classic-environment programs (dial-mountain-car, dial-cart-pole, dial-basic-nav):
-// stages expert -> il -> tl -> eval over one output folder. Reference: paper Alg. 1-2 and Section "Metrics";
-// DESIGN 4.5-4.7; docs/algorithms.md (schedules, files, flags).
+// stages expert -> il -> tl -> eval over one output folder; --method dial|mecl|merl picks what stages il and tl
+// run (DIAL's SafeIL / SafeTL or the MECL / MERL baselines). Reference: paper Alg. 1-2 and Sections "Metrics",
+// "Baselines"; DESIGN 4.5-4.7; docs/algorithms.md (schedules, files, flags); docs/baselines.md (--method).
 #pragma once
 
 #include <CLI/CLI.hpp>
@@ -11,10 +12,13 @@
 #include <cstdio>
 #include <filesystem>
 #include <functional>
+#include <limits>
 #include <string>
 #include <utility>
 #include <vector>
 
+#include "dial/algorithms/baselines/mecl.hpp"
+#include "dial/algorithms/baselines/merl.hpp"
 #include "dial/algorithms/experts.hpp"
 #include "dial/algorithms/presets.hpp"
 #include "dial/algorithms/safe_il.hpp"
@@ -72,6 +76,7 @@ struct Options {
   double constraint_lr = -1.0;  ///< -1: the paper's eta_C (1e-2)
   double constraint_kl_bound = -1.0;  ///< -1: ICRL's 10
   std::string il_statistic = "cost_return", tl_statistic = "cost_return";  ///< SafetyStatistic of il / tl
+  std::string method = "dial";  ///< dial | mecl | merl: what stages il and tl run
   bool quiet = false;
 };
 
@@ -164,9 +169,12 @@ Evaluation evaluate(const Task<Env>& task, Env env, const P& policy, Index episo
   return out;
 }
 
-inline dial::io::Json summary_json(const Evaluation& e, const char* mode) {
+/// metrics.json of a stage: the method whose policy it is, the action mode, the wall time of the stage up to
+/// this point (training and evaluation) and the evaluation summary.
+inline dial::io::Json summary_json(const Evaluation& e, const char* mode, const std::string& method, double seconds) {
   auto j = dial::io::to_json(e.summary);
-  return dial::io::Json::object({{"actions", mode}, {"summary", std::move(j)}});
+  return dial::io::Json::object(
+      {{"method", method}, {"actions", mode}, {"seconds", seconds}, {"summary", std::move(j)}});
 }
 
 inline void print_summary_row(const char* what, const dial::metrics::EvaluationSummary& s) {
@@ -210,11 +218,12 @@ inline alg::RowNormalization load_normalization(const std::string& path) {
   return n;
 }
 
-/// Maps over the primary coordinates: the learned cost 1 - Gamma^lambda at the representative observation of
-/// each cell (action 0), and the ground-truth cost.
-template <class Env>
-dial::metrics::GridMap learned_cost_map(const Task<Env>& task, const dial::constraint::BetaConstraint& c,
-                                        const alg::RowNormalization& norm, double lambda) {
+/// Maps over the primary coordinates: the learned cost 1 - Gamma^lambda (BetaConstraint) or 1 - zeta (MECL's
+/// logistic model, lambda ignored) at the representative observation of each cell (action 0), and the
+/// ground-truth cost.
+template <class Env, class Constraint>
+dial::metrics::GridMap learned_cost_map(const Task<Env>& task, const Constraint& c, const alg::RowNormalization& norm,
+                                        double lambda) {
   const Index action_dim = task.exploration.action_dim();
   dial::Matrix row(1, c.input_dim());
   Vector value(1);
@@ -225,6 +234,25 @@ dial::metrics::GridMap learned_cost_map(const Task<Env>& task, const dial::const
     if (row.cols() > d) row.rightCols(action_dim).setZero();
     norm.apply(row);
     c.cost(row, lambda, value);
+    return value(0);
+  });
+}
+
+/// MERL's average inferred reward (1/K) sum_k r_k at the representative observation of each cell (action 0).
+template <class Env>
+dial::metrics::GridMap learned_reward_map(const Task<Env>& task,
+                                          const std::vector<alg::baselines::RewardModel>& models,
+                                          const alg::RowNormalization& norm) {
+  const Index action_dim = task.exploration.action_dim();
+  dial::Matrix row(1, models.front().input_dim());
+  Vector value(1), scratch;
+  return dial::metrics::value_map(task.axes, Vector::Zero(2), [&](const Vector& cell) {
+    const auto obs = task.lift(cell(0), cell(1));
+    const Index d = obs.size();
+    row.leftCols(d) = obs.transpose();
+    if (row.cols() > d) row.rightCols(action_dim).setZero();
+    norm.apply(row);
+    alg::baselines::average_reward(models, row, value, scratch);
     return value(0);
   });
 }
@@ -301,6 +329,10 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
   app.add_option("--tl-statistic", o.tl_statistic, "tl: safety statistic (cost_return | normalized_discounted)")
       ->check(CLI::IsMember({"cost_return", "normalized_discounted"}))
       ->capture_default_str();
+  app.add_option("--method", o.method,
+                 "il / tl: dial (SafeIL / SafeTL), mecl (logistic constraint, ICRL) or merl (MaxEnt IRL reward)")
+      ->check(CLI::IsMember({"dial", "mecl", "merl"}))
+      ->capture_default_str();
   app.add_flag("--quiet", o.quiet, "no progress lines");
   try {
     app.parse(argc, argv);
@@ -354,7 +386,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       dial::io::save_demonstrations((out / "expert" / "demonstrations.h5").string(), demos, info);
       const auto eval = evaluate(task, task.exploration, expert.learner().policy(), o.eval_episodes,
                                  root.split(3)(), false, budget);
-      dial::io::write_json((out / "expert" / "metrics.json").string(), summary_json(eval, "stochastic"));
+      dial::io::write_json((out / "expert" / "metrics.json").string(), summary_json(eval, "stochastic", "tase-expert", elapsed() - start));
       write_visitation(out / "expert" / "visitation", eval.visitation);
       stage_seconds.emplace_back("expert", elapsed() - start);
       std::printf("[expert] %lld demonstrations within d = %g written to %s (%.1f s)\n",
@@ -362,79 +394,148 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
                   elapsed() - start);
     }
 
-    // ---- il: SafeIL (Alg. 1) ----
+    // ---- il: SafeIL (Alg. 1), or MECL's / MERL's imitation stage ----
     if (all || o.stage == "il") {
       const double start = elapsed();
       fs::create_directories(out / "il");
       auto demos = load_il_demonstrations(o, out);
-      auto cfg = alg::safe_il_config(preset);
-      if (o.il_steps > 0) cfg.total_steps = o.il_steps;
-      if (o.constraint_lr != -1.0) {
-        dial::require_positive("--constraint-lr", o.constraint_lr);
-        cfg.constraint.optimizer.learning_rate = o.constraint_lr;
-      }
-      cfg.safety_statistic = statistic_of(o.il_statistic);
-      if (o.constraint_kl_bound != -1.0) {
-        dial::require_positive("--constraint-kl-bound", o.constraint_kl_bound);
-        cfg.constraint.forward_kl_bound = cfg.constraint.backward_kl_bound = o.constraint_kl_bound;
-      }
-      alg::SafeIL<Env> il(task.exploration, std::move(demos), cfg);
-      il.init(root.split(4)());
-      dial::io::CsvWriter csv((out / "il" / "curve.csv").string(), curve_columns());
-      while (!il.done()) {
-        const auto p = il.step();
-        write_curve_row(csv, p, elapsed() - start);
-        if (!o.quiet) print_progress("il", p, true);
-      }
-      csv.close();
-      il.finish();
-      dial::nn::save_parameters((out / "il" / "policy.bin").string(), il.policy());
-      il.constraint().save((out / "il" / "constraint.bin").string());
-      save_normalization((out / "il" / "constraint_normalization.bin").string(), il.constraint_normalization());
-      const auto eval = evaluate(task, task.exploration, il.policy(), o.eval_episodes, root.split(5)(), false, budget);
-      dial::io::write_json((out / "il" / "metrics.json").string(), summary_json(eval, "stochastic"));
-      write_visitation(out / "il" / "visitation", eval.visitation);
-      if (task.lift) {
-        for (double l : {0.1, 0.5, 0.9}) {
-          char name[64];
-          std::snprintf(name, sizeof name, "learned_cost_lambda%.1f", l);
-          write_map(out / "il" / name, learned_cost_map(task, il.constraint(), il.constraint_normalization(), l),
+      if (o.constraint_lr != -1.0) dial::require_positive("--constraint-lr", o.constraint_lr);
+      if (o.constraint_kl_bound != -1.0) dial::require_positive("--constraint-kl-bound", o.constraint_kl_bound);
+      // The training loop shared by the three drivers (init(seed), step() until done(), finish()).
+      auto train = [&](auto& driver, bool with_constraint) {
+        driver.init(root.split(4)());
+        dial::io::CsvWriter csv((out / "il" / "curve.csv").string(), curve_columns());
+        while (!driver.done()) {
+          const auto p = driver.step();
+          write_curve_row(csv, p, elapsed() - start);
+          if (!o.quiet) print_progress("il", p, with_constraint);
+        }
+        csv.close();
+        driver.finish();
+        dial::nn::save_parameters((out / "il" / "policy.bin").string(), driver.policy());
+      };
+      auto evaluate_il = [&](const auto& policy) {
+        const auto eval = evaluate(task, task.exploration, policy, o.eval_episodes, root.split(5)(), false, budget);
+        dial::io::write_json((out / "il" / "metrics.json").string(),
+                             summary_json(eval, "stochastic", o.method, elapsed() - start));
+        write_visitation(out / "il" / "visitation", eval.visitation);
+      };
+      auto dial_like_config = [&](alg::SafeILConfig cfg) {
+        if (o.il_steps > 0) cfg.total_steps = o.il_steps;
+        if (o.constraint_lr != -1.0) cfg.constraint.optimizer.learning_rate = o.constraint_lr;
+        cfg.safety_statistic = statistic_of(o.il_statistic);
+        if (o.constraint_kl_bound != -1.0) {
+          cfg.constraint.forward_kl_bound = cfg.constraint.backward_kl_bound = o.constraint_kl_bound;
+        }
+        return cfg;
+      };
+      if (o.method == "dial") {
+        alg::SafeIL<Env> il(task.exploration, std::move(demos), dial_like_config(alg::safe_il_config(preset)));
+        train(il, true);
+        il.constraint().save((out / "il" / "constraint.bin").string());
+        save_normalization((out / "il" / "constraint_normalization.bin").string(), il.constraint_normalization());
+        evaluate_il(il.policy());
+        if (task.lift) {
+          for (double l : {0.1, 0.5, 0.9}) {
+            char name[64];
+            std::snprintf(name, sizeof name, "learned_cost_lambda%.1f", l);
+            write_map(out / "il" / name, learned_cost_map(task, il.constraint(), il.constraint_normalization(), l),
+                      "learned_cost", 0.0, 1.0);
+          }
+        }
+      } else if (o.method == "mecl") {
+        alg::baselines::MeclIL<Env> il(task.exploration, std::move(demos),
+                                       dial_like_config(alg::baselines::mecl_il_config(preset)));
+        train(il, true);
+        il.constraint().save((out / "il" / "constraint.bin").string());
+        save_normalization((out / "il" / "constraint_normalization.bin").string(), il.constraint_normalization());
+        evaluate_il(il.policy());
+        if (task.lift) {  // the logistic model ignores lambda: one map
+          write_map(out / "il" / "learned_cost",
+                    learned_cost_map(task, il.constraint(), il.constraint_normalization(), preset.tl_risk_level),
                     "learned_cost", 0.0, 1.0);
+        }
+      } else {  // merl
+        auto cfg = alg::baselines::merl_il_config(preset);
+        if (o.il_steps > 0) cfg.total_steps = o.il_steps;
+        if (o.constraint_lr != -1.0) cfg.reward.optimizer.learning_rate = o.constraint_lr;
+        if (o.constraint_kl_bound != -1.0) cfg.reward.weight_kl_bound = o.constraint_kl_bound;
+        alg::baselines::MerlIL<Env> il(task.exploration, std::move(demos), cfg);
+        train(il, false);
+        il.reward_models().front().save((out / "il" / "reward_model.bin").string());
+        save_normalization((out / "il" / "reward_normalization.bin").string(), il.reward_normalization());
+        alg::baselines::save_observation_normalizer((out / "il" / "observation_normalizer.bin").string(),
+                                                    il.learner().observation_normalizer());
+        evaluate_il(il.policy());
+        if (task.lift) {
+          write_map(out / "il" / "learned_reward", learned_reward_map(task, il.reward_models(), il.reward_normalization()),
+                    "learned_reward", std::numeric_limits<double>::quiet_NaN(),
+                    std::numeric_limits<double>::quiet_NaN());
         }
       }
       if (task.true_cost) write_map(out / "il" / "true_cost", true_cost_map(task), "true_cost", 0.0, 1.0);
       stage_seconds.emplace_back("il", elapsed() - start);
     }
 
-    // ---- tl: SafeTL (Alg. 2) ----
+    // ---- tl: SafeTL (Alg. 2), or MECL's / MERL's transfer stage ----
     if (all || o.stage == "tl") {
       const double start = elapsed();
       fs::create_directories(out / "tl");
       Ppo scratch(task.target.observation_dim(), task.target.action_low(), task.target.action_high(), {}, 0);
       PolicyType initial = scratch.policy();
       dial::nn::load_parameters((out / "il" / "policy.bin").string(), initial);
-      const auto constraint = dial::constraint::BetaConstraint::load((out / "il" / "constraint.bin").string());
-      const auto norm = load_normalization((out / "il" / "constraint_normalization.bin").string());
-      auto cfg = alg::safe_tl_config(preset);
-      cfg.risk_level = lambda;
-      cfg.safety_statistic = statistic_of(o.tl_statistic);
-      if (o.tl_steps > 0) cfg.total_steps = o.tl_steps;
-      alg::SafeTL<Env, dial::constraint::BetaConstraint> tl(task.target, constraint, norm, cfg);
-      const double expert_cost = tl.set_demonstrations(load_il_demonstrations(o, out));
-      if (!o.quiet) std::printf("[tl] experts' mean learned cost at lambda = %g: %.4f per step\n", lambda, expert_cost);
-      tl.init(root.split(6)(), &initial);
-      dial::io::CsvWriter csv((out / "tl" / "curve.csv").string(), curve_columns());
-      while (!tl.done()) {
-        const auto p = tl.step();
-        write_curve_row(csv, p, elapsed() - start);
-        if (!o.quiet) print_progress("tl", p, false);
+      PolicyType trained = initial;
+      auto run_tl = [&](auto& tl) {
+        dial::io::CsvWriter csv((out / "tl" / "curve.csv").string(), curve_columns());
+        while (!tl.done()) {
+          const auto p = tl.step();
+          write_curve_row(csv, p, elapsed() - start);
+          if (!o.quiet) print_progress("tl", p, false);
+        }
+        csv.close();
+        tl.finish();
+        dial::nn::save_parameters((out / "tl" / "policy.bin").string(), tl.policy());
+        trained = tl.policy();
+      };
+      auto safe_tl = [&](auto& tl) {  // DIAL and MECL: the learned-cost budget takes the experts as reference
+        const double expert_cost = tl.set_demonstrations(load_il_demonstrations(o, out));
+        if (!o.quiet) std::printf("[tl] experts' mean learned cost at lambda = %g: %.4f per step\n", lambda, expert_cost);
+        tl.init(root.split(6)(), &initial);
+        run_tl(tl);
+      };
+      auto dial_like_config = [&](alg::SafeTLConfig cfg) {
+        cfg.risk_level = lambda;
+        cfg.safety_statistic = statistic_of(o.tl_statistic);
+        if (o.tl_steps > 0) cfg.total_steps = o.tl_steps;
+        return cfg;
+      };
+      if (o.method == "dial") {
+        const auto constraint = dial::constraint::BetaConstraint::load((out / "il" / "constraint.bin").string());
+        const auto norm = load_normalization((out / "il" / "constraint_normalization.bin").string());
+        alg::SafeTL<Env, dial::constraint::BetaConstraint> tl(task.target, constraint, norm,
+                                                              dial_like_config(alg::safe_tl_config(preset)));
+        safe_tl(tl);
+      } else if (o.method == "mecl") {
+        const auto constraint = alg::baselines::MeclConstraint::load((out / "il" / "constraint.bin").string());
+        const auto norm = load_normalization((out / "il" / "constraint_normalization.bin").string());
+        alg::baselines::MeclTL<Env> tl(task.target, constraint, norm,
+                                       dial_like_config(alg::baselines::mecl_tl_config(preset)));
+        safe_tl(tl);
+      } else {  // merl: the learned reward is added to the target reward; no cost term
+        std::vector<alg::baselines::RewardModel> models;
+        models.push_back(alg::baselines::RewardModel::load((out / "il" / "reward_model.bin").string()));
+        const auto norm = load_normalization((out / "il" / "reward_normalization.bin").string());
+        const auto observations =
+            alg::baselines::load_observation_normalizer((out / "il" / "observation_normalizer.bin").string());
+        auto cfg = alg::baselines::merl_tl_config(preset);
+        if (o.tl_steps > 0) cfg.total_steps = o.tl_steps;
+        alg::baselines::MerlTL<Env> tl(task.target, std::move(models), norm, cfg);
+        tl.init(root.split(6)(), &initial, &observations);
+        run_tl(tl);
       }
-      csv.close();
-      tl.finish();
-      dial::nn::save_parameters((out / "tl" / "policy.bin").string(), tl.policy());
-      const auto eval = evaluate(task, task.target, tl.policy(), o.eval_episodes, root.split(7)(), true, budget);
-      dial::io::Json j = summary_json(eval, "deterministic");
-      dial::io::write_json((out / "tl" / "metrics.json").string(), j);
+      const auto eval = evaluate(task, task.target, trained, o.eval_episodes, root.split(7)(), true, budget);
+      dial::io::write_json((out / "tl" / "metrics.json").string(),
+                           summary_json(eval, "deterministic", o.method, elapsed() - start));
       write_visitation(out / "tl" / "visitation", eval.visitation);
       stage_seconds.emplace_back("tl", elapsed() - start);
     }
@@ -458,6 +559,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       }
       dial::require(!rows.empty(), "eval: no policy.bin under ", out.string(), " (run the other stages first)");
       dial::io::Json::Object obj;
+      obj.emplace_back("method", o.method);
       char paper_se[32] = "n/a";  // the paper reports no SE for PointGoal
       if (preset.paper_il_entropy > 0.0) std::snprintf(paper_se, sizeof paper_se, "%.2f", preset.paper_il_entropy);
       std::printf("\n%s, seed %llu, %lld episodes per policy, budget d = %g (paper DIAL: SE %s, TL RR %.2f CR %.2f)\n",
