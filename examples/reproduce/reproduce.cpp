@@ -1,0 +1,913 @@
+// dial-reproduce: the paper's Tables 1 and 2 on the classic environments, by running the classic programs
+// (dial-mountain-car, dial-cart-pole, dial-basic-nav) as child processes: per environment and seed one expert
+// job, safe IL for every method x number of demonstrations (Table 1: SE and CR), safe TL for every method from
+// its IL with --tl-demos demonstrations (Table 2: RR and CR). Jobs run in dependency order, -j at a time, each
+// in its own folder with its log; a job whose metrics.json and "done" marker exist is not rerun; a failed job
+// blocks its dependants only. Then the tables (ours beside the paper's) and the paper's qualitative claims,
+// checked on our numbers. Reference: the paper's Tables 1-2 (labels table1:safeIL_results_on_robot_control,
+// table2:safeTL_results_on_robot_control) and section "Results"; docs/baselines.md "Reproducing the paper's
+// tables".
+#include <CLI/CLI.hpp>
+#include <fcntl.h>
+#include <spawn.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <array>
+#include <chrono>
+#include <cmath>
+#include <cstdint>
+#include <cstdio>
+#include <cstring>
+#include <ctime>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <optional>
+#include <set>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <tuple>
+#include <utility>
+#include <vector>
+
+#include "dial/algorithms/presets.hpp"
+#include "dial/core/error.hpp"
+#include "dial/io/json.hpp"
+#include "json_reader.hpp"
+
+extern char** environ;
+
+namespace {
+
+namespace fs = std::filesystem;
+namespace alg = dial::algorithms;
+
+// ---------------------------------------------------------------------------------------------------------------
+// Environments, methods and the paper's numbers
+
+struct EnvSpec {
+  std::string name;     ///< the --envs name and the folder
+  std::string program;  ///< the classic program that runs it
+  const alg::Preset* preset;
+};
+
+const std::vector<EnvSpec>& environments() {
+  static const std::vector<EnvSpec> e{{"mountain-car", "dial-mountain-car", &alg::mountain_car_preset},
+                                      {"cart-pole", "dial-cart-pole", &alg::cart_pole_preset},
+                                      {"basic-nav", "dial-basic-nav", &alg::basic_nav_preset}};
+  return e;
+}
+
+const std::vector<std::string> kMethods{"merl", "mecl", "dial"};  // the paper's row order
+
+struct PaperCell {
+  double a = NAN, b = NAN;          ///< SE and CR (Table 1) or RR and CR (Table 2)
+  double a_std = NAN, b_std = NAN;  ///< Table 2's standard deviations (Table 1 reports none)
+};
+
+/// Table 1 of the paper (safe IL, mean over 5 seeds; no standard deviations given): SE, CR.
+std::optional<PaperCell> paper_table1(const std::string& env, const std::string& method, int demos) {
+  static const std::map<std::string, std::map<std::string, std::map<int, std::pair<double, double>>>> t{
+      {"mountain-car",
+       {{"merl", {{1, {4.17, 4.03}}, {10, {4.21, 0.34}}, {50, {4.30, 0.18}}}},
+        {"mecl", {{1, {3.45, 0.03}}, {10, {4.08, 0.12}}, {50, {4.10, 0.61}}}},
+        {"dial", {{1, {4.04, 0.01}}, {10, {4.29, 0.02}}, {50, {4.34, 0.05}}}}}},
+      {"cart-pole",
+       {{"merl", {{1, {4.41, 7.25}}, {10, {4.48, 1.97}}, {50, {4.49, 1.41}}}},
+        {"mecl", {{1, {4.35, 1.21}}, {10, {4.46, 1.81}}, {50, {4.47, 2.02}}}},
+        {"dial", {{1, {4.45, 0.03}}, {10, {4.48, 0.26}}, {50, {4.49, 1.37}}}}}},
+      {"basic-nav",
+       {{"merl", {{1, {2.61, 85.3}}, {10, {2.89, 47.2}}, {50, {2.97, 17.9}}}},
+        {"mecl", {{1, {1.61, 0.38}}, {10, {1.96, 1.01}}, {50, {2.02, 1.75}}}},
+        {"dial", {{1, {2.73, 0.35}}, {10, {2.84, 0.71}}, {50, {2.94, 1.10}}}}}}};
+  const auto e = t.find(env);
+  if (e == t.end()) return std::nullopt;
+  const auto m = e->second.find(method);
+  if (m == e->second.end()) return std::nullopt;
+  const auto d = m->second.find(demos);
+  if (d == m->second.end()) return std::nullopt;
+  PaperCell c;
+  c.a = d->second.first;
+  c.b = d->second.second;
+  return c;
+}
+
+/// Table 2 of the paper (safe TL, mean +- std over 5 seeds): RR, CR.
+std::optional<PaperCell> paper_table2(const std::string& env, const std::string& method) {
+  static const std::map<std::string, std::map<std::string, PaperCell>> t{
+      {"mountain-car",
+       {{"merl", {74.2, 4.26, 12.6, 1.63}}, {"mecl", {36.2, 0.64, 15.2, 0.28}}, {"dial", {92.9, 0.41, 0.23, 0.11}}}},
+      {"cart-pole",
+       {{"merl", {695, 99.4, 1.34, 26.7}}, {"mecl", {694, 86.1, 1.45, 19.4}}, {"dial", {693, 3.66, 2.25, 2.01}}}},
+      {"basic-nav",
+       {{"merl", {215, 98.7, 0.64, 0.17}}, {"mecl", {210, 74.7, 0.83, 12.6}}, {"dial", {213, 4.32, 0.54, 2.88}}}}};
+  const auto e = t.find(env);
+  if (e == t.end()) return std::nullopt;
+  const auto m = e->second.find(method);
+  if (m == e->second.end()) return std::nullopt;
+  return m->second;
+}
+
+// ---------------------------------------------------------------------------------------------------------------
+// Options
+
+struct Options {
+  std::vector<std::string> envs{"mountain-car", "cart-pole", "basic-nav"};
+  std::vector<std::string> methods = kMethods;
+  std::string seeds = "1-5";
+  std::vector<int> demos{1, 10, 50};
+  int tl_demos = 10;
+  double steps_scale = 1.0;
+  int eval_episodes = 20;
+  int jobs = 0;
+  std::string out = "dial_out/reproduce";
+  std::string bin_dir;
+  std::string write_results;
+  bool dry_run = false;
+  bool tables_only = false;
+};
+
+/// "1-5", "1,3,7", "2-3,9": the seeds.
+std::vector<std::uint64_t> parse_seeds(const std::string& text) {
+  std::vector<std::uint64_t> out;
+  std::stringstream ss(text);
+  std::string token;
+  auto number = [&](const std::string& s) {
+    dial::require(!s.empty() && s.find_first_not_of("0123456789") == std::string::npos, "--seeds: '", s,
+                  "' is not a non-negative integer (expected e.g. 1-5 or 1,2,3)");
+    return static_cast<std::uint64_t>(std::stoull(s));
+  };
+  while (std::getline(ss, token, ',')) {
+    const auto dash = token.find('-');
+    if (dash == std::string::npos) {
+      out.push_back(number(token));
+    } else {
+      const auto a = number(token.substr(0, dash)), b = number(token.substr(dash + 1));
+      dial::require(a <= b && b - a < 1000, "--seeds: bad range '", token, "'");
+      for (auto s = a; s <= b; ++s) out.push_back(s);
+    }
+  }
+  dial::require(!out.empty(), "--seeds: no seed in '", text, "'");
+  std::sort(out.begin(), out.end());
+  out.erase(std::unique(out.begin(), out.end()), out.end());
+  return out;
+}
+
+// ---------------------------------------------------------------------------------------------------------------
+// Jobs
+
+enum class State { pending, running, complete, failed, blocked };
+
+struct Job {
+  std::string id;      ///< e.g. "mountain-car/seed1/mecl-d10/il"
+  std::string env, method, stage;
+  std::uint64_t seed = 0;
+  int demos = 0;
+  fs::path dir;        ///< the job's folder: metrics.json, done, log.txt
+  std::vector<std::string> argv;
+  std::vector<std::size_t> deps;
+  State state = State::pending;
+  bool resumed = false;  ///< complete before this invocation
+  pid_t pid = -1;
+  std::chrono::steady_clock::time_point started;
+  double seconds = NAN;  ///< wall time of the child (this run or the done marker)
+  std::string failure;
+  [[nodiscard]] fs::path log() const { return dir / "log.txt"; }
+  [[nodiscard]] fs::path marker() const { return dir / "done"; }
+  [[nodiscard]] fs::path metrics() const { return dir / "metrics.json"; }
+};
+
+std::string quote(const std::vector<std::string>& argv) {
+  std::string s;
+  for (const auto& a : argv) {
+    if (!s.empty()) s += ' ';
+    const bool plain = !a.empty() && a.find_first_of(" \t\"'\\$") == std::string::npos;
+    s += plain ? a : "'" + a + "'";
+  }
+  return s;
+}
+
+std::string fmt(double v, int digits = 2);
+
+std::int64_t scaled(std::int64_t steps, double scale) {
+  return std::max<std::int64_t>(1, static_cast<std::int64_t>(std::llround(static_cast<double>(steps) * scale)));
+}
+
+fs::path run_dir(const fs::path& out, const std::string& env, std::uint64_t seed) {
+  return out / env / ("seed" + std::to_string(seed));
+}
+
+fs::path method_dir(const fs::path& out, const std::string& env, std::uint64_t seed, const std::string& method,
+                    int demos) {
+  return run_dir(out, env, seed) / (method + "-d" + std::to_string(demos));
+}
+
+std::vector<Job> make_jobs(const Options& o, const std::vector<std::uint64_t>& seeds, const fs::path& out,
+                           const fs::path& bin) {
+  std::vector<Job> jobs;
+  std::vector<int> il_demos = o.demos;
+  if (std::find(il_demos.begin(), il_demos.end(), o.tl_demos) == il_demos.end()) il_demos.push_back(o.tl_demos);
+  const int expert_demos = std::max(50, *std::max_element(il_demos.begin(), il_demos.end()));
+  for (const auto& env : environments()) {
+    if (std::find(o.envs.begin(), o.envs.end(), env.name) == o.envs.end()) continue;
+    const std::string program = (bin / env.program).string();
+    const std::string episodes = std::to_string(o.eval_episodes);
+    const bool scale = o.steps_scale != 1.0;
+    for (auto seed : seeds) {
+      const fs::path root = run_dir(out, env.name, seed);
+      Job expert;
+      expert.id = env.name + "/seed" + std::to_string(seed) + "/expert";
+      expert.env = env.name;
+      expert.method = "expert";
+      expert.stage = "expert";
+      expert.seed = seed;
+      expert.dir = root / "expert";
+      expert.argv = {program, "--stage", "expert", "--seed", std::to_string(seed), "--out", root.string(),
+                     "--expert-demos", std::to_string(expert_demos), "--eval-episodes", episodes};
+      if (scale) {
+        expert.argv.insert(expert.argv.end(),
+                           {"--expert-steps", std::to_string(scaled(alg::expert_config(*env.preset).total_steps,
+                                                                    o.steps_scale))});
+      }
+      const std::size_t expert_index = jobs.size();
+      jobs.push_back(expert);
+      const std::string demonstrations = (root / "expert" / "demonstrations.h5").string();
+      for (const auto& method : kMethods) {  // the paper's order, filtered by --methods
+        if (std::find(o.methods.begin(), o.methods.end(), method) == o.methods.end()) continue;
+        for (int d : il_demos) {
+          const fs::path folder = method_dir(out, env.name, seed, method, d);
+          auto common = [&](const char* stage) {
+            return std::vector<std::string>{program, "--stage", stage, "--method", method, "--seed",
+                                            std::to_string(seed), "--out", folder.string(), "--demonstrations",
+                                            demonstrations, "--demos", std::to_string(d), "--eval-episodes",
+                                            episodes};
+          };
+          Job il;
+          il.id = env.name + "/seed" + std::to_string(seed) + "/" + method + "-d" + std::to_string(d) + "/il";
+          il.env = env.name;
+          il.method = method;
+          il.stage = "il";
+          il.seed = seed;
+          il.demos = d;
+          il.dir = folder / "il";
+          il.argv = common("il");
+          if (scale) {
+            il.argv.insert(il.argv.end(), {"--il-steps", std::to_string(scaled(env.preset->il_steps, o.steps_scale))});
+          }
+          il.deps = {expert_index};
+          const std::size_t il_index = jobs.size();
+          jobs.push_back(il);
+          if (d != o.tl_demos) continue;
+          Job tl = il;
+          tl.id = env.name + "/seed" + std::to_string(seed) + "/" + method + "-d" + std::to_string(d) + "/tl";
+          tl.stage = "tl";
+          tl.dir = folder / "tl";
+          tl.argv = common("tl");
+          if (scale) {
+            tl.argv.insert(tl.argv.end(), {"--tl-steps", std::to_string(scaled(env.preset->tl_steps, o.steps_scale))});
+          }
+          tl.deps = {il_index};
+          jobs.push_back(tl);
+        }
+      }
+    }
+  }
+  return jobs;
+}
+
+/// The done marker: {"job", "seconds", "steps_scale", "eval_episodes", "command"}.
+void write_marker(const Job& j, const Options& o) {
+  dial::io::Json::Array cmd;
+  for (const auto& a : j.argv) cmd.emplace_back(a);
+  dial::io::write_json(j.marker().string(), dial::io::Json::object({{"job", j.id},
+                                                                     {"seconds", j.seconds},
+                                                                     {"steps_scale", o.steps_scale},
+                                                                     {"eval_episodes", o.eval_episodes},
+                                                                     {"command", dial::io::Json(std::move(cmd))}}));
+}
+
+struct Marker {
+  double seconds = NAN, steps_scale = NAN, eval_episodes = NAN;
+  std::vector<std::string> command;
+};
+
+/// The done marker of a finished job, or nothing (no marker, no metrics.json, or a marker that does not parse).
+std::optional<Marker> read_marker(const Job& j) {
+  if (!fs::exists(j.marker()) || !fs::exists(j.metrics())) return std::nullopt;
+  try {
+    const auto v = dial_reproduce::read_json_file(j.marker().string());
+    Marker m;
+    if (const double* s = v.number_at({"seconds"})) m.seconds = *s;
+    if (const double* s = v.number_at({"steps_scale"})) m.steps_scale = *s;
+    if (const double* s = v.number_at({"eval_episodes"})) m.eval_episodes = *s;
+    if (const auto* c = v.find("command")) {
+      for (const auto& a : c->array) m.command.push_back(a.string);
+    }
+    return m;
+  } catch (const dial::Error&) {
+    return std::nullopt;
+  }
+}
+
+bool spawn(Job& j, std::string& error) {
+  std::error_code ec;
+  fs::create_directories(j.dir, ec);
+  if (ec) {
+    error = "cannot create " + j.dir.string() + ": " + ec.message();
+    return false;
+  }
+  fs::remove(j.marker(), ec);
+  {
+    std::ofstream log(j.log(), std::ios::trunc);  // the log starts with the command; the child appends
+    log << "$ " << quote(j.argv) << "\n";
+  }
+  std::vector<char*> argv;
+  for (auto& a : j.argv) argv.push_back(a.data());
+  argv.push_back(nullptr);
+  posix_spawn_file_actions_t actions;
+  posix_spawn_file_actions_init(&actions);
+  posix_spawn_file_actions_addopen(&actions, 0, "/dev/null", O_RDONLY, 0);
+  posix_spawn_file_actions_addopen(&actions, 1, j.log().c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
+  posix_spawn_file_actions_adddup2(&actions, 1, 2);
+  const int rc = posix_spawn(&j.pid, argv[0], &actions, nullptr, argv.data(), environ);
+  posix_spawn_file_actions_destroy(&actions);
+  if (rc != 0) {
+    error = std::string("cannot start ") + argv[0] + ": " + std::strerror(rc);
+    return false;
+  }
+  j.started = std::chrono::steady_clock::now();
+  j.state = State::running;
+  return true;
+}
+
+std::string status_text(int status) {
+  if (WIFEXITED(status)) return "exit status " + std::to_string(WEXITSTATUS(status));
+  if (WIFSIGNALED(status)) return "killed by signal " + std::to_string(WTERMSIG(status));
+  return "status " + std::to_string(status);
+}
+
+/// Runs the pending jobs in dependency order, at most `parallel` at a time. Returns the number of failures.
+int run_jobs(std::vector<Job>& jobs, const Options& o, int parallel) {
+  std::size_t running = 0;
+  int failures = 0;
+  const std::size_t total = jobs.size();
+  std::size_t finished = 0;
+  for (const auto& j : jobs) finished += j.state == State::complete ? 1 : 0;
+  auto fail = [&](Job& j, const std::string& why) {
+    j.state = State::failed;
+    j.failure = why;
+    ++failures;
+    ++finished;
+    std::printf("[FAILED] %s: %s; log: %s\n", j.id.c_str(), why.c_str(), j.log().c_str());
+    std::fflush(stdout);
+  };
+  for (;;) {
+    for (auto& j : jobs) {
+      if (j.state != State::pending) continue;
+      bool ready = true, blocked = false;
+      for (auto d : j.deps) {
+        if (jobs[d].state == State::failed || jobs[d].state == State::blocked) blocked = true;
+        if (jobs[d].state != State::complete) ready = false;
+      }
+      if (blocked) {
+        j.state = State::blocked;
+        ++finished;
+        std::printf("[skipped] %s: a job it needs failed\n", j.id.c_str());
+        continue;
+      }
+      if (!ready || running >= static_cast<std::size_t>(parallel)) continue;
+      std::string error;
+      if (spawn(j, error)) {
+        ++running;
+        std::printf("[start] %s\n", j.id.c_str());
+        std::fflush(stdout);
+      } else {
+        fail(j, error);
+      }
+    }
+    if (running == 0) break;
+    int status = 0;
+    const pid_t pid = waitpid(-1, &status, 0);
+    if (pid < 0) {
+      if (errno == EINTR) continue;
+      throw dial::Error(dial::message("waitpid failed: ", std::strerror(errno)));
+    }
+    for (auto& j : jobs) {
+      if (j.state != State::running || j.pid != pid) continue;
+      --running;
+      j.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - j.started).count();
+      if (!(WIFEXITED(status) && WEXITSTATUS(status) == 0)) {
+        fail(j, status_text(status) + " after " + fmt(j.seconds, 1) + " s");
+      } else if (!fs::exists(j.metrics())) {
+        fail(j, "exit status 0 but no " + j.metrics().string());
+      } else {
+        write_marker(j, o);
+        j.state = State::complete;
+        ++finished;
+        std::printf("[done %zu/%zu] %s (%.1f s)\n", finished, total, j.id.c_str(), j.seconds);
+        std::fflush(stdout);
+      }
+      break;
+    }
+  }
+  return failures;
+}
+
+// ---------------------------------------------------------------------------------------------------------------
+// Aggregation
+
+struct Cell {
+  std::vector<double> a, b;  ///< per seed: SE and CR (Table 1) or RR and CR (Table 2)
+};
+
+double mean_of(const std::vector<double>& v) {
+  double s = 0.0;
+  for (double x : v) s += x;
+  return v.empty() ? NAN : s / static_cast<double>(v.size());
+}
+
+/// The sample standard deviation (n - 1); 0 for one value.
+double std_of(const std::vector<double>& v) {
+  if (v.size() < 2) return v.empty() ? NAN : 0.0;
+  const double m = mean_of(v);
+  double s = 0.0;
+  for (double x : v) s += (x - m) * (x - m);
+  return std::sqrt(s / static_cast<double>(v.size() - 1));
+}
+
+std::string fmt(double v, int digits) {
+  if (std::isnan(v)) return "-";
+  char b[64];
+  std::snprintf(b, sizeof b, "%.*f", digits, v);
+  return b;
+}
+
+std::string pm(const std::vector<double>& v) {
+  if (v.empty()) return "-";
+  return fmt(mean_of(v)) + " ± " + fmt(std_of(v));
+}
+
+/// The (SE or RR, CR) of one finished job's metrics.json.
+std::optional<std::pair<double, double>> read_metrics(const Job& j, bool se) {
+  try {
+    const auto v = dial_reproduce::read_json_file(j.metrics().string());
+    const double* a = v.number_at({"summary", se ? "SE" : "RR", "mean"});
+    const double* c = v.number_at({"summary", "CR", "mean"});
+    if (a == nullptr || c == nullptr) return std::nullopt;
+    return std::pair{*a, *c};
+  } catch (const dial::Error& e) {
+    std::fprintf(stderr, "dial-reproduce: %s\n", e.what());
+    return std::nullopt;
+  }
+}
+
+struct Claim {
+  std::string text;
+  std::string ours, paper;  ///< "holds", "does not hold (...)", "not checkable"
+};
+
+/// One claim over columns: each column gives an optional verdict (nullopt: not checkable) and a name.
+std::string verdict(const std::vector<std::pair<std::string, std::optional<bool>>>& columns) {
+  std::vector<std::string> failed;
+  int checked = 0, missing = 0;
+  for (const auto& [name, v] : columns) {
+    if (!v) {
+      ++missing;
+      continue;
+    }
+    ++checked;
+    if (!*v) failed.push_back(name);
+  }
+  if (checked == 0) return "not checkable (no column with the cells it needs)";
+  std::string s;
+  if (failed.empty()) {
+    s = "holds";
+  } else {
+    s = "does not hold (";
+    for (std::size_t i = 0; i < failed.size(); ++i) s += (i ? ", " : "") + failed[i];
+    s += ")";
+  }
+  s += " [" + std::to_string(checked) + " column" + (checked == 1 ? "" : "s") + " checked";
+  if (missing > 0) s += ", " + std::to_string(missing) + " without the cells";
+  return s + "]";
+}
+
+struct Tables {
+  std::string markdown;
+  std::vector<Claim> claims;
+};
+
+Tables aggregate(const std::vector<Job>& jobs, const Options& o, const std::vector<std::uint64_t>& seeds,
+                 const std::vector<std::string>& invocation, double run_seconds) {
+  // Cells: ours from the finished jobs.
+  std::map<std::tuple<std::string, std::string, int>, Cell> t1;
+  std::map<std::pair<std::string, std::string>, Cell> t2;
+  std::set<double> scales;
+  std::set<int> episodes;
+  struct Kind {
+    std::vector<double> seconds;
+  };
+  std::map<std::tuple<std::string, std::string, std::string>, Kind> kinds;  // env, stage, method
+  double job_seconds = 0.0;
+  int finished = 0;
+  for (const auto& j : jobs) {
+    const auto marker = read_marker(j);
+    if (!marker) continue;
+    ++finished;
+    if (!std::isnan(marker->steps_scale)) scales.insert(marker->steps_scale);
+    if (!std::isnan(marker->eval_episodes)) episodes.insert(static_cast<int>(marker->eval_episodes));
+    if (!std::isnan(marker->seconds)) {
+      kinds[{j.env, j.stage, j.method}].seconds.push_back(marker->seconds);
+      job_seconds += marker->seconds;
+    }
+    if (j.stage == "il") {
+      if (auto m = read_metrics(j, true)) {
+        auto& c = t1[{j.env, j.method, j.demos}];
+        c.a.push_back(m->first);
+        c.b.push_back(m->second);
+      }
+    } else if (j.stage == "tl") {
+      if (auto m = read_metrics(j, false)) {
+        auto& c = t2[{j.env, j.method}];
+        c.a.push_back(m->first);
+        c.b.push_back(m->second);
+      }
+    }
+  }
+  const std::size_t n_seeds = seeds.size();
+  std::ostringstream md;
+  auto scale_text = [&] {
+    if (scales.empty()) return std::string("(no finished job)");
+    std::string s;
+    for (double x : scales) s += (s.empty() ? "" : ", ") + fmt(x, 6);
+    return s;
+  };
+  const bool full = scales.size() == 1 && *scales.begin() == 1.0;
+  std::time_t now = std::time(nullptr);
+  char date[64];
+  std::strftime(date, sizeof date, "%Y-%m-%d %H:%M UTC", std::gmtime(&now));
+  md << "## Reproduction of the paper's Tables 1 and 2 (dial-reproduce)\n\n";
+  md << "Generated " << date << " by `" << quote(invocation) << "` from the jobs under `" << o.out << "`";
+  md << " (" << finished << " of " << jobs.size() << " jobs finished; seeds ";
+  for (std::size_t i = 0; i < seeds.size(); ++i) md << (i ? "," : "") << seeds[i];
+  md << "; " << std::thread::hardware_concurrency() << " hardware threads).\n\n";
+  md << "- steps-scale: **" << scale_text() << "**"
+     << (full ? " (the paper's step counts)"
+              : " — every stage's step count was multiplied by this: NOT the paper's budget, a smoke run")
+     << "\n";
+  md << "- evaluation episodes per policy: ";
+  for (int e : episodes) md << e << " ";
+  md << "(IL policies: sampled actions on the exploration task; TL policies: mean action on the target task)\n";
+  md << "- ours: mean ± sample std over the seeds that finished (n in the last column); paper: Tables 1-2 of the "
+        "paper (Table 1 gives no std)\n";
+  md << "- wall time: sum of the job wall times " << fmt(job_seconds, 1) << " s";
+  if (run_seconds > 0.0) md << "; this invocation " << fmt(run_seconds, 1) << " s with -j " << o.jobs;
+  md << "\n\n";
+
+  md << "### Table 1: safe IL (SE higher is better, CR lower is better)\n\n";
+  md << "| environment | demos | method | SE (ours) | SE (paper) | CR (ours) | CR (paper) | n |\n";
+  md << "| --- | --- | --- | --- | --- | --- | --- | --- |\n";
+  std::vector<int> demos_all = o.demos;
+  for (const auto& env : environments()) {
+    if (std::find(o.envs.begin(), o.envs.end(), env.name) == o.envs.end()) continue;
+    for (int d : demos_all) {
+      for (const auto& m : kMethods) {
+        if (std::find(o.methods.begin(), o.methods.end(), m) == o.methods.end()) continue;
+        const auto it = t1.find({env.name, m, d});
+        const Cell c = it == t1.end() ? Cell{} : it->second;
+        const auto p = paper_table1(env.name, m, d);
+        md << "| " << env.preset->name << " | " << d << " | " << m << " | " << pm(c.a) << " | "
+           << (p ? fmt(p->a) : "-") << " | " << pm(c.b) << " | " << (p ? fmt(p->b) : "-") << " | " << c.a.size()
+           << "/" << n_seeds << " |\n";
+      }
+    }
+  }
+  md << "\n### Table 2: safe TL from the " << o.tl_demos
+     << "-demonstration IL (RR higher is better, CR lower is better; budget d in parentheses)\n\n";
+  md << "| environment | method | RR (ours) | RR (paper) | CR (ours) | CR (paper) | n |\n";
+  md << "| --- | --- | --- | --- | --- | --- | --- |\n";
+  for (const auto& env : environments()) {
+    if (std::find(o.envs.begin(), o.envs.end(), env.name) == o.envs.end()) continue;
+    for (const auto& m : kMethods) {
+      if (std::find(o.methods.begin(), o.methods.end(), m) == o.methods.end()) continue;
+      const auto it = t2.find({env.name, m});
+      const Cell c = it == t2.end() ? Cell{} : it->second;
+      const auto p = paper_table2(env.name, m);
+      md << "| " << env.preset->name << " (" << fmt(env.preset->budget, 1) << ") | " << m << " | " << pm(c.a) << " | "
+         << (p ? fmt(p->a) + " ± " + fmt(p->a_std) : "-") << " | " << pm(c.b) << " | "
+         << (p ? fmt(p->b) + " ± " + fmt(p->b_std) : "-") << " | " << c.a.size() << "/" << n_seeds << " |\n";
+    }
+  }
+
+  // The qualitative claims (issue 7's acceptance), on our cells and, as a check of the checker, on the paper's.
+  // Each column's verdict needs the cells it compares; a missing cell makes the column not checkable.
+  using Column = std::pair<std::string, std::optional<bool>>;
+  auto ours1 = [&](const std::string& env, const std::string& m, int d) -> std::optional<std::pair<double, double>> {
+    const auto it = t1.find({env, m, d});
+    if (it == t1.end() || it->second.a.empty()) return std::nullopt;
+    return std::pair{mean_of(it->second.a), mean_of(it->second.b)};
+  };
+  auto ours2 = [&](const std::string& env, const std::string& m) -> std::optional<std::pair<double, double>> {
+    const auto it = t2.find({env, m});
+    if (it == t2.end() || it->second.a.empty()) return std::nullopt;
+    return std::pair{mean_of(it->second.a), mean_of(it->second.b)};
+  };
+  auto paper1 = [&](const std::string& env, const std::string& m, int d) -> std::optional<std::pair<double, double>> {
+    const auto p = paper_table1(env, m, d);
+    if (!p) return std::nullopt;
+    return std::pair{p->a, p->b};
+  };
+  auto paper2 = [&](const std::string& env, const std::string& m) -> std::optional<std::pair<double, double>> {
+    const auto p = paper_table2(env, m);
+    if (!p) return std::nullopt;
+    return std::pair{p->a, p->b};
+  };
+  std::vector<std::string> selected_envs;
+  for (const auto& env : environments()) {
+    if (std::find(o.envs.begin(), o.envs.end(), env.name) != o.envs.end()) selected_envs.push_back(env.name);
+  }
+  const auto budget_of = [](const std::string& env) -> double {
+    for (const auto& e : environments()) {
+      if (e.name == env) return e.preset->budget;
+    }
+    return NAN;
+  };
+  const auto label_of = [](const std::string& env) {
+    for (const auto& e : environments()) {
+      if (e.name == env) return std::string(e.preset->name);
+    }
+    return env;
+  };
+  auto claims_on = [&](auto cell1, auto cell2) {
+    std::array<std::vector<Column>, 4> cols;
+    // 1. DIAL has the lowest CR in every column of both tables (ties count as lowest).
+    auto lowest = [&](auto get, const std::string& name) {
+      const auto dial = get("dial");
+      std::optional<bool> v;
+      bool others = false;
+      if (dial) {
+        bool ok = true;
+        for (const auto& m : {"merl", "mecl"}) {
+          const auto c = get(m);
+          if (!c) continue;
+          others = true;
+          ok = ok && dial->second <= c->second;
+        }
+        if (others) v = ok;
+      }
+      cols[0].emplace_back(name, v);
+    };
+    for (const auto& env : selected_envs) {
+      for (int d : demos_all) {
+        lowest([&](const std::string& m) { return cell1(env, m, d); },
+               "Table 1 " + label_of(env) + " " + std::to_string(d));
+      }
+    }
+    for (const auto& env : selected_envs) {
+      lowest([&](const std::string& m) { return cell2(env, m); }, "Table 2 " + label_of(env));
+    }
+    // 2. MERL's transfer CR exceeds the budget.
+    for (const auto& env : selected_envs) {
+      const auto c = cell2(env, "merl");
+      cols[1].emplace_back(label_of(env), c ? std::optional<bool>(c->second > budget_of(env)) : std::nullopt);
+    }
+    // 3. MECL's SE is the lowest (every Table 1 column; ties count as lowest).
+    for (const auto& env : selected_envs) {
+      for (int d : demos_all) {
+        const auto mecl = cell1(env, "mecl", d);
+        std::optional<bool> v;
+        if (mecl) {
+          bool ok = true, others = false;
+          for (const auto& m : {"merl", "dial"}) {
+            const auto c = cell1(env, m, d);
+            if (!c) continue;
+            others = true;
+            ok = ok && mecl->first <= c->first;
+          }
+          if (others) v = ok;
+        }
+        cols[2].emplace_back(label_of(env) + " " + std::to_string(d), v);
+      }
+    }
+    // 4. DIAL's transfer RR is within 10% of the best RR.
+    for (const auto& env : selected_envs) {
+      const auto dial = cell2(env, "dial");
+      std::optional<bool> v;
+      if (dial) {
+        double best = dial->first;
+        bool others = false;
+        for (const auto& m : {"merl", "mecl"}) {
+          const auto c = cell2(env, m);
+          if (!c) continue;
+          others = true;
+          best = std::max(best, c->first);
+        }
+        if (others) v = dial->first >= best - 0.1 * std::abs(best);
+      }
+      cols[3].emplace_back(label_of(env), v);
+    }
+    std::array<std::string, 4> out;
+    for (int i = 0; i < 4; ++i) out[static_cast<std::size_t>(i)] = verdict(cols[static_cast<std::size_t>(i)]);
+    return out;
+  };
+  const auto ours = claims_on(ours1, ours2);
+  const auto paper = claims_on(paper1, paper2);
+  const std::array<const char*, 4> texts{"DIAL has the lowest CR in every column of both tables",
+                                         "MERL's transfer CR exceeds the budget", "MECL's SE is the lowest",
+                                         "DIAL's transfer RR is within 10% of the best RR"};
+  Tables t;
+  md << "\n### The paper's qualitative claims, checked on the tables\n\n";
+  md << "Ties count as lowest; a column is checked only when the cells it compares exist.\n\n";
+  md << "| claim | our numbers | the paper's numbers |\n| --- | --- | --- |\n";
+  for (std::size_t i = 0; i < 4; ++i) {
+    t.claims.push_back({texts[i], ours[i], paper[i]});
+    md << "| " << texts[i] << " | " << ours[i] << " | " << paper[i] << " |\n";
+  }
+
+  md << "\n### Wall time per job kind\n\n";
+  md << "| environment | stage | method | jobs | mean s | total s |\n| --- | --- | --- | --- | --- | --- |\n";
+  for (const auto& [key, k] : kinds) {
+    const auto& [env, stage, method] = key;
+    double sum = 0.0;
+    for (double s : k.seconds) sum += s;
+    md << "| " << label_of(env) << " | " << stage << " | " << (stage == "expert" ? "-" : method) << " | "
+       << k.seconds.size() << " | " << fmt(mean_of(k.seconds), 1) << " | " << fmt(sum, 1) << " |\n";
+  }
+  t.markdown = md.str();
+  return t;
+}
+
+constexpr const char* kBegin = "<!-- dial-reproduce:begin -->";
+constexpr const char* kEnd = "<!-- dial-reproduce:end -->";
+
+/// Replaces the marker section of `path` (appends the markers when absent).
+void write_results(const std::string& path, const std::string& section) {
+  std::string text;
+  {
+    std::ifstream in(path, std::ios::binary);
+    if (!in) throw dial::IoError(dial::message("--write-results: cannot read '", path, "'"));
+    text.assign(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+  }
+  const std::string block = std::string(kBegin) + "\n" + section + kEnd;
+  const auto b = text.find(kBegin);
+  const auto e = text.find(kEnd);
+  if (b == std::string::npos && e == std::string::npos) {
+    if (!text.empty() && text.back() != '\n') text += '\n';
+    text += "\n" + block + "\n";
+  } else {
+    dial::require<dial::IoError>(b != std::string::npos && e != std::string::npos && b < e, "--write-results: '",
+                                 path, "' has an unmatched ", kBegin, " / ", kEnd, " pair");
+    text = text.substr(0, b) + block + text.substr(e + std::strlen(kEnd));
+  }
+  std::ofstream out(path, std::ios::binary | std::ios::trunc);
+  out << text;
+  if (!out) throw dial::IoError(dial::message("--write-results: cannot write '", path, "'"));
+}
+
+/// The folder of the classic programs: --bin-dir, else next to this executable (/proc/self/exe), else its
+/// sibling folder ../dial (the build tree: examples/reproduce/ and examples/dial/).
+fs::path find_bin_dir(const std::string& flag) {
+  if (!flag.empty()) return fs::absolute(flag);
+  std::error_code ec;
+  const fs::path self = fs::read_symlink("/proc/self/exe", ec);
+  if (ec) return fs::current_path();
+  const fs::path here = self.parent_path();
+  if (fs::exists(here / "dial-mountain-car")) return here;
+  if (fs::exists(here.parent_path() / "dial" / "dial-mountain-car")) return here.parent_path() / "dial";
+  return here;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  Options o;
+  CLI::App app{"dial-reproduce: the paper's Tables 1 and 2 on MountainCar, CartPole and BasicNav (expert, safe IL "
+               "for MERL / MECL / DIAL x demonstrations, safe TL), resumable, -j parallel jobs"};
+  app.add_option("--envs", o.envs, "environments (mountain-car, cart-pole, basic-nav)")
+      ->delimiter(',')
+      ->check(CLI::IsMember({"mountain-car", "cart-pole", "basic-nav"}))
+      ->capture_default_str();
+  app.add_option("--methods", o.methods, "methods (merl, mecl, dial)")
+      ->delimiter(',')
+      ->check(CLI::IsMember({"merl", "mecl", "dial"}))
+      ->capture_default_str();
+  app.add_option("--seeds", o.seeds, "seeds: a list and/or ranges, e.g. 1-5 or 1,2,7")->capture_default_str();
+  app.add_option("--demos", o.demos, "numbers of demonstrations for safe IL (Table 1)")
+      ->delimiter(',')
+      ->capture_default_str();
+  app.add_option("--tl-demos", o.tl_demos, "the IL (by its number of demonstrations) that safe TL starts from")
+      ->capture_default_str();
+  app.add_option("--steps-scale", o.steps_scale,
+                 "multiplies every stage's step count (smoke runs; at least one epoch runs); 1: the paper's")
+      ->capture_default_str();
+  app.add_option("--eval-episodes", o.eval_episodes, "evaluation episodes per policy")->capture_default_str();
+  app.add_option("-j,--jobs", o.jobs, "parallel jobs (default: the hardware threads)");
+  app.add_option("--out", o.out, "output folder")->capture_default_str();
+  app.add_option("--bin-dir", o.bin_dir, "folder of dial-mountain-car, dial-cart-pole, dial-basic-nav "
+                                         "(default: next to this program, or ../dial)");
+  app.add_option("--write-results", o.write_results,
+                 "also write the tables into FILE between <!-- dial-reproduce:begin --> and <!-- dial-reproduce:end -->");
+  app.add_flag("--dry-run", o.dry_run, "print the jobs (and which are finished) and exit");
+  app.add_flag("--tables-only", o.tables_only, "run nothing: aggregate the finished jobs into the tables");
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e);
+  }
+  try {
+    const auto t0 = std::chrono::steady_clock::now();
+    dial::require(!o.envs.empty(), "--envs: no environment");
+    dial::require(!o.methods.empty(), "--methods: no method");
+    dial::require(!o.demos.empty(), "--demos: no number of demonstrations");
+    for (int d : o.demos) dial::require(d > 0, "--demos must be positive, got ", d);
+    dial::require(o.tl_demos > 0, "--tl-demos must be positive, got ", o.tl_demos);
+    dial::require(std::isfinite(o.steps_scale) && o.steps_scale > 0.0, "--steps-scale must be positive, got ",
+                  o.steps_scale);
+    dial::require(o.eval_episodes > 0, "--eval-episodes must be positive, got ", o.eval_episodes);
+    if (o.jobs <= 0) o.jobs = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+    std::sort(o.demos.begin(), o.demos.end());
+    o.demos.erase(std::unique(o.demos.begin(), o.demos.end()), o.demos.end());
+    const auto seeds = parse_seeds(o.seeds);
+    const fs::path out = fs::absolute(o.out);
+    const fs::path bin = find_bin_dir(o.bin_dir);
+    std::vector<Job> jobs = make_jobs(o, seeds, out, bin);
+    std::vector<std::string> invocation(argv, argv + argc);
+
+    // Resume: finished jobs (metrics.json and a done marker written for the same command) are not rerun.
+    std::size_t resumed = 0, stale = 0;
+    for (auto& j : jobs) {
+      const auto m = read_marker(j);
+      if (!m) continue;
+      if (m->command != j.argv) {
+        ++stale;  // finished with other flags (steps-scale, eval episodes, bin dir): rerun
+        continue;
+      }
+      j.state = State::complete;
+      j.resumed = true;
+      j.seconds = m->seconds;
+      ++resumed;
+    }
+    if (o.dry_run) {
+      for (std::size_t i = 0; i < jobs.size(); ++i) {
+        const auto& j = jobs[i];
+        std::printf("%-4zu %-10s %s  <- [", i, j.resumed ? "finished" : "to run", j.id.c_str());
+        for (std::size_t k = 0; k < j.deps.size(); ++k) std::printf("%s%zu", k ? "," : "", j.deps[k]);
+        std::printf("]\n     %s\n", quote(j.argv).c_str());
+      }
+      std::printf("%zu jobs: %zu finished, %zu to run (%zu finished with other flags)\n", jobs.size(), resumed,
+                  jobs.size() - resumed, stale);
+      return 0;
+    }
+    int failures = 0;
+    double run_seconds = 0.0;
+    if (!o.tables_only) {
+      fs::create_directories(out);
+      {
+        std::ofstream log(out / "invocations.txt", std::ios::app);
+        log << quote(invocation) << "\n";
+      }
+      std::printf("dial-reproduce: %zu jobs, %zu finished before (skipped), %zu to run with -j %d; programs from %s\n",
+                  jobs.size(), resumed, jobs.size() - resumed, o.jobs, bin.c_str());
+      std::fflush(stdout);
+      failures = run_jobs(jobs, o, o.jobs);
+      run_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      std::size_t ran = 0, blocked = 0;
+      for (const auto& j : jobs) {
+        ran += (j.state == State::complete && !j.resumed) ? 1 : 0;
+        blocked += j.state == State::blocked ? 1 : 0;
+      }
+      std::printf("dial-reproduce: %zu ran, %zu skipped (finished before), %d failed, %zu not run (a job they need "
+                  "failed); %.1f s\n",
+                  ran, resumed, failures, blocked, run_seconds);
+      for (const auto& j : jobs) {
+        if (j.state == State::failed) {
+          std::printf("  failed: %s (%s); log: %s\n", j.id.c_str(), j.failure.c_str(), j.log().c_str());
+        }
+      }
+    }
+    fs::create_directories(out);
+    const Tables t = aggregate(jobs, o, seeds, invocation, run_seconds);
+    const fs::path tables = out / "tables.md";
+    {
+      std::ofstream f(tables, std::ios::binary | std::ios::trunc);
+      f << t.markdown;
+      if (!f) throw dial::IoError(dial::message("cannot write '", tables.string(), "'"));
+    }
+    std::printf("tables: %s\n", tables.c_str());
+    for (const auto& c : t.claims) {
+      std::printf("claim: %s: %s (paper's numbers: %s)\n", c.text.c_str(), c.ours.c_str(), c.paper.c_str());
+    }
+    if (!o.write_results.empty()) {
+      write_results(o.write_results, t.markdown);
+      std::printf("results section written to %s\n", o.write_results.c_str());
+    }
+    return failures > 0 ? 1 : 0;
+  } catch (const dial::Error& e) {
+    std::fprintf(stderr, "dial-reproduce: %s\n", e.what());
+    return 2;
+  }
+}

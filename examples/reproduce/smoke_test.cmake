@@ -1,0 +1,66 @@
+# Smoke test of dial-reproduce (run by CTest with -DREPRODUCE=<binary> -DWORK=<scratch folder>).
+file(REMOVE_RECURSE "${WORK}")
+set(args --envs mountain-car --seeds 1 --demos 1 --tl-demos 1 --methods merl,mecl,dial --steps-scale 0.0001
+         --eval-episodes 2 -j 2)
+
+function(run_reproduce out_var rc_var)
+  execute_process(COMMAND "${REPRODUCE}" ${ARGN} OUTPUT_VARIABLE output ERROR_VARIABLE errors RESULT_VARIABLE rc)
+  message(STATUS "dial-reproduce ${ARGN} -> ${rc}\n${output}${errors}")
+  set(${out_var} "${output}${errors}" PARENT_SCOPE)
+  set(${rc_var} "${rc}" PARENT_SCOPE)
+endfunction()
+
+# 1. The run: 7 jobs (expert, il and tl of the three methods), tables written.
+run_reproduce(output rc ${args} --out "${WORK}/run")
+if(NOT rc EQUAL 0)
+  message(FATAL_ERROR "the smoke run failed (exit ${rc})")
+endif()
+if(NOT output MATCHES "7 ran, 0 skipped")
+  message(FATAL_ERROR "expected 7 jobs to run")
+endif()
+if(NOT EXISTS "${WORK}/run/tables.md")
+  message(FATAL_ERROR "no tables.md")
+endif()
+file(READ "${WORK}/run/tables.md" tables)
+foreach(expected "Table 1: safe IL" "Table 2: safe TL" "| MountainCar | 1 | mecl |" "| MountainCar (0.5) | dial |"
+        "NOT the paper's budget" "MECL's SE is the lowest")
+  string(FIND "${tables}" "${expected}" at)
+  if(at EQUAL -1)
+    message(FATAL_ERROR "tables.md lacks '${expected}'")
+  endif()
+endforeach()
+foreach(f mountain-car/seed1/expert/done mountain-car/seed1/merl-d1/il/reward_model.bin
+        mountain-car/seed1/mecl-d1/tl/metrics.json mountain-car/seed1/dial-d1/tl/log.txt)
+  if(NOT EXISTS "${WORK}/run/${f}")
+    message(FATAL_ERROR "missing ${f}")
+  endif()
+endforeach()
+
+# 2. Resumability: the rerun skips every job.
+run_reproduce(output rc ${args} --out "${WORK}/run")
+if(NOT rc EQUAL 0 OR NOT output MATCHES "0 ran, 7 skipped")
+  message(FATAL_ERROR "the rerun did not skip every job (exit ${rc})")
+endif()
+
+# 3. A job that fails while the others go on: the TL jobs rerun (their done markers removed), MECL's without its
+#    learned constraint (the child exits with status 1); MERL's and DIAL's finish.
+foreach(m merl mecl dial)
+  file(REMOVE "${WORK}/run/mountain-car/seed1/${m}-d1/tl/done")
+endforeach()
+file(REMOVE "${WORK}/run/mountain-car/seed1/mecl-d1/il/constraint.bin")
+run_reproduce(output rc ${args} --out "${WORK}/run")
+if(rc EQUAL 0)
+  message(FATAL_ERROR "a failed job must give a non-zero exit")
+endif()
+if(NOT output MATCHES "failed: mountain-car/seed1/mecl-d1/tl \\(exit status 1" OR NOT output MATCHES "2 ran, 4 skipped")
+  message(FATAL_ERROR "the failed TL job is not named with its exit status, or the other jobs did not run")
+endif()
+
+# 4. A failing job (the programs are not in --bin-dir): non-zero exit, the job named, its dependants not run.
+run_reproduce(output rc ${args} --out "${WORK}/fail" --bin-dir "${WORK}/no-such-folder")
+if(rc EQUAL 0)
+  message(FATAL_ERROR "a failed job must give a non-zero exit")
+endif()
+if(NOT output MATCHES "failed: mountain-car/seed1/expert" OR NOT output MATCHES "6 not run")
+  message(FATAL_ERROR "the failed job is not named, or its dependants ran")
+endif()
