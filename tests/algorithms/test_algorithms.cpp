@@ -3,7 +3,9 @@
 // seeded and bit-identical across two runs (and different for another seed).
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <cmath>
+#include <string>
 #include <vector>
 
 #include "dial/algorithms/experts.hpp"
@@ -131,6 +133,55 @@ TEST_CASE("RowNormalization: fit on reference rows, apply with clipping", "[algo
   CHECK_THROWS_AS(n.fit(nan_rows), dial::Error);
 }
 
+TEST_CASE("quantile and the learned-cost budgets against hand-computed values", "[algorithms]") {
+  Vector scratch;
+  Vector v(5);
+  v << 0.9, 0.1, 0.5, 0.3, 0.7;  // sorted: 0.1 0.3 0.5 0.7 0.9
+  CHECK(alg::quantile(v, 0.0, scratch) == Approx(0.1));
+  CHECK(alg::quantile(v, 1.0, scratch) == Approx(0.9));
+  CHECK(alg::quantile(v, 0.5, scratch) == Approx(0.5));
+  CHECK(alg::quantile(v, 0.9, scratch) == Approx(0.7 + 0.6 * 0.2));  // position 3.6 between 0.7 and 0.9
+  CHECK(alg::quantile(v, 0.125, scratch) == Approx(0.1 + 0.5 * 0.2));
+  CHECK(v(0) == 0.9);  // the input is not reordered
+  // Against a full sort on a larger random set (the interpolation rule of numpy's default "linear").
+  dial::Generator gen(4);
+  Vector r(101);
+  for (Index i = 0; i < r.size(); ++i) r(i) = gen.uniform();
+  std::vector<double> sorted(r.data(), r.data() + r.size());
+  std::sort(sorted.begin(), sorted.end());
+  for (double q : {0.0, 0.05, 0.37, 0.9, 0.999, 1.0}) {
+    const double pos = q * 100.0;
+    const auto lo = static_cast<std::size_t>(std::floor(pos));
+    const double expected = lo + 1 < sorted.size() ? sorted[lo] + (pos - lo) * (sorted[lo + 1] - sorted[lo]) : sorted[lo];
+    CHECK(alg::quantile(r, q, scratch) == Approx(expected).epsilon(1e-14));
+  }
+  CHECK_THROWS_WITH(alg::quantile(v, 1.5, scratch), Catch::Contains("1.5"));
+  CHECK_THROWS_AS(alg::quantile(Vector(0), 0.5, scratch), dial::Error);
+
+  Vector c(4);
+  c << 0.2, 0.6, 0.8, 1.0;
+  Vector a = c;
+  alg::apply_learned_budget(alg::LearnedBudget::absolute, 0.5, 0.6, a);
+  CHECK(a == c);
+  alg::apply_learned_budget(alg::LearnedBudget::expert_relative, 0.5, 0.6, a);
+  CHECK(a(0) == Approx(-0.3));
+  CHECK(a(3) == Approx(0.5));
+  a = c;
+  alg::apply_learned_budget(alg::LearnedBudget::expert_quantile, 0.5, 0.6, a);
+  CHECK(a(0) == 0.0);  // cheaper than the experts' quantile: free
+  CHECK(a(1) == 0.0);
+  CHECK(a(2) == Approx(0.5));  // (0.8 - 0.6) / (1 - 0.6)
+  CHECK(a(3) == Approx(1.0));
+  CHECK(std::string(alg::to_string(alg::LearnedBudget::expert_quantile)) == "expert_quantile");
+
+  alg::SafeILConfig il;
+  il.expert_quantile = 1.0;
+  CHECK_THROWS_WITH(il.validate(), Catch::Contains("expert_quantile"));
+  alg::SafeTLConfig tl;
+  tl.expert_quantile = -0.1;
+  CHECK_THROWS_WITH(tl.validate(), Catch::Contains("expert_quantile"));
+}
+
 TEST_CASE("select_risk_level: best reward within the budget, else the lowest cost", "[algorithms]") {
   const std::vector<double> grid{0.1, 0.5, 0.9};
   auto table = [](double rr1, double cr1, double rr5, double cr5, double rr9, double cr9) {
@@ -218,6 +269,16 @@ TEST_CASE("SafeIL, SafeTL and the TASE expert: seeded runs are bit-identical", "
     CHECK(curve_a[i].constraint_updates + 0 <= 3);
   }
   CHECK(curve_a.back().done);
+  {
+    auto cfg = tiny_il_config();
+    cfg.learned_budget = alg::LearnedBudget::expert_quantile;
+    alg::SafeIL<dial::envs::BasicNav> q(env, demos, cfg);
+    q.init(5);
+    const auto p = q.step();
+    CHECK(p.expert_cost >= 0.0);  // the experts' 0.9-quantile of 1 - Gamma at the last lambda
+    CHECK(p.expert_cost <= 1.0);
+    CHECK(std::isfinite(p.kappa));
+  }
 
   // SafeTL from the SafeIL policy and constraint, on the task reward.
   auto run_tl = [&](std::uint64_t seed) {
@@ -247,6 +308,33 @@ TEST_CASE("SafeIL, SafeTL and the TASE expert: seeded runs are bit-identical", "
   CHECK(tl_curve_a[1].kappa == tl_curve_b[1].kappa);
   CHECK(tl_curve_a[1].learned_cost == tl_curve_b[1].learned_cost);
   CHECK(tl_curve_a[1].lambda == 0.3);
+
+  // The expert_quantile budget: the reference is the experts' q-quantile of 1 - Gamma at lambda (checked
+  // against the quantile of the feasibility computed here), and the run is seeded like the others.
+  {
+    alg::SafeTLConfig cfg;
+    shrink(cfg);
+    cfg.total_steps = 3 * 40;
+    cfg.risk_level = 0.3;
+    cfg.learned_budget = alg::LearnedBudget::expert_quantile;
+    cfg.expert_quantile = 0.75;
+    alg::SafeTL<dial::envs::BasicNav, dial::constraint::BetaConstraint> tl(env, a.constraint(),
+                                                                          a.constraint_normalization(), cfg);
+    CHECK_THROWS_WITH(tl.init(1), Catch::Contains("expert_quantile"));
+    (void)tl.set_demonstrations(demos);
+    Matrix rows = alg::constraint_rows(demos, cfg.constraint_input);
+    a.constraint_normalization().apply(rows);
+    Vector f(rows.rows());
+    a.constraint().feasibility(rows, 0.3, f);
+    f = (1.0 - f.array()).matrix();
+    Vector scratch;
+    CHECK(tl.expert_cost_quantile() == Approx(alg::quantile(f, 0.75, scratch)));
+    CHECK(tl.expert_cost() == Approx(f.mean()));
+    tl.init(2, &a.policy());
+    const auto p = tl.step();
+    CHECK(p.expert_cost == tl.expert_cost_quantile());
+    CHECK(std::isfinite(p.kappa));
+  }
 
   // The expert: true cost; its demonstrations are within the budget.
   alg::ExpertConfig ecfg;

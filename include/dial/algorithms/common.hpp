@@ -2,6 +2,7 @@
 // the budget conversion and a progress record. Reference: DESIGN 4.2 (rows = state-action), 4.4 (epsilon), 4.7.
 #pragma once
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdint>
@@ -83,10 +84,53 @@ enum class SafetyStatistic { normalized_discounted, cost_return };
 ///    The demonstrations are feasible by definition; d is the margin allowed beyond their average risk.
 ///    It only shifts the cost signal by a constant, which the centred cost advantages do not see: it moves
 ///    the point at which kappa~ switches on.
-enum class LearnedBudget { absolute, expert_relative };
+///  - expert_quantile: the learned cost above the experts' own q-quantile at the same lambda, rescaled to
+///    [0, 1]: c'_t = max(0, c_t - c_q) / (1 - c_q), c_q the q-quantile of 1 - Gamma^lambda over demonstration
+///    rows (q = `expert_quantile`, 0.9 by default). A state as costly as most expert states costs nothing; only
+///    states the constraint rates above nearly all expert states count, by how far, so d is again a number of
+///    unsafe steps as in CR. Unlike expert_relative, cheap states cannot be banked against costly ones.
+enum class LearnedBudget { absolute, expert_relative, expert_quantile };
 
 [[nodiscard]] inline const char* to_string(LearnedBudget b) noexcept {
-  return b == LearnedBudget::absolute ? "absolute" : "expert_relative";
+  switch (b) {
+    case LearnedBudget::absolute: return "absolute";
+    case LearnedBudget::expert_relative: return "expert_relative";
+    case LearnedBudget::expert_quantile: return "expert_quantile";
+  }
+  return "unknown";
+}
+
+/// The q-quantile (linear interpolation between order statistics) of `values`, using `scratch` (grown once)
+/// so that repeated calls do not allocate. Throws InvalidArgument on an empty input or q outside [0, 1].
+[[nodiscard]] inline double quantile(const Eigen::Ref<const Vector>& values, double q, Vector& scratch) {
+  const Index n = values.size();
+  require(n > 0, "quantile of an empty set");
+  require(q >= 0.0 && q <= 1.0, "quantile level must lie in [0, 1], got ", q);
+  if (scratch.size() < n) scratch.resize(n);
+  scratch.head(n) = values;
+  double* b = scratch.data();
+  const double pos = q * static_cast<double>(n - 1);
+  const auto lo = static_cast<Index>(std::floor(pos));
+  std::nth_element(b, b + lo, b + n);
+  const double v_lo = b[lo];
+  if (lo + 1 >= n) return v_lo;
+  const double v_hi = *std::min_element(b + lo + 1, b + n);
+  return v_lo + (pos - static_cast<double>(lo)) * (v_hi - v_lo);
+}
+
+/// The learned per-step cost signal of a LearnedBudget, in place: `costs` holds 1 - Gamma^lambda on entry;
+/// `expert_mean` / `expert_quantile_value` are the experts' mean and q-quantile of it at the same lambda.
+inline void apply_learned_budget(LearnedBudget b, double expert_mean, double expert_quantile_value,
+                                 Eigen::Ref<Vector> costs) {
+  switch (b) {
+    case LearnedBudget::absolute: return;
+    case LearnedBudget::expert_relative: costs.array() -= expert_mean; return;
+    case LearnedBudget::expert_quantile: {
+      const double range = std::max(1.0 - expert_quantile_value, 1e-12);
+      costs = ((costs.array() - expert_quantile_value).max(0.0) / range).matrix();
+      return;
+    }
+  }
 }
 
 /// Per-column affine map z = (x - mean) / scale fitted on reference rows (the expert demonstrations), applied
@@ -180,7 +224,7 @@ struct Progress {
   double cost_return = 0.0;           ///< mean true CR of those episodes (evaluation only)
   Index episodes = 0;                 ///< episodes finished while collecting
   double learned_cost = 0.0;          ///< mean learned per-step cost 1 - Gamma on the batch (0 for true-cost runs)
-  double expert_cost = 0.0;           ///< mean learned per-step cost on demonstration rows (expert_relative budget)
+  double expert_cost = 0.0;           ///< the experts' reference learned cost: their mean (expert_relative) or q-quantile (expert_quantile)
   double kappa = 0.0;
   double damped_kappa = 0.0;
   double entropy = 0.0;               ///< IW k-NN state entropy at the first gradient step (SafeIL / experts)

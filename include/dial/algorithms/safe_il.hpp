@@ -48,6 +48,7 @@ struct SafeILConfig {
   ConstraintInput constraint_input = ConstraintInput::state_action;
   SafetyStatistic safety_statistic = SafetyStatistic::cost_return;  ///< what kappa weighs (common.hpp)
   LearnedBudget learned_budget = LearnedBudget::expert_relative;    ///< what d bounds (common.hpp)
+  double expert_quantile = 0.9;  ///< q of LearnedBudget::expert_quantile, in [0, 1)
   bool use_task_reward = false;  ///< the robot-control tasks give no reward in safe IL (DESIGN 4.4)
   Index collector_copies = 1;
   TaseConfig tase{};
@@ -71,6 +72,8 @@ struct SafeILConfig {
     require(expert_trajectories_per_step >= 0, "SafeIL expert_trajectories_per_step must be non-negative, got ",
             expert_trajectories_per_step);
     require_non_negative("SafeIL budget d", budget);
+    require(expert_quantile >= 0.0 && expert_quantile < 1.0, "SafeIL expert_quantile must lie in [0, 1), got ",
+            expert_quantile);
     require(collector_copies > 0, "SafeIL collector_copies must be positive, got ", collector_copies);
     tase.validate();
     ppo.validate();
@@ -179,11 +182,16 @@ class SafeIL {
         p.nominal_feasibility = stats.mean_nominal_feasibility;
       }
       constraint_->cost(nominal_rows_, lambda, costs_);
-      if (config_.learned_budget == LearnedBudget::expert_relative) {
+      p.learned_cost = costs_.mean();
+      if (config_.learned_budget != LearnedBudget::absolute) {
         if (expert_costs_.size() != expert_rows_.rows()) expert_costs_.resize(expert_rows_.rows());
         constraint_->cost(expert_rows_, lambda, expert_costs_);
-        p.expert_cost = expert_costs_.mean();
-        costs_.array() -= p.expert_cost;
+        const double mean = expert_costs_.mean();
+        const double q = config_.learned_budget == LearnedBudget::expert_quantile
+                             ? quantile(expert_costs_, config_.expert_quantile, quantile_scratch_)
+                             : mean;
+        p.expert_cost = q;
+        apply_learned_budget(config_.learned_budget, mean, q, costs_);
       }
       const auto s = learner_->step(buffer_, rewards_, costs_);
       if (g == 0) p.entropy = s.entropy;
@@ -191,7 +199,6 @@ class SafeIL {
       p.kappa = s.kappa;
       p.damped_kappa = s.damped_kappa;
       if (s.policy_updated) ++p.policy_steps;
-      p.learned_cost = costs_.mean() + p.expert_cost;
     }
     record_epoch(p, ++epoch_, environment_steps_, config_.total_steps, collector_->finished_episodes(),
                  rows_per_epoch_, start);
@@ -269,7 +276,7 @@ class SafeIL {
   RowNormalization normalization_;
   Matrix expert_rows_all_, expert_rows_, nominal_rows_;
   std::vector<Index> expert_begin_, picks_;
-  Vector rewards_, costs_, expert_costs_;
+  Vector rewards_, costs_, expert_costs_, quantile_scratch_;
   Generator sample_gen_{0}, lambda_gen_{0};
   Index rows_per_epoch_ = 0;
   std::int64_t environment_steps_ = 0;

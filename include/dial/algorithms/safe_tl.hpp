@@ -31,6 +31,7 @@ struct SafeTLConfig {
   SafetyStatistic safety_statistic = SafetyStatistic::cost_return;  ///< what kappa weighs (common.hpp)
   /// What d bounds (common.hpp). expert_relative needs set_demonstrations() before init().
   LearnedBudget learned_budget = LearnedBudget::expert_relative;
+  double expert_quantile = 0.9;  ///< q of LearnedBudget::expert_quantile, in [0, 1)
   Index collector_copies = 1;
   rl::PpoLagrangianConfig ppo = default_ppo();
   nn::GaussianPolicyConfig policy{};  ///< the paper: 2 x 256 ReLU, tanh mean, softplus std
@@ -47,6 +48,8 @@ struct SafeTLConfig {
     require(trajectories_per_epoch > 0, "SafeTL trajectories_per_epoch must be positive, got ", trajectories_per_epoch);
     require_in_left_open("SafeTL risk_level (lambda)", risk_level, 0.0, 1.0);
     require_non_negative("SafeTL budget d", budget);
+    require(expert_quantile >= 0.0 && expert_quantile < 1.0, "SafeTL expert_quantile must lie in [0, 1), got ",
+            expert_quantile);
     require(collector_copies > 0, "SafeTL collector_copies must be positive, got ", collector_copies);
     ppo.validate();
   }
@@ -77,19 +80,24 @@ class SafeTL {
     normalization_.apply(rows);
     Vector feasibility(rows.rows());
     constraint_.feasibility(rows, config_.risk_level, feasibility);
-    expert_cost_ = 1.0 - feasibility.mean();
+    feasibility = (1.0 - feasibility.array()).matrix();
+    expert_cost_ = feasibility.mean();
+    Vector scratch;
+    expert_cost_quantile_ = quantile(feasibility, config_.expert_quantile, scratch);
     has_expert_cost_ = true;
     return expert_cost_;
   }
   /// The experts' mean learned cost at the risk level (0 until set_demonstrations()).
   [[nodiscard]] double expert_cost() const noexcept { return expert_cost_; }
+  /// The experts' expert_quantile-quantile of the learned cost at the risk level (0 until set_demonstrations()).
+  [[nodiscard]] double expert_cost_quantile() const noexcept { return expert_cost_quantile_; }
 
   /// Fresh networks from `seed`, then, when given, the policy (parameters and input normalisation) and the
   /// observation statistics of the SafeIL learner (Alg. 2: "initialise theta and phi from safe IL").
   void init(std::uint64_t seed, const PolicyType* initial_policy = nullptr,
             const rl::ObservationNormalizer* initial_normalizer = nullptr) {
-    require(config_.learned_budget == LearnedBudget::absolute || has_expert_cost_,
-            "SafeTL: the expert_relative budget needs set_demonstrations() before init()");
+    require(config_.learned_budget == LearnedBudget::absolute || has_expert_cost_, "SafeTL: the ",
+            to_string(config_.learned_budget), " budget needs set_demonstrations() before init()");
     const Generator root(seed);
     const Index horizon = env_.max_episode_steps();
     rows_per_epoch_ = config_.trajectories_per_epoch * horizon;
@@ -126,8 +134,9 @@ class SafeTL {
     normalization_.apply(rows_);
     if (costs_.size() != buffer_.size()) costs_.resize(buffer_.size());
     constraint_.feasibility(rows_, config_.risk_level, costs_);
-    const double shift = config_.learned_budget == LearnedBudget::expert_relative ? expert_cost_ : 0.0;
-    costs_ = (1.0 - shift - costs_.array()).matrix();
+    costs_ = (1.0 - costs_.array()).matrix();
+    const double learned_cost = costs_.mean();
+    apply_learned_budget(config_.learned_budget, expert_cost_, expert_cost_quantile_, costs_);
     rewards_ = buffer_.rewards();
     // PpoLagrangian::update() with the safety statistic in the configured units.
     rl::PpoUpdateStats stats;
@@ -142,8 +151,10 @@ class SafeTL {
     Progress p;
     p.kappa = stats.kappa;
     p.damped_kappa = stats.damped_kappa;
-    p.learned_cost = costs_.mean() + shift;
-    p.expert_cost = shift;
+    p.learned_cost = learned_cost;
+    p.expert_cost = config_.learned_budget == LearnedBudget::expert_quantile ? expert_cost_quantile_
+                    : config_.learned_budget == LearnedBudget::expert_relative ? expert_cost_
+                                                                                : 0.0;
     p.lambda = config_.risk_level;
     p.entropy = stats.entropy;
     p.kl = stats.approx_kl;
@@ -177,6 +188,7 @@ class SafeTL {
   Vector rewards_, costs_;
   Index rows_per_epoch_ = 0;
   double expert_cost_ = 0.0;
+  double expert_cost_quantile_ = 0.0;
   bool has_expert_cost_ = false;
   std::int64_t environment_steps_ = 0;
   Index epoch_ = 0;
