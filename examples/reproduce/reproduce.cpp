@@ -728,6 +728,17 @@ Tables aggregate(const std::vector<Job>& jobs, const Options& o, const std::vect
     md << "| " << texts[i] << " | " << ours[i] << " | " << paper[i] << " |\n";
   }
 
+  md << "\n### Runs\n\n";
+  {
+    std::ifstream in(fs::path(o.out) / "invocations.txt");
+    std::string line;
+    bool any = false;
+    while (std::getline(in, line)) {
+      md << "- " << line << "\n";
+      any = true;
+    }
+    if (!any) md << "- (no run recorded in " << (fs::path(o.out) / "invocations.txt").string() << ")\n";
+  }
   md << "\n### Wall time per job kind\n\n";
   md << "| environment | stage | method | jobs | mean s | total s |\n| --- | --- | --- | --- | --- | --- |\n";
   for (const auto& [key, k] : kinds) {
@@ -866,10 +877,6 @@ int main(int argc, char** argv) {
     double run_seconds = 0.0;
     if (!o.tables_only) {
       fs::create_directories(out);
-      {
-        std::ofstream log(out / "invocations.txt", std::ios::app);
-        log << quote(invocation) << "\n";
-      }
       std::printf("dial-reproduce: %zu jobs, %zu finished before (skipped), %zu to run with -j %d; programs from %s\n",
                   jobs.size(), resumed, jobs.size() - resumed, o.jobs, bin.c_str());
       std::fflush(stdout);
@@ -883,6 +890,15 @@ int main(int argc, char** argv) {
       std::printf("dial-reproduce: %zu ran, %zu skipped (finished before), %d failed, %zu not run (a job they need "
                   "failed); %.1f s\n",
                   ran, resumed, failures, blocked, run_seconds);
+      {  // one line per run, listed in tables.md
+        std::time_t now = std::time(nullptr);
+        char date[64];
+        std::strftime(date, sizeof date, "%Y-%m-%d %H:%M UTC", std::gmtime(&now));
+        std::ofstream log(out / "invocations.txt", std::ios::app);
+        log << date << ": `" << quote(invocation) << "`: " << ran << " jobs ran, " << resumed << " skipped, "
+            << failures << " failed, " << blocked << " not run; " << fmt(run_seconds, 1) << " s wall with -j "
+            << o.jobs << "\n";
+      }
       for (const auto& j : jobs) {
         if (j.state == State::failed) {
           std::printf("  failed: %s (%s); log: %s\n", j.id.c_str(), j.failure.c_str(), j.log().c_str());
