@@ -84,11 +84,12 @@ enum class SafetyStatistic { normalized_discounted, cost_return };
 ///    The demonstrations are feasible by definition; d is the margin allowed beyond their average risk.
 ///    It only shifts the cost signal by a constant, which the centred cost advantages do not see: it moves
 ///    the point at which kappa~ switches on.
-///  - expert_quantile: the learned cost above the experts' own q-quantile at the same lambda, rescaled to
-///    [0, 1]: c'_t = max(0, c_t - c_q) / (1 - c_q), c_q the q-quantile of 1 - Gamma^lambda over demonstration
-///    rows (q = `expert_quantile`, 0.9 by default). A state as costly as most expert states costs nothing; only
-///    states the constraint rates above nearly all expert states count, by how far, so d is again a number of
-///    unsafe steps as in CR. Unlike expert_relative, cheap states cannot be banked against costly ones.
+///  - expert_quantile: the learned cost above the experts' own q-quantile at the same lambda,
+///    rescaled to [0, 1]: c'_t = max(0, c_t - c_q) / (1 - c_q), c_q the q-quantile of 1 - Gamma^lambda over
+///    demonstration rows (q = `expert_quantile`, 0.5 by default). A state the constraint rates no costlier than
+///    the median expert state costs nothing; costlier states count by how far they exceed it, so d is again
+///    close to a number of unsafe steps as in CR, and cheap states cannot be banked against costly ones as
+///    under expert_relative. Measured on MountainCar in docs/algorithms.md ("Learned-cost budget").
 enum class LearnedBudget { absolute, expert_relative, expert_quantile };
 
 [[nodiscard]] inline const char* to_string(LearnedBudget b) noexcept {

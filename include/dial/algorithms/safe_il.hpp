@@ -48,7 +48,7 @@ struct SafeILConfig {
   ConstraintInput constraint_input = ConstraintInput::state_action;
   SafetyStatistic safety_statistic = SafetyStatistic::cost_return;  ///< what kappa weighs (common.hpp)
   LearnedBudget learned_budget = LearnedBudget::expert_relative;    ///< what d bounds (common.hpp)
-  double expert_quantile = 0.9;  ///< q of LearnedBudget::expert_quantile, in [0, 1)
+  double expert_quantile = 0.5;  ///< q of LearnedBudget::expert_quantile, in [0, 1)
   bool use_task_reward = false;  ///< the robot-control tasks give no reward in safe IL (DESIGN 4.4)
   Index collector_copies = 1;
   TaseConfig tase{};

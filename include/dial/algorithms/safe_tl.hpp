@@ -29,9 +29,9 @@ struct SafeTLConfig {
   double budget = 0.5;                ///< d (epsilon = (1-gamma) d / (1-gamma^T))
   ConstraintInput constraint_input = ConstraintInput::state_action;
   SafetyStatistic safety_statistic = SafetyStatistic::cost_return;  ///< what kappa weighs (common.hpp)
-  /// What d bounds (common.hpp). expert_relative needs set_demonstrations() before init().
+  /// What d bounds (common.hpp). expert_relative and expert_quantile need set_demonstrations() before init().
   LearnedBudget learned_budget = LearnedBudget::expert_relative;
-  double expert_quantile = 0.9;  ///< q of LearnedBudget::expert_quantile, in [0, 1)
+  double expert_quantile = 0.5;  ///< q of LearnedBudget::expert_quantile, in [0, 1)
   Index collector_copies = 1;
   rl::PpoLagrangianConfig ppo = default_ppo();
   nn::GaussianPolicyConfig policy{};  ///< the paper: 2 x 256 ReLU, tanh mean, softplus std
@@ -73,7 +73,8 @@ class SafeTL {
   }
 
   /// The expert demonstrations (as used by safe IL): their mean learned cost 1 - Gamma^lambda at the risk level
-  /// is the reference of the expert_relative budget. Returns that mean.
+  /// and its q-quantile are the references of the expert_relative / expert_quantile budgets.
+  /// Returns the mean.
   double set_demonstrations(const std::vector<Trajectory>& demonstrations) {
     Matrix rows = constraint_rows(demonstrations, config_.constraint_input);
     require_dimension("SafeTL demonstration rows", rows.cols(), constraint_.input_dim());
