@@ -42,7 +42,20 @@ if(NOT rc EQUAL 0 OR NOT output MATCHES "0 ran, 7 skipped")
   message(FATAL_ERROR "the rerun did not skip every job (exit ${rc})")
 endif()
 
-# 3. A job that fails while the others go on: the TL jobs rerun (their done markers removed), MECL's without its
+# 3. --dry-run lists the jobs as finished; --tables-only with --write-results replaces only the marker section.
+run_reproduce(output rc ${args} --out "${WORK}/run" --dry-run)
+if(NOT rc EQUAL 0 OR NOT output MATCHES "7 jobs: 7 finished, 0 to run")
+  message(FATAL_ERROR "--dry-run does not list the 7 finished jobs")
+endif()
+file(WRITE "${WORK}/results.md" "# Results\n\nbefore\n\n<!-- dial-reproduce:begin -->\nold section\n<!-- dial-reproduce:end -->\n\nafter\n")
+run_reproduce(output rc ${args} --out "${WORK}/run" --tables-only --write-results "${WORK}/results.md")
+file(READ "${WORK}/results.md" results)
+if(NOT rc EQUAL 0 OR results MATCHES "old section" OR NOT results MATCHES "^# Results\n\nbefore\n\n<!-- dial-reproduce:begin -->\n## Reproduction"
+   OR NOT results MATCHES "<!-- dial-reproduce:end -->\n\nafter\n$")
+  message(FATAL_ERROR "--write-results did not replace exactly the marker section:\n${results}")
+endif()
+
+# 4. A job that fails while the others go on: the TL jobs rerun (their done markers removed), MECL's without its
 #    learned constraint (the child exits with status 1); MERL's and DIAL's finish.
 foreach(m merl mecl dial)
   file(REMOVE "${WORK}/run/mountain-car/seed1/${m}-d1/tl/done")
@@ -56,7 +69,7 @@ if(NOT output MATCHES "failed: mountain-car/seed1/mecl-d1/tl \\(exit status 1" O
   message(FATAL_ERROR "the failed TL job is not named with its exit status, or the other jobs did not run")
 endif()
 
-# 4. A failing job (the programs are not in --bin-dir): non-zero exit, the job named, its dependants not run.
+# 5. A failing job (the programs are not in --bin-dir): non-zero exit, the job named, its dependants not run.
 run_reproduce(output rc ${args} --out "${WORK}/fail" --bin-dir "${WORK}/no-such-folder")
 if(rc EQUAL 0)
   message(FATAL_ERROR "a failed job must give a non-zero exit")
