@@ -386,7 +386,8 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       dial::io::save_demonstrations((out / "expert" / "demonstrations.h5").string(), demos, info);
       const auto eval = evaluate(task, task.exploration, expert.learner().policy(), o.eval_episodes,
                                  root.split(3)(), false, budget);
-      dial::io::write_json((out / "expert" / "metrics.json").string(), summary_json(eval, "stochastic", "tase-expert", elapsed() - start));
+      dial::io::write_json((out / "expert" / "metrics.json").string(),
+                           summary_json(eval, "stochastic", "tase-expert", elapsed() - start));
       write_visitation(out / "expert" / "visitation", eval.visitation);
       stage_seconds.emplace_back("expert", elapsed() - start);
       std::printf("[expert] %lld demonstrations within d = %g written to %s (%.1f s)\n",
@@ -468,9 +469,10 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
                                                     il.learner().observation_normalizer());
         evaluate_il(il.policy());
         if (task.lift) {
-          write_map(out / "il" / "learned_reward", learned_reward_map(task, il.reward_models(), il.reward_normalization()),
-                    "learned_reward", std::numeric_limits<double>::quiet_NaN(),
-                    std::numeric_limits<double>::quiet_NaN());
+          constexpr double automatic = std::numeric_limits<double>::quiet_NaN();  // the map's min / max
+          write_map(out / "il" / "learned_reward",
+                    learned_reward_map(task, il.reward_models(), il.reward_normalization()), "learned_reward",
+                    automatic, automatic);
         }
       }
       if (task.true_cost) write_map(out / "il" / "true_cost", true_cost_map(task), "true_cost", 0.0, 1.0);
@@ -499,7 +501,9 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       };
       auto safe_tl = [&](auto& tl) {  // DIAL and MECL: the learned-cost budget takes the experts as reference
         const double expert_cost = tl.set_demonstrations(load_il_demonstrations(o, out));
-        if (!o.quiet) std::printf("[tl] experts' mean learned cost at lambda = %g: %.4f per step\n", lambda, expert_cost);
+        if (!o.quiet) {
+          std::printf("[tl] experts' mean learned cost at lambda = %g: %.4f per step\n", lambda, expert_cost);
+        }
         tl.init(root.split(6)(), &initial);
         run_tl(tl);
       };

@@ -821,7 +821,8 @@ int main(int argc, char** argv) {
   app.add_option("--bin-dir", o.bin_dir, "folder of dial-mountain-car, dial-cart-pole, dial-basic-nav "
                                          "(default: next to this program, or ../dial)");
   app.add_option("--write-results", o.write_results,
-                 "also write the tables into FILE between <!-- dial-reproduce:begin --> and <!-- dial-reproduce:end -->");
+                 "also write the tables into FILE, between <!-- dial-reproduce:begin --> and "
+                 "<!-- dial-reproduce:end -->");
   app.add_flag("--dry-run", o.dry_run, "print the jobs (and which are finished) and exit");
   app.add_flag("--tables-only", o.tables_only, "run nothing: aggregate the finished jobs into the tables");
   try {
