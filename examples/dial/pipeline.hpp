@@ -76,6 +76,8 @@ struct Options {
   double constraint_lr = -1.0;  ///< -1: the paper's eta_C (1e-2)
   double constraint_kl_bound = -1.0;  ///< -1: ICRL's 10
   std::string il_statistic = "cost_return", tl_statistic = "cost_return";  ///< SafetyStatistic of il / tl
+  std::string learned_budget = "expert_relative";  ///< LearnedBudget of il and tl (dial, mecl)
+  double expert_quantile = 0.5;                    ///< q of the expert_quantile budget
   std::string method = "dial";  ///< dial | mecl | merl: what stages il and tl run
   bool quiet = false;
 };
@@ -293,6 +295,11 @@ inline std::vector<dial::Trajectory> load_il_demonstrations(const Options& o, co
   return demos;
 }
 
+inline alg::LearnedBudget learned_budget_of(const std::string& name) {
+  if (name == "absolute") return alg::LearnedBudget::absolute;
+  return name == "expert_quantile" ? alg::LearnedBudget::expert_quantile : alg::LearnedBudget::expert_relative;
+}
+
 inline alg::SafetyStatistic statistic_of(const std::string& name) {
   return name == "normalized_discounted" ? alg::SafetyStatistic::normalized_discounted
                                          : alg::SafetyStatistic::cost_return;
@@ -329,6 +336,12 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
   app.add_option("--tl-statistic", o.tl_statistic, "tl: safety statistic (cost_return | normalized_discounted)")
       ->check(CLI::IsMember({"cost_return", "normalized_discounted"}))
       ->capture_default_str();
+  app.add_option("--learned-budget", o.learned_budget,
+                 "il, tl (dial, mecl): what d bounds (expert_relative | expert_quantile | absolute)")
+      ->check(CLI::IsMember({"expert_relative", "expert_quantile", "absolute"}))
+      ->capture_default_str();
+  app.add_option("--expert-quantile", o.expert_quantile, "il, tl: q of --learned-budget expert_quantile, in [0, 1)")
+      ->capture_default_str();
   app.add_option("--method", o.method,
                  "il / tl: dial (SafeIL / SafeTL), mecl (logistic constraint, ICRL) or merl (MaxEnt IRL reward)")
       ->check(CLI::IsMember({"dial", "mecl", "merl"}))
@@ -342,6 +355,8 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
 
   try {
     dial::require(o.demos > 0, "--demos must be positive, got ", o.demos);
+    dial::require(o.expert_quantile >= 0.0 && o.expert_quantile < 1.0, "--expert-quantile must lie in [0, 1), got ",
+                  o.expert_quantile);
     dial::require(o.expert_demos >= o.demos, "--expert-demos (", o.expert_demos, ") must be at least --demos (", o.demos,
                   ")");
     dial::require(o.eval_episodes > 0, "--eval-episodes must be positive, got ", o.eval_episodes);
@@ -425,6 +440,8 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
         if (o.il_steps > 0) cfg.total_steps = o.il_steps;
         if (o.constraint_lr != -1.0) cfg.constraint.optimizer.learning_rate = o.constraint_lr;
         cfg.safety_statistic = statistic_of(o.il_statistic);
+        cfg.learned_budget = learned_budget_of(o.learned_budget);
+        cfg.expert_quantile = o.expert_quantile;
         if (o.constraint_kl_bound != -1.0) {
           cfg.constraint.forward_kl_bound = cfg.constraint.backward_kl_bound = o.constraint_kl_bound;
         }
@@ -510,6 +527,8 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       auto dial_like_config = [&](alg::SafeTLConfig cfg) {
         cfg.risk_level = lambda;
         cfg.safety_statistic = statistic_of(o.tl_statistic);
+        cfg.learned_budget = learned_budget_of(o.learned_budget);
+        cfg.expert_quantile = o.expert_quantile;
         if (o.tl_steps > 0) cfg.total_steps = o.tl_steps;
         return cfg;
       };
