@@ -11,3 +11,9 @@ foreach(source IN LISTS dial_bench_sources)
   add_executable(bench-${stem} ${source})
   target_link_libraries(bench-${stem} PRIVATE dial::dial dial_warnings benchmark::benchmark_main)
 endforeach()
+# bench-envs also times PointGoal when MuJoCo is present.
+if(TARGET bench-envs AND DIAL_HAVE_MUJOCO)
+  target_link_libraries(bench-envs PRIVATE dial_mujoco)
+  target_compile_definitions(bench-envs PRIVATE DIAL_BENCH_MUJOCO=1)
+endif()
+
