@@ -13,6 +13,7 @@
 #include <filesystem>
 #include <functional>
 #include <limits>
+#include <memory>
 #include <string>
 #include <utility>
 #include <vector>
@@ -79,6 +80,7 @@ struct Options {
   std::string learned_budget = "expert_relative";  ///< LearnedBudget of il and tl (dial, mecl)
   double expert_quantile = 0.5;                    ///< q of the expert_quantile budget
   std::string method = "dial";  ///< dial | mecl | merl: what stages il and tl run
+  Index tl_snapshots = 0;       ///< tl: visitation snapshots of the training batches (0: none)
   bool quiet = false;
 };
 
@@ -113,6 +115,64 @@ inline void print_progress(const char* stage, const alg::Progress& p, bool with_
   }
   std::printf("\n");
   std::fflush(stdout);
+}
+
+/// The target environment of the tl stage, recording the primary coordinates of every row the drivers collect
+/// (the observation each action is taken at) into a shared histogram while `active`; everything else is
+/// forwarded unchanged, so a run with or without recording gives the same numbers. The collector's copies share
+/// the recorder (collection is sequential). For --tl-snapshots (the paper's Fig. 12: training-batch visitation).
+template <class Env>
+class RecordingEnv {
+ public:
+  using Observation = typename Env::Observation;
+  using Action = typename Env::Action;
+  struct Recorder {
+    dial::metrics::VisitationHistogram histogram;
+    std::function<Eigen::Vector2d(const Env&, const Observation&)> project;
+    bool active = false;
+  };
+
+  RecordingEnv(Env env, std::shared_ptr<Recorder> recorder) : env_(std::move(env)), recorder_(std::move(recorder)) {
+    dial::require(recorder_ != nullptr, "RecordingEnv: no recorder");
+  }
+
+  [[nodiscard]] Index observation_dim() const { return env_.observation_dim(); }
+  [[nodiscard]] Index action_dim() const { return env_.action_dim(); }
+  [[nodiscard]] decltype(auto) action_low() const { return env_.action_low(); }
+  [[nodiscard]] decltype(auto) action_high() const { return env_.action_high(); }
+  [[nodiscard]] Index max_episode_steps() const { return env_.max_episode_steps(); }
+  [[nodiscard]] Index constraint_count() const { return env_.constraint_count(); }
+
+  Observation reset(dial::Generator& gen) {
+    Observation observation = env_.reset(gen);
+    remember(observation);
+    return observation;
+  }
+
+  auto step(const Action& action) {
+    if (recorder_->active) recorder_->histogram.add(pending_);  // the row of this step: the observation acted on
+    auto s = env_.step(action);
+    remember(s.observation);
+    return s;
+  }
+
+ private:
+  void remember(const Observation& observation) {
+    if (recorder_->active) pending_ = recorder_->project(env_, observation);
+  }
+
+  Env env_;
+  std::shared_ptr<Recorder> recorder_;
+  Eigen::Vector2d pending_ = Eigen::Vector2d::Zero();
+};
+
+/// Whether epoch `epoch` (1-based) of `epochs` is one of `k` evenly spaced snapshot epochs ceil(i epochs / k),
+/// i = 1..k (the last epoch always; every epoch when k >= epochs).
+inline bool snapshot_epoch(std::int64_t epoch, std::int64_t epochs, std::int64_t k) {
+  for (std::int64_t i = 1; i <= k; ++i) {
+    if ((i * epochs + k - 1) / k == epoch) return true;
+  }
+  return false;
 }
 
 /// One evaluation: RR, CR, CV, SE over `episodes` episodes and the visitation histogram of all of them.
@@ -346,6 +406,10 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
                  "il / tl: dial (SafeIL / SafeTL), mecl (logistic constraint, ICRL) or merl (MaxEnt IRL reward)")
       ->check(CLI::IsMember({"dial", "mecl", "merl"}))
       ->capture_default_str();
+  app.add_option("--tl-snapshots", o.tl_snapshots,
+                 "tl: write tl/visitation_step<steps>.{csv,png} (training-batch visitation) after this many evenly "
+                 "spaced epochs, the last included; 0: none")
+      ->capture_default_str();
   app.add_flag("--quiet", o.quiet, "no progress lines");
   try {
     app.parse(argc, argv);
@@ -360,6 +424,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
     dial::require(o.expert_demos >= o.demos, "--expert-demos (", o.expert_demos, ") must be at least --demos (", o.demos,
                   ")");
     dial::require(o.eval_episodes > 0, "--eval-episodes must be positive, got ", o.eval_episodes);
+    dial::require(o.tl_snapshots >= 0, "--tl-snapshots must be non-negative, got ", o.tl_snapshots);
     for (auto [name, v] : {std::pair{"--expert-steps", o.expert_steps}, std::pair{"--il-steps", o.il_steps},
                            std::pair{"--tl-steps", o.tl_steps}}) {
       dial::require(v == -1 || v > 0, name, " must be positive, got ", v);
@@ -504,12 +569,32 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       PolicyType initial = scratch.policy();
       dial::nn::load_parameters((out / "il" / "policy.bin").string(), initial);
       PolicyType trained = initial;
+      // --tl-snapshots: the drivers collect from the recording wrapper of the target task; the histogram holds
+      // the rows of one epoch (cleared before each). Snapshots of an earlier run in this folder are removed.
+      using Target = RecordingEnv<Env>;
+      auto recorder = std::make_shared<typename Target::Recorder>();
+      recorder->histogram = dial::metrics::VisitationHistogram(task.axes);
+      recorder->project = task.project;
+      recorder->active = o.tl_snapshots > 0;
+      const Target target(task.target, recorder);
+      for (const auto& entry : fs::directory_iterator(out / "tl")) {
+        if (entry.path().filename().string().starts_with("visitation_step")) fs::remove(entry.path());
+      }
       auto run_tl = [&](auto& tl) {
         dial::io::CsvWriter csv((out / "tl" / "curve.csv").string(), curve_columns());
+        std::int64_t epochs = 0;  // known after the first epoch (every epoch collects the same number of rows)
         while (!tl.done()) {
+          recorder->histogram.clear();
           const auto p = tl.step();
           write_curve_row(csv, p, elapsed() - start);
           if (!o.quiet) print_progress("tl", p, false);
+          if (o.tl_snapshots > 0) {
+            if (epochs == 0) epochs = (p.total_steps + p.environment_steps - 1) / p.environment_steps;
+            if (snapshot_epoch(p.epoch, epochs, o.tl_snapshots)) {
+              write_visitation(out / "tl" / ("visitation_step" + std::to_string(p.environment_steps)),
+                               recorder->histogram);
+            }
+          }
         }
         csv.close();
         tl.finish();
@@ -535,13 +620,13 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       if (o.method == "dial") {
         const auto constraint = dial::constraint::BetaConstraint::load((out / "il" / "constraint.bin").string());
         const auto norm = load_normalization((out / "il" / "constraint_normalization.bin").string());
-        alg::SafeTL<Env, dial::constraint::BetaConstraint> tl(task.target, constraint, norm,
+        alg::SafeTL<Target, dial::constraint::BetaConstraint> tl(target, constraint, norm,
                                                               dial_like_config(alg::safe_tl_config(preset)));
         safe_tl(tl);
       } else if (o.method == "mecl") {
         const auto constraint = alg::baselines::MeclConstraint::load((out / "il" / "constraint.bin").string());
         const auto norm = load_normalization((out / "il" / "constraint_normalization.bin").string());
-        alg::baselines::MeclTL<Env> tl(task.target, constraint, norm,
+        alg::baselines::MeclTL<Target> tl(target, constraint, norm,
                                        dial_like_config(alg::baselines::mecl_tl_config(preset)));
         safe_tl(tl);
       } else {  // merl: the learned reward is added to the target reward; no cost term
@@ -552,7 +637,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
             alg::baselines::load_observation_normalizer((out / "il" / "observation_normalizer.bin").string());
         auto cfg = alg::baselines::merl_tl_config(preset);
         if (o.tl_steps > 0) cfg.total_steps = o.tl_steps;
-        alg::baselines::MerlTL<Env> tl(task.target, std::move(models), norm, cfg);
+        alg::baselines::MerlTL<Target> tl(target, std::move(models), norm, cfg);
         tl.init(root.split(6)(), &initial, &observations);
         run_tl(tl);
       }

@@ -4,9 +4,11 @@
 // its IL with --tl-demos demonstrations (Table 2: RR and CR). Jobs run in dependency order, -j at a time, each
 // in its own folder with its log; a job whose metrics.json and "done" marker exist is not rerun; a failed job
 // blocks its dependants only. Then the tables (ours beside the paper's) and the paper's qualitative claims,
-// checked on our numbers. Reference: the paper's Tables 1-2 (labels table1:safeIL_results_on_robot_control,
-// table2:safeTL_results_on_robot_control) and section "Results"; docs/baselines.md "Reproducing the paper's
-// tables".
+// checked on our numbers. --figures adds, for the first seed, DIAL's safe TL at lambda 0.1 and 0.9 and
+// training-batch snapshots, and composes the paper's Fig. 9 and Fig. 12 as PNG panels from the runs' CSV maps.
+// Reference: the paper's Tables 1-2 (labels table1:safeIL_results_on_robot_control,
+// table2:safeTL_results_on_robot_control), Figs. 9 and 12, and section "Results"; docs/baselines.md
+// "Reproducing the paper's tables".
 #include <CLI/CLI.hpp>
 #include <fcntl.h>
 #include <spawn.h>
@@ -37,6 +39,9 @@
 #include "dial/algorithms/presets.hpp"
 #include "dial/core/error.hpp"
 #include "dial/io/json.hpp"
+#if defined(DIAL_HAVE_STB)
+#include "dial/io/png.hpp"
+#endif
 #include "json_reader.hpp"
 
 extern char** environ;
@@ -129,7 +134,12 @@ struct Options {
   std::string write_results;
   bool dry_run = false;
   bool tables_only = false;
+  bool figures = false;     ///< the figure jobs and the Fig. 9 / Fig. 12 panels
+  std::string figures_dir;  ///< default <out>/figures
 };
+
+constexpr int kSnapshots = 3;                      ///< --tl-snapshots of the figure runs
+constexpr std::array<double, 2> kFigureLambdas{0.1, 0.9};  ///< besides the preset's 0.5 (the Table 2 job)
 
 /// "1-5", "1,3,7", "2-3,9": the seeds.
 std::vector<std::uint64_t> parse_seeds(const std::string& text) {
@@ -176,6 +186,8 @@ struct Job {
   std::chrono::steady_clock::time_point started;
   double seconds = NAN;  ///< wall time of the child (this run or the done marker)
   std::string failure;
+  bool figure = false;  ///< a --figures job (lambda 0.1 / 0.9): not a Table 2 cell
+  fs::path link;        ///< non-empty: a symlink to "../il" created before the job starts (figure jobs)
   [[nodiscard]] fs::path log() const { return dir / "log.txt"; }
   [[nodiscard]] fs::path marker() const { return dir / "done"; }
   [[nodiscard]] fs::path metrics() const { return dir / "metrics.json"; }
@@ -271,7 +283,32 @@ std::vector<Job> make_jobs(const Options& o, const std::vector<std::uint64_t>& s
             tl.argv.insert(tl.argv.end(), {"--tl-steps", std::to_string(scaled(env.preset->tl_steps, o.steps_scale))});
           }
           tl.deps = {il_index};
+          const bool figures = o.figures && method == "dial" && seed == seeds.front();
+          if (figures) {  // Fig. 12: the training-batch snapshots of the Table 2 run (lambda 0.5)
+            tl.argv.insert(tl.argv.end(), {"--tl-snapshots", std::to_string(kSnapshots)});
+          }
           jobs.push_back(tl);
+          // Fig. 9: DIAL's safe TL at lambda 0.1 and 0.9 from the same IL. The program's tl stage reads
+          // <out>/il and writes <out>/tl, so each runs with --out <method folder>/lambda<l>, whose il is a
+          // symlink to ../il (the IL job's folder, read only).
+          for (double l : figures ? std::vector<double>(kFigureLambdas.begin(), kFigureLambdas.end())
+                                  : std::vector<double>{}) {
+            const std::string tag = "lambda" + fmt(l, 1);
+            Job f = tl;
+            f.id = env.name + "/seed" + std::to_string(seed) + "/" + method + "-d" + std::to_string(d) + "/" + tag +
+                   "/tl";
+            f.dir = folder / tag / "tl";
+            f.figure = true;
+            f.link = folder / tag / "il";
+            f.argv = common("tl");
+            f.argv[std::size_t{8}] = (folder / tag).string();  // --out
+            f.argv.insert(f.argv.end(), {"--risk-level", fmt(l, 1), "--tl-snapshots", std::to_string(kSnapshots)});
+            if (scale) {
+              f.argv.insert(f.argv.end(),
+                            {"--tl-steps", std::to_string(scaled(env.preset->tl_steps, o.steps_scale))});
+            }
+            jobs.push_back(f);
+          }
         }
       }
     }
@@ -321,6 +358,13 @@ bool spawn(Job& j, std::string& error) {
     return false;
   }
   fs::remove(j.marker(), ec);
+  if (!j.link.empty() && !fs::is_symlink(j.link, ec)) {
+    fs::create_directory_symlink("../il", j.link, ec);
+    if (ec) {
+      error = "cannot create the symlink " + j.link.string() + " -> ../il: " + ec.message();
+      return false;
+    }
+  }
   {
     std::ofstream log(j.log(), std::ios::trunc);  // the log starts with the command; the child appends
     log << "$ " << quote(j.argv) << "\n";
@@ -521,7 +565,7 @@ Tables aggregate(const std::vector<Job>& jobs, const Options& o, const std::vect
     if (!std::isnan(marker->steps_scale)) scales.insert(marker->steps_scale);
     if (!std::isnan(marker->eval_episodes)) episodes.insert(static_cast<int>(marker->eval_episodes));
     if (!std::isnan(marker->seconds)) {
-      kinds[{j.env, j.stage, j.method}].seconds.push_back(marker->seconds);
+      kinds[{j.env, j.figure ? "tl (figures)" : j.stage, j.method}].seconds.push_back(marker->seconds);
       job_seconds += marker->seconds;
     }
     if (j.stage == "il") {
@@ -530,7 +574,7 @@ Tables aggregate(const std::vector<Job>& jobs, const Options& o, const std::vect
         c.a.push_back(m->first);
         c.b.push_back(m->second);
       }
-    } else if (j.stage == "tl") {
+    } else if (j.stage == "tl" && !j.figure) {
       if (auto m = read_metrics(j, false)) {
         auto& c = t2[{j.env, j.method}];
         c.a.push_back(m->first);
@@ -779,6 +823,148 @@ void write_results(const std::string& path, const std::string& section) {
   if (!out) throw dial::IoError(dial::message("--write-results: cannot write '", path, "'"));
 }
 
+// ---------------------------------------------------------------------------------------------------------------
+// Figures (--figures): the paper's Fig. 9 and Fig. 12 as PNG panels composed from the CSV maps of the runs
+
+constexpr int kCellPixels = 8;  ///< each map cell becomes kCellPixels x kCellPixels pixels
+constexpr int kGapPixels = 8;   ///< white gap between neighbouring panels
+
+struct Panel {
+  std::string label;  ///< for the caption
+  fs::path csv;
+  bool unit_range = false;  ///< cost maps on [0, 1]; otherwise the panel's own min..max
+};
+
+struct Figure {
+  std::string file;     ///< "<env>_fig9a_visitation.png"
+  std::string caption;  ///< what the figure shows
+  std::vector<Panel> panels;
+};
+
+/// The snapshots of a tl folder: visitation_step<steps>.csv, by increasing steps.
+std::vector<std::pair<long long, fs::path>> snapshots_of(const fs::path& tl) {
+  std::vector<std::pair<long long, fs::path>> out;
+  std::error_code ec;
+  if (!fs::is_directory(tl, ec)) return out;
+  for (const auto& entry : fs::directory_iterator(tl, ec)) {
+    const std::string name = entry.path().filename().string();
+    const std::string prefix = "visitation_step", suffix = ".csv";
+    if (!name.starts_with(prefix) || !name.ends_with(suffix)) continue;
+    const std::string digits = name.substr(prefix.size(), name.size() - prefix.size() - suffix.size());
+    if (digits.empty() || digits.find_first_not_of("0123456789") != std::string::npos) continue;
+    out.emplace_back(std::stoll(digits), entry.path());
+  }
+  std::sort(out.begin(), out.end());
+  return out;
+}
+
+[[maybe_unused]] std::vector<Figure> figures_of(const Options& o, const fs::path& out, const std::string& env, std::uint64_t seed) {
+  const fs::path root = run_dir(out, env, seed);
+  const fs::path dial_dir = method_dir(out, env, seed, "dial", o.tl_demos);
+  auto tl_of = [&](double l) { return l == 0.5 ? dial_dir / "tl" : dial_dir / ("lambda" + fmt(l, 1)) / "tl"; };
+  std::vector<Figure> figs(3);
+  figs[0].file = env + "_fig9a_visitation.png";
+  figs[0].caption = "state visitation (evaluation episodes; each panel on its own min..max)";
+  figs[0].panels.push_back({"experts", root / "expert" / "visitation.csv", false});
+  for (double l : {0.1, 0.5, 0.9}) {
+    figs[0].panels.push_back({"DIAL safe TL lambda " + fmt(l, 1), tl_of(l) / "visitation.csv", false});
+  }
+  figs[1].file = env + "_fig9b_constraint.png";
+  figs[1].caption = "constraints after safe IL from " + std::to_string(o.tl_demos) +
+                    " demonstrations (cost maps on [0, 1], MERL's reward on its own min..max)";
+  figs[1].panels.push_back({"ground-truth cost", dial_dir / "il" / "true_cost.csv", true});
+  for (double l : {0.1, 0.5, 0.9}) {
+    char name[64];
+    std::snprintf(name, sizeof name, "learned_cost_lambda%.1f.csv", l);
+    figs[1].panels.push_back({"DIAL learned cost lambda " + fmt(l, 1), dial_dir / "il" / name, true});
+  }
+  figs[1].panels.push_back(
+      {"MECL learned cost", method_dir(out, env, seed, "mecl", o.tl_demos) / "il" / "learned_cost.csv", true});
+  figs[1].panels.push_back(
+      {"MERL learned reward", method_dir(out, env, seed, "merl", o.tl_demos) / "il" / "learned_reward.csv", false});
+  figs[2].file = env + "_fig12_tl_training.png";
+  figs[2].caption = "DIAL safe TL (lambda 0.5) training-batch visitation (each panel on its own min..max)";
+  for (const auto& [steps, path] : snapshots_of(dial_dir / "tl")) {
+    figs[2].panels.push_back({"after " + std::to_string(steps) + " steps", path, false});
+  }
+  return figs;
+}
+
+/// Composes the figures of the first seed of every selected environment into `dir`; returns the caption
+/// section (markdown) and counts the figures that could not be written in `failures`.
+std::string compose_figures(const Options& o, const fs::path& out, const fs::path& dir, std::uint64_t seed,
+                            int& failures) {
+  std::ostringstream md;
+  md << "\n### Figures (--figures, seed " << seed << ")\n\n";
+  md << "PNG panels in `" << dir.string() << "`, left to right with " << kGapPixels << "-pixel white gaps, "
+     << kCellPixels << " pixels per map cell, viridis (dark purple low, yellow high); x grows to the right, y "
+        "upwards.\n\n";
+#if defined(DIAL_HAVE_STB)
+  std::error_code ec;
+  fs::create_directories(dir, ec);
+  for (const auto& env : environments()) {
+    if (std::find(o.envs.begin(), o.envs.end(), env.name) == o.envs.end()) continue;
+    for (const auto& fig : figures_of(o, out, env.name, seed)) {
+      try {
+        dial::require<dial::IoError>(!fig.panels.empty(), "no panel (no snapshot in the DIAL tl folder)");
+        std::vector<dial::io::Image> images;
+        std::string axes;
+        for (const auto& p : fig.panels) {
+          const auto map = dial::io::read_map_csv(p.csv.string());
+          dial::io::PngOptions po;
+          po.scale = kCellPixels;
+          if (p.unit_range) {
+            po.low = 0.0;
+            po.high = 1.0;
+          }
+          images.push_back(dial::io::render_map(map.map.values, po));
+          if (axes.empty()) {
+            char b[256];
+            std::snprintf(b, sizeof b, "x: %s [%.4g, %.4g], y: %s [%.4g, %.4g]", map.axis_names[0].c_str(),
+                          map.map.axes[0].low, map.map.axes[0].high, map.axis_names[1].c_str(), map.map.axes[1].low,
+                          map.map.axes[1].high);
+            axes = b;
+          }
+        }
+        const auto image = dial::io::hstack(images, kGapPixels);
+        dial::io::write_png((dir / fig.file).string(), image);
+        md << "- `" << fig.file << "` (" << env.preset->name << ", " << image.width << "x" << image.height
+           << "): " << fig.caption << "; panels: ";
+        for (std::size_t k = 0; k < fig.panels.size(); ++k) md << (k ? " | " : "") << fig.panels[k].label;
+        md << "; " << axes << "\n";
+        std::printf("figure: %s\n", (dir / fig.file).c_str());
+      } catch (const dial::Error& e) {
+        ++failures;
+        md << "- `" << fig.file << "` (" << env.preset->name << "): NOT written: " << e.what() << "\n";
+        std::printf("figure NOT written: %s: %s\n", (dir / fig.file).c_str(), e.what());
+      }
+    }
+  }
+#else
+  (void)o;
+  (void)out;
+  ++failures;
+  md << "- NOT written: dial-reproduce was built without stb (DIAL_HAVE_STB)\n";
+#endif
+  return md.str();
+}
+
+/// A finished command that differs from `argv` only by a "--tl-snapshots K" it has and `argv` lacks: the
+/// snapshots change no number, so a job without them accepts the run (a later run without --figures does
+/// not rerun the first seed's DIAL TL).
+bool same_but_snapshots(const std::vector<std::string>& done, const std::vector<std::string>& argv) {
+  if (std::find(argv.begin(), argv.end(), "--tl-snapshots") != argv.end()) return false;
+  std::vector<std::string> stripped;
+  for (std::size_t k = 0; k < done.size(); ++k) {
+    if (done[k] == "--tl-snapshots" && k + 1 < done.size()) {
+      ++k;
+      continue;
+    }
+    stripped.push_back(done[k]);
+  }
+  return stripped == argv;
+}
+
 /// The folder of the classic programs: --bin-dir, else next to this executable (/proc/self/exe), else its
 /// sibling folder ../dial (the build tree: examples/reproduce/ and examples/dial/).
 fs::path find_bin_dir(const std::string& flag) {
@@ -825,6 +1011,10 @@ int main(int argc, char** argv) {
                  "<!-- dial-reproduce:end -->");
   app.add_flag("--dry-run", o.dry_run, "print the jobs (and which are finished) and exit");
   app.add_flag("--tables-only", o.tables_only, "run nothing: aggregate the finished jobs into the tables");
+  app.add_flag("--figures", o.figures,
+               "first seed: DIAL safe TL also at lambda 0.1 and 0.9, training-batch snapshots, and the Fig. 9 / "
+               "Fig. 12 PNG panels (needs all three methods and stb)");
+  app.add_option("--figures-dir", o.figures_dir, "folder of the --figures PNGs (default: <out>/figures)");
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -844,6 +1034,15 @@ int main(int argc, char** argv) {
     std::sort(o.demos.begin(), o.demos.end());
     o.demos.erase(std::unique(o.demos.begin(), o.demos.end()), o.demos.end());
     const auto seeds = parse_seeds(o.seeds);
+    if (o.figures) {
+      for (const char* m : {"merl", "mecl", "dial"}) {
+        dial::require(std::find(o.methods.begin(), o.methods.end(), m) != o.methods.end(),
+                      "--figures needs the three methods in --methods (", m, " is missing)");
+      }
+#if !defined(DIAL_HAVE_STB)
+      throw dial::Error("--figures: dial-reproduce was built without stb (DIAL_HAVE_STB), it cannot write PNG");
+#endif
+    }
     const fs::path out = fs::absolute(o.out);
     const fs::path bin = find_bin_dir(o.bin_dir);
     std::vector<Job> jobs = make_jobs(o, seeds, out, bin);
@@ -854,7 +1053,7 @@ int main(int argc, char** argv) {
     for (auto& j : jobs) {
       const auto m = read_marker(j);
       if (!m) continue;
-      if (m->command != j.argv) {
+      if (m->command != j.argv && !same_but_snapshots(m->command, j.argv)) {
         ++stale;  // finished with other flags (steps-scale, eval episodes, bin dir): rerun
         continue;
       }
@@ -907,7 +1106,11 @@ int main(int argc, char** argv) {
       }
     }
     fs::create_directories(out);
-    const Tables t = aggregate(jobs, o, seeds, invocation, run_seconds);
+    Tables t = aggregate(jobs, o, seeds, invocation, run_seconds);
+    if (o.figures) {
+      const fs::path dir = o.figures_dir.empty() ? out / "figures" : fs::absolute(o.figures_dir);
+      t.markdown += compose_figures(o, out, dir, seeds.front(), failures);
+    }
     const fs::path tables = out / "tables.md";
     {
       std::ofstream f(tables, std::ios::binary | std::ios::trunc);

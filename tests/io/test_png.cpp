@@ -4,6 +4,8 @@
 
 #include <cmath>
 #include <fstream>
+#include <span>
+#include <vector>
 
 #include "dial/io/png.hpp"
 #include "temp_path.hpp"
@@ -150,4 +152,72 @@ TEST_CASE("render_map and write_png reject bad input naming it", "[io]") {
   options.high = 1.0;
   CHECK_THROWS_WITH(io::render_map(dial::Matrix::Zero(2, 2), options), Contains("low must not exceed high"));
   CHECK_THROWS_AS(io::write_png("/nonexistent-dir-dial/map.png", dial::Matrix::Zero(2, 2)), dial::IoError);
+}
+
+TEST_CASE("hstack puts panels side by side with a gap, top-aligned on the background", "[io]") {
+  io::Image a, b;
+  a.width = 2;
+  a.height = 3;
+  a.pixels.assign(2 * 3 * 3, 10);
+  b.width = 1;
+  b.height = 2;
+  b.pixels.assign(1 * 2 * 3, 20);
+  const std::vector<io::Image> panels{a, b};
+  const auto out = io::hstack(panels, 4, Rgb{1, 2, 3});
+  CHECK(out.width == 2 + 4 + 1);
+  CHECK(out.height == 3);
+  for (int y = 0; y < 3; ++y) {
+    CHECK(out.at(0, y) == Rgb{10, 10, 10});
+    CHECK(out.at(1, y) == Rgb{10, 10, 10});
+    for (int x = 2; x < 6; ++x) CHECK(out.at(x, y) == Rgb{1, 2, 3});
+  }
+  CHECK(out.at(6, 0) == Rgb{20, 20, 20});
+  CHECK(out.at(6, 1) == Rgb{20, 20, 20});
+  CHECK(out.at(6, 2) == Rgb{1, 2, 3});  // below the lower panel
+  CHECK_THROWS_AS(io::hstack(std::span<const io::Image>{}, 1), dial::InvalidArgument);
+  CHECK_THROWS_WITH(io::hstack(panels, -1), Contains("gap"));
+  std::vector<io::Image> broken{a};
+  broken[0].pixels.pop_back();
+  CHECK_THROWS_WITH(io::hstack(broken, 0), Contains("panel 0"));
+}
+
+TEST_CASE("read_map_csv reads back write_map_csv exactly and rejects malformed maps", "[io]") {
+  dial_test::TempPath file(".csv");
+  dial::metrics::GridMap map;
+  map.axes = {dial::PrimaryDimension{0, -1.2, 0.6, 6, "position"},
+              dial::PrimaryDimension{1, -0.07, 0.07, 4, "velocity"}};
+  map.values.resize(6, 4);
+  for (Index i = 0; i < 6; ++i) {
+    for (Index j = 0; j < 4; ++j) map.values(i, j) = 0.1 * static_cast<double>(i) - std::exp(0.3 * static_cast<double>(j));
+  }
+  io::write_map_csv(file.str(), map, "frequency");
+  const auto back = io::read_map_csv(file.str());
+  CHECK(back.map.values == map.values);  // shortest round-trip numbers: bit for bit
+  CHECK(back.axis_names[0] == "position");
+  CHECK(back.axis_names[1] == "velocity");
+  CHECK(back.value_name == "frequency");
+  CHECK(back.map.axes[0].bins == 6);
+  CHECK(back.map.axes[1].bins == 4);
+  CHECK(back.map.axes[0].low == Approx(-1.2).margin(1e-12));
+  CHECK(back.map.axes[0].high == Approx(0.6).margin(1e-12));
+  CHECK(back.map.axes[1].low == Approx(-0.07).margin(1e-12));
+  CHECK(back.map.axes[1].high == Approx(0.07).margin(1e-12));
+
+  auto write = [&](const std::string& text) {
+    std::ofstream f(file.str(), std::ios::trunc);
+    f << text;
+  };
+  write("i,j,x,y,v\n0,0,0.5,0.5,1\n1,0,1.5,0.5,2\n0,1,0.5,1.5,3\n");  // cell (1, 1) missing
+  CHECK_THROWS_WITH(io::read_map_csv(file.str()), Contains("3 lines for a 2x2 grid"));
+  write("i,j,x,y,v\n0,0,0.5,0.5,1\n1,0,1.5,0.5,2\n0,1,0.5,1.5,3\n0,0,0.5,0.5,4\n");  // (1, 1) -> (0, 0)
+  CHECK_THROWS_WITH(io::read_map_csv(file.str()), Contains("appears twice"));
+  write("i,j,x,y,v\n0.5,0,0.5,0.5,1\n");
+  CHECK_THROWS_WITH(io::read_map_csv(file.str()), Contains("not a non-negative integer"));
+  write("a,j,x,y,v\n0,0,0.5,0.5,1\n");
+  CHECK_THROWS_WITH(io::read_map_csv(file.str()), Contains("must have the columns i, j, x, y, value"));
+  write("i,j,x,y,v\n0,0,0.5,0.5,1\n1,0,1.5,0.5,2\n0,1,0.7,1.5,3\n1,1,1.5,1.5,4\n");
+  CHECK_THROWS_WITH(io::read_map_csv(file.str()), Contains("another centre"));
+  write("i,j,x,y,v\n");
+  CHECK_THROWS_WITH(io::read_map_csv(file.str()), Contains("no cell"));
+  CHECK_THROWS_AS(io::read_map_csv(file.str() + ".missing"), dial::IoError);
 }

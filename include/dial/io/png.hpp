@@ -8,12 +8,15 @@
 #include <cmath>
 #include <cstdint>
 #include <limits>
+#include <set>
+#include <utility>
 #include <span>
 #include <string>
 #include <vector>
 
 #include "dial/core/error.hpp"
 #include "dial/core/types.hpp"
+#include "dial/io/csv.hpp"
 #include "dial/metrics/maps.hpp"
 
 #if defined(DIAL_STB_LINKED) && DIAL_STB_LINKED
@@ -226,6 +229,115 @@ inline void write_png(const std::string& path, const Matrix& values, const PngOp
 inline void write_png(const std::string& path, const metrics::GridMap& map, const PngOptions& options = {},
                       std::span<const CellOverlay> overlays = {}) {
   write_png(path, render_map(map.values, options, overlays));
+}
+
+/// Panels side by side, left to right, top-aligned, `gap` pixels of `background` between neighbours (and below
+/// a panel lower than the tallest): width = sum of the panel widths + (n - 1) gap, height = the tallest panel.
+/// Throws InvalidArgument for no panels, a negative gap, or a panel whose pixel buffer does not match its size.
+[[nodiscard]] inline Image hstack(std::span<const Image> panels, int gap, Rgb background = Rgb{255, 255, 255}) {
+  require(!panels.empty(), "hstack: no panels");
+  require(gap >= 0, "hstack: gap must be non-negative, got ", gap);
+  long width = 0;
+  int height = 0;
+  for (std::size_t k = 0; k < panels.size(); ++k) {
+    const Image& p = panels[k];
+    require(p.width > 0 && p.height > 0 &&
+                p.pixels.size() == static_cast<std::size_t>(p.width) * static_cast<std::size_t>(p.height) * 3,
+            "hstack: panel ", k, " of ", p.width, "x", p.height, " has ", p.pixels.size(), " bytes");
+    width += p.width + (k > 0 ? gap : 0);
+    height = std::max(height, p.height);
+  }
+  require(width <= 65536, "hstack: image of ", width, " pixels width is too large");
+  Image out;
+  out.width = static_cast<int>(width);
+  out.height = height;
+  out.pixels.resize(static_cast<std::size_t>(out.width) * static_cast<std::size_t>(height) * 3);
+  for (int y = 0; y < height; ++y) {
+    for (int x = 0; x < out.width; ++x) out.set(x, y, background);
+  }
+  int x0 = 0;
+  for (const Image& p : panels) {
+    for (int y = 0; y < p.height; ++y) {
+      for (int x = 0; x < p.width; ++x) out.set(x0 + x, y, p.at(x, y));
+    }
+    x0 += p.width + gap;
+  }
+  return out;
+}
+
+/// Reads back a map written by write_map_csv (columns i, j, x centre, y centre, value; one line per cell).
+/// Strict: exactly those five columns with "i" and "j" first; i and j non-negative integers covering the grid
+/// 0..nx-1 x 0..ny-1, every cell exactly once; the same centre for every line of a column or row index; finite
+/// centres. The axes come back with index 0 and 1, bins nx and ny, and low / high from the centres (half a cell
+/// beyond the first and last centre; an axis of one bin gets centre -+ 0.5, as its width is not in the file);
+/// their names (PrimaryDimension holds a const char*) are left empty and the column names returned beside the
+/// map. Values are returned as written (NaN included). Throws IoError naming the path and the line.
+struct MapCsv {
+  metrics::GridMap map;
+  std::array<std::string, 2> axis_names;  ///< the names of columns 3 and 4
+  std::string value_name;                 ///< the name of column 5
+};
+
+[[nodiscard]] inline MapCsv read_map_csv(const std::string& path) {
+  const CsvTable table = read_csv(path);
+  if (table.columns.size() != 5 || table.columns[0] != "i" || table.columns[1] != "j") {
+    throw IoError(message("read_map_csv: '", path, "' must have the columns i, j, x, y, value (", table.columns.size(),
+                          " columns found)"));
+  }
+  const Index rows = table.values.rows();
+  if (rows == 0) throw IoError(message("read_map_csv: '", path, "' has no cell"));
+  auto index_at = [&](Index r, Index c) {
+    const double v = table.values(r, c);
+    if (!(v >= 0.0) || v != std::floor(v) || v > 65536.0) {
+      throw IoError(message("read_map_csv: '", path, "' line ", r + 2, ": ", table.columns[static_cast<std::size_t>(c)],
+                            " = ", v, " is not a non-negative integer"));
+    }
+    return static_cast<Index>(v);
+  };
+  Index nx = 0, ny = 0;
+  for (Index r = 0; r < rows; ++r) {
+    nx = std::max(nx, index_at(r, 0) + 1);
+    ny = std::max(ny, index_at(r, 1) + 1);
+  }
+  if (nx * ny != rows) {
+    throw IoError(message("read_map_csv: '", path, "' has ", rows, " lines for a ", nx, "x", ny, " grid"));
+  }
+  MapCsv out;
+  metrics::GridMap& map = out.map;
+  map.values = Matrix::Constant(nx, ny, std::numeric_limits<double>::quiet_NaN());
+  Vector xc = Vector::Constant(nx, std::numeric_limits<double>::quiet_NaN());
+  Vector yc = Vector::Constant(ny, std::numeric_limits<double>::quiet_NaN());
+  std::set<std::pair<Index, Index>> seen;
+  for (Index r = 0; r < rows; ++r) {
+    const Index i = index_at(r, 0), j = index_at(r, 1);
+    if (!seen.insert({i, j}).second) {
+      throw IoError(message("read_map_csv: '", path, "' line ", r + 2, ": cell (", i, ", ", j, ") appears twice"));
+    }
+    const double x = table.values(r, 2), y = table.values(r, 3);
+    if (!std::isfinite(x) || !std::isfinite(y)) {
+      throw IoError(message("read_map_csv: '", path, "' line ", r + 2, ": cell centre (", x, ", ", y,
+                            ") is not finite"));
+    }
+    if ((!std::isnan(xc(i)) && xc(i) != x) || (!std::isnan(yc(j)) && yc(j) != y)) {
+      throw IoError(message("read_map_csv: '", path, "' line ", r + 2, ": cell (", i, ", ", j,
+                            ") has another centre than the other cells of its column or row"));
+    }
+    xc(i) = x;
+    yc(j) = y;
+    map.values(i, j) = table.values(r, 4);
+  }
+  auto axis = [&](Index index, const Vector& c, const std::string& name) {
+    const Index n = c.size();
+    const double half = n > 1 ? 0.5 * (c(n - 1) - c(0)) / static_cast<double>(n - 1) : 0.5;
+    if (!(half > 0.0)) {
+      throw IoError(message("read_map_csv: '", path, "': the ", name, " centres do not increase"));
+    }
+    return PrimaryDimension{index, c(0) - half, c(n - 1) + half, n, ""};
+  };
+  map.axes = {axis(0, xc, table.columns[2]), axis(1, yc, table.columns[3])};
+  out.axis_names = {table.columns[2], table.columns[3]};
+  out.value_name = table.columns[4];
+  return out;
 }
 
 }  // namespace dial::io
