@@ -858,7 +858,8 @@ std::vector<std::pair<long long, fs::path>> snapshots_of(const fs::path& tl) {
   return out;
 }
 
-[[maybe_unused]] std::vector<Figure> figures_of(const Options& o, const fs::path& out, const std::string& env, std::uint64_t seed) {
+[[maybe_unused]] std::vector<Figure> figures_of(const Options& o, const fs::path& out, const std::string& env,
+                                                std::uint64_t seed) {
   const fs::path root = run_dir(out, env, seed);
   const fs::path dial_dir = method_dir(out, env, seed, "dial", o.tl_demos);
   auto tl_of = [&](double l) { return l == 0.5 ? dial_dir / "tl" : dial_dir / ("lambda" + fmt(l, 1)) / "tl"; };

@@ -188,7 +188,9 @@ TEST_CASE("read_map_csv reads back write_map_csv exactly and rejects malformed m
               dial::PrimaryDimension{1, -0.07, 0.07, 4, "velocity"}};
   map.values.resize(6, 4);
   for (Index i = 0; i < 6; ++i) {
-    for (Index j = 0; j < 4; ++j) map.values(i, j) = 0.1 * static_cast<double>(i) - std::exp(0.3 * static_cast<double>(j));
+    for (Index j = 0; j < 4; ++j) {
+      map.values(i, j) = 0.1 * static_cast<double>(i) - std::exp(0.3 * static_cast<double>(j));
+    }
   }
   io::write_map_csv(file.str(), map, "frequency");
   const auto back = io::read_map_csv(file.str());
