@@ -439,6 +439,21 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
     auto elapsed = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(); };
     std::vector<std::pair<std::string, double>> stage_seconds;
     const double budget = preset.budget;
+    // The epoch loop of every stage's driver (init(seed) already called): step() until done(), a row of
+    // <dir>/curve.csv and a progress line per epoch, then `after_epoch(progress)`; finish() at the end.
+    auto run_driver = [&](auto& driver, const fs::path& dir, const char* label, bool with_constraint, double start,
+                          auto&& after_epoch) {
+      dial::io::CsvWriter csv((dir / "curve.csv").string(), curve_columns());
+      while (!driver.done()) {
+        const auto p = driver.step();
+        write_curve_row(csv, p, elapsed() - start);
+        if (!o.quiet) print_progress(label, p, with_constraint);
+        after_epoch(p);
+      }
+      csv.close();
+      driver.finish();
+    };
+    const auto nothing = [](const alg::Progress&) {};
 
     // ---- expert: TASE with the true cost; demonstrations ----
     if (all || o.stage == "expert") {
@@ -448,13 +463,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       if (o.expert_steps > 0) cfg.total_steps = o.expert_steps;
       alg::TaseExpert<Env> expert(task.exploration, cfg);
       expert.init(root.split(1)());
-      dial::io::CsvWriter csv((out / "expert" / "curve.csv").string(), curve_columns());
-      while (!expert.done()) {
-        const auto p = expert.step();
-        write_curve_row(csv, p, elapsed() - start);
-        if (!o.quiet) print_progress("expert", p, false);
-      }
-      csv.close();
+      run_driver(expert, out / "expert", "expert", false, start, nothing);
       dial::nn::save_parameters((out / "expert" / "policy.bin").string(), expert.learner().policy());
       const auto demos = expert.demonstrations(o.expert_demos, root.split(2)(), 20 * o.expert_demos);
       dial::io::DemonstrationInfo info;
@@ -485,14 +494,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       // The training loop shared by the three drivers (init(seed), step() until done(), finish()).
       auto train = [&](auto& driver, bool with_constraint) {
         driver.init(root.split(4)());
-        dial::io::CsvWriter csv((out / "il" / "curve.csv").string(), curve_columns());
-        while (!driver.done()) {
-          const auto p = driver.step();
-          write_curve_row(csv, p, elapsed() - start);
-          if (!o.quiet) print_progress("il", p, with_constraint);
-        }
-        csv.close();
-        driver.finish();
+        run_driver(driver, out / "il", "il", with_constraint, start, nothing);
         dial::nn::save_parameters((out / "il" / "policy.bin").string(), driver.policy());
       };
       auto evaluate_il = [&](const auto& policy) {
@@ -581,13 +583,9 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
         if (entry.path().filename().string().starts_with("visitation_step")) fs::remove(entry.path());
       }
       auto run_tl = [&](auto& tl) {
-        dial::io::CsvWriter csv((out / "tl" / "curve.csv").string(), curve_columns());
+        recorder->histogram.clear();  // each snapshot holds the rows of its epoch only (cleared after each)
         std::int64_t epochs = 0;  // known after the first epoch (every epoch collects the same number of rows)
-        while (!tl.done()) {
-          recorder->histogram.clear();
-          const auto p = tl.step();
-          write_curve_row(csv, p, elapsed() - start);
-          if (!o.quiet) print_progress("tl", p, false);
+        run_driver(tl, out / "tl", "tl", false, start, [&](const alg::Progress& p) {
           if (o.tl_snapshots > 0) {
             if (epochs == 0) epochs = (p.total_steps + p.environment_steps - 1) / p.environment_steps;
             if (snapshot_epoch(p.epoch, epochs, o.tl_snapshots)) {
@@ -595,9 +593,8 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
                                recorder->histogram);
             }
           }
-        }
-        csv.close();
-        tl.finish();
+          recorder->histogram.clear();
+        });
         dial::nn::save_parameters((out / "tl" / "policy.bin").string(), tl.policy());
         trained = tl.policy();
       };
