@@ -3,9 +3,11 @@
 // from MerlIL (mean, standard deviation and count restored; later updates match the original's).
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
 #include <iterator>
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -107,7 +109,7 @@ TEST_CASE("MERL RewardModel: save/load round trip is bit-exact, corrupt files ra
   CHECK_THROWS_WITH(base::RewardModel::load(temp_path("reward-two-outputs.dialparm")), Contains("outputs"));
 }
 
-TEST_CASE("MERL observation statistics: save/load restores mean, stddev and count", "[baselines]") {
+TEST_CASE("MERL observation statistics: save/load restores mean, m2 and count exactly", "[baselines]") {
   dial::Generator gen(9);
   dial::rl::ObservationNormalizer original(3);
   for (int b = 0; b < 4; ++b) {
@@ -117,20 +119,50 @@ TEST_CASE("MERL observation statistics: save/load restores mean, stddev and coun
   }
   const std::string path = temp_path("normalizer.dialparm");
   base::save_observation_normalizer(path, original);
+  const auto saved = original;
   auto loaded = base::load_observation_normalizer(path);
   CHECK(loaded.count() == original.count());
-  for (Index j = 0; j < 3; ++j) {
-    CHECK(loaded.mean()(j) == Approx(original.mean()(j)).epsilon(1e-12).margin(1e-14));
-    CHECK(loaded.stddev()(j) == Approx(original.stddev()(j)).epsilon(1e-10));
-  }
-  // The next update weighs the new rows as the original does.
+  CHECK(loaded.mean() == original.mean());
+  CHECK(loaded.m2() == original.m2());
+  CHECK(loaded.stddev() == original.stddev());
+  // The next update weighs the new rows as the original does, to the last bit.
   const Matrix more = uniform_rows(gen, 100, 3);
   original.update(more);
   loaded.update(more);
+  CHECK(loaded.mean() == original.mean());
+  CHECK(loaded.m2() == original.m2());
+  CHECK(loaded.count() == original.count());
+
+  // A file written before the m2 block existed is restored from its stddev block, up to rounding.
+  auto blocks = dial::nn::read_parameter_file(path);
+  blocks.erase(std::remove_if(blocks.begin(), blocks.end(),
+                              [](const dial::nn::ParameterBlock& b) { return b.name == "observation_normalizer.m2"; }),
+               blocks.end());
+  REQUIRE(blocks.size() == 3);
+  dial::nn::write_parameter_file(temp_path("normalizer-old.dialparm"), blocks);
+  const auto old_format = base::load_observation_normalizer(temp_path("normalizer-old.dialparm"));
+  CHECK(old_format.count() == saved.count());
+  CHECK(old_format.mean() == saved.mean());
   for (Index j = 0; j < 3; ++j) {
-    CHECK(loaded.mean()(j) == Approx(original.mean()(j)).epsilon(1e-12).margin(1e-14));
-    CHECK(loaded.stddev()(j) == Approx(original.stddev()(j)).epsilon(1e-10));
+    CHECK(old_format.m2()(j) == Approx(saved.m2()(j)).epsilon(1e-10));
+    CHECK(old_format.stddev()(j) == Approx(saved.stddev()(j)).epsilon(1e-12));
   }
+  // An m2 block of the wrong size, or a negative m2, is rejected with the path.
+  blocks = dial::nn::read_parameter_file(path);
+  for (auto& b : blocks) {
+    if (b.name == "observation_normalizer.m2") b.values.pop_back();
+  }
+  dial::nn::write_parameter_file(temp_path("normalizer-short-m2.dialparm"), blocks);
+  CHECK_THROWS_WITH(base::load_observation_normalizer(temp_path("normalizer-short-m2.dialparm")),
+                    Contains("inconsistent") && Contains("normalizer-short-m2.dialparm"));
+  blocks = dial::nn::read_parameter_file(path);
+  for (auto& b : blocks) {
+    if (b.name == "observation_normalizer.m2") b.values[1] = -1.0;
+  }
+  dial::nn::write_parameter_file(temp_path("normalizer-negative-m2.dialparm"), blocks);
+  CHECK_THROWS_WITH(base::load_observation_normalizer(temp_path("normalizer-negative-m2.dialparm")),
+                    Contains("m2(1)") && Contains("-1") && Contains("normalizer-negative-m2.dialparm"));
+
   // Never updated: count 0, unit stddev.
   base::save_observation_normalizer(path, dial::rl::ObservationNormalizer(2));
   const auto fresh = base::load_observation_normalizer(path);
@@ -147,4 +179,34 @@ TEST_CASE("MERL observation statistics: save/load restores mean, stddev and coun
   bytes[bytes.size() / 3] = static_cast<char>(bytes[bytes.size() / 3] ^ 0x01);
   write_bytes(temp_path("normalizer-flipped.dialparm"), bytes);
   CHECK_THROWS_AS(base::load_observation_normalizer(temp_path("normalizer-flipped.dialparm")), dial::IoError);
+}
+
+TEST_CASE("ObservationNormalizer::restore takes back a state exactly and rejects a bad one naming the value",
+          "[baselines]") {
+  using dial::rl::ObservationNormalizer;
+  dial::Generator gen(4);
+  ObservationNormalizer a(2);
+  a.update(uniform_rows(gen, 37, 2));
+  auto b = ObservationNormalizer::restore(a.mean(), a.m2(), a.count());
+  const Matrix rows = uniform_rows(gen, 11, 2);
+  a.update(rows);
+  b.update(rows);
+  CHECK(b.mean() == a.mean());
+  CHECK(b.m2() == a.m2());
+  CHECK(b.count() == a.count());
+  const auto fresh = ObservationNormalizer::restore(Vector::Zero(3), Vector::Zero(3), 0.0);
+  CHECK(fresh.stddev() == Vector::Ones(3));
+
+  const Vector mean = Vector::Constant(2, 0.5), m2 = Vector::Constant(2, 2.0);
+  CHECK_THROWS_WITH(ObservationNormalizer::restore(Vector(), Vector(), 1.0), Contains("at least one"));
+  CHECK_THROWS_AS(ObservationNormalizer::restore(mean, Vector::Ones(3), 4.0), dial::DimensionError);
+  CHECK_THROWS_WITH(ObservationNormalizer::restore(mean, m2, 2.5), Contains("count") && Contains("2.5"));
+  CHECK_THROWS_WITH(ObservationNormalizer::restore(mean, m2, -1.0), Contains("count") && Contains("-1"));
+  Vector bad_mean = mean;
+  bad_mean(1) = std::numeric_limits<double>::quiet_NaN();
+  CHECK_THROWS_WITH(ObservationNormalizer::restore(bad_mean, m2, 4.0), Contains("mean(1)") && Contains("nan"));
+  Vector bad_m2 = m2;
+  bad_m2(0) = -0.25;
+  CHECK_THROWS_WITH(ObservationNormalizer::restore(mean, bad_m2, 4.0), Contains("m2(0)") && Contains("-0.25"));
+  CHECK_THROWS_WITH(ObservationNormalizer::restore(mean, m2, 0.0), Contains("count 0"));
 }

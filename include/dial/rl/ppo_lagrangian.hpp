@@ -151,6 +151,32 @@ class ObservationNormalizer {
     return (m2_ / count_).array().unaryExpr([](double v) { return std::sqrt(v + 1e-8); }).matrix();
   }
   [[nodiscard]] double count() const noexcept { return count_; }
+  /// Sum of squared deviations from the mean per entry (variance = m2 / count): with mean() and count(), the
+  /// whole state, which restore() takes back exactly.
+  [[nodiscard]] const Vector& m2() const noexcept { return m2_; }
+
+  /// The normalizer whose state is exactly (mean, m2, count), as read from mean(), m2() and count() (a saved
+  /// learner's statistics). Throws InvalidArgument naming the value when the sizes differ or are zero, an entry
+  /// is not finite, an m2 entry is negative, or count is negative, not finite or not a whole number; count 0
+  /// requires mean and m2 to be 0 (the state of a never-updated normalizer).
+  [[nodiscard]] static ObservationNormalizer restore(const Vector& mean, const Vector& m2, double count) {
+    require(mean.size() > 0, "ObservationNormalizer::restore needs at least one entry, got 0");
+    require_dimension("ObservationNormalizer::restore m2", m2.size(), mean.size());
+    require(std::isfinite(count) && count >= 0.0 && count == std::floor(count),
+            "ObservationNormalizer::restore count must be a non-negative whole number, got ", count);
+    for (Index j = 0; j < mean.size(); ++j) {
+      require(std::isfinite(mean(j)), "ObservationNormalizer::restore mean(", j, ") is ", mean(j));
+      require(std::isfinite(m2(j)) && m2(j) >= 0.0, "ObservationNormalizer::restore m2(", j, ") must be finite and ",
+              ">= 0, got ", m2(j));
+      require(count > 0.0 || (mean(j) == 0.0 && m2(j) == 0.0), "ObservationNormalizer::restore with count 0 needs ",
+              "mean and m2 at 0, got mean(", j, ") = ", mean(j), ", m2(", j, ") = ", m2(j));
+    }
+    ObservationNormalizer n;
+    n.mean_ = mean;
+    n.m2_ = m2;
+    n.count_ = count;
+    return n;
+  }
 
  private:
   Vector mean_, m2_;

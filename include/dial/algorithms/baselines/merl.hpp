@@ -288,54 +288,48 @@ class RewardModel {
 };
 
 /// Saves the running observation statistics of a PPO learner (what MerlTL::init takes with the IL policy):
-/// blocks "observation_normalizer.mean", "observation_normalizer.stddev" (sqrt(variance + 1e-8), as
-/// ObservationNormalizer::stddev()) and "observation_normalizer.count", in dial's parameter format.
+/// blocks "observation_normalizer.mean", "observation_normalizer.m2" (ObservationNormalizer::m2(), the exact
+/// state), "observation_normalizer.count", and "observation_normalizer.stddev" (sqrt(variance + 1e-8), as
+/// ObservationNormalizer::stddev(), for readers of the file), in dial's parameter format.
 inline void save_observation_normalizer(const std::string& path, const rl::ObservationNormalizer& n) {
   nn::write_parameter_file(path, {{"observation_normalizer.mean", nn::detail::to_block(n.mean())},
+                                  {"observation_normalizer.m2", nn::detail::to_block(n.m2())},
                                   {"observation_normalizer.stddev", nn::detail::to_block(n.stddev())},
                                   {"observation_normalizer.count", {n.count()}}});
 }
 
-/// Loads a file of save_observation_normalizer(). ObservationNormalizer has no setter, so its state is rebuilt
-/// through update(): count - 2 rows at the mean (in chunks), then the two rows mean +- sqrt(m2 / 2) with
-/// m2 = count (stddev^2 - 1e-8); mean, variance and count agree with the saved ones up to rounding, so later
-/// updates weigh new observations as the saved learner would. Bad files raise IoError naming the path.
+/// Loads a file of save_observation_normalizer(): mean, m2 and count are restored exactly, so the loaded
+/// normalizer and the saved learner's give bit-identical results on later updates. A file without the m2 block
+/// (written before it existed) is restored from its stddev block, m2 = count (stddev^2 - 1e-8), which agrees up
+/// to rounding. Bad files raise IoError naming the path.
 [[nodiscard]] inline rl::ObservationNormalizer load_observation_normalizer(const std::string& path) {
   const auto blocks = nn::read_parameter_file(path);
   const auto& mean = nn::detail::find_block(blocks, "observation_normalizer.mean", path).values;
   const auto& sd = nn::detail::find_block(blocks, "observation_normalizer.stddev", path).values;
   const auto& count_block = nn::detail::find_block(blocks, "observation_normalizer.count", path).values;
-  require<IoError>(!mean.empty() && sd.size() == mean.size() && count_block.size() == 1, "parameter file '", path,
-                   "' holds inconsistent observation-normalizer blocks");
+  const auto m2_block = std::find_if(blocks.begin(), blocks.end(),
+                                     [](const nn::ParameterBlock& b) { return b.name == "observation_normalizer.m2"; });
+  require<IoError>(!mean.empty() && sd.size() == mean.size() && count_block.size() == 1 &&
+                       (m2_block == blocks.end() || m2_block->values.size() == mean.size()),
+                   "parameter file '", path, "' holds inconsistent observation-normalizer blocks");
   const double count = count_block[0];
   require<IoError>(std::isfinite(count) && count >= 0.0 && count == std::floor(count) && count < 1e12,
                    "parameter file '", path, "' holds an invalid observation count ", count);
   const Index dim = static_cast<Index>(mean.size());
-  Vector mu(dim), half_spread(dim);
+  Vector mu(dim), m2(dim);
   for (Index j = 0; j < dim; ++j) {
     const auto k = static_cast<std::size_t>(j);
     require<IoError>(std::isfinite(mean[k]) && std::isfinite(sd[k]) && sd[k] > 0.0, "parameter file '", path,
                      "' holds an invalid observation statistic at entry ", j, " (mean ", mean[k], ", stddev ", sd[k],
                      ")");
     mu(j) = mean[k];
-    const double variance = std::max(sd[k] * sd[k] - 1e-8, 0.0);
-    half_spread(j) = std::sqrt(count * variance / 2.0);
+    m2(j) = m2_block != blocks.end() ? m2_block->values[k] : count * std::max(sd[k] * sd[k] - 1e-8, 0.0);
   }
-  rl::ObservationNormalizer n(dim);
-  if (count == 0.0) return n;
-  if (count == 1.0) {
-    n.update(Matrix(mu.transpose()));
-    return n;
+  try {
+    return rl::ObservationNormalizer::restore(mu, m2, count);
+  } catch (const InvalidArgument& e) {
+    throw IoError(message("parameter file '", path, "' holds an invalid observation normalizer: ", e.what()));
   }
-  const auto at_mean = static_cast<Index>(count) - 2;
-  const Index chunk = std::min<Index>(4096, std::max<Index>(at_mean, 1));
-  const Matrix rows = mu.transpose().replicate(chunk, 1);
-  for (Index done = 0; done < at_mean; done += chunk) n.update(rows.topRows(std::min(chunk, at_mean - done)));
-  Matrix pair(2, dim);
-  pair.row(0) = (mu + half_spread).transpose();
-  pair.row(1) = (mu - half_spread).transpose();
-  n.update(pair);
-  return n;
 }
 
 /// The average inferred reward (1/K) sum_k r_k(rows) of several reward models (one per task).
