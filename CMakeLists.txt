@@ -38,8 +38,15 @@ target_link_libraries(dial INTERFACE Eigen3::Eigen Boost::headers nanoflann::nan
 add_library(dial_warnings INTERFACE)
 target_compile_options(dial_warnings INTERFACE -Wall -Wextra -Wpedantic $<$<BOOL:${DIAL_WERROR}>:-Werror>
                                                $<$<BOOL:${DIAL_NATIVE_ARCH}>:-march=native>
-                                               # g++ 12 reports spurious maybe-uninitialized inside Eigen's AVX-512 kernels
-                                               $<$<BOOL:${DIAL_NATIVE_ARCH}>:-Wno-maybe-uninitialized>)
+                                               # g++ 12 reports spurious (maybe-)uninitialized and array-bounds
+                                               # warnings inside avx512fintrin.h when Eigen's AVX-512 kernels are
+                                               # inlined (the intrinsics' deliberately undefined __Y operand, GCC
+                                               # bug 105593; partial packet loads of small fixed-size vectors).
+                                               # Only the -march=native build sees them; the default build keeps
+                                               # every warning.
+                                               $<$<BOOL:${DIAL_NATIVE_ARCH}>:-Wno-maybe-uninitialized>
+                                               $<$<AND:$<BOOL:${DIAL_NATIVE_ARCH}>,$<CXX_COMPILER_ID:GNU>>:-Wno-uninitialized>
+                                               $<$<AND:$<BOOL:${DIAL_NATIVE_ARCH}>,$<CXX_COMPILER_ID:GNU>>:-Wno-array-bounds>)
 
 # Optional dependencies matter only for dial's own programs, never for a project that consumes dial.
 if(DIAL_BUILD_TESTS OR DIAL_BUILD_EXAMPLES OR DIAL_BUILD_BENCHMARKS)
