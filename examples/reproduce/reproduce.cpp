@@ -38,6 +38,7 @@
 
 #include "dial/algorithms/presets.hpp"
 #include "dial/core/error.hpp"
+#include "dial/io/csv.hpp"
 #include "dial/io/json.hpp"
 #if defined(DIAL_HAVE_STB)
 #include "dial/io/png.hpp"
@@ -252,9 +253,9 @@ std::vector<Job> make_jobs(const Options& o, const std::vector<std::uint64_t>& s
         if (std::find(o.methods.begin(), o.methods.end(), method) == o.methods.end()) continue;
         for (int d : il_demos) {
           const fs::path folder = method_dir(out, env.name, seed, method, d);
-          auto common = [&](const char* stage) {
+          auto common = [&](const char* stage, const fs::path& out_dir) {
             return std::vector<std::string>{program, "--stage", stage, "--method", method, "--seed",
-                                            std::to_string(seed), "--out", folder.string(), "--demonstrations",
+                                            std::to_string(seed), "--out", out_dir.string(), "--demonstrations",
                                             demonstrations, "--demos", std::to_string(d), "--eval-episodes",
                                             episodes};
           };
@@ -266,7 +267,7 @@ std::vector<Job> make_jobs(const Options& o, const std::vector<std::uint64_t>& s
           il.seed = seed;
           il.demos = d;
           il.dir = folder / "il";
-          il.argv = common("il");
+          il.argv = common("il", folder);
           if (scale) {
             il.argv.insert(il.argv.end(), {"--il-steps", std::to_string(scaled(env.preset->il_steps, o.steps_scale))});
           }
@@ -278,7 +279,7 @@ std::vector<Job> make_jobs(const Options& o, const std::vector<std::uint64_t>& s
           tl.id = env.name + "/seed" + std::to_string(seed) + "/" + method + "-d" + std::to_string(d) + "/tl";
           tl.stage = "tl";
           tl.dir = folder / "tl";
-          tl.argv = common("tl");
+          tl.argv = common("tl", folder);
           if (scale) {
             tl.argv.insert(tl.argv.end(), {"--tl-steps", std::to_string(scaled(env.preset->tl_steps, o.steps_scale))});
           }
@@ -300,8 +301,7 @@ std::vector<Job> make_jobs(const Options& o, const std::vector<std::uint64_t>& s
             f.dir = folder / tag / "tl";
             f.figure = true;
             f.link = folder / tag / "il";
-            f.argv = common("tl");
-            f.argv[std::size_t{8}] = (folder / tag).string();  // --out
+            f.argv = common("tl", folder / tag);
             f.argv.insert(f.argv.end(), {"--risk-level", fmt(l, 1), "--tl-snapshots", std::to_string(kSnapshots)});
             if (scale) {
               f.argv.insert(f.argv.end(),

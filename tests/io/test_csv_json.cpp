@@ -311,3 +311,46 @@ TEST_CASE("evaluation summaries and episodes export to JSON and CSV under the pa
   episodes[1].cost_return = dial::CostVector::Zero(2);
   CHECK_THROWS_AS(io::write_episodes_csv(file, episodes), dial::DimensionError);
 }
+
+TEST_CASE("read_map_csv reads back write_map_csv exactly and rejects malformed maps", "[io]") {
+  dial_test::TempPath file(".csv");
+  dial::metrics::GridMap map;
+  map.axes = {dial::PrimaryDimension{0, -1.2, 0.6, 6, "position"},
+              dial::PrimaryDimension{1, -0.07, 0.07, 4, "velocity"}};
+  map.values.resize(6, 4);
+  for (Index i = 0; i < 6; ++i) {
+    for (Index j = 0; j < 4; ++j) {
+      map.values(i, j) = 0.1 * static_cast<double>(i) - std::exp(0.3 * static_cast<double>(j));
+    }
+  }
+  io::write_map_csv(file.str(), map, "frequency");
+  const auto back = io::read_map_csv(file.str());
+  CHECK(back.map.values == map.values);  // shortest round-trip numbers: bit for bit
+  CHECK(back.axis_names[0] == "position");
+  CHECK(back.axis_names[1] == "velocity");
+  CHECK(back.value_name == "frequency");
+  CHECK(back.map.axes[0].bins == 6);
+  CHECK(back.map.axes[1].bins == 4);
+  CHECK(back.map.axes[0].low == Approx(-1.2).margin(1e-12));
+  CHECK(back.map.axes[0].high == Approx(0.6).margin(1e-12));
+  CHECK(back.map.axes[1].low == Approx(-0.07).margin(1e-12));
+  CHECK(back.map.axes[1].high == Approx(0.07).margin(1e-12));
+
+  auto write = [&](const std::string& text) {
+    std::ofstream f(file.str(), std::ios::trunc);
+    f << text;
+  };
+  write("i,j,x,y,v\n0,0,0.5,0.5,1\n1,0,1.5,0.5,2\n0,1,0.5,1.5,3\n");  // cell (1, 1) missing
+  CHECK_THROWS_WITH(io::read_map_csv(file.str()), Contains("3 lines for a 2x2 grid"));
+  write("i,j,x,y,v\n0,0,0.5,0.5,1\n1,0,1.5,0.5,2\n0,1,0.5,1.5,3\n0,0,0.5,0.5,4\n");  // (1, 1) -> (0, 0)
+  CHECK_THROWS_WITH(io::read_map_csv(file.str()), Contains("appears twice"));
+  write("i,j,x,y,v\n0.5,0,0.5,0.5,1\n");
+  CHECK_THROWS_WITH(io::read_map_csv(file.str()), Contains("not a non-negative integer"));
+  write("a,j,x,y,v\n0,0,0.5,0.5,1\n");
+  CHECK_THROWS_WITH(io::read_map_csv(file.str()), Contains("must have the columns i, j, x, y, value"));
+  write("i,j,x,y,v\n0,0,0.5,0.5,1\n1,0,1.5,0.5,2\n0,1,0.7,1.5,3\n1,1,1.5,1.5,4\n");
+  CHECK_THROWS_WITH(io::read_map_csv(file.str()), Contains("another centre"));
+  write("i,j,x,y,v\n");
+  CHECK_THROWS_WITH(io::read_map_csv(file.str()), Contains("no cell"));
+  CHECK_THROWS_AS(io::read_map_csv(file.str() + ".missing"), dial::IoError);
+}

@@ -3,12 +3,16 @@
 #pragma once
 
 #include <algorithm>
+#include <array>
+#include <cmath>
 #include <cstddef>
+#include <cstdint>
 #include <exception>
 #include <filesystem>
 #include <fstream>
 #include <initializer_list>
 #include <iterator>
+#include <limits>
 #include <span>
 #include <string>
 #include <string_view>
@@ -356,6 +360,82 @@ inline void write_episodes_csv(const std::string& path, std::span<const metrics:
     writer.write_row(row);
   }
   writer.close();
+}
+
+/// Reads back a map written by write_map_csv (columns i, j, x centre, y centre, value; one line per cell).
+/// Strict: exactly those five columns with "i" and "j" first; i and j non-negative integers covering the grid
+/// 0..nx-1 x 0..ny-1, every cell exactly once; the same centre for every line of a column or row index; finite
+/// centres. The axes come back with index 0 and 1, bins nx and ny, and low / high from the centres (half a cell
+/// beyond the first and last centre; an axis of one bin gets centre -+ 0.5, as its width is not in the file);
+/// their names (PrimaryDimension holds a const char*) are left empty and the column names returned beside the
+/// map. Values are returned as written (NaN included). Throws IoError naming the path and the line.
+struct MapCsv {
+  metrics::GridMap map;
+  std::array<std::string, 2> axis_names;  ///< the names of columns 3 and 4
+  std::string value_name;                 ///< the name of column 5
+};
+
+[[nodiscard]] inline MapCsv read_map_csv(const std::string& path) {
+  const CsvTable table = read_csv(path);
+  if (table.columns.size() != 5 || table.columns[0] != "i" || table.columns[1] != "j") {
+    throw IoError(message("read_map_csv: '", path, "' must have the columns i, j, x, y, value (", table.columns.size(),
+                          " columns found)"));
+  }
+  const Index rows = table.values.rows();
+  if (rows == 0) throw IoError(message("read_map_csv: '", path, "' has no cell"));
+  auto index_at = [&](Index r, Index c) {
+    const double v = table.values(r, c);
+    if (!(v >= 0.0) || v != std::floor(v) || v > 65536.0) {
+      throw IoError(message("read_map_csv: '", path, "' line ", r + 2, ": ", table.columns[static_cast<std::size_t>(c)],
+                            " = ", v, " is not a non-negative integer"));
+    }
+    return static_cast<Index>(v);
+  };
+  Index nx = 0, ny = 0;
+  for (Index r = 0; r < rows; ++r) {
+    nx = std::max(nx, index_at(r, 0) + 1);
+    ny = std::max(ny, index_at(r, 1) + 1);
+  }
+  if (nx * ny != rows) {
+    throw IoError(message("read_map_csv: '", path, "' has ", rows, " lines for a ", nx, "x", ny, " grid"));
+  }
+  MapCsv out;
+  metrics::GridMap& map = out.map;
+  map.values = Matrix::Constant(nx, ny, std::numeric_limits<double>::quiet_NaN());
+  Vector xc = Vector::Constant(nx, std::numeric_limits<double>::quiet_NaN());
+  Vector yc = Vector::Constant(ny, std::numeric_limits<double>::quiet_NaN());
+  MatrixOf<std::uint8_t> seen = MatrixOf<std::uint8_t>::Zero(nx, ny);
+  for (Index r = 0; r < rows; ++r) {
+    const Index i = index_at(r, 0), j = index_at(r, 1);
+    if (seen(i, j) != 0) {
+      throw IoError(message("read_map_csv: '", path, "' line ", r + 2, ": cell (", i, ", ", j, ") appears twice"));
+    }
+    seen(i, j) = 1;
+    const double x = table.values(r, 2), y = table.values(r, 3);
+    if (!std::isfinite(x) || !std::isfinite(y)) {
+      throw IoError(message("read_map_csv: '", path, "' line ", r + 2, ": cell centre (", x, ", ", y,
+                            ") is not finite"));
+    }
+    if ((!std::isnan(xc(i)) && xc(i) != x) || (!std::isnan(yc(j)) && yc(j) != y)) {
+      throw IoError(message("read_map_csv: '", path, "' line ", r + 2, ": cell (", i, ", ", j,
+                            ") has another centre than the other cells of its column or row"));
+    }
+    xc(i) = x;
+    yc(j) = y;
+    map.values(i, j) = table.values(r, 4);
+  }
+  auto axis = [&](Index index, const Vector& c, const std::string& name) {
+    const Index n = c.size();
+    const double half = n > 1 ? 0.5 * (c(n - 1) - c(0)) / static_cast<double>(n - 1) : 0.5;
+    if (!(half > 0.0)) {
+      throw IoError(message("read_map_csv: '", path, "': the ", name, " centres do not increase"));
+    }
+    return PrimaryDimension{index, c(0) - half, c(n - 1) + half, n, ""};
+  };
+  map.axes = {axis(0, xc, table.columns[2]), axis(1, yc, table.columns[3])};
+  out.axis_names = {table.columns[2], table.columns[3]};
+  out.value_name = table.columns[4];
+  return out;
 }
 
 }  // namespace dial::io
