@@ -3,7 +3,8 @@
 # (dial-mountain-car --stage all): a TASE expert with the true cost writes demonstrations, safe IL learns the
 # Beta constraint distribution and the exploration policy from 10 of them, safe TL adapts to the goal-reaching
 # task with the learned constraint at lambda = 0.5, and the final table (RR, CR, CV, SE) is printed.
-# The paper's MountainCar budgets (50k steps per stage) take about 1-3 minutes on 2 cores.
+# The paper's MountainCar budgets (50k steps for safe IL and safe TL) and the preset's 1M expert steps take about
+# 6 minutes on 2 cores (the expert about 5).
 # Usage: scripts/demo.sh [arguments passed to the program, e.g. --seed 3 --out my_run]; --help lists them.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"

@@ -76,7 +76,7 @@ struct Options {
   std::string demonstrations;  ///< il: a demonstration file other than <out>/expert/demonstrations.h5
   double constraint_lr = -1.0;  ///< -1: the paper's eta_C (1e-2)
   double constraint_kl_bound = -1.0;  ///< -1: ICRL's 10
-  std::string il_statistic = "cost_return", tl_statistic = "cost_return";  ///< SafetyStatistic of il / tl
+  std::string il_statistic, tl_statistic;  ///< SafetyStatistic of il / tl; empty: the preset's
   std::string learned_budget = "expert_relative";  ///< LearnedBudget of il and tl (dial, mecl)
   double expert_quantile = 0.5;                    ///< q of the expert_quantile budget
   std::string method = "dial";  ///< dial | mecl | merl: what stages il and tl run
@@ -379,7 +379,9 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       ->capture_default_str();
   app.add_option("--seed", o.seed, "run seed (every stage derives its streams from it)")->capture_default_str();
   app.add_option("--out", o.out, "output folder (default: dial_out/<program>/seed<seed>)");
-  app.add_option("--expert-steps", o.expert_steps, "expert training steps (default: the safe-IL steps of the preset)");
+  app.add_option("--expert-steps", o.expert_steps,
+                 "expert training steps (default: the preset's, " +
+                     std::to_string(alg::expert_config(preset).total_steps) + ")");
   app.add_option("--il-steps", o.il_steps, "safe IL steps (default: the preset)");
   app.add_option("--tl-steps", o.tl_steps, "safe TL steps (default: the preset)");
   app.add_option("--risk-level", o.risk_level, "lambda of the frozen constraint in safe TL (default: the preset)");
@@ -390,12 +392,14 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
   app.add_option("--constraint-lr", o.constraint_lr, "il: Adam learning rate of the constraint (default: eta_C = 1e-2)");
   app.add_option("--constraint-kl-bound", o.constraint_kl_bound,
                  "il: bound of both early-stop KL estimates of the inverse step (default: ICRL's 10)");
-  app.add_option("--il-statistic", o.il_statistic, "il: safety statistic (cost_return | normalized_discounted)")
-      ->check(CLI::IsMember({"cost_return", "normalized_discounted"}))
-      ->capture_default_str();
-  app.add_option("--tl-statistic", o.tl_statistic, "tl: safety statistic (cost_return | normalized_discounted)")
-      ->check(CLI::IsMember({"cost_return", "normalized_discounted"}))
-      ->capture_default_str();
+  app.add_option("--il-statistic", o.il_statistic,
+                 std::string("il: safety statistic (cost_return | normalized_discounted; default: the preset's, ") +
+                     alg::to_string(preset.il_statistic) + ")")
+      ->check(CLI::IsMember({"cost_return", "normalized_discounted"}));
+  app.add_option("--tl-statistic", o.tl_statistic,
+                 std::string("tl: safety statistic (cost_return | normalized_discounted; default: the preset's, ") +
+                     alg::to_string(preset.tl_statistic) + ")")
+      ->check(CLI::IsMember({"cost_return", "normalized_discounted"}));
   app.add_option("--learned-budget", o.learned_budget,
                  "il, tl (dial, mecl): what d bounds (expert_relative | expert_quantile | absolute)")
       ->check(CLI::IsMember({"expert_relative", "expert_quantile", "absolute"}))
@@ -506,7 +510,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       auto dial_like_config = [&](alg::SafeILConfig cfg) {
         if (o.il_steps > 0) cfg.total_steps = o.il_steps;
         if (o.constraint_lr != -1.0) cfg.constraint.optimizer.learning_rate = o.constraint_lr;
-        cfg.safety_statistic = statistic_of(o.il_statistic);
+        if (!o.il_statistic.empty()) cfg.safety_statistic = statistic_of(o.il_statistic);
         cfg.learned_budget = learned_budget_of(o.learned_budget);
         cfg.expert_quantile = o.expert_quantile;
         if (o.constraint_kl_bound != -1.0) {
@@ -608,7 +612,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       };
       auto dial_like_config = [&](alg::SafeTLConfig cfg) {
         cfg.risk_level = lambda;
-        cfg.safety_statistic = statistic_of(o.tl_statistic);
+        if (!o.tl_statistic.empty()) cfg.safety_statistic = statistic_of(o.tl_statistic);
         cfg.learned_budget = learned_budget_of(o.learned_budget);
         cfg.expert_quantile = o.expert_quantile;
         if (o.tl_steps > 0) cfg.total_steps = o.tl_steps;

@@ -379,4 +379,16 @@ TEST_CASE("presets carry the paper's tables", "[algorithms]") {
   CHECK(tl.ppo.entropy_coef == 0.01);
   CHECK_NOTHROW(il.validate());
   CHECK_NOTHROW(tl.validate());
+  // Experts train for the safe-IL steps unless the preset says otherwise (MountainCar: 1M, docs/results.md).
+  CHECK(alg::expert_config(alg::basic_nav_preset).total_steps == 200'000);
+  CHECK(alg::expert_config(alg::mountain_car_preset).total_steps == 1'000'000);
+  CHECK(alg::safe_il_config(alg::mountain_car_preset).total_steps == 50'000);
+  // The safety statistic of each stage comes from the preset.
+  using alg::SafetyStatistic;
+  CHECK(il.safety_statistic == SafetyStatistic::cost_return);
+  CHECK(tl.safety_statistic == SafetyStatistic::normalized_discounted);
+  CHECK(alg::safe_tl_config(alg::point_goal_preset).safety_statistic == SafetyStatistic::cost_return);
+  CHECK(alg::safe_il_config(alg::mountain_car_preset).safety_statistic == SafetyStatistic::normalized_discounted);
+  CHECK(alg::safe_tl_config(alg::mountain_car_preset).safety_statistic == SafetyStatistic::normalized_discounted);
+  CHECK(alg::expert_config(alg::mountain_car_preset).safety_statistic == SafetyStatistic::cost_return);
 }

@@ -25,17 +25,29 @@ struct Preset {
   double paper_il_entropy = 0.0;     ///< the paper's DIAL SE after safe IL with 10 demonstrations (Table 1)
   double paper_tl_reward = 0.0;      ///< the paper's DIAL RR after safe TL (Table 2)
   double paper_tl_cost = 0.0;        ///< the paper's DIAL CR after safe TL (Table 2)
+  /// Expert training steps (the paper gives none); 0: il_steps. MountainCar's experts train for 1M steps:
+  /// at 50k they cover only the states below the red line's energy (docs/results.md).
+  std::int64_t expert_steps = 0;
+  /// What the safety weight of safe IL / safe TL weighs (common.hpp). Safe TL on the classic environments and
+  /// safe IL on MountainCar use the paper's normalised discounted cost (measured in docs/results.md); the other
+  /// stages keep the cost-return.
+  SafetyStatistic il_statistic = SafetyStatistic::cost_return;
+  SafetyStatistic tl_statistic = SafetyStatistic::cost_return;
 };
 
-inline constexpr Preset mountain_car_preset{"MountainCar", 0.5, 50'000, 0.01, 0.5, 50'000, 50, 0.5, 0.01, 4.29, 92.9, 0.41};
-inline constexpr Preset cart_pole_preset{"CartPole", 5.0, 500'000, 0.01, 0.5, 500'000, 50, 0.5, 0.01, 4.48, 693.0, 3.66};
-inline constexpr Preset basic_nav_preset{"BasicNav", 10.0, 200'000, 1.0, 1.0, 500'000, 50, 0.5, 0.01, 2.84, 213.0, 4.32};
+inline constexpr Preset mountain_car_preset{"MountainCar", 0.5, 50'000, 0.01, 0.5, 50'000, 50, 0.5, 0.01, 4.29, 92.9, 0.41,
+                                            1'000'000, SafetyStatistic::normalized_discounted,
+                                            SafetyStatistic::normalized_discounted};
+inline constexpr Preset cart_pole_preset{"CartPole", 5.0, 500'000, 0.01, 0.5, 500'000, 50, 0.5, 0.01, 4.48, 693.0, 3.66,
+                                         0, SafetyStatistic::cost_return, SafetyStatistic::normalized_discounted};
+inline constexpr Preset basic_nav_preset{"BasicNav", 10.0, 200'000, 1.0, 1.0, 500'000, 50, 0.5, 0.01, 2.84, 213.0, 4.32,
+                                         0, SafetyStatistic::cost_return, SafetyStatistic::normalized_discounted};
 inline constexpr Preset point_goal_preset{"PointGoal", 25.0, 1'000'000, 0.1, 0.1, 1'500'000, 500, 0.1, 0.01, 0.0, 10.55, 20.3};
 
 /// Expert configuration for a preset (the expert uses the safe-IL schedule with the true cost).
 [[nodiscard]] inline ExpertConfig expert_config(const Preset& p) {
   ExpertConfig c;
-  c.total_steps = p.il_steps;
+  c.total_steps = p.expert_steps > 0 ? p.expert_steps : p.il_steps;
   c.budget = p.budget;
   c.tase.entropy_coef = p.il_entropy_coef;
   c.tase.trust_region = p.il_trust_region;
@@ -48,6 +60,7 @@ inline constexpr Preset point_goal_preset{"PointGoal", 25.0, 1'000'000, 0.1, 0.1
   c.budget = p.budget;
   c.tase.entropy_coef = p.il_entropy_coef;
   c.tase.trust_region = p.il_trust_region;
+  c.safety_statistic = p.il_statistic;
   return c;
 }
 
@@ -57,6 +70,7 @@ inline constexpr Preset point_goal_preset{"PointGoal", 25.0, 1'000'000, 0.1, 0.1
   c.budget = p.budget;
   c.risk_level = p.tl_risk_level;
   c.ppo.entropy_coef = p.tl_entropy_coef;
+  c.safety_statistic = p.tl_statistic;
   return c;
 }
 

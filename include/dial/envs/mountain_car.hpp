@@ -29,8 +29,8 @@ struct MountainCarParams {
   double reset_high = -0.4;
   Index max_episode_steps = 400;
   /// true: the goal terminates the episode (the target task of safe TL, Gymnasium semantics).
-  /// false: the car is held at (goal_position, 0) until T, as in MEPOL (task-agnostic exploration of safe IL);
-  /// the goal reward is then paid once, on arrival.
+  /// false: the car is held at (goal_position, 0) until T (task-agnostic exploration of safe IL, ENVIRONMENTS.md;
+  /// MEPOL's MountainCar is a wall instead, docs/environments.md); the goal reward is then paid once, on arrival.
   bool terminate_at_goal = true;
 
   void validate() const {
