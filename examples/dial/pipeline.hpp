@@ -681,6 +681,8 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
         obj.emplace_back(name, dial::io::to_json(e.summary));
       }
       dial::io::write_json((out / "eval" / "metrics.json").string(), dial::io::Json(std::move(obj)));
+      std::printf("(fresh episodes on the eval stage's own stream; each stage's metrics.json holds the evaluation at "
+                  "the end of that stage, which dial-reproduce and docs/results.md report)\n");
       stage_seconds.emplace_back("eval", elapsed() - start);
     }
     std::printf("\nwall time:");
