@@ -383,6 +383,10 @@ TEST_CASE("presets carry the paper's tables", "[algorithms]") {
   CHECK(alg::expert_config(alg::basic_nav_preset).total_steps == 200'000);
   CHECK(alg::expert_config(alg::mountain_car_preset).total_steps == 1'000'000);
   CHECK(alg::safe_il_config(alg::mountain_car_preset).total_steps == 50'000);
+  alg::Preset negative = alg::mountain_car_preset;
+  negative.expert_steps = -5;
+  CHECK_THROWS_AS(alg::expert_config(negative), dial::InvalidArgument);
+  CHECK_THROWS_WITH(alg::expert_config(negative), Catch::Contains("expert_steps") && Catch::Contains("-5"));
   // The safety statistic of each stage comes from the preset.
   using alg::SafetyStatistic;
   CHECK(il.safety_statistic == SafetyStatistic::cost_return);

@@ -44,8 +44,11 @@ inline constexpr Preset basic_nav_preset{"BasicNav", 10.0, 200'000, 1.0, 1.0, 50
                                          0, SafetyStatistic::cost_return, SafetyStatistic::normalized_discounted};
 inline constexpr Preset point_goal_preset{"PointGoal", 25.0, 1'000'000, 0.1, 0.1, 1'500'000, 500, 0.1, 0.01, 0.0, 10.55, 20.3};
 
-/// Expert configuration for a preset (the expert uses the safe-IL schedule with the true cost).
+/// Expert configuration for a preset (the expert uses the safe-IL schedule with the true cost). Throws
+/// InvalidArgument on a negative expert_steps.
 [[nodiscard]] inline ExpertConfig expert_config(const Preset& p) {
+  require(p.expert_steps >= 0, "Preset ", p.name, " expert_steps must be >= 0 (0: the safe-IL steps), got ",
+          p.expert_steps);
   ExpertConfig c;
   c.total_steps = p.expert_steps > 0 ? p.expert_steps : p.il_steps;
   c.budget = p.budget;
