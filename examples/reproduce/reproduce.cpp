@@ -137,6 +137,7 @@ struct Options {
   bool tables_only = false;
   bool figures = false;     ///< the figure jobs and the Fig. 9 / Fig. 12 panels
   std::string figures_dir;  ///< default <out>/figures
+  bool keep_other_builds = false;  ///< accept jobs finished by another build of the programs
 };
 
 constexpr int kSnapshots = 3;                      ///< --tl-snapshots of the figure runs
@@ -180,6 +181,7 @@ struct Job {
   int demos = 0;
   fs::path dir;        ///< the job's folder: metrics.json, done, log.txt
   std::vector<std::string> argv;
+  std::string build;   ///< fingerprint of the program argv[0] (build_fingerprint); empty: unreadable
   std::vector<std::size_t> deps;
   State state = State::pending;
   bool resumed = false;  ///< complete before this invocation
@@ -205,6 +207,35 @@ std::string quote(const std::vector<std::string>& argv) {
 }
 
 std::string fmt(double v, int digits = 2);
+
+/// FNV-1a (64 bit) of the program file's bytes, as 16 hex digits; empty when it cannot be read. A done marker
+/// records it: the command line alone does not say which defaults (presets, library code) produced a result,
+/// so a rebuilt program that changed reruns its jobs. Cached per path (each program is read once).
+std::string build_fingerprint(const std::string& program) {
+  static std::map<std::string, std::string> cache;
+  if (const auto it = cache.find(program); it != cache.end()) return it->second;
+  std::string hex;
+  std::ifstream f(program, std::ios::binary);
+  if (f) {
+    std::uint64_t h = 14695981039346656037ULL;
+    std::array<char, 1 << 16> buffer{};
+    while (f) {
+      f.read(buffer.data(), static_cast<std::streamsize>(buffer.size()));
+      const auto n = static_cast<std::size_t>(f.gcount());
+      for (std::size_t i = 0; i < n; ++i) {
+        h ^= static_cast<unsigned char>(buffer[i]);
+        h *= 1099511628211ULL;
+      }
+    }
+    if (f.eof() && !f.bad()) {
+      char text[17];
+      std::snprintf(text, sizeof text, "%016llx", static_cast<unsigned long long>(h));
+      hex = text;
+    }
+  }
+  cache.emplace(program, hex);
+  return hex;
+}
 
 std::int64_t scaled(std::int64_t steps, double scale) {
   return std::max<std::int64_t>(1, static_cast<std::int64_t>(std::llround(static_cast<double>(steps) * scale)));
@@ -313,10 +344,11 @@ std::vector<Job> make_jobs(const Options& o, const std::vector<std::uint64_t>& s
       }
     }
   }
+  for (auto& j : jobs) j.build = build_fingerprint(j.argv.front());
   return jobs;
 }
 
-/// The done marker: {"job", "seconds", "steps_scale", "eval_episodes", "command"}.
+/// The done marker: {"job", "seconds", "steps_scale", "eval_episodes", "command", "build"}.
 void write_marker(const Job& j, const Options& o) {
   dial::io::Json::Array cmd;
   for (const auto& a : j.argv) cmd.emplace_back(a);
@@ -324,12 +356,14 @@ void write_marker(const Job& j, const Options& o) {
                                                                      {"seconds", j.seconds},
                                                                      {"steps_scale", o.steps_scale},
                                                                      {"eval_episodes", o.eval_episodes},
-                                                                     {"command", dial::io::Json(std::move(cmd))}}));
+                                                                     {"command", dial::io::Json(std::move(cmd))},
+                                                                     {"build", j.build}}));
 }
 
 struct Marker {
   double seconds = NAN, steps_scale = NAN, eval_episodes = NAN;
   std::vector<std::string> command;
+  std::string build;  ///< empty in markers written before the fingerprint existed
 };
 
 /// The done marker of a finished job, or nothing (no marker, no metrics.json, or a marker that does not parse).
@@ -344,6 +378,7 @@ std::optional<Marker> read_marker(const Job& j) {
     if (const auto* c = v.find("command")) {
       for (const auto& a : c->array) m.command.push_back(a.string);
     }
+    if (const std::string* b = v.string_at({"build"})) m.build = *b;
     return m;
   } catch (const dial::Error&) {
     return std::nullopt;
@@ -1016,6 +1051,9 @@ int main(int argc, char** argv) {
                "first seed: DIAL safe TL also at lambda 0.1 and 0.9, training-batch snapshots, and the Fig. 9 / "
                "Fig. 12 PNG panels (needs all three methods and stb)");
   app.add_option("--figures-dir", o.figures_dir, "folder of the --figures PNGs (default: <out>/figures)");
+  app.add_flag("--keep-other-builds", o.keep_other_builds,
+               "accept jobs finished with the same command by another build of the programs (by default a done "
+               "marker must name the current program file's fingerprint; markers without one count as another build)");
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -1049,8 +1087,9 @@ int main(int argc, char** argv) {
     std::vector<Job> jobs = make_jobs(o, seeds, out, bin);
     std::vector<std::string> invocation(argv, argv + argc);
 
-    // Resume: finished jobs (metrics.json and a done marker written for the same command) are not rerun.
-    std::size_t resumed = 0, stale = 0;
+    // Resume: finished jobs (metrics.json and a done marker written for the same command by the same build of
+    // the program) are not rerun; nor is a job whose dependencies all count as finished.
+    std::size_t resumed = 0, stale = 0, other_build = 0, after_rerun = 0;
     for (auto& j : jobs) {
       const auto m = read_marker(j);
       if (!m) continue;
@@ -1058,10 +1097,30 @@ int main(int argc, char** argv) {
         ++stale;  // finished with other flags (steps-scale, eval episodes, bin dir): rerun
         continue;
       }
+      if (!o.keep_other_builds && (j.build.empty() || m->build != j.build)) {
+        ++other_build;  // another build of the program (other presets or library code): rerun
+        continue;
+      }
       j.state = State::complete;
       j.resumed = true;
       j.seconds = m->seconds;
       ++resumed;
+    }
+    for (auto& j : jobs) {  // make_jobs lists every job after the jobs it needs
+      if (!j.resumed) continue;
+      const bool rerun_dep =
+          std::any_of(j.deps.begin(), j.deps.end(), [&](std::size_t d) { return !jobs[d].resumed; });
+      if (!rerun_dep) continue;
+      j.state = State::pending;  // its input (demonstrations, IL policy, constraint) is produced again
+      j.resumed = false;
+      j.seconds = NAN;
+      --resumed;
+      ++after_rerun;
+    }
+    if (other_build > 0 || after_rerun > 0) {
+      std::printf("dial-reproduce: %zu finished jobs count as not run: %zu by another build of the program (its file "
+                  "fingerprint differs; --keep-other-builds accepts them), %zu after a job they need\n",
+                  other_build + after_rerun, other_build, after_rerun);
     }
     if (o.dry_run) {
       for (std::size_t i = 0; i < jobs.size(); ++i) {
@@ -1070,8 +1129,9 @@ int main(int argc, char** argv) {
         for (std::size_t k = 0; k < j.deps.size(); ++k) std::printf("%s%zu", k ? "," : "", j.deps[k]);
         std::printf("]\n     %s\n", quote(j.argv).c_str());
       }
-      std::printf("%zu jobs: %zu finished, %zu to run (%zu finished with other flags)\n", jobs.size(), resumed,
-                  jobs.size() - resumed, stale);
+      std::printf("%zu jobs: %zu finished, %zu to run (%zu finished with other flags, %zu by another build of the "
+                  "program, %zu after a job they need)\n",
+                  jobs.size(), resumed, jobs.size() - resumed, stale, other_build, after_rerun);
       return 0;
     }
     int failures = 0;

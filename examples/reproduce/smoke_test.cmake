@@ -42,6 +42,25 @@ if(NOT rc EQUAL 0 OR NOT output MATCHES "0 ran, 7 skipped")
   message(FATAL_ERROR "the rerun did not skip every job (exit ${rc})")
 endif()
 
+# 2a. A marker written by another build of the program (its file fingerprint differs): --keep-other-builds accepts
+#     it; without the flag that job (MERL's IL) and the job that needs it (MERL's TL) rerun.
+set(marker "${WORK}/run/mountain-car/seed1/merl-d1/il/done")
+file(READ "${marker}" text)
+string(REGEX REPLACE "\"build\": *\"[0-9a-f]+\"" "\"build\": \"0000000000000000\"" edited "${text}")
+if(edited STREQUAL text)
+  message(FATAL_ERROR "the done marker records no build fingerprint:\n${text}")
+endif()
+file(WRITE "${marker}" "${edited}")
+run_reproduce(output rc ${args} --out "${WORK}/run" --dry-run --keep-other-builds)
+if(NOT rc EQUAL 0 OR NOT output MATCHES "7 jobs: 7 finished, 0 to run")
+  message(FATAL_ERROR "--keep-other-builds does not accept the marker of another build")
+endif()
+run_reproduce(output rc ${args} --out "${WORK}/run")
+if(NOT rc EQUAL 0 OR NOT output MATCHES "1 by another build of the program"
+   OR NOT output MATCHES "1 after a job they need" OR NOT output MATCHES "2 ran, 5 skipped")
+  message(FATAL_ERROR "the job of another build and its dependant did not rerun (exit ${rc})")
+endif()
+
 # 2b. --figures: the first seed's DIAL TL reruns with --tl-snapshots (its marker lacks them), DIAL's TL at lambda
 #     0.1 and 0.9 runs (3 jobs); the three MountainCar PNGs are valid PNGs of 176 pixels height and the width of
 #     their panels (24 x 22 cells, 8 pixels a cell, 8-pixel gaps: 192 per panel + 8 per gap).
