@@ -14,6 +14,7 @@
 #include <functional>
 #include <limits>
 #include <memory>
+#include <optional>
 #include <string>
 #include <utility>
 #include <vector>
@@ -602,6 +603,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
         dial::nn::save_parameters((out / "tl" / "policy.bin").string(), tl.policy());
         trained = tl.policy();
       };
+      std::optional<alg::ConstraintActivity> activity;  // DIAL and MECL (docs/algorithms.md)
       auto safe_tl = [&](auto& tl) {  // DIAL and MECL: the learned-cost budget takes the experts as reference
         const double expert_cost = tl.set_demonstrations(load_il_demonstrations(o, out));
         if (!o.quiet) {
@@ -609,6 +611,11 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
         }
         tl.init(root.split(6)(), &initial);
         run_tl(tl);
+        activity = alg::constraint_activity(tl.history());
+        std::printf("[tl] learned constraint over %lld epochs: kappa~ = 0 in %lld, batch learned cost below the "
+                    "experts' in %lld, saturated (>= 0.99) in %lld\n",
+                    static_cast<long long>(activity->epochs), static_cast<long long>(activity->inactive),
+                    static_cast<long long>(activity->below_experts), static_cast<long long>(activity->saturated));
       };
       auto dial_like_config = [&](alg::SafeTLConfig cfg) {
         cfg.risk_level = lambda;
@@ -643,8 +650,15 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
         run_tl(tl);
       }
       const auto eval = evaluate(task, task.target, trained, o.eval_episodes, root.split(7)(), true, budget);
-      dial::io::write_json((out / "tl" / "metrics.json").string(),
-                           summary_json(eval, "deterministic", o.method, elapsed() - start));
+      auto metrics = summary_json(eval, "deterministic", o.method, elapsed() - start);
+      if (activity) {
+        metrics["constraint_activity"] =
+            dial::io::Json::object({{"epochs", static_cast<double>(activity->epochs)},
+                                    {"inactive", static_cast<double>(activity->inactive)},
+                                    {"below_experts", static_cast<double>(activity->below_experts)},
+                                    {"saturated", static_cast<double>(activity->saturated)}});
+      }
+      dial::io::write_json((out / "tl" / "metrics.json").string(), metrics);
       write_visitation(out / "tl" / "visitation", eval.visitation);
       stage_seconds.emplace_back("tl", elapsed() - start);
     }

@@ -182,6 +182,30 @@ TEST_CASE("quantile and the learned-cost budgets against hand-computed values", 
   CHECK_THROWS_WITH(tl.validate(), Catch::Contains("expert_quantile"));
 }
 
+TEST_CASE("constraint_activity counts inactive, below-expert and saturated epochs", "[algorithms]") {
+  auto epoch = [](double damped_kappa, double learned_cost, double expert_cost) {
+    alg::Progress p;
+    p.damped_kappa = damped_kappa;
+    p.learned_cost = learned_cost;
+    p.expert_cost = expert_cost;
+    return p;
+  };
+  // kappa~ 0 with a cheap batch; active and saturated; active, between; kappa~ 0 and saturated at 0.99 exactly.
+  const std::vector<alg::Progress> h{epoch(0.0, 0.1, 0.4), epoch(3.0, 0.995, 0.4), epoch(1.5, 0.6, 0.4),
+                                     epoch(0.0, 0.99, 0.4)};
+  const auto a = alg::constraint_activity(h);
+  CHECK(a.epochs == 4);
+  CHECK(a.inactive == 2);
+  CHECK(a.below_experts == 1);
+  CHECK(a.saturated == 2);
+  const auto b = alg::constraint_activity(h, 0.5);
+  CHECK(b.saturated == 3);
+  CHECK(alg::constraint_activity({}).epochs == 0);
+  CHECK_THROWS_WITH(alg::constraint_activity(h, 0.0), Catch::Contains("got 0"));
+  CHECK_THROWS_WITH(alg::constraint_activity(h, 1.5), Catch::Contains("got 1.5"));
+  CHECK_THROWS_AS(alg::constraint_activity(h, std::nan("")), dial::InvalidArgument);
+}
+
 TEST_CASE("select_risk_level: best reward within the budget, else the lowest cost", "[algorithms]") {
   const std::vector<double> grid{0.1, 0.5, 0.9};
   auto table = [](double rr1, double cr1, double rr5, double cr5, double rr9, double cr9) {

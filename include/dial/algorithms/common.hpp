@@ -6,6 +6,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdint>
+#include <span>
 #include <string>
 #include <vector>
 
@@ -263,6 +264,32 @@ void record_epoch(Progress& p, Index epoch, std::int64_t environment_steps, std:
   }
   p.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   p.steps_per_second = static_cast<double>(rows) / p.seconds;
+}
+
+/// How a learned constraint acted on a safe-TL run (SafeTL, MECL's TL), counted over its Progress history. A
+/// frozen constraint only shapes the policy while kappa~ > 0 and while its cost varies over the batch; these
+/// counts say when neither held (docs/algorithms.md, "Reading a safe-TL run").
+struct ConstraintActivity {
+  Index epochs = 0;
+  Index inactive = 0;       ///< epochs with kappa~ = 0: the cost term had no weight
+  Index below_experts = 0;  ///< epochs whose batch learned cost was below the experts' reference (expert_cost)
+  Index saturated = 0;      ///< epochs whose batch mean learned cost was >= `saturation`: the cost is ~1 on every
+                            ///< row, so its centred advantages carry almost no direction
+};
+
+/// Counts ConstraintActivity over `history`. Throws InvalidArgument unless 0 < saturation <= 1.
+[[nodiscard]] inline ConstraintActivity constraint_activity(std::span<const Progress> history,
+                                                            double saturation = 0.99) {
+  require(std::isfinite(saturation) && saturation > 0.0 && saturation <= 1.0,
+          "constraint_activity: saturation must lie in (0, 1], got ", saturation);
+  ConstraintActivity a;
+  for (const auto& p : history) {
+    ++a.epochs;
+    a.inactive += p.damped_kappa == 0.0 ? 1 : 0;
+    a.below_experts += p.learned_cost < p.expert_cost ? 1 : 0;
+    a.saturated += p.learned_cost >= saturation ? 1 : 0;
+  }
+  return a;
 }
 
 }  // namespace dial::algorithms
