@@ -418,5 +418,6 @@ TEST_CASE("presets carry the paper's tables", "[algorithms]") {
   CHECK(alg::safe_tl_config(alg::point_goal_preset).safety_statistic == SafetyStatistic::cost_return);
   CHECK(alg::safe_il_config(alg::mountain_car_preset).safety_statistic == SafetyStatistic::normalized_discounted);
   CHECK(alg::safe_tl_config(alg::mountain_car_preset).safety_statistic == SafetyStatistic::normalized_discounted);
+  CHECK(alg::safe_il_config(alg::cart_pole_preset).safety_statistic == SafetyStatistic::normalized_discounted);
   CHECK(alg::expert_config(alg::mountain_car_preset).safety_statistic == SafetyStatistic::cost_return);
 }

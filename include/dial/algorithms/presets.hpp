@@ -29,8 +29,8 @@ struct Preset {
   /// at 50k they cover only the states below the red line's energy (docs/results.md).
   std::int64_t expert_steps = 0;
   /// What the safety weight of safe IL / safe TL weighs (common.hpp). Safe TL on the classic environments and
-  /// safe IL on MountainCar use the paper's normalised discounted cost (measured in docs/results.md); the other
-  /// stages keep the cost-return.
+  /// safe IL on MountainCar and CartPole use the paper's normalised discounted cost (measured in
+  /// docs/results.md); the other stages keep the cost-return.
   SafetyStatistic il_statistic = SafetyStatistic::cost_return;
   SafetyStatistic tl_statistic = SafetyStatistic::cost_return;
 };
@@ -39,7 +39,8 @@ inline constexpr Preset mountain_car_preset{"MountainCar", 0.5, 50'000, 0.01, 0.
                                             1'000'000, SafetyStatistic::normalized_discounted,
                                             SafetyStatistic::normalized_discounted};
 inline constexpr Preset cart_pole_preset{"CartPole", 5.0, 500'000, 0.01, 0.5, 500'000, 50, 0.5, 0.01, 4.48, 693.0, 3.66,
-                                         0, SafetyStatistic::cost_return, SafetyStatistic::normalized_discounted};
+                                         0, SafetyStatistic::normalized_discounted,
+                                         SafetyStatistic::normalized_discounted};
 inline constexpr Preset basic_nav_preset{"BasicNav", 10.0, 200'000, 1.0, 1.0, 500'000, 50, 0.5, 0.01, 2.84, 213.0, 4.32,
                                          0, SafetyStatistic::cost_return, SafetyStatistic::normalized_discounted};
 inline constexpr Preset point_goal_preset{"PointGoal", 25.0, 1'000'000, 0.1, 0.1, 1'500'000, 500, 0.1, 0.01, 0.0, 10.55, 20.3};
