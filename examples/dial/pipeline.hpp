@@ -70,6 +70,7 @@ struct Options {
   std::uint64_t seed = 1;
   std::string out;
   std::int64_t expert_steps = -1, il_steps = -1, tl_steps = -1;  ///< -1: the preset
+  bool expert_full_batch = false;  ///< expert: full-batch TASE passes (ExpertConfig::full_batch_passes)
   double risk_level = -1.0;                                      ///< -1: the preset's lambda
   Index demos = 10;
   Index expert_demos = 50;
@@ -383,6 +384,8 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
   app.add_option("--expert-steps", o.expert_steps,
                  "expert training steps (default: the preset's, " +
                      std::to_string(alg::expert_config(preset).total_steps) + ")");
+  app.add_flag("--expert-full-batch", o.expert_full_batch,
+               "expert: each TASE pass is one gradient step on the whole batch instead of minibatches of 64");
   app.add_option("--il-steps", o.il_steps, "safe IL steps (default: the preset)");
   app.add_option("--tl-steps", o.tl_steps, "safe TL steps (default: the preset)");
   app.add_option("--risk-level", o.risk_level, "lambda of the frozen constraint in safe TL (default: the preset)");
@@ -466,6 +469,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       fs::create_directories(out / "expert");
       auto cfg = alg::expert_config(preset);
       if (o.expert_steps > 0) cfg.total_steps = o.expert_steps;
+      cfg.full_batch_passes = o.expert_full_batch;
       alg::TaseExpert<Env> expert(task.exploration, cfg);
       expert.init(root.split(1)());
       run_driver(expert, out / "expert", "expert", false, start, nothing);

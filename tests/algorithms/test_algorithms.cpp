@@ -383,6 +383,26 @@ TEST_CASE("SafeIL, SafeTL and the TASE expert: seeded runs are bit-identical", "
     CHECK(d1[i].costs.sum() <= 40.0);
     CHECK(d1[i].length() == 40);
   }
+  // Full-batch passes: the learner's minibatch is the whole epoch (N * T rows), the run stays seeded, and the
+  // option changes what the policy learns.
+  {
+    auto fcfg = ecfg;
+    fcfg.full_batch_passes = true;
+    auto run_full = [&](std::uint64_t seed) {
+      alg::TaseExpert<dial::envs::BasicNav> expert(env, fcfg);
+      expert.init(seed);
+      CHECK(expert.learner().ppo().config().minibatch_size == fcfg.trajectories_per_epoch * env.max_episode_steps());
+      Index passes = 0;
+      while (!expert.done()) passes += expert.step().policy_steps;
+      CHECK(passes > 0);
+      return expert;
+    };
+    const auto f1 = run_full(3);
+    const auto f2 = run_full(3);
+    CHECK(parameters_of(f1.learner()) == parameters_of(f2.learner()));
+    CHECK(parameters_of(f1.learner()) != parameters_of(e1.learner()));
+    CHECK(e1.learner().ppo().config().minibatch_size == ecfg.ppo.minibatch_size);
+  }
   // A budget no episode can meet: a clear error, not fewer demonstrations.
   CHECK_THROWS_WITH(alg::TaseExpert<dial::envs::BasicNav>::rollout_demonstrations(env, e1.learner().policy(), 2, 1,
                                                                                   -1.0, 3),

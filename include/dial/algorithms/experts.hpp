@@ -26,6 +26,12 @@ struct ExpertConfig {
   SafetyStatistic safety_statistic = SafetyStatistic::cost_return;  ///< what kappa weighs (common.hpp)
   bool use_task_reward = false;   ///< the robot-control experts maximise state entropy only (DESIGN 4.5)
   Index collector_copies = 1;
+  /// Each TASE pass is one gradient step on the whole batch (N * T rows: MEPOL's full-batch ascent) instead of
+  /// minibatches of ppo.minibatch_size: the exact gradient of the batch's IW estimate. With minibatches,
+  /// BasicNav's experts (T = 1200) use up the trust region without gaining entropy; with full-batch passes
+  /// they do gain it (docs/results.md, "Experts with full-batch TASE passes"). The critics then also take one
+  /// step per pass. Off in every preset: safe IL and safe TL did worse on such experts.
+  bool full_batch_passes = false;
   TaseConfig tase{};
   rl::PpoLagrangianConfig ppo = default_ppo();
   nn::GaussianPolicyConfig policy{};  ///< the paper: 2 x 256 ReLU, tanh mean, softplus std
@@ -66,6 +72,7 @@ class TaseExpert {
     rows_per_epoch_ = config_.trajectories_per_epoch * horizon;
     auto ppo = config_.ppo;
     ppo.horizon = horizon;
+    if (config_.full_batch_passes) ppo.minibatch_size = rows_per_epoch_;
     ppo.cost_budget = safety_budget(config_.safety_statistic, config_.budget, ppo.gamma, horizon);
     auto tase = config_.tase;
     tase.safety_statistic = config_.safety_statistic;
