@@ -70,7 +70,7 @@ struct Options {
   std::uint64_t seed = 1;
   std::string out;
   std::int64_t expert_steps = -1, il_steps = -1, tl_steps = -1;  ///< -1: the preset
-  bool expert_full_batch = false;  ///< expert: full-batch TASE passes (ExpertConfig::full_batch_passes)
+  bool expert_full_batch = false;                                ///< expert: ExpertConfig::full_batch_passes
   double risk_level = -1.0;                                      ///< -1: the preset's lambda
   Index demos = 10;
   Index expert_demos = 50;
@@ -469,7 +469,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       fs::create_directories(out / "expert");
       auto cfg = alg::expert_config(preset);
       if (o.expert_steps > 0) cfg.total_steps = o.expert_steps;
-      cfg.full_batch_passes = o.expert_full_batch;
+      if (o.expert_full_batch) cfg.full_batch_passes = true;  // else: the preset's (off)
       alg::TaseExpert<Env> expert(task.exploration, cfg);
       expert.init(root.split(1)());
       run_driver(expert, out / "expert", "expert", false, start, nothing);
