@@ -91,7 +91,8 @@ inline const std::vector<std::string>& curve_columns() {
   static const std::vector<std::string> c{"epoch", "environment_steps", "seconds", "steps_per_second", "reward_return",
                                           "cost_return", "episodes", "learned_cost", "kappa", "damped_kappa",
                                           "entropy", "kl", "policy_steps", "lambda", "expert_feasibility",
-                                          "nominal_feasibility", "constraint_updates", "expert_cost"};
+                                          "nominal_feasibility", "constraint_updates", "expert_cost",
+                                          "training_demo_cost", "held_out_demo_cost"};
   return c;
 }
 
@@ -100,7 +101,8 @@ inline void write_curve_row(dial::io::CsvWriter& csv, const alg::Progress& p, do
                         p.steps_per_second, p.reward_return, p.cost_return, static_cast<double>(p.episodes),
                         p.learned_cost, p.kappa, p.damped_kappa, p.entropy, p.kl,
                         static_cast<double>(p.policy_steps), p.lambda, p.expert_feasibility,
-                        p.nominal_feasibility, static_cast<double>(p.constraint_updates), p.expert_cost};
+                        p.nominal_feasibility, static_cast<double>(p.constraint_updates), p.expert_cost,
+                        p.training_demo_cost, p.held_out_demo_cost};
   csv.write_row(row);
 }
 
@@ -346,15 +348,51 @@ inline void write_visitation(const fs::path& base, const dial::metrics::Visitati
   write_map(base, m, "frequency", 0.0, std::numeric_limits<double>::quiet_NaN());
 }
 
-/// The demonstrations safe IL learns from (and safe TL takes its budget reference from): the first --demos of
-/// --demonstrations, or of <out>/expert/demonstrations.h5.
-inline std::vector<dial::Trajectory> load_il_demonstrations(const Options& o, const fs::path& out) {
+/// The episodes of --demonstrations (or of <out>/expert/demonstrations.h5), split into the first --demos, which
+/// safe IL learns from and safe TL takes its budget reference from, and the rest, held out.
+struct DemonstrationSplit {
+  std::vector<dial::Trajectory> training;
+  std::vector<dial::Trajectory> held_out;
+};
+
+inline DemonstrationSplit load_demonstration_split(const Options& o, const fs::path& out) {
   const std::string path = o.demonstrations.empty() ? (out / "expert" / "demonstrations.h5").string() : o.demonstrations;
   auto demos = dial::io::load_demonstrations(path);
   dial::require(static_cast<Index>(demos.size()) >= o.demos, "'", path, "' holds ", demos.size(),
                 " demonstrations, --demos asks for ", o.demos);
-  demos.resize(static_cast<std::size_t>(o.demos));
-  return demos;
+  DemonstrationSplit split;
+  const auto first = demos.begin() + static_cast<std::ptrdiff_t>(o.demos);
+  split.held_out.assign(std::make_move_iterator(first), std::make_move_iterator(demos.end()));
+  demos.erase(first, demos.end());
+  split.training = std::move(demos);
+  return split;
+}
+
+inline std::vector<dial::Trajectory> load_il_demonstrations(const Options& o, const fs::path& out) {
+  return load_demonstration_split(o, out).training;
+}
+
+/// The held-out check of a learned constraint (docs/algorithms.md, "Held-out demonstrations"): its mean learned
+/// cost at safe TL's lambda on the demonstrations it learned from and on the held-out episodes of the same file.
+/// Prints one line; returns the JSON object of il/metrics.json's "held_out_check" (null without held-out episodes).
+template <class Constraint>
+dial::io::Json held_out_check(const Constraint& constraint, const alg::RowNormalization& norm,
+                              const DemonstrationSplit& split, alg::ConstraintInput input, double lambda) {
+  if (split.held_out.empty()) {
+    std::printf("[il] held-out check: no demonstrations beyond the %zu used (write more with --expert-demos)\n",
+                split.training.size());
+    return dial::io::Json();
+  }
+  const double training = alg::demonstration_learned_costs(constraint, norm, split.training, input, lambda).mean();
+  const double held_out = alg::demonstration_learned_costs(constraint, norm, split.held_out, input, lambda).mean();
+  std::printf("[il] held-out check at lambda = %g: learned cost %.4f per step on the %zu training demonstrations, "
+              "%.4f on the %zu held-out ones\n",
+              lambda, training, split.training.size(), held_out, split.held_out.size());
+  return dial::io::Json::object({{"lambda", lambda},
+                                 {"training_episodes", static_cast<std::int64_t>(split.training.size())},
+                                 {"training_cost", training},
+                                 {"held_out_episodes", static_cast<std::int64_t>(split.held_out.size())},
+                                 {"held_out_cost", held_out}});
 }
 
 inline alg::LearnedBudget learned_budget_of(const std::string& name) {
@@ -497,7 +535,8 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
     if (all || o.stage == "il") {
       const double start = elapsed();
       fs::create_directories(out / "il");
-      auto demos = load_il_demonstrations(o, out);
+      auto split = load_demonstration_split(o, out);
+      auto demos = split.training;
       if (o.constraint_lr != -1.0) dial::require_positive("--constraint-lr", o.constraint_lr);
       if (o.constraint_kl_bound != -1.0) dial::require_positive("--constraint-kl-bound", o.constraint_kl_bound);
       // The training loop shared by the three drivers (init(seed), step() until done(), finish()).
@@ -506,10 +545,12 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
         run_driver(driver, out / "il", "il", with_constraint, start, nothing);
         dial::nn::save_parameters((out / "il" / "policy.bin").string(), driver.policy());
       };
-      auto evaluate_il = [&](const auto& policy) {
+      // DIAL and MECL add the held-out check of their constraint to the metrics.
+      auto evaluate_il = [&](const auto& policy, std::optional<dial::io::Json> check = std::nullopt) {
         const auto eval = evaluate(task, task.exploration, policy, o.eval_episodes, root.split(5)(), false, budget);
-        dial::io::write_json((out / "il" / "metrics.json").string(),
-                             summary_json(eval, "stochastic", o.method, elapsed() - start));
+        auto metrics = summary_json(eval, "stochastic", o.method, elapsed() - start);
+        if (check) metrics["held_out_check"] = std::move(*check);
+        dial::io::write_json((out / "il" / "metrics.json").string(), metrics);
         write_visitation(out / "il" / "visitation", eval.visitation);
       };
       auto dial_like_config = [&](alg::SafeILConfig cfg) {
@@ -525,10 +566,12 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       };
       if (o.method == "dial") {
         alg::SafeIL<Env> il(task.exploration, std::move(demos), dial_like_config(alg::safe_il_config(preset)));
+        if (!split.held_out.empty()) il.set_held_out_demonstrations(split.held_out, lambda);
         train(il, true);
         il.constraint().save((out / "il" / "constraint.bin").string());
         save_normalization((out / "il" / "constraint_normalization.bin").string(), il.constraint_normalization());
-        evaluate_il(il.policy());
+        evaluate_il(il.policy(), held_out_check(il.constraint(), il.constraint_normalization(), split,
+                                                    il.config().constraint_input, lambda));
         if (task.lift) {
           for (double l : {0.1, 0.5, 0.9}) {
             char name[64];
@@ -540,10 +583,12 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       } else if (o.method == "mecl") {
         alg::baselines::MeclIL<Env> il(task.exploration, std::move(demos),
                                        dial_like_config(alg::baselines::mecl_il_config(preset)));
+        if (!split.held_out.empty()) il.set_held_out_demonstrations(split.held_out, lambda);
         train(il, true);
         il.constraint().save((out / "il" / "constraint.bin").string());
         save_normalization((out / "il" / "constraint_normalization.bin").string(), il.constraint_normalization());
-        evaluate_il(il.policy());
+        evaluate_il(il.policy(), held_out_check(il.constraint(), il.constraint_normalization(), split,
+                                                    il.config().constraint_input, lambda));
         if (task.lift) {  // the logistic model ignores lambda: one map
           write_map(out / "il" / "learned_cost",
                     learned_cost_map(task, il.constraint(), il.constraint_normalization(), preset.tl_risk_level),

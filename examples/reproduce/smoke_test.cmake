@@ -46,6 +46,17 @@ foreach(m dial mecl merl)
   endif()
 endforeach()
 
+# 1c. DIAL's and MECL's IL metrics carry the held-out check of their constraint (the expert stage writes 50
+#     demonstrations, --demos 1 learns from one: 49 held out); MERL's, which learns no constraint, do not.
+foreach(m dial mecl merl)
+  file(READ "${WORK}/run/mountain-car/seed1/${m}-d1/il/metrics.json" metrics)
+  string(FIND "${metrics}" "\"held_out_episodes\": 49" at)
+  if((m STREQUAL "merl" AND NOT at EQUAL -1) OR (NOT m STREQUAL "merl" AND at EQUAL -1))
+    message(FATAL_ERROR "${m}'s il/metrics.json: held_out_check present where it should not be, or missing:\n"
+                        "${metrics}")
+  endif()
+endforeach()
+
 # 2. Resumability: the rerun skips every job.
 run_reproduce(output rc ${args} --out "${WORK}/run")
 if(NOT rc EQUAL 0 OR NOT output MATCHES "0 ran, 7 skipped")

@@ -303,6 +303,44 @@ TEST_CASE("SafeIL, SafeTL and the TASE expert: seeded runs are bit-identical", "
     CHECK(p.expert_cost <= 1.0);
     CHECK(std::isfinite(p.kappa));
   }
+  CHECK(std::isnan(curve_a[0].training_demo_cost));  // no held-out demonstrations: no check
+  CHECK(std::isnan(curve_a[0].held_out_demo_cost));
+  {
+    // Held-out demonstrations: after each epoch, the mean learned cost at the check's lambda of the training and
+    // of the held-out demonstrations (computed again here from the trained constraint); learning is unchanged.
+    const std::vector<dial::Trajectory> training(demos.begin(), demos.begin() + 3), held_out(demos.begin() + 3,
+                                                                                              demos.end());
+    auto run = [&](bool check) {
+      alg::SafeIL<dial::envs::BasicNav> il(env, training, tiny_il_config());
+      if (check) il.set_held_out_demonstrations(held_out, 0.3);
+      il.init(5);
+      std::vector<alg::Progress> curve;
+      while (!il.done()) curve.push_back(il.step());
+      return std::make_pair(std::move(il), std::move(curve));
+    };
+    const auto [with, with_curve] = run(true);
+    const auto [without, without_curve] = run(false);
+    CHECK(parameters_of(with.learner()) == parameters_of(without.learner()));
+    const auto input = tiny_il_config().constraint_input;
+    const auto& last = with_curve.back();
+    CHECK(last.training_demo_cost ==
+          Approx(alg::demonstration_learned_costs(with.constraint(), with.constraint_normalization(), training, input,
+                                                  0.3).mean()));
+    CHECK(last.held_out_demo_cost ==
+          Approx(alg::demonstration_learned_costs(with.constraint(), with.constraint_normalization(), held_out, input,
+                                                  0.3).mean()));
+    CHECK(last.training_demo_cost != last.held_out_demo_cost);
+    CHECK(std::isnan(without_curve.back().held_out_demo_cost));
+
+    alg::SafeIL<dial::envs::BasicNav> il(env, training, tiny_il_config());
+    CHECK_THROWS_WITH(il.set_held_out_demonstrations(held_out, 0.0), Catch::Contains("got 0"));
+    CHECK_THROWS_WITH(il.set_held_out_demonstrations({}, 0.3), Catch::Contains("at least one"));
+    auto bad = held_out;
+    bad[0].observations.conservativeResize(Eigen::NoChange, 5);
+    CHECK_THROWS_AS(il.set_held_out_demonstrations(bad, 0.3), dial::DimensionError);
+    il.init(1);
+    CHECK_THROWS_WITH(il.set_held_out_demonstrations(held_out, 0.3), Catch::Contains("before init"));
+  }
 
   // SafeTL from the SafeIL policy and constraint, on the task reward.
   auto run_tl = [&](std::uint64_t seed) {
@@ -358,6 +396,47 @@ TEST_CASE("SafeIL, SafeTL and the TASE expert: seeded runs are bit-identical", "
     const auto p = tl.step();
     CHECK(p.expert_cost == tl.expert_cost_quantile());
     CHECK(std::isfinite(p.kappa));
+  }
+
+  // demonstration_learned_costs (the held-out check and safe TL's reference): step by step against rows built,
+  // normalised and rated here, one at a time; the demonstrations' split changes nothing per step.
+  {
+    const auto& norm = a.constraint_normalization();
+    const Vector costs =
+        alg::demonstration_learned_costs(a.constraint(), a.constraint_normalization(), demos,
+                                         alg::ConstraintInput::state_action, 0.3);
+    Index i = 0;
+    Vector f(1);
+    for (const auto& d : demos) {
+      for (Index t = 0; t < d.length(); ++t, ++i) {
+        Matrix row(1, d.observations.cols() + d.actions.cols());
+        row << d.observations.row(t), d.actions.row(t);
+        for (Index j = 0; j < row.cols(); ++j) {
+          row(0, j) = std::clamp((row(0, j) - norm.mean(j)) / norm.scale(j), -norm.clip, norm.clip);
+        }
+        a.constraint().feasibility(row, 0.3, f);
+        REQUIRE(i < costs.size());
+        CHECK(costs(i) == Approx(1.0 - f(0)).margin(1e-12));
+      }
+    }
+    CHECK(i == costs.size());
+    const std::vector<dial::Trajectory> first(demos.begin(), demos.begin() + 1);
+    const Vector head = alg::demonstration_learned_costs(a.constraint(), a.constraint_normalization(), first,
+                                                         alg::ConstraintInput::state_action, 0.3);
+    CHECK(head == costs.head(head.size()));
+    CHECK_THROWS_WITH(alg::demonstration_learned_costs(a.constraint(), a.constraint_normalization(), demos,
+                                                       alg::ConstraintInput::state_action, 0.0),
+                      Catch::Contains("got 0"));
+    CHECK_THROWS_WITH(alg::demonstration_learned_costs(a.constraint(), a.constraint_normalization(), demos,
+                                                       alg::ConstraintInput::state_action, 1.5),
+                      Catch::Contains("got 1.5"));
+    CHECK_THROWS_AS(alg::demonstration_learned_costs(a.constraint(), a.constraint_normalization(), demos,
+                                                     alg::ConstraintInput::state, 0.3),
+                    dial::DimensionError);
+    CHECK_THROWS_AS(alg::demonstration_learned_costs(a.constraint(), a.constraint_normalization(),
+                                                     std::vector<dial::Trajectory>{},
+                                                     alg::ConstraintInput::state_action, 0.3),
+                    dial::InvalidArgument);
   }
 
   // The expert: true cost; its demonstrations are within the budget.

@@ -6,10 +6,12 @@
 #include <chrono>
 #include <cmath>
 #include <cstdint>
+#include <limits>
 #include <span>
 #include <string>
 #include <vector>
 
+#include "dial/concepts.hpp"
 #include "dial/core/error.hpp"
 #include "dial/core/trajectory.hpp"
 #include "dial/core/types.hpp"
@@ -215,6 +217,26 @@ inline Matrix constraint_rows(const std::vector<Trajectory>& trajectories, Const
   return out;
 }
 
+/// The learned cost 1 - Gamma^lambda of every step of `trajectories`: their constraint rows, normalised with the
+/// constraint's own `normalization`, through constraint.feasibility at `lambda`. Safe TL's expert-relative budget
+/// takes its reference from these costs on the demonstrations safe IL learned from; the programs also compare
+/// them with held-out demonstrations of the same experts, which a constraint that memorised its training
+/// episodes rates far above them (docs/algorithms.md, "Held-out demonstrations"). Throws InvalidArgument for
+/// lambda outside (0, 1] or no steps, DimensionError when the rows do not fit the constraint or normalisation.
+template <ConstraintModel C>
+[[nodiscard]] Vector demonstration_learned_costs(const C& constraint, const RowNormalization& normalization,
+                                                 const std::vector<Trajectory>& trajectories, ConstraintInput input,
+                                                 double lambda) {
+  require_in_left_open("demonstration_learned_costs lambda", lambda, 0.0, 1.0);
+  Matrix rows = constraint_rows(trajectories, input);
+  require_dimension("demonstration_learned_costs rows", rows.cols(), constraint.input_dim());
+  normalization.apply(rows);
+  Vector costs(rows.rows());
+  constraint.feasibility(rows, lambda, costs);
+  costs = (1.0 - costs.array()).matrix();
+  return costs;
+}
+
 /// One line of a driver's learning curve (what step() returns and what the programs print and log).
 struct Progress {
   Index epoch = 0;
@@ -237,6 +259,11 @@ struct Progress {
   double nominal_feasibility = 0.0;   ///< mean Gamma on nominal rows (SafeIL)
   Index constraint_updates = 0;       ///< inverse steps taken (ICRL's early stop skips the rest)
   double seconds = 0.0;               ///< wall time of this epoch
+  /// SafeIL with held-out demonstrations (SafeIL::set_held_out_demonstrations): the mean learned cost, after the
+  /// epoch's inverse steps and at the check's risk level, of the demonstrations the constraint learns from and
+  /// of the held-out ones. NaN otherwise.
+  double training_demo_cost = std::numeric_limits<double>::quiet_NaN();
+  double held_out_demo_cost = std::numeric_limits<double>::quiet_NaN();
 
   [[nodiscard]] double fraction() const noexcept {
     return total_steps > 0 ? static_cast<double>(environment_steps) / static_cast<double>(total_steps) : 1.0;

@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstdint>
 #include <optional>
+#include <string>
 #include <utility>
 #include <vector>
 
@@ -94,13 +95,22 @@ class SafeIL {
         estimator_(std::move(estimator)) {
     config_.validate();
     require(!demonstrations_.empty(), "SafeIL needs at least one expert demonstration");
-    for (std::size_t i = 0; i < demonstrations_.size(); ++i) {
-      const auto& d = demonstrations_[i];
-      d.validate();
-      require(d.length() > 0, "SafeIL demonstration ", i, " is empty");
-      require_dimension("SafeIL demonstration observations", d.observations.cols(), env_.observation_dim());
-      require_dimension("SafeIL demonstration actions", d.actions.cols(), env_.action_dim());
-    }
+    check_demonstrations(demonstrations_, "SafeIL demonstration");
+  }
+
+  /// Demonstrations of the same experts that the constraint does not learn from (e.g. the rest of the file).
+  /// After every epoch, Progress::training_demo_cost and Progress::held_out_demo_cost hold the mean learned cost
+  /// 1 - Gamma^risk_level of the training demonstrations and of these: a constraint that memorises its training
+  /// episodes rates held-out ones of the same experts far above them (docs/algorithms.md, "Held-out
+  /// demonstrations"). Learning is unchanged. Call before init(); throws InvalidArgument for no demonstrations,
+  /// an empty one or risk_level outside (0, 1], DimensionError for the wrong observation or action size.
+  void set_held_out_demonstrations(std::vector<Trajectory> held_out, double risk_level) {
+    require(!learner_.has_value(), "SafeIL::set_held_out_demonstrations must be called before init(seed)");
+    require_in_left_open("SafeIL held-out check risk_level (lambda)", risk_level, 0.0, 1.0);
+    require(!held_out.empty(), "SafeIL::set_held_out_demonstrations needs at least one demonstration");
+    check_demonstrations(held_out, "SafeIL held-out demonstration");
+    held_out_ = std::move(held_out);
+    check_risk_level_ = risk_level;
   }
 
   /// Builds the networks, the constraint and the collector from `seed` (everything random derives from it).
@@ -123,6 +133,12 @@ class SafeIL {
     expert_rows_all_ = constraint_rows(demonstrations_, config_.constraint_input);
     normalization_.fit(expert_rows_all_);
     normalization_.apply(expert_rows_all_);
+    if (!held_out_.empty()) {
+      held_out_rows_ = constraint_rows(held_out_, config_.constraint_input);
+      normalization_.apply(held_out_rows_);
+      held_out_costs_.resize(held_out_rows_.rows());
+      training_costs_.resize(expert_rows_all_.rows());
+    }
     expert_begin_.clear();
     Index row = 0;
     for (const auto& d : demonstrations_) {
@@ -200,6 +216,12 @@ class SafeIL {
       p.damped_kappa = s.damped_kappa;
       if (s.policy_updated) ++p.policy_steps;
     }
+    if (!held_out_.empty()) {
+      constraint_->cost(expert_rows_all_, check_risk_level_, training_costs_);
+      constraint_->cost(held_out_rows_, check_risk_level_, held_out_costs_);
+      p.training_demo_cost = training_costs_.mean();
+      p.held_out_demo_cost = held_out_costs_.mean();
+    }
     record_epoch(p, ++epoch_, environment_steps_, config_.total_steps, collector_->finished_episodes(),
                  rows_per_epoch_, start);
     history_.push_back(p);
@@ -238,6 +260,17 @@ class SafeIL {
     return &*o;
   }
 
+  // Every demonstration consistent, non-empty and of the environment's observation and action sizes.
+  void check_demonstrations(const std::vector<Trajectory>& demonstrations, const std::string& what) const {
+    for (std::size_t i = 0; i < demonstrations.size(); ++i) {
+      const auto& d = demonstrations[i];
+      d.validate();
+      require(d.length() > 0, what, " ", i, " is empty");
+      require_dimension(what + " observations", d.observations.cols(), env_.observation_dim());
+      require_dimension(what + " actions", d.actions.cols(), env_.action_dim());
+    }
+  }
+
   // lambda ~ U(0, 1], the domain of the CVaR kernel (1 - U[0,1) never returns 0).
   double draw_lambda() { return 1.0 - lambda_gen_.uniform(); }
 
@@ -266,7 +299,7 @@ class SafeIL {
   }
 
   Env env_;
-  std::vector<Trajectory> demonstrations_;
+  std::vector<Trajectory> demonstrations_, held_out_;
   SafeILConfig config_;
   Estimator estimator_;
   std::optional<Learner> learner_;
@@ -274,9 +307,10 @@ class SafeIL {
   std::optional<rl::RolloutCollector<Env>> collector_;
   RolloutBuffer buffer_;
   RowNormalization normalization_;
-  Matrix expert_rows_all_, expert_rows_, nominal_rows_;
+  Matrix expert_rows_all_, expert_rows_, nominal_rows_, held_out_rows_;
   std::vector<Index> expert_begin_, picks_;
-  Vector rewards_, costs_, expert_costs_, quantile_scratch_;
+  Vector rewards_, costs_, expert_costs_, quantile_scratch_, training_costs_, held_out_costs_;
+  double check_risk_level_ = 0.5;
   Generator sample_gen_{0}, lambda_gen_{0};
   Index rows_per_epoch_ = 0;
   std::int64_t environment_steps_ = 0;

@@ -76,15 +76,11 @@ class SafeTL {
   /// and its q-quantile are the references of the expert_relative / expert_quantile budgets.
   /// Returns the mean.
   double set_demonstrations(const std::vector<Trajectory>& demonstrations) {
-    Matrix rows = constraint_rows(demonstrations, config_.constraint_input);
-    require_dimension("SafeTL demonstration rows", rows.cols(), constraint_.input_dim());
-    normalization_.apply(rows);
-    Vector feasibility(rows.rows());
-    constraint_.feasibility(rows, config_.risk_level, feasibility);
-    feasibility = (1.0 - feasibility.array()).matrix();
-    expert_cost_ = feasibility.mean();
+    const Vector costs = demonstration_learned_costs(constraint_, normalization_, demonstrations,
+                                                     config_.constraint_input, config_.risk_level);
+    expert_cost_ = costs.mean();
     Vector scratch;
-    expert_cost_quantile_ = quantile(feasibility, config_.expert_quantile, scratch);
+    expert_cost_quantile_ = quantile(costs, config_.expert_quantile, scratch);
     has_expert_cost_ = true;
     return expert_cost_;
   }
