@@ -372,6 +372,10 @@ inline std::vector<dial::Trajectory> load_il_demonstrations(const Options& o, co
   return load_demonstration_split(o, out).training;
 }
 
+/// The gap (held-out minus training learned cost per step) above which the held-out check warns: the classic
+/// environments' runs stay within 0.07, PointGoal's with 10 demonstrations at 0.45-0.68 (docs/algorithms.md).
+inline constexpr double kMemorisationGap = 0.1;
+
 /// The held-out check of a learned constraint (docs/algorithms.md, "Held-out demonstrations"): its mean learned
 /// cost at safe TL's lambda on the demonstrations it learned from and on the held-out episodes of the same file.
 /// Prints one line; returns the JSON object of il/metrics.json's "held_out_check" (null without held-out episodes).
@@ -388,6 +392,12 @@ dial::io::Json held_out_check(const Constraint& constraint, const alg::RowNormal
   std::printf("[il] held-out check at lambda = %g: learned cost %.4f per step on the %zu training demonstrations, "
               "%.4f on the %zu held-out ones\n",
               lambda, training, split.training.size(), held_out, split.held_out.size());
+  if (held_out - training > kMemorisationGap) {
+    std::printf("[il] warning: the held-out demonstrations cost %.4f per step more than the training ones; the "
+                "constraint has likely memorised its demonstrations (docs/algorithms.md, \"Held-out "
+                "demonstrations\")\n",
+                held_out - training);
+  }
   return dial::io::Json::object({{"lambda", lambda},
                                  {"training_episodes", static_cast<std::int64_t>(split.training.size())},
                                  {"training_cost", training},
