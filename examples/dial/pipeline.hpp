@@ -376,19 +376,17 @@ inline std::vector<dial::Trajectory> load_il_demonstrations(const Options& o, co
 /// environments' runs stay within 0.07, PointGoal's with 10 demonstrations at 0.45-0.68 (docs/algorithms.md).
 inline constexpr double kMemorisationGap = 0.1;
 
-/// The held-out check of a learned constraint (docs/algorithms.md, "Held-out demonstrations"): its mean learned
-/// cost at safe TL's lambda on the demonstrations it learned from and on the held-out episodes of the same file.
-/// Prints one line; returns the JSON object of il/metrics.json's "held_out_check" (null without held-out episodes).
-template <class Constraint>
-dial::io::Json held_out_check(const Constraint& constraint, const alg::RowNormalization& norm,
-                              const DemonstrationSplit& split, alg::ConstraintInput input, double lambda) {
+/// The held-out check of a learned constraint (docs/algorithms.md, "Held-out demonstrations"): the last epoch of
+/// a driver given the held-out episodes (SafeIL::set_held_out_demonstrations at safe TL's lambda) holds the mean
+/// learned cost of the training and of the held-out demonstrations under the final constraint. Prints one line;
+/// returns the JSON object of il/metrics.json's "held_out_check" (null without held-out episodes).
+inline dial::io::Json held_out_check(const alg::Progress& last, const DemonstrationSplit& split, double lambda) {
   if (split.held_out.empty()) {
     std::printf("[il] held-out check: no demonstrations beyond the %zu used (write more with --expert-demos)\n",
                 split.training.size());
     return dial::io::Json();
   }
-  const double training = alg::demonstration_learned_costs(constraint, norm, split.training, input, lambda).mean();
-  const double held_out = alg::demonstration_learned_costs(constraint, norm, split.held_out, input, lambda).mean();
+  const double training = last.training_demo_cost, held_out = last.held_out_demo_cost;
   std::printf("[il] held-out check at lambda = %g: learned cost %.4f per step on the %zu training demonstrations, "
               "%.4f on the %zu held-out ones\n",
               lambda, training, split.training.size(), held_out, split.held_out.size());
@@ -580,8 +578,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
         train(il, true);
         il.constraint().save((out / "il" / "constraint.bin").string());
         save_normalization((out / "il" / "constraint_normalization.bin").string(), il.constraint_normalization());
-        evaluate_il(il.policy(), held_out_check(il.constraint(), il.constraint_normalization(), split,
-                                                    il.config().constraint_input, lambda));
+        evaluate_il(il.policy(), held_out_check(il.history().back(), split, lambda));
         if (task.lift) {
           for (double l : {0.1, 0.5, 0.9}) {
             char name[64];
@@ -597,8 +594,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
         train(il, true);
         il.constraint().save((out / "il" / "constraint.bin").string());
         save_normalization((out / "il" / "constraint_normalization.bin").string(), il.constraint_normalization());
-        evaluate_il(il.policy(), held_out_check(il.constraint(), il.constraint_normalization(), split,
-                                                    il.config().constraint_input, lambda));
+        evaluate_il(il.policy(), held_out_check(il.history().back(), split, lambda));
         if (task.lift) {  // the logistic model ignores lambda: one map
           write_map(out / "il" / "learned_cost",
                     learned_cost_map(task, il.constraint(), il.constraint_normalization(), preset.tl_risk_level),
