@@ -219,10 +219,11 @@ inline Matrix constraint_rows(const std::vector<Trajectory>& trajectories, Const
 
 /// The learned cost 1 - Gamma^lambda of every step of `trajectories`: their constraint rows, normalised with the
 /// constraint's own `normalization`, through constraint.feasibility at `lambda`. Safe TL's expert-relative budget
-/// takes its reference from these costs on the demonstrations safe IL learned from; the programs also compare
-/// them with held-out demonstrations of the same experts, which a constraint that memorised its training
-/// episodes rates far above them (docs/algorithms.md, "Held-out demonstrations"). Throws InvalidArgument for
-/// lambda outside (0, 1] or no steps, DimensionError when the rows do not fit the constraint or normalisation.
+/// takes its reference from these costs on the demonstrations safe IL learned from. On a saved constraint, the
+/// same costs of held-out demonstrations of the experts show whether it memorised its training episodes
+/// (docs/algorithms.md, "Held-out demonstrations"; during safe IL, SafeIL::set_held_out_demonstrations).
+/// Throws InvalidArgument for lambda outside (0, 1] or no steps, DimensionError when the rows do not fit the
+/// constraint or normalisation.
 template <ConstraintModel C>
 [[nodiscard]] Vector demonstration_learned_costs(const C& constraint, const RowNormalization& normalization,
                                                  const std::vector<Trajectory>& trajectories, ConstraintInput input,
