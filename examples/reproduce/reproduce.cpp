@@ -501,6 +501,9 @@ int run_jobs(std::vector<Job>& jobs, const Options& o, int parallel) {
 
 struct Cell {
   std::vector<double> a, b;  ///< per seed: SE and CR (Table 1) or RR and CR (Table 2)
+  /// Table 1, per seed with a held-out check (DIAL and MECL with demonstrations held out): the learned cost per
+  /// step of the held-out demonstrations minus that of the training ones (il/metrics.json "held_out_check").
+  std::vector<double> held_out_gap;
 };
 
 double mean_of(const std::vector<double>& v) {
@@ -530,14 +533,24 @@ std::string pm(const std::vector<double>& v) {
   return fmt(mean_of(v)) + " ± " + fmt(std_of(v));
 }
 
-/// The (SE or RR, CR) of one finished job's metrics.json.
-std::optional<std::pair<double, double>> read_metrics(const Job& j, bool se) {
+/// What Table 1 or 2 reads from one finished job's metrics.json.
+struct JobMetrics {
+  double a = NAN, cr = NAN;   ///< SE (il) or RR (tl), and CR
+  double held_out_gap = NAN;  ///< il: held-out minus training learned cost per step; NaN without a held-out check
+};
+
+/// The metrics of one finished job (SE for an il job, RR for a tl job), or nullopt when unreadable.
+std::optional<JobMetrics> read_metrics(const Job& j, bool se) {
   try {
     const auto v = dial_reproduce::read_json_file(j.metrics().string());
     const double* a = v.number_at({"summary", se ? "SE" : "RR", "mean"});
     const double* c = v.number_at({"summary", "CR", "mean"});
     if (a == nullptr || c == nullptr) return std::nullopt;
-    return std::pair{*a, *c};
+    JobMetrics m{*a, *c, NAN};
+    const double* held_out = v.number_at({"held_out_check", "held_out_cost"});
+    const double* training = v.number_at({"held_out_check", "training_cost"});
+    if (held_out != nullptr && training != nullptr) m.held_out_gap = *held_out - *training;
+    return m;
   } catch (const dial::Error& e) {
     std::fprintf(stderr, "dial-reproduce: %s\n", e.what());
     return std::nullopt;
@@ -606,14 +619,15 @@ Tables aggregate(const std::vector<Job>& jobs, const Options& o, const std::vect
     if (j.stage == "il") {
       if (auto m = read_metrics(j, true)) {
         auto& c = t1[{j.env, j.method, j.demos}];
-        c.a.push_back(m->first);
-        c.b.push_back(m->second);
+        c.a.push_back(m->a);
+        c.b.push_back(m->cr);
+        if (!std::isnan(m->held_out_gap)) c.held_out_gap.push_back(m->held_out_gap);
       }
     } else if (j.stage == "tl" && !j.figure) {
       if (auto m = read_metrics(j, false)) {
         auto& c = t2[{j.env, j.method}];
-        c.a.push_back(m->first);
-        c.b.push_back(m->second);
+        c.a.push_back(m->a);
+        c.b.push_back(m->cr);
       }
     }
   }
@@ -648,8 +662,12 @@ Tables aggregate(const std::vector<Job>& jobs, const Options& o, const std::vect
   md << "\n\n";
 
   md << "### Table 1: safe IL (SE higher is better, CR lower is better)\n\n";
-  md << "| environment | demos | method | SE (ours) | SE (paper) | CR (ours) | CR (paper) | n |\n";
-  md << "| --- | --- | --- | --- | --- | --- | --- | --- |\n";
+  md << "Held-out gap: the learned cost per step (at the stage's risk level) of the expert file's demonstrations "
+        "beyond those safe IL used, minus that of the ones it used (`held_out_check` in il/metrics.json; DIAL and "
+        "MECL with demonstrations held out; n in parentheses when fewer seeds have it). Near 0: the constraint "
+        "rates fresh expert episodes as it rates its own; large: it memorised them.\n\n";
+  md << "| environment | demos | method | SE (ours) | SE (paper) | CR (ours) | CR (paper) | held-out gap | n |\n";
+  md << "| --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
   std::vector<int> demos_all = o.demos;
   for (const auto& env : environments()) {
     if (std::find(o.envs.begin(), o.envs.end(), env.name) == o.envs.end()) continue;
@@ -659,9 +677,13 @@ Tables aggregate(const std::vector<Job>& jobs, const Options& o, const std::vect
         const auto it = t1.find({env.name, m, d});
         const Cell c = it == t1.end() ? Cell{} : it->second;
         const auto p = paper_table1(env.name, m, d);
+        std::string gap = pm(c.held_out_gap);
+        if (!c.held_out_gap.empty() && c.held_out_gap.size() != c.a.size()) {
+          gap += " (" + std::to_string(c.held_out_gap.size()) + ")";
+        }
         md << "| " << env.preset->name << " | " << d << " | " << m << " | " << pm(c.a) << " | "
-           << (p ? fmt(p->a) : "-") << " | " << pm(c.b) << " | " << (p ? fmt(p->b) : "-") << " | " << c.a.size()
-           << "/" << n_seeds << " |\n";
+           << (p ? fmt(p->a) : "-") << " | " << pm(c.b) << " | " << (p ? fmt(p->b) : "-") << " | " << gap << " | "
+           << c.a.size() << "/" << n_seeds << " |\n";
       }
     }
   }

@@ -57,6 +57,16 @@ foreach(m dial mecl merl)
   endif()
 endforeach()
 
+# 1d. Table 1 shows that check as the held-out gap: a number for DIAL and MECL, "-" for MERL.
+foreach(m dial mecl)
+  if(NOT tables MATCHES "\\| MountainCar \\| 1 \\| ${m} \\|[^\n]*\\| -?[0-9]+\\.[0-9]+ ± [0-9]+\\.[0-9]+ \\| 1/1 \\|")
+    message(FATAL_ERROR "Table 1 lacks ${m}'s held-out gap:\n${tables}")
+  endif()
+endforeach()
+if(NOT tables MATCHES "\\| MountainCar \\| 1 \\| merl \\|[^\n]*\\| - \\| 1/1 \\|")
+  message(FATAL_ERROR "Table 1 gives MERL a held-out gap:\n${tables}")
+endif()
+
 # 2. Resumability: the rerun skips every job.
 run_reproduce(output rc ${args} --out "${WORK}/run")
 if(NOT rc EQUAL 0 OR NOT output MATCHES "0 ran, 7 skipped")
