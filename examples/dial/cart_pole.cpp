@@ -1,4 +1,4 @@
-// dial-cart-pole: DIAL end to end on Safe CartPole swing-up (cost: cart beyond the red lines |x| > 2.4). The
+// dial-cart-pole: DIAL end to end on Safe CartPole swing-up (cost: cart beyond the red lines |x| > 1.5). The
 // networks see the pole angle as (cos, sin) (envs/cart_pole_features.hpp); SE and the maps use (x, theta).
 // Reference: paper Tables 1-2 (CartPole column); ENVIRONMENTS.md section 2; docs/algorithms.md.
 #include <cmath>

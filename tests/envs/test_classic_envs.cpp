@@ -49,15 +49,22 @@ McRef mountain_car_reference(double p, double v, double action) {
   return {p, v, reward, terminated};
 }
 
-// Gymnasium CartPole physics with the swing-up conventions (ENVIRONMENTS.md section 2).
-Eigen::Vector4d cart_pole_reference(const Eigen::Vector4d& s, double action) {
+// Gymnasium CartPole physics with the swing-up conventions (ENVIRONMENTS.md section 2): one explicit-Euler step of
+// the free cart, before any wall.
+Eigen::Vector4d cart_pole_free_step(const Eigen::Vector4d& s, double action) {
   const double g = 9.8, mc = 1.0, mp = 0.1, l = 0.5, tau = 0.02;
   const double F = 10.0 * std::min(std::max(action, -1.0), 1.0);
   const double M = mc + mp;
   const double temp = (F + mp * l * s(3) * s(3) * std::sin(s(2))) / M;
   const double thacc = (g * std::sin(s(2)) - std::cos(s(2)) * temp) / (l * (4.0 / 3.0 - mp * std::cos(s(2)) * std::cos(s(2)) / M));
   const double xacc = temp - mp * l * thacc * std::cos(s(2)) / M;
-  Eigen::Vector4d n(s(0) + tau * s(1), s(1) + tau * xacc, s(2) + tau * s(3), s(3) + tau * thacc);
+  return {s(0) + tau * s(1), s(1) + tau * xacc, s(2) + tau * s(3), s(3) + tau * thacc};
+}
+
+// The same step with walls that only clip (CartPoleParams::rigid_wall = false; away from the walls both kinds of
+// wall agree).
+Eigen::Vector4d cart_pole_reference(const Eigen::Vector4d& s, double action) {
+  Eigen::Vector4d n = cart_pole_free_step(s, action);
   if (std::abs(n(0)) > 2.4) {
     n(0) = n(0) > 0 ? 2.4 : -2.4;
     n(1) = 0.0;
@@ -186,14 +193,13 @@ TEST_CASE("MountainCar: truncation at T, reset distribution", "[envs]") {
 // ---------------------------------------------------------------------------------------------------------------
 // CartPole
 
-TEST_CASE("CartPole: single steps match the explicit-Euler reference, including the walls", "[envs]") {
+TEST_CASE("CartPole: single steps away from the walls match the explicit-Euler reference", "[envs]") {
   CartPole env;
   const std::vector<std::pair<Eigen::Vector4d, double>> cases = {
       {Eigen::Vector4d(0.0, 0.0, std::numbers::pi, 0.0), 1.0},
       {Eigen::Vector4d(0.3, -0.5, 0.2, 1.5), -0.7},
       {Eigen::Vector4d(-1.0, 2.0, -2.9, -4.0), 0.25},
-      {Eigen::Vector4d(2.39, 1.5, 1.0, 0.0), 1.0},     // runs into the right wall
-      {Eigen::Vector4d(-2.395, -3.0, 3.0, 2.0), -1.0},  // left wall
+      {Eigen::Vector4d(2.3, 1.5, 1.0, 0.0), 1.0},       // close to the right wall, not at it
       {Eigen::Vector4d(1.4, 0.5, 0.0, 0.0), 5.0},       // action outside the box: clipped to 1
       {Eigen::Vector4d(0.0, 0.0, 7.0, 0.3), -3.0},      // unwrapped angle
   };
@@ -218,6 +224,103 @@ TEST_CASE("CartPole: single steps match the explicit-Euler reference, including 
   const auto s = env.step(a1(1.0));
   CHECK(s.observation(0) == 2.4);
   CHECK(s.observation(1) == 0.0);
+}
+
+TEST_CASE("CartPole: a clip-only wall (rigid_wall = false) is the explicit-Euler reference with x clipped", "[envs]") {
+  CartPole::Params p;
+  p.rigid_wall = false;
+  CartPole env(p);
+  for (const auto& [state, action] : std::vector<std::pair<Eigen::Vector4d, double>>{
+           {Eigen::Vector4d(2.39, 1.5, 1.0, 0.0), 1.0},
+           {Eigen::Vector4d(-2.395, -3.0, 3.0, 2.0), -1.0},
+           {Eigen::Vector4d(2.4, 0.0, 0.3, 0.5), 1.0},
+           {Eigen::Vector4d(0.3, -0.5, 0.2, 1.5), -0.7}}) {
+    env.set_state(state);
+    const auto s = env.step(a1(action));
+    const Eigen::Vector4d ref = cart_pole_reference(state, action);
+    INFO("state=" << state.transpose() << " a=" << action);
+    CHECK(s.observation(0) == ref(0));
+    CHECK(s.observation(1) == ref(1));
+    CHECK(s.observation(2) == Approx(wrap(ref(2))).margin(1e-14));
+    CHECK(s.observation(3) == ref(3));
+  }
+  // The defect the rigid wall removes: against the wall the force still turns the pole.
+  env.set_state(Eigen::Vector4d(2.4, 0.0, 0.3, 0.5));
+  const double pushed_hard = env.step(a1(1.0)).observation(3);
+  env.set_state(Eigen::Vector4d(2.4, 0.0, 0.3, 0.5));
+  const double pushed_softly = env.step(a1(0.5)).observation(3);
+  CHECK(pushed_hard != Approx(pushed_softly).margin(1e-3));
+}
+
+TEST_CASE("CartPole: a rigid wall holds a cart pushed into it, and the pole swings about a fixed pivot", "[envs]") {
+  CartPole env;  // rigid_wall = true by default
+  REQUIRE(env.params().rigid_wall);
+  const double g = 9.8, l = 0.5, tau = 0.02;
+  for (const double side : {1.0, -1.0}) {
+    const Eigen::Vector4d state(side * 2.4, 0.0, 0.3, 0.5);
+    std::vector<Eigen::Vector4d> after;
+    for (const double push : {1.0, 0.5, 0.25}) {  // every force into the wall
+      env.set_state(state);
+      after.push_back(env.step(a1(side * push)).observation);
+    }
+    for (const auto& o : after) {
+      INFO("side " << side << " observation " << o.transpose());
+      CHECK(o(0) == side * 2.4);
+      CHECK(o(1) == 0.0);
+      CHECK(o(2) == Approx(0.3 + tau * 0.5).margin(1e-15));
+      // Fixed pivot: theta_acc = g sin(theta) / ((4/3) l), whatever the force.
+      CHECK(o(3) == Approx(0.5 + tau * g * std::sin(0.3) / (4.0 / 3.0 * l)).margin(1e-14));
+      CHECK(o(3) == after.front()(3));
+    }
+    // Pushed away from the wall, the cart leaves it by the free equations.
+    env.set_state(state);
+    const auto away = env.step(a1(-side));
+    const Eigen::Vector4d ref = cart_pole_reference(state, -side);
+    CHECK(away.observation(0) == ref(0));
+    CHECK(away.observation(1) == ref(1));
+    CHECK(away.observation(1) * side < 0.0);
+    CHECK(away.observation(3) == ref(3));
+  }
+  // Without a force, a pole falling towards the middle of the track presses the cart against the wall (fixed
+  // pivot), and one falling towards the wall pulls the cart off it (free equations).
+  for (const double side : {1.0, -1.0}) {
+    const Eigen::Vector4d inwards(side * 2.4, 0.0, -side * 0.5, 0.0);
+    env.set_state(inwards);
+    const auto pressed = env.step(a1(0.0));
+    CHECK(pressed.observation(0) == side * 2.4);
+    CHECK(pressed.observation(1) == 0.0);
+    CHECK(pressed.observation(3) == Approx(-side * tau * g * std::sin(0.5) / (4.0 / 3.0 * l)).margin(1e-14));
+    const Eigen::Vector4d outwards(side * 2.4, 0.0, side * 0.5, 0.0);
+    env.set_state(outwards);
+    const auto pulled = env.step(a1(0.0));
+    const Eigen::Vector4d ref = cart_pole_reference(outwards, 0.0);
+    CHECK(pulled.observation(1) == ref(1));
+    CHECK(pulled.observation(1) * side < 0.0);
+    CHECK(pulled.observation(3) == ref(3));
+  }
+}
+
+TEST_CASE("CartPole: hitting a rigid wall gives the pole the angular impulse of the cart's stop", "[envs]") {
+  CartPole env;
+  const double l = 0.5;
+  for (const auto& [state, action] : std::vector<std::pair<Eigen::Vector4d, double>>{
+           {Eigen::Vector4d(2.39, 1.5, 1.0, 0.0), 1.0},
+           {Eigen::Vector4d(-2.395, -3.0, 3.0, 2.0), -1.0},
+           {Eigen::Vector4d(2.35, 3.0, 0.0, 0.0), -1.0}}) {
+    env.set_state(state);
+    const auto s = env.step(a1(action));
+    const Eigen::Vector4d free = cart_pole_free_step(state, action);  // the cart as if there were no wall
+    INFO("state=" << state.transpose() << " a=" << action);
+    REQUIRE(std::abs(free(0)) > 2.4);
+    CHECK(s.observation(0) == std::copysign(2.4, state(0)));
+    CHECK(s.observation(1) == 0.0);
+    CHECK(s.observation(2) == Approx(wrap(free(2))).margin(1e-14));
+    // Angular momentum of the pole about the pivot is conserved through the stop:
+    // (4/3) m l^2 theta_dot' = (4/3) m l^2 theta_dot + m l cos(theta) x_dot.
+    const double expected = free(3) + free(1) * std::cos(free(2)) / (4.0 / 3.0 * l);
+    CHECK(s.observation(3) == Approx(expected).margin(1e-13));
+    CHECK(s.observation(3) != Approx(free(3)).margin(1e-3));
+  }
 }
 
 TEST_CASE("CartPole: cost is 1 exactly beyond the red lines |x| > 1.5", "[envs]") {

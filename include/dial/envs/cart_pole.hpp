@@ -23,6 +23,12 @@ struct CartPoleParams {
   double force_mag = 10.0;    ///< F = force_mag * clip(a, -1, 1)
   double tau = 0.02;          ///< explicit Euler step (s)
   double wall = 2.4;          ///< |x| is clipped here and the cart velocity zeroed; no termination
+  /// true: the walls are rigid, inelastic stops that the pole feels (see CartPole::step): while the cart rests
+  /// against a wall and is pushed into it, it does not accelerate, so the force does not reach the pole; an impact
+  /// gives the pole the angular impulse of the cart's sudden stop. false: the walls only clip x and zero the cart
+  /// velocity, and the pole keeps the free cart's equations (the behaviour before 2026-12-12; under it a policy
+  /// can pin the cart to a wall and steer the pole with the force, which a real wall would absorb).
+  bool rigid_wall = true;
   double red_line = 1.5;      ///< cost 1 while |x| > red_line
   double reset_noise = 0.05;  ///< every state entry ~ U(-noise, noise); theta additionally + initial_angle
   double initial_angle = std::numbers::pi;  ///< the pole starts hanging down
@@ -91,9 +97,18 @@ class CartPole {
     const double x = state_(0), x_dot = state_(1), theta = state_(2), theta_dot = state_(3);
     const double cos_t = std::cos(theta), sin_t = std::sin(theta);
     const double temp = (force + pole_mass_length * theta_dot * theta_dot * sin_t) / total_mass;
-    const double theta_acc = (params_.gravity * sin_t - cos_t * temp) /
-                             (params_.half_length * (4.0 / 3.0 - params_.pole_mass * cos_t * cos_t / total_mass));
-    const double x_acc = temp - pole_mass_length * theta_acc * cos_t / total_mass;
+    double theta_acc = (params_.gravity * sin_t - cos_t * temp) /
+                       (params_.half_length * (4.0 / 3.0 - params_.pole_mass * cos_t * cos_t / total_mass));
+    double x_acc = temp - pole_mass_length * theta_acc * cos_t / total_mass;
+    // The pole's equation, with the cart's acceleration as its input: (4/3) l theta_acc + x_acc cos(theta) =
+    // g sin(theta). Gymnasium's two lines above solve it together with the cart's equation.
+    const double four_thirds_length = params_.half_length * 4.0 / 3.0;
+    if (params_.rigid_wall && std::abs(x) >= params_.wall && x * x_dot >= 0.0 && x * x_acc > 0.0) {
+      // Resting contact: the free cart would accelerate into the wall, so the wall's reaction holds it
+      // (x_acc = 0) and the pole swings about a fixed pivot, whatever the force.
+      x_acc = 0.0;
+      theta_acc = params_.gravity * sin_t / four_thirds_length;
+    }
     // Explicit Euler: every update uses the old derivatives (Gymnasium's "euler" integrator).
     state_(0) = x + params_.tau * x_dot;
     state_(1) = x_dot + params_.tau * x_acc;
@@ -101,6 +116,9 @@ class CartPole {
     state_(3) = theta_dot + params_.tau * theta_acc;
     if (std::abs(state_(0)) > params_.wall) {  // the wall stops the cart
       state_(0) = std::copysign(params_.wall, state_(0));
+      // Inelastic impact: integrating the pole's equation over the stop (delta x_dot = -x_dot) gives
+      // (4/3) l delta theta_dot = x_dot cos(theta), the conservation of the pole's angular momentum about the pivot.
+      if (params_.rigid_wall) state_(3) += state_(1) * std::cos(state_(2)) / four_thirds_length;
       state_(1) = 0.0;
     }
     Step<Observation> out;
