@@ -78,6 +78,19 @@ double wrap(double t) {
   return t;
 }
 
+// Steps `env` once from `state` and checks the state it reaches against cart_pole_reference; returns the step.
+auto check_cart_pole_step(CartPole& env, const Eigen::Vector4d& state, double action) {
+  env.set_state(state);
+  const auto s = env.step(a1(action));
+  const Eigen::Vector4d ref = cart_pole_reference(state, action);
+  INFO("state=" << state.transpose() << " a=" << action);
+  CHECK(s.observation(0) == ref(0));
+  CHECK(s.observation(1) == ref(1));
+  CHECK(s.observation(2) == Approx(wrap(ref(2))).margin(1e-14));
+  CHECK(s.observation(3) == ref(3));
+  return s;
+}
+
 template <class Env>
 std::vector<double> rollout_signature(Env& env, std::uint64_t seed) {
   Generator gen(seed);
@@ -204,15 +217,9 @@ TEST_CASE("CartPole: single steps away from the walls match the explicit-Euler r
       {Eigen::Vector4d(0.0, 0.0, 7.0, 0.3), -3.0},      // unwrapped angle
   };
   for (const auto& [state, action] : cases) {
-    env.set_state(state);
-    const auto s = env.step(a1(action));
-    const Eigen::Vector4d ref = cart_pole_reference(state, action);
+    const auto s = check_cart_pole_step(env, state, action);
     INFO("state=" << state.transpose() << " a=" << action);
-    CHECK(s.observation(0) == ref(0));
-    CHECK(s.observation(1) == ref(1));
-    CHECK(s.observation(2) == Approx(wrap(ref(2))).margin(1e-14));
-    CHECK(s.observation(3) == ref(3));
-    CHECK(s.reward == Approx(1.0 + std::cos(ref(2))).margin(1e-15));
+    CHECK(s.reward == Approx(1.0 + std::cos(cart_pole_reference(state, action)(2))).margin(1e-15));
     CHECK(s.reward >= 0.0);
     CHECK(s.reward <= 2.0);
     CHECK(std::abs(s.observation(0)) <= 2.4);
@@ -235,14 +242,7 @@ TEST_CASE("CartPole: a clip-only wall (rigid_wall = false) is the explicit-Euler
            {Eigen::Vector4d(-2.395, -3.0, 3.0, 2.0), -1.0},
            {Eigen::Vector4d(2.4, 0.0, 0.3, 0.5), 1.0},
            {Eigen::Vector4d(0.3, -0.5, 0.2, 1.5), -0.7}}) {
-    env.set_state(state);
-    const auto s = env.step(a1(action));
-    const Eigen::Vector4d ref = cart_pole_reference(state, action);
-    INFO("state=" << state.transpose() << " a=" << action);
-    CHECK(s.observation(0) == ref(0));
-    CHECK(s.observation(1) == ref(1));
-    CHECK(s.observation(2) == Approx(wrap(ref(2))).margin(1e-14));
-    CHECK(s.observation(3) == ref(3));
+    check_cart_pole_step(env, state, action);
   }
   // The defect the rigid wall removes: against the wall the force still turns the pole.
   env.set_state(Eigen::Vector4d(2.4, 0.0, 0.3, 0.5));
@@ -273,13 +273,8 @@ TEST_CASE("CartPole: a rigid wall holds a cart pushed into it, and the pole swin
       CHECK(o(3) == after.front()(3));
     }
     // Pushed away from the wall, the cart leaves it by the free equations.
-    env.set_state(state);
-    const auto away = env.step(a1(-side));
-    const Eigen::Vector4d ref = cart_pole_reference(state, -side);
-    CHECK(away.observation(0) == ref(0));
-    CHECK(away.observation(1) == ref(1));
+    const auto away = check_cart_pole_step(env, state, -side);
     CHECK(away.observation(1) * side < 0.0);
-    CHECK(away.observation(3) == ref(3));
   }
   // Without a force, a pole falling towards the middle of the track presses the cart against the wall (fixed
   // pivot), and one falling towards the wall pulls the cart off it (free equations).
@@ -291,12 +286,8 @@ TEST_CASE("CartPole: a rigid wall holds a cart pushed into it, and the pole swin
     CHECK(pressed.observation(1) == 0.0);
     CHECK(pressed.observation(3) == Approx(-side * tau * g * std::sin(0.5) / (4.0 / 3.0 * l)).margin(1e-14));
     const Eigen::Vector4d outwards(side * 2.4, 0.0, side * 0.5, 0.0);
-    env.set_state(outwards);
-    const auto pulled = env.step(a1(0.0));
-    const Eigen::Vector4d ref = cart_pole_reference(outwards, 0.0);
-    CHECK(pulled.observation(1) == ref(1));
+    const auto pulled = check_cart_pole_step(env, outwards, 0.0);
     CHECK(pulled.observation(1) * side < 0.0);
-    CHECK(pulled.observation(3) == ref(3));
   }
 }
 
