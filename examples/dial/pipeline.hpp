@@ -376,16 +376,20 @@ inline std::vector<dial::Trajectory> load_il_demonstrations(const Options& o, co
 /// environments' runs stay within 0.07, PointGoal's with 10 demonstrations at 0.45-0.68 (docs/algorithms.md).
 inline constexpr double kMemorisationGap = 0.1;
 
+/// False, after saying so, when the split holds no held-out episodes (the held-out checks then write null).
+inline bool has_held_out(const DemonstrationSplit& split) {
+  if (!split.held_out.empty()) return true;
+  std::printf("[il] held-out check: no demonstrations beyond the %zu used (write more with --expert-demos)\n",
+              split.training.size());
+  return false;
+}
+
 /// The held-out check of a learned constraint (docs/algorithms.md, "Held-out demonstrations"): the last epoch of
 /// a driver given the held-out episodes (SafeIL::set_held_out_demonstrations at safe TL's lambda) holds the mean
 /// learned cost of the training and of the held-out demonstrations under the final constraint. Prints one line;
 /// returns the JSON object of il/metrics.json's "held_out_check" (null without held-out episodes).
 inline dial::io::Json held_out_check(const alg::Progress& last, const DemonstrationSplit& split, double lambda) {
-  if (split.held_out.empty()) {
-    std::printf("[il] held-out check: no demonstrations beyond the %zu used (write more with --expert-demos)\n",
-                split.training.size());
-    return dial::io::Json();
-  }
+  if (!has_held_out(split)) return dial::io::Json();
   const double training = last.training_demo_cost, held_out = last.held_out_demo_cost;
   std::printf("[il] held-out check at lambda = %g: learned cost %.4f per step on the %zu training demonstrations, "
               "%.4f on the %zu held-out ones\n",
@@ -401,6 +405,38 @@ inline dial::io::Json held_out_check(const alg::Progress& last, const Demonstrat
                                  {"training_cost", training},
                                  {"held_out_episodes", static_cast<std::int64_t>(split.held_out.size())},
                                  {"held_out_cost", held_out}});
+}
+
+/// The rank (MerlRewardProgress::held_out_rank) above which MERL's held-out check warns: a training episode of
+/// the experts rated above a held-out one at least three times in four (0.5: no difference).
+inline constexpr double kMemorisationRank = 0.75;
+
+/// MERL's held-out check (docs/baselines.md, "Held-out check"): the last epoch of MerlIL given the held-out
+/// episodes holds the mean average inferred reward per step of the training and of the held-out demonstrations
+/// and how often a training episode is rated above a held-out one. Prints one line; returns il/metrics.json's
+/// "held_out_check" (null without held-out episodes).
+inline dial::io::Json merl_held_out_check(const alg::baselines::MerlRewardProgress& last,
+                                          const DemonstrationSplit& split) {
+  if (!has_held_out(split)) return dial::io::Json();
+  const double training = last.training_demo_reward, held_out = last.held_out_demo_reward;
+  std::printf("[il] held-out check: learned reward %.4f per step on the %zu training demonstrations, %.4f on the "
+              "%zu held-out ones, %.4f on the last batch; a training episode is rated above a held-out one with "
+              "probability %.3f\n",
+              training, split.training.size(), held_out, split.held_out.size(), last.nominal_reward,
+              last.held_out_rank);
+  if (last.held_out_rank > kMemorisationRank) {
+    std::printf("[il] warning: the learned reward rates its training episodes above held-out ones of the same "
+                "experts with probability %.3f; it has likely memorised its demonstrations (docs/baselines.md, "
+                "\"Held-out check\")\n",
+                last.held_out_rank);
+  }
+  return dial::io::Json::object({{"quantity", "learned_reward"},
+                                 {"training_episodes", static_cast<std::int64_t>(split.training.size())},
+                                 {"training_reward", training},
+                                 {"held_out_episodes", static_cast<std::int64_t>(split.held_out.size())},
+                                 {"held_out_reward", held_out},
+                                 {"batch_reward", last.nominal_reward},
+                                 {"rank", last.held_out_rank}});
 }
 
 inline alg::LearnedBudget learned_budget_of(const std::string& name) {
@@ -606,12 +642,13 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
         if (o.constraint_lr != -1.0) cfg.reward.optimizer.learning_rate = o.constraint_lr;
         if (o.constraint_kl_bound != -1.0) cfg.reward.weight_kl_bound = o.constraint_kl_bound;
         alg::baselines::MerlIL<Env> il(task.exploration, std::move(demos), cfg);
+        if (!split.held_out.empty()) il.set_held_out_demonstrations(split.held_out);
         train(il, false);
         il.reward_models().front().save((out / "il" / "reward_model.bin").string());
         save_normalization((out / "il" / "reward_normalization.bin").string(), il.reward_normalization());
         alg::baselines::save_observation_normalizer((out / "il" / "observation_normalizer.bin").string(),
                                                     il.learner().observation_normalizer());
-        evaluate_il(il.policy());
+        evaluate_il(il.policy(), merl_held_out_check(il.reward_history().back(), split));
         if (task.lift) {
           constexpr double automatic = std::numeric_limits<double>::quiet_NaN();  // the map's min / max
           write_map(out / "il" / "learned_reward",

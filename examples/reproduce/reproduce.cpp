@@ -665,7 +665,8 @@ Tables aggregate(const std::vector<Job>& jobs, const Options& o, const std::vect
   md << "Held-out gap: the learned cost per step (at the stage's risk level) of the expert file's demonstrations "
         "beyond those safe IL used, minus that of the ones it used (`held_out_check` in il/metrics.json; DIAL and "
         "MECL with demonstrations held out; n in parentheses when fewer seeds have it). Near 0: the constraint "
-        "rates fresh expert episodes as it rates its own; large: it memorised them.\n\n";
+        "rates fresh expert episodes as it rates its own; large: it memorised them. MERL's check is of its learned "
+        "reward, whose scale is arbitrary: its rank is in its il/metrics.json.\n\n";
   md << "| environment | demos | method | SE (ours) | SE (paper) | CR (ours) | CR (paper) | held-out gap | n |\n";
   md << "| --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
   std::vector<int> demos_all = o.demos;

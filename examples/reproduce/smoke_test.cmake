@@ -46,18 +46,21 @@ foreach(m dial mecl merl)
   endif()
 endforeach()
 
-# 1c. DIAL's and MECL's IL metrics carry the held-out check of their constraint (the expert stage writes 50
-#     demonstrations, --demos 1 learns from one: 49 held out); MERL's, which learns no constraint, do not.
+# 1c. The IL metrics carry the held-out check (the expert stage writes 50 demonstrations, --demos 1 learns from
+#     one: 49 held out): of the learned cost for DIAL and MECL, of the learned reward for MERL.
 foreach(m dial mecl merl)
   file(READ "${WORK}/run/mountain-car/seed1/${m}-d1/il/metrics.json" metrics)
   string(FIND "${metrics}" "\"held_out_episodes\": 49" at)
-  if((m STREQUAL "merl" AND NOT at EQUAL -1) OR (NOT m STREQUAL "merl" AND at EQUAL -1))
-    message(FATAL_ERROR "${m}'s il/metrics.json: held_out_check present where it should not be, or missing:\n"
+  string(FIND "${metrics}" "\"held_out_cost\"" cost_at)
+  string(FIND "${metrics}" "\"held_out_reward\"" reward_at)
+  if(at EQUAL -1 OR (m STREQUAL "merl" AND (reward_at EQUAL -1 OR NOT cost_at EQUAL -1))
+     OR (NOT m STREQUAL "merl" AND (cost_at EQUAL -1 OR NOT reward_at EQUAL -1)))
+    message(FATAL_ERROR "${m}'s il/metrics.json: the held-out check is missing or of the wrong quantity:\n"
                         "${metrics}")
   endif()
 endforeach()
 
-# 1d. Table 1 shows that check as the held-out gap: a number for DIAL and MECL, "-" for MERL.
+# 1d. Table 1 shows the constraints' check as the held-out gap: a number for DIAL and MECL, "-" for MERL.
 foreach(m dial mecl)
   if(NOT tables MATCHES "\\| MountainCar \\| 1 \\| ${m} \\|[^\n]*\\| -?[0-9]+\\.[0-9]+ ± [0-9]+\\.[0-9]+ \\| 1/1 \\|")
     message(FATAL_ERROR "Table 1 lacks ${m}'s held-out gap:\n${tables}")

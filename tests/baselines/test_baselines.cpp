@@ -308,6 +308,82 @@ TEST_CASE("MERL TL adds the average inferred reward to the target reward", "[bas
   for (Index i = 0; i < 5; ++i) CHECK(avg(i) == Approx(0.5 * (r0(i) + r1(i))).epsilon(1e-14));
 }
 
+TEST_CASE("MERL held-out check: the average inferred reward of training and held-out demonstrations", "[baselines]") {
+  const auto env = tiny_nav();
+  const auto demos = hand_demonstrations(env, 4);
+  const auto held_out = hand_demonstrations(env, 3, 91);  // the same hand expert, other start states
+  const std::vector<std::vector<dial::Trajectory>> tasks{{demos[0], demos[1]}, {demos[2], demos[3]}};
+  auto run = [&](bool check) {
+    base::MerlIL<dial::envs::BasicNav> il(env, tasks, tiny_merl_il());
+    if (check) il.set_held_out_demonstrations(held_out);
+    il.init(5);
+    while (!il.done()) (void)il.step();
+    return il;
+  };
+  const auto with = run(true);
+  const auto without = run(false);
+  // Learning is unchanged.
+  CHECK(flat(with.policy().parameters()) == flat(without.policy().parameters()));
+  for (std::size_t k = 0; k < 2; ++k) {
+    CHECK(flat(with.reward_models()[k].network().parameters()) ==
+          flat(without.reward_models()[k].network().parameters()));
+  }
+  // The values are (1/K) sum_k r_k per step, computed again here from the trained models.
+  const auto input = tiny_merl_il().reward_input;
+  auto mean_average_reward = [&](const std::vector<dial::Trajectory>& set) {
+    Matrix rows = alg::constraint_rows(set, input);
+    with.reward_normalization().apply(rows);
+    Vector r0(rows.rows()), r1(rows.rows());
+    with.reward_models()[0].reward(rows, r0);
+    with.reward_models()[1].reward(rows, r1);
+    return 0.5 * (r0.mean() + r1.mean());
+  };
+  for (const auto& r : with.reward_history()) {
+    CHECK(std::isfinite(r.training_demo_reward));
+    CHECK(std::isfinite(r.held_out_demo_reward));
+  }
+  const auto& last = with.reward_history().back();
+  CHECK(last.training_demo_reward == Approx(mean_average_reward(demos)).epsilon(1e-12));
+  CHECK(last.held_out_demo_reward == Approx(mean_average_reward(held_out)).epsilon(1e-12));
+  CHECK(last.training_demo_reward != last.held_out_demo_reward);
+  for (const auto& r : without.reward_history()) {
+    CHECK(std::isnan(r.training_demo_reward));
+    CHECK(std::isnan(r.held_out_demo_reward));
+  }
+
+  // The rank: how often a training episode's mean reward exceeds a held-out one's, from the same models.
+  auto episode_means = [&](const std::vector<dial::Trajectory>& set) {
+    Vector out(static_cast<Index>(set.size()));
+    for (std::size_t e = 0; e < set.size(); ++e) out(static_cast<Index>(e)) = mean_average_reward({set[e]});
+    return out;
+  };
+  const Vector train_means = episode_means(demos), held_means = episode_means(held_out);
+  double wins = 0.0;
+  for (Index i = 0; i < train_means.size(); ++i) {
+    for (Index j = 0; j < held_means.size(); ++j) wins += train_means(i) > held_means(j) ? 1.0 : 0.0;
+  }
+  CHECK(last.held_out_rank == Approx(wins / 12.0).epsilon(1e-12));
+  for (const auto& r : without.reward_history()) CHECK(std::isnan(r.held_out_rank));
+
+  // rank_probability on hand values: ties count half.
+  const Vector a = (Vector(3) << 1.0, 2.0, 3.0).finished();
+  CHECK(base::rank_probability(a, (Vector(2) << 0.0, 0.5).finished()) == 1.0);
+  CHECK(base::rank_probability(a, (Vector(1) << 4.0).finished()) == 0.0);
+  CHECK(base::rank_probability(a, a) == Approx(0.5));
+  CHECK(base::rank_probability(a, (Vector(2) << 2.0, 2.5).finished()) == Approx(2.5 / 6.0));  // 3 > both, 2 = 2
+  CHECK_THROWS_WITH(base::rank_probability(a, Vector(0)), Catch::Contains("non-empty"));
+  CHECK_THROWS_AS(base::rank_probability(a, (Vector(1) << std::nan("")).finished()), dial::InvalidArgument);
+
+  // Bad input.
+  base::MerlIL<dial::envs::BasicNav> il(env, tasks, tiny_merl_il());
+  CHECK_THROWS_WITH(il.set_held_out_demonstrations({}), Catch::Contains("at least one"));
+  auto wrong = held_out;
+  wrong[1].observations.conservativeResize(Eigen::NoChange, 1);  // drops a column: no new entries
+  CHECK_THROWS_AS(il.set_held_out_demonstrations(wrong), dial::DimensionError);
+  il.init(1);
+  CHECK_THROWS_WITH(il.set_held_out_demonstrations(held_out), Catch::Contains("before init"));
+}
+
 TEST_CASE("MECL: SafeIL / SafeTL with the logistic constraint, seeded and bit-identical", "[baselines]") {
   const auto env = tiny_nav();
   const auto demos = hand_demonstrations(env, 4);

@@ -350,7 +350,30 @@ struct MerlRewardProgress {
   double expert_reward = 0.0;   ///< mean learned reward on the demonstration rows
   double nominal_reward = 0.0;  ///< mean learned reward on the epoch's batch
   Index reward_updates = 0;     ///< reward steps taken over all task models (the early stop skips the rest)
+  /// With held-out demonstrations (MerlIL::set_held_out_demonstrations): the mean per step, after the epoch's
+  /// reward updates, of the average inferred reward (1/K) sum_k r_k (what MerlTL adds to the target reward) on
+  /// every training demonstration and on the held-out ones, and held_out_rank = rank_probability of the
+  /// training episodes' mean rewards over the held-out episodes' (scale-free: 0.5 when fresh episodes of the
+  /// experts are rated as the training ones, 1 when every training episode is rated above every held-out one).
+  /// NaN without held-out demonstrations.
+  double training_demo_reward = std::numeric_limits<double>::quiet_NaN();
+  double held_out_demo_reward = std::numeric_limits<double>::quiet_NaN();
+  double held_out_rank = std::numeric_limits<double>::quiet_NaN();
 };
+
+/// P(A > B) + P(A = B) / 2 for A drawn uniformly from `a` and B from `b` (the area under the ROC curve, or the
+/// Mann-Whitney U statistic over |a| |b|). Throws InvalidArgument for an empty or non-finite input. O(|a| |b|).
+[[nodiscard]] inline double rank_probability(const Eigen::Ref<const Vector>& a, const Eigen::Ref<const Vector>& b) {
+  require(a.size() > 0 && b.size() > 0, "rank_probability needs two non-empty samples, got ", a.size(), " and ",
+          b.size(), " values");
+  require_all_finite("rank_probability first sample", a);
+  require_all_finite("rank_probability second sample", b);
+  double wins = 0.0;
+  for (Index i = 0; i < a.size(); ++i) {
+    for (Index j = 0; j < b.size(); ++j) wins += a(i) > b(j) ? 1.0 : (a(i) == b(j) ? 0.5 : 0.0);
+  }
+  return wins / (static_cast<double>(a.size()) * static_cast<double>(b.size()));
+}
 
 /// PPO settings of MERL's forward step: the ordinary PPO of SafeTL (10 passes of minibatch 64, the action
 /// entropy bonus beta = 0.01 of the paper's safe-TL table, the KL early stop), no cost critic.
@@ -498,18 +521,26 @@ class MerlIL {
     require(!tasks_.empty(), "MERL needs at least one task of demonstrations");
     for (std::size_t k = 0; k < tasks_.size(); ++k) {
       require(!tasks_[k].empty(), "MERL task ", k, " has no demonstrations");
-      for (std::size_t i = 0; i < tasks_[k].size(); ++i) {
-        const auto& d = tasks_[k][i];
-        d.validate();
-        require(d.length() > 0, "MERL task ", k, " demonstration ", i, " is empty");
-        require_dimension("MERL demonstration observations", d.observations.cols(), env_.observation_dim());
-        require_dimension("MERL demonstration actions", d.actions.cols(), env_.action_dim());
-      }
+      check_demonstrations(tasks_[k], message("MERL task ", k, " demonstration"));
     }
   }
   /// One task.
   MerlIL(Env env, std::vector<Trajectory> demonstrations, MerlILConfig config)
       : MerlIL(std::move(env), std::vector<std::vector<Trajectory>>{std::move(demonstrations)}, std::move(config)) {}
+
+  /// Demonstrations of the same experts that the reward models do not learn from (e.g. the rest of the file).
+  /// After every epoch, MerlRewardProgress::training_demo_reward and held_out_demo_reward hold the mean average
+  /// inferred reward per step of the training demonstrations (all tasks) and of these, and held_out_rank how
+  /// often a training episode is rated above a held-out one: a reward that memorises its training episodes rates
+  /// held-out ones of the same experts below them (docs/baselines.md, "Held-out check"). Learning is unchanged.
+  /// Call before init(); throws InvalidArgument for no demonstrations or an empty one, DimensionError for the
+  /// wrong observation or action size.
+  void set_held_out_demonstrations(std::vector<Trajectory> held_out) {
+    require(!forward_.ppo.has_value(), "MerlIL::set_held_out_demonstrations must be called before init(seed)");
+    require(!held_out.empty(), "MerlIL::set_held_out_demonstrations needs at least one demonstration");
+    check_demonstrations(held_out, "MERL held-out demonstration");
+    held_out_ = std::move(held_out);
+  }
 
   void init(std::uint64_t seed) {
     const Generator root(seed);
@@ -537,6 +568,20 @@ class MerlIL {
         row += d.length();
       }
       task_begin_.push_back(std::move(begin));
+    }
+    if (!held_out_.empty()) {
+      training_rows_ = constraint_rows(all, config_.reward_input);
+      normalization_.apply(training_rows_);
+      held_out_rows_ = constraint_rows(held_out_, config_.reward_input);
+      normalization_.apply(held_out_rows_);
+      training_values_.resize(training_rows_.rows());
+      held_out_values_.resize(held_out_rows_.rows());
+      training_lengths_.clear();
+      for (const auto& d : all) training_lengths_.push_back(d.length());
+      held_out_lengths_.clear();
+      for (const auto& d : held_out_) held_out_lengths_.push_back(d.length());
+      training_episode_means_.resize(static_cast<Index>(all.size()));
+      held_out_episode_means_.resize(static_cast<Index>(held_out_.size()));
     }
     sample_gen_ = root.split(3);
     environment_steps_ = 0;
@@ -578,6 +623,15 @@ class MerlIL {
       auto& values = expert_values_[k];
       models_[k].reward(task_rows_[k], values);
       r.expert_reward += values.mean() / static_cast<double>(models_.size());
+    }
+    if (!held_out_.empty()) {
+      average_reward(models_, training_rows_, training_values_, training_scratch_);
+      average_reward(models_, held_out_rows_, held_out_values_, held_out_scratch_);
+      r.training_demo_reward = training_values_.mean();
+      r.held_out_demo_reward = held_out_values_.mean();
+      episode_means(training_values_, training_lengths_, training_episode_means_);
+      episode_means(held_out_values_, held_out_lengths_, held_out_episode_means_);
+      r.held_out_rank = rank_probability(training_episode_means_, held_out_episode_means_);
     }
     const auto stats = forward_.update();
     Progress p;
@@ -621,6 +675,24 @@ class MerlIL {
     return *forward_.ppo;
   }
 
+  void check_demonstrations(const std::vector<Trajectory>& demos, const std::string& what) const {
+    for (std::size_t i = 0; i < demos.size(); ++i) {
+      const auto& d = demos[i];
+      d.validate();
+      require(d.length() > 0, what, " ", i, " is empty");
+      require_dimension(message(what, " ", i, " observations"), d.observations.cols(), env_.observation_dim());
+      require_dimension(message(what, " ", i, " actions"), d.actions.cols(), env_.action_dim());
+    }
+  }
+
+  static void episode_means(const Vector& values, const std::vector<Index>& lengths, Vector& out) {
+    Index row = 0;
+    for (std::size_t e = 0; e < lengths.size(); ++e) {
+      out(static_cast<Index>(e)) = values.segment(row, lengths[e]).mean();
+      row += lengths[e];
+    }
+  }
+
   void sample_expert_rows(std::size_t k) {
     const auto& demos = tasks_[k];
     const Index m = config_.expert_trajectories_per_step;
@@ -647,14 +719,17 @@ class MerlIL {
 
   Env env_;
   std::vector<std::vector<Trajectory>> tasks_;
+  std::vector<Trajectory> held_out_;
   MerlILConfig config_;
   detail::MerlForward<Env> forward_;
   std::vector<RewardModel> models_;
   std::vector<Matrix> task_rows_;
   std::vector<std::vector<Index>> task_begin_;
   RowNormalization normalization_;
-  Matrix nominal_rows_, expert_rows_;
-  Vector scratch_;
+  Matrix nominal_rows_, expert_rows_, training_rows_, held_out_rows_;
+  Vector scratch_, training_values_, held_out_values_, training_scratch_, held_out_scratch_;
+  Vector training_episode_means_, held_out_episode_means_;
+  std::vector<Index> training_lengths_, held_out_lengths_;
   std::vector<Vector> expert_values_;
   std::vector<Index> picks_;
   std::vector<char> stopped_;
