@@ -250,7 +250,7 @@ TEST_CASE("driver configurations reject bad values naming them", "[algorithms]")
   const auto env = tiny_nav();
   CHECK_THROWS_AS(alg::SafeIL<dial::envs::BasicNav>(env, {}, tiny_il_config()), dial::Error);
   auto demos = hand_demonstrations(env, 2);
-  demos[0].actions.conservativeResize(Eigen::NoChange, 3);
+  demos[0].actions.conservativeResizeLike(Matrix::Zero(demos[0].actions.rows(), 3));  // new entries 0
   CHECK_THROWS_AS(alg::SafeIL<dial::envs::BasicNav>(env, demos, tiny_il_config()), dial::Error);
   alg::SafeIL<dial::envs::BasicNav> not_started(env, hand_demonstrations(env, 2), tiny_il_config());
   CHECK_THROWS_WITH(not_started.step(), Catch::Contains("init"));
@@ -336,7 +336,7 @@ TEST_CASE("SafeIL, SafeTL and the TASE expert: seeded runs are bit-identical", "
     CHECK_THROWS_WITH(il.set_held_out_demonstrations(held_out, 0.0), Catch::Contains("got 0"));
     CHECK_THROWS_WITH(il.set_held_out_demonstrations({}, 0.3), Catch::Contains("at least one"));
     auto bad = held_out;
-    bad[0].observations.conservativeResize(Eigen::NoChange, 5);
+    bad[0].observations.conservativeResizeLike(Matrix::Zero(bad[0].observations.rows(), 5));  // new entries 0
     CHECK_THROWS_AS(il.set_held_out_demonstrations(bad, 0.3), dial::DimensionError);
     il.init(1);
     CHECK_THROWS_WITH(il.set_held_out_demonstrations(held_out, 0.3), Catch::Contains("before init"));

@@ -500,7 +500,7 @@ TEST_CASE("baseline configurations: presets and bad values raising dial::Error",
   CHECK_THROWS_WITH(Merl(env, std::vector<std::vector<dial::Trajectory>>{demos, {}}, tiny_merl_il()),
                     Catch::Contains("task 1"));
   auto bad = demos;
-  bad[0].actions.conservativeResize(Eigen::NoChange, 3);
+  bad[0].actions.conservativeResizeLike(Matrix::Zero(bad[0].actions.rows(), 3));  // new entries 0
   CHECK_THROWS_AS(Merl(env, bad, tiny_merl_il()), dial::Error);
   Merl not_started(env, demos, tiny_merl_il());
   CHECK_THROWS_WITH(not_started.step(), Catch::Contains("init"));

@@ -371,7 +371,7 @@ TEST_CASE("save_demonstrations validates its input and leaves no partial file", 
   TempPath file(".hdf5");
   CHECK_THROWS_AS(io::save_demonstrations(file, {}), dial::InvalidArgument);
   auto demos = sample_demonstrations();
-  demos[1].actions.conservativeResize(Eigen::NoChange, 3);
+  demos[1].actions.conservativeResizeLike(Matrix::Zero(demos[1].actions.rows(), 3));  // new entries 0
   CHECK_THROWS_AS(io::save_demonstrations(file, demos), dial::DimensionError);
   demos = sample_demonstrations();
   demos[2].rewards.resize(4);
