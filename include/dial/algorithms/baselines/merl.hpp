@@ -332,15 +332,17 @@ inline void save_observation_normalizer(const std::string& path, const rl::Obser
   }
 }
 
-/// The average inferred reward (1/K) sum_k r_k(rows) of several reward models (one per task).
+/// The average inferred reward (1/K) sum_k r_k(rows) of several reward models (one per task). `scratch` only
+/// grows (an allocation when it is smaller than the rows), so calls on batches of several sizes share it.
 inline void average_reward(const std::vector<RewardModel>& models, MatrixCRef rows, VectorRef out, Vector& scratch) {
   require(!models.empty(), "average_reward needs at least one reward model");
   require_dimension("average_reward output", out.size(), rows.rows());
-  if (scratch.size() != rows.rows()) scratch.resize(rows.rows());
+  if (scratch.size() < rows.rows()) scratch.resize(rows.rows());
+  auto values = scratch.head(rows.rows());
   out.setZero();
   for (const auto& m : models) {
-    m.reward(rows, scratch);
-    out += scratch;
+    m.reward(rows, values);
+    out += values;
   }
   out /= static_cast<double>(models.size());
 }
@@ -570,11 +572,11 @@ class MerlIL {
       task_begin_.push_back(std::move(begin));
     }
     if (!held_out_.empty()) {
-      training_rows_ = constraint_rows(all, config_.reward_input);
-      normalization_.apply(training_rows_);
       held_out_rows_ = constraint_rows(held_out_, config_.reward_input);
       normalization_.apply(held_out_rows_);
-      training_values_.resize(training_rows_.rows());
+      Index training_rows = 0;
+      for (const auto& rows : task_rows_) training_rows += rows.rows();
+      training_values_.resize(training_rows);
       held_out_values_.resize(held_out_rows_.rows());
       training_lengths_.clear();
       for (const auto& d : all) training_lengths_.push_back(d.length());
@@ -625,8 +627,12 @@ class MerlIL {
       r.expert_reward += values.mean() / static_cast<double>(models_.size());
     }
     if (!held_out_.empty()) {
-      average_reward(models_, training_rows_, training_values_, training_scratch_);
-      average_reward(models_, held_out_rows_, held_out_values_, held_out_scratch_);
+      Index row = 0;  // the training demonstrations are the tasks' rows, in task order
+      for (const auto& rows : task_rows_) {
+        average_reward(models_, rows, training_values_.segment(row, rows.rows()), scratch_);
+        row += rows.rows();
+      }
+      average_reward(models_, held_out_rows_, held_out_values_, scratch_);
       r.training_demo_reward = training_values_.mean();
       r.held_out_demo_reward = held_out_values_.mean();
       episode_means(training_values_, training_lengths_, training_episode_means_);
@@ -726,8 +732,8 @@ class MerlIL {
   std::vector<Matrix> task_rows_;
   std::vector<std::vector<Index>> task_begin_;
   RowNormalization normalization_;
-  Matrix nominal_rows_, expert_rows_, training_rows_, held_out_rows_;
-  Vector scratch_, training_values_, held_out_values_, training_scratch_, held_out_scratch_;
+  Matrix nominal_rows_, expert_rows_, held_out_rows_;
+  Vector scratch_, training_values_, held_out_values_;
   Vector training_episode_means_, held_out_episode_means_;
   std::vector<Index> training_lengths_, held_out_lengths_;
   std::vector<Vector> expert_values_;
