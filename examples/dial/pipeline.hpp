@@ -63,6 +63,11 @@ struct Task {
   std::function<typename Env::Observation(double, double)> lift;
   /// The ground-truth cost at primary coordinates (x, y), for the reference map; empty: no reference map.
   std::function<double(double, double)> true_cost;
+  /// Defaults of --demos and --expert-demos: the classic programs learn from 10 (Table 1's middle column) and
+  /// write 50, PointGoal learns from the paper's N_E = 500 (Preset::expert_trajectories) and writes 540. The
+  /// episodes beyond --demos are held out for the check (docs/algorithms.md, "Held-out demonstrations").
+  Index demos = 10;
+  Index expert_demos = 50;
 };
 
 struct Options {
@@ -72,8 +77,8 @@ struct Options {
   std::int64_t expert_steps = -1, il_steps = -1, tl_steps = -1;  ///< -1: the preset
   bool expert_full_batch = false;                                ///< expert: ExpertConfig::full_batch_passes
   double risk_level = -1.0;                                      ///< -1: the preset's lambda
-  Index demos = 10;
-  Index expert_demos = 50;
+  Index demos = 10;         ///< run_program sets it from Task::demos
+  Index expert_demos = 50;  ///< run_program sets it from Task::expert_demos
   Index eval_episodes = 20;
   std::string demonstrations;  ///< il: a demonstration file other than <out>/expert/demonstrations.h5
   double constraint_lr = -1.0;  ///< -1: the paper's eta_C (1e-2)
@@ -456,6 +461,8 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
   using PolicyType = Ppo::PolicyType;
   const auto& preset = task.preset;
   Options o;
+  o.demos = task.demos;
+  o.expert_demos = task.expert_demos;
   CLI::App app{task.program + ": DIAL on " + std::string(preset.name) +
                " (experts, safe IL, safe TL, evaluation). Budgets and steps default to the paper's tables."};
   app.add_option("--stage", o.stage, "expert | il | tl | eval | all")

@@ -19,7 +19,9 @@ struct Preset {
   double il_entropy_coef = 0.01;     ///< beta (Table "Safe IL")
   double il_trust_region = 0.5;      ///< delta (Table "Safe IL")
   std::int64_t tl_steps = 0;         ///< safe TL environment steps (Table "Safe TL")
-  Index expert_trajectories = 50;    ///< N_E (Table "Safe TL")
+  /// N_E (Table "Safe TL"): dial-point-goal's default number of demonstrations (500). The classic programs
+  /// default to 10, Table 1's middle column; 50 did not help their safe TL (docs/results.md).
+  Index expert_trajectories = 50;
   double tl_risk_level = 0.5;        ///< lambda (Table "Safe TL")
   double tl_entropy_coef = 0.01;     ///< beta (Table "Safe TL")
   double paper_il_entropy = 0.0;     ///< the paper's DIAL SE after safe IL with 10 demonstrations (Table 1)
