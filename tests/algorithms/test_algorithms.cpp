@@ -250,8 +250,11 @@ TEST_CASE("driver configurations reject bad values naming them", "[algorithms]")
   const auto env = tiny_nav();
   CHECK_THROWS_AS(alg::SafeIL<dial::envs::BasicNav>(env, {}, tiny_il_config()), dial::Error);
   auto demos = hand_demonstrations(env, 2);
-  demos[0].actions.conservativeResizeLike(Matrix::Zero(demos[0].actions.rows(), 3));  // new entries 0
-  CHECK_THROWS_AS(alg::SafeIL<dial::envs::BasicNav>(env, demos, tiny_il_config()), dial::Error);
+  demos[1].actions.conservativeResizeLike(Matrix::Zero(demos[1].actions.rows(), 3));  // new entries 0
+  CHECK_THROWS_WITH(alg::SafeIL<dial::envs::BasicNav>(env, demos, tiny_il_config()),
+                    Catch::Contains("SafeIL demonstration 1 actions"));
+  CHECK_THROWS_AS(alg::check_demonstrations(demos, 2, 2, "d"), dial::DimensionError);
+  CHECK_NOTHROW(alg::check_demonstrations({demos[0]}, 2, 2, "d"));
   alg::SafeIL<dial::envs::BasicNav> not_started(env, hand_demonstrations(env, 2), tiny_il_config());
   CHECK_THROWS_WITH(not_started.step(), Catch::Contains("init"));
 }

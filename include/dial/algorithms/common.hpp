@@ -191,6 +191,20 @@ inline void constraint_rows(const RolloutBuffer& buffer, ConstraintInput input, 
   }
 }
 
+/// Throws unless every demonstration is consistent (Trajectory::validate), non-empty and of the environment's
+/// observation and action sizes (DimensionError); `what` names them in the message ("SafeIL demonstration" ->
+/// "SafeIL demonstration 3 is empty").
+inline void check_demonstrations(const std::vector<Trajectory>& demonstrations, Index observation_dim,
+                                 Index action_dim, const std::string& what) {
+  for (std::size_t i = 0; i < demonstrations.size(); ++i) {
+    const auto& d = demonstrations[i];
+    d.validate();
+    require(d.length() > 0, what, " ", i, " is empty");
+    require_dimension(message(what, " ", i, " observations"), d.observations.cols(), observation_dim);
+    require_dimension(message(what, " ", i, " actions"), d.actions.cols(), action_dim);
+  }
+}
+
 /// The constraint rows of a set of trajectories (Minari layout: N+1 observations), concatenated.
 inline Matrix constraint_rows(const std::vector<Trajectory>& trajectories, ConstraintInput input) {
   Index total = 0;

@@ -95,7 +95,7 @@ class SafeIL {
         estimator_(std::move(estimator)) {
     config_.validate();
     require(!demonstrations_.empty(), "SafeIL needs at least one expert demonstration");
-    check_demonstrations(demonstrations_, "SafeIL demonstration");
+    check_demonstrations(demonstrations_, env_.observation_dim(), env_.action_dim(), "SafeIL demonstration");
   }
 
   /// Demonstrations of the same experts that the constraint does not learn from (e.g. the rest of the file).
@@ -108,7 +108,7 @@ class SafeIL {
     require(!learner_.has_value(), "SafeIL::set_held_out_demonstrations must be called before init(seed)");
     require_in_left_open("SafeIL held-out check risk_level (lambda)", risk_level, 0.0, 1.0);
     require(!held_out.empty(), "SafeIL::set_held_out_demonstrations needs at least one demonstration");
-    check_demonstrations(held_out, "SafeIL held-out demonstration");
+    check_demonstrations(held_out, env_.observation_dim(), env_.action_dim(), "SafeIL held-out demonstration");
     held_out_ = std::move(held_out);
     check_risk_level_ = risk_level;
   }
@@ -258,17 +258,6 @@ class SafeIL {
   static const T* checked(const std::optional<T>& o) {
     require(o.has_value(), "SafeIL: call init(seed) first");
     return &*o;
-  }
-
-  // Every demonstration consistent, non-empty and of the environment's observation and action sizes.
-  void check_demonstrations(const std::vector<Trajectory>& demonstrations, const std::string& what) const {
-    for (std::size_t i = 0; i < demonstrations.size(); ++i) {
-      const auto& d = demonstrations[i];
-      d.validate();
-      require(d.length() > 0, what, " ", i, " is empty");
-      require_dimension(what + " observations", d.observations.cols(), env_.observation_dim());
-      require_dimension(what + " actions", d.actions.cols(), env_.action_dim());
-    }
   }
 
   // lambda ~ U(0, 1], the domain of the CVaR kernel (1 - U[0,1) never returns 0).

@@ -523,7 +523,8 @@ class MerlIL {
     require(!tasks_.empty(), "MERL needs at least one task of demonstrations");
     for (std::size_t k = 0; k < tasks_.size(); ++k) {
       require(!tasks_[k].empty(), "MERL task ", k, " has no demonstrations");
-      check_demonstrations(tasks_[k], message("MERL task ", k, " demonstration"));
+      check_demonstrations(tasks_[k], env_.observation_dim(), env_.action_dim(),
+                           message("MERL task ", k, " demonstration"));
     }
   }
   /// One task.
@@ -540,7 +541,7 @@ class MerlIL {
   void set_held_out_demonstrations(std::vector<Trajectory> held_out) {
     require(!forward_.ppo.has_value(), "MerlIL::set_held_out_demonstrations must be called before init(seed)");
     require(!held_out.empty(), "MerlIL::set_held_out_demonstrations needs at least one demonstration");
-    check_demonstrations(held_out, "MERL held-out demonstration");
+    check_demonstrations(held_out, env_.observation_dim(), env_.action_dim(), "MERL held-out demonstration");
     held_out_ = std::move(held_out);
   }
 
@@ -679,16 +680,6 @@ class MerlIL {
   const Ppo& checked() const {
     require(forward_.ppo.has_value(), "MerlIL: call init(seed) first");
     return *forward_.ppo;
-  }
-
-  void check_demonstrations(const std::vector<Trajectory>& demos, const std::string& what) const {
-    for (std::size_t i = 0; i < demos.size(); ++i) {
-      const auto& d = demos[i];
-      d.validate();
-      require(d.length() > 0, what, " ", i, " is empty");
-      require_dimension(message(what, " ", i, " observations"), d.observations.cols(), env_.observation_dim());
-      require_dimension(message(what, " ", i, " actions"), d.actions.cols(), env_.action_dim());
-    }
   }
 
   static void episode_means(const Vector& values, const std::vector<Index>& lengths, Vector& out) {
