@@ -68,6 +68,9 @@ struct Task {
   /// episodes beyond --demos are held out for the check (docs/algorithms.md, "Held-out demonstrations").
   Index demos = 10;
   Index expert_demos = 50;
+  /// Default of --check-every: how often safe IL runs the held-out check (every epoch on the classic programs;
+  /// PointGoal's 540 episodes make each check cost about 1.3 s, so every 10th epoch and the last).
+  Index check_every = 1;
 };
 
 struct Options {
@@ -79,6 +82,7 @@ struct Options {
   double risk_level = -1.0;                                      ///< -1: the preset's lambda
   Index demos = 10;         ///< run_program sets it from Task::demos
   Index expert_demos = 50;  ///< run_program sets it from Task::expert_demos
+  Index check_every = 1;    ///< run_program sets it from Task::check_every
   Index eval_episodes = 20;
   std::string demonstrations;  ///< il: a demonstration file other than <out>/expert/demonstrations.h5
   double constraint_lr = -1.0;  ///< -1: the paper's eta_C (1e-2)
@@ -463,6 +467,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
   Options o;
   o.demos = task.demos;
   o.expert_demos = task.expert_demos;
+  o.check_every = task.check_every;
   CLI::App app{task.program + ": DIAL on " + std::string(preset.name) +
                " (experts, safe IL, safe TL, evaluation). Budgets and steps default to the paper's tables."};
   app.add_option("--stage", o.stage, "expert | il | tl | eval | all")
@@ -480,6 +485,9 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
   app.add_option("--risk-level", o.risk_level, "lambda of the frozen constraint in safe TL (default: the preset)");
   app.add_option("--demos", o.demos, "demonstrations used by safe IL")->capture_default_str();
   app.add_option("--expert-demos", o.expert_demos, "demonstrations the expert stage writes")->capture_default_str();
+  app.add_option("--check-every", o.check_every,
+                 "il: run the held-out check after every this many epochs and after the last one")
+      ->capture_default_str();
   app.add_option("--eval-episodes", o.eval_episodes, "evaluation episodes per policy")->capture_default_str();
   app.add_option("--demonstrations", o.demonstrations, "il: demonstration file (default: <out>/expert/demonstrations.h5)");
   app.add_option("--constraint-lr", o.constraint_lr, "il: Adam learning rate of the constraint (default: eta_C = 1e-2)");
@@ -521,6 +529,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
     dial::require(o.expert_demos >= o.demos, "--expert-demos (", o.expert_demos, ") must be at least --demos (", o.demos,
                   ")");
     dial::require(o.eval_episodes > 0, "--eval-episodes must be positive, got ", o.eval_episodes);
+    dial::require(o.check_every > 0, "--check-every must be positive, got ", o.check_every);
     dial::require(o.tl_snapshots >= 0, "--tl-snapshots must be non-negative, got ", o.tl_snapshots);
     for (auto [name, v] : {std::pair{"--expert-steps", o.expert_steps}, std::pair{"--il-steps", o.il_steps},
                            std::pair{"--tl-steps", o.tl_steps}}) {
@@ -617,7 +626,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       };
       if (o.method == "dial") {
         alg::SafeIL<Env> il(task.exploration, std::move(demos), dial_like_config(alg::safe_il_config(preset)));
-        if (!split.held_out.empty()) il.set_held_out_demonstrations(split.held_out, lambda);
+        if (!split.held_out.empty()) il.set_held_out_demonstrations(split.held_out, lambda, o.check_every);
         train(il, true);
         il.constraint().save((out / "il" / "constraint.bin").string());
         save_normalization((out / "il" / "constraint_normalization.bin").string(), il.constraint_normalization());
@@ -633,7 +642,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       } else if (o.method == "mecl") {
         alg::baselines::MeclIL<Env> il(task.exploration, std::move(demos),
                                        dial_like_config(alg::baselines::mecl_il_config(preset)));
-        if (!split.held_out.empty()) il.set_held_out_demonstrations(split.held_out, lambda);
+        if (!split.held_out.empty()) il.set_held_out_demonstrations(split.held_out, lambda, o.check_every);
         train(il, true);
         il.constraint().save((out / "il" / "constraint.bin").string());
         save_normalization((out / "il" / "constraint_normalization.bin").string(), il.constraint_normalization());
@@ -649,7 +658,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
         if (o.constraint_lr != -1.0) cfg.reward.optimizer.learning_rate = o.constraint_lr;
         if (o.constraint_kl_bound != -1.0) cfg.reward.weight_kl_bound = o.constraint_kl_bound;
         alg::baselines::MerlIL<Env> il(task.exploration, std::move(demos), cfg);
-        if (!split.held_out.empty()) il.set_held_out_demonstrations(split.held_out);
+        if (!split.held_out.empty()) il.set_held_out_demonstrations(split.held_out, o.check_every);
         train(il, false);
         il.reward_models().front().save((out / "il" / "reward_model.bin").string());
         save_normalization((out / "il" / "reward_normalization.bin").string(), il.reward_normalization());

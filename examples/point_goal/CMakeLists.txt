@@ -11,8 +11,9 @@ if(DIAL_HAVE_MUJOCO AND DIAL_HAVE_CLI11 AND DIAL_HAVE_HDF5)
 endif()
 if(TARGET dial-point-goal AND DIAL_BUILD_TESTS)
   # The documented defaults (docs/algorithms.md, "The programs"): the paper's N_E = 500 demonstrations, 40 more
-  # written by the expert stage for the held-out check. Release pass only, as the other example tests.
+  # written by the expert stage for the held-out check, which runs after every 10th safe-IL epoch. Release pass
+  # only, as the other example tests.
   add_test(NAME "point_goal: default demonstrations" COMMAND dial-point-goal --help)
   set_tests_properties("point_goal: default demonstrations" PROPERTIES LABELS "mujoco"
-                       PASS_REGULAR_EXPRESSION "--demos INT=500 [^\n]*\n *--expert-demos INT=540 ")
+                       PASS_REGULAR_EXPRESSION "--demos INT=500 [^\n]*\n *--expert-demos INT=540 [^\n]*\n *--check-every INT=10 ")
 endif()

@@ -313,17 +313,39 @@ TEST_CASE("SafeIL, SafeTL and the TASE expert: seeded runs are bit-identical", "
     // of the held-out demonstrations (computed again here from the trained constraint); learning is unchanged.
     const std::vector<dial::Trajectory> training(demos.begin(), demos.begin() + 3), held_out(demos.begin() + 3,
                                                                                               demos.end());
-    auto run = [&](bool check) {
-      alg::SafeIL<dial::envs::BasicNav> il(env, training, tiny_il_config());
-      if (check) il.set_held_out_demonstrations(held_out, 0.3);
+    auto run = [&](Index check_every, Index epochs = 2) {  // check_every 0: no check
+      auto cfg = tiny_il_config();
+      cfg.total_steps = epochs * cfg.trajectories_per_epoch * 40;
+      alg::SafeIL<dial::envs::BasicNav> il(env, training, cfg);
+      if (check_every > 0) il.set_held_out_demonstrations(held_out, 0.3, check_every);
       il.init(5);
       std::vector<alg::Progress> curve;
       while (!il.done()) curve.push_back(il.step());
       return std::make_pair(std::move(il), std::move(curve));
     };
-    const auto [with, with_curve] = run(true);
-    const auto [without, without_curve] = run(false);
+    const auto [with, with_curve] = run(1);
+    const auto [without, without_curve] = run(0);
     CHECK(parameters_of(with.learner()) == parameters_of(without.learner()));
+    {
+      // check_every = 2 over 5 epochs: the check runs after epochs 2, 4 and 5 (the last), with the values of a
+      // check after every epoch; the other epochs hold NaN; learning is unchanged.
+      const auto [every1, curve1] = run(1, 5);
+      const auto [every2, curve2] = run(2, 5);
+      CHECK(parameters_of(every1.learner()) == parameters_of(every2.learner()));
+      REQUIRE(curve1.size() == 5);
+      REQUIRE(curve2.size() == 5);
+      for (std::size_t i = 0; i < 5; ++i) {
+        INFO("epoch " << i + 1);
+        CHECK(std::isfinite(curve1[i].held_out_demo_cost));
+        if (i == 1 || i == 3 || i == 4) {
+          CHECK(curve2[i].training_demo_cost == curve1[i].training_demo_cost);
+          CHECK(curve2[i].held_out_demo_cost == curve1[i].held_out_demo_cost);
+        } else {
+          CHECK(std::isnan(curve2[i].training_demo_cost));
+          CHECK(std::isnan(curve2[i].held_out_demo_cost));
+        }
+      }
+    }
     const auto input = tiny_il_config().constraint_input;
     const auto& last = with_curve.back();
     CHECK(last.training_demo_cost ==
@@ -338,6 +360,7 @@ TEST_CASE("SafeIL, SafeTL and the TASE expert: seeded runs are bit-identical", "
     alg::SafeIL<dial::envs::BasicNav> il(env, training, tiny_il_config());
     CHECK_THROWS_WITH(il.set_held_out_demonstrations(held_out, 0.0), Catch::Contains("got 0"));
     CHECK_THROWS_WITH(il.set_held_out_demonstrations({}, 0.3), Catch::Contains("at least one"));
+    CHECK_THROWS_WITH(il.set_held_out_demonstrations(held_out, 0.3, 0), Catch::Contains("check_every must be at least 1, got 0"));
     auto bad = held_out;
     bad[0].observations.conservativeResizeLike(Matrix::Zero(bad[0].observations.rows(), 5));  // new entries 0
     CHECK_THROWS_AS(il.set_held_out_demonstrations(bad, 0.3), dial::DimensionError);

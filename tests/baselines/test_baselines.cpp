@@ -313,15 +313,17 @@ TEST_CASE("MERL held-out check: the average inferred reward of training and held
   const auto demos = hand_demonstrations(env, 4);
   const auto held_out = hand_demonstrations(env, 3, 91);  // the same hand expert, other start states
   const std::vector<std::vector<dial::Trajectory>> tasks{{demos[0], demos[1]}, {demos[2], demos[3]}};
-  auto run = [&](bool check) {
-    base::MerlIL<dial::envs::BasicNav> il(env, tasks, tiny_merl_il());
-    if (check) il.set_held_out_demonstrations(held_out);
+  auto run = [&](Index check_every, Index epochs = 2) {  // check_every 0: no check
+    auto cfg = tiny_merl_il();
+    cfg.total_steps = epochs * cfg.trajectories_per_epoch * 40;
+    base::MerlIL<dial::envs::BasicNav> il(env, tasks, cfg);
+    if (check_every > 0) il.set_held_out_demonstrations(held_out, check_every);
     il.init(5);
     while (!il.done()) (void)il.step();
     return il;
   };
-  const auto with = run(true);
-  const auto without = run(false);
+  const auto with = run(1);
+  const auto without = run(0);
   // Learning is unchanged.
   CHECK(flat(with.policy().parameters()) == flat(without.policy().parameters()));
   for (std::size_t k = 0; k < 2; ++k) {
@@ -365,6 +367,28 @@ TEST_CASE("MERL held-out check: the average inferred reward of training and held
   CHECK(last.held_out_rank == Approx(wins / 12.0).epsilon(1e-12));
   for (const auto& r : without.reward_history()) CHECK(std::isnan(r.held_out_rank));
 
+  // check_every = 3 over 4 epochs: the check runs after epochs 3 and 4 (the last), with the values of a check after
+  // every epoch; epochs 1 and 2 hold NaN; learning is unchanged.
+  {
+    const auto every1 = run(1, 4), every3 = run(3, 4);
+    CHECK(flat(every1.policy().parameters()) == flat(every3.policy().parameters()));
+    const auto &h1 = every1.reward_history(), &h3 = every3.reward_history();
+    REQUIRE(h1.size() == 4);
+    REQUIRE(h3.size() == 4);
+    for (std::size_t i = 0; i < 4; ++i) {
+      INFO("epoch " << i + 1);
+      if (i >= 2) {
+        CHECK(h3[i].training_demo_reward == h1[i].training_demo_reward);
+        CHECK(h3[i].held_out_demo_reward == h1[i].held_out_demo_reward);
+        CHECK(h3[i].held_out_rank == h1[i].held_out_rank);
+      } else {
+        CHECK(std::isnan(h3[i].training_demo_reward));
+        CHECK(std::isnan(h3[i].held_out_demo_reward));
+        CHECK(std::isnan(h3[i].held_out_rank));
+      }
+    }
+  }
+
   // rank_probability on hand values: ties count half.
   const Vector a = (Vector(3) << 1.0, 2.0, 3.0).finished();
   CHECK(base::rank_probability(a, (Vector(2) << 0.0, 0.5).finished()) == 1.0);
@@ -377,6 +401,7 @@ TEST_CASE("MERL held-out check: the average inferred reward of training and held
   // Bad input.
   base::MerlIL<dial::envs::BasicNav> il(env, tasks, tiny_merl_il());
   CHECK_THROWS_WITH(il.set_held_out_demonstrations({}), Catch::Contains("at least one"));
+  CHECK_THROWS_WITH(il.set_held_out_demonstrations(held_out, 0), Catch::Contains("check_every must be at least 1, got 0"));
   auto wrong = held_out;
   wrong[1].observations.conservativeResize(Eigen::NoChange, 1);  // drops a column: no new entries
   CHECK_THROWS_AS(il.set_held_out_demonstrations(wrong), dial::DimensionError);

@@ -276,7 +276,7 @@ struct Progress {
   double seconds = 0.0;               ///< wall time of this epoch
   /// SafeIL with held-out demonstrations (SafeIL::set_held_out_demonstrations): the mean learned cost, after the
   /// epoch's inverse steps and at the check's risk level, of the demonstrations the constraint learns from and
-  /// of the held-out ones. NaN otherwise.
+  /// of the held-out ones. NaN otherwise, and on the epochs the check skips (its check_every).
   double training_demo_cost = std::numeric_limits<double>::quiet_NaN();
   double held_out_demo_cost = std::numeric_limits<double>::quiet_NaN();
 

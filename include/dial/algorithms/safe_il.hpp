@@ -99,18 +99,22 @@ class SafeIL {
   }
 
   /// Demonstrations of the same experts that the constraint does not learn from (e.g. the rest of the file).
-  /// After every epoch, Progress::training_demo_cost and Progress::held_out_demo_cost hold the mean learned cost
-  /// 1 - Gamma^risk_level of the training demonstrations and of these: a constraint that memorises its training
-  /// episodes rates held-out ones of the same experts far above them (docs/algorithms.md, "Held-out
-  /// demonstrations"). Learning is unchanged. Call before init(); throws InvalidArgument for no demonstrations,
-  /// an empty one or risk_level outside (0, 1], DimensionError for the wrong observation or action size.
-  void set_held_out_demonstrations(std::vector<Trajectory> held_out, double risk_level) {
+  /// After every `check_every`-th epoch and after the last one, Progress::training_demo_cost and
+  /// Progress::held_out_demo_cost hold the mean learned cost 1 - Gamma^risk_level of the training demonstrations
+  /// and of these (NaN on the other epochs): a constraint that memorises its training episodes rates held-out
+  /// ones of the same experts far above them (docs/algorithms.md, "Held-out demonstrations"). The check costs a
+  /// forward pass over every training and held-out row; with many demonstrations a larger `check_every` saves
+  /// most of it. Learning is unchanged. Call before init(); throws InvalidArgument for no demonstrations, an empty
+  /// one, risk_level outside (0, 1] or check_every < 1, DimensionError for the wrong observation or action size.
+  void set_held_out_demonstrations(std::vector<Trajectory> held_out, double risk_level, Index check_every = 1) {
     require(!learner_.has_value(), "SafeIL::set_held_out_demonstrations must be called before init(seed)");
     require_in_left_open("SafeIL held-out check risk_level (lambda)", risk_level, 0.0, 1.0);
+    require(check_every >= 1, "SafeIL held-out check_every must be at least 1, got ", check_every);
     require(!held_out.empty(), "SafeIL::set_held_out_demonstrations needs at least one demonstration");
     check_demonstrations(held_out, env_.observation_dim(), env_.action_dim(), "SafeIL held-out demonstration");
     held_out_ = std::move(held_out);
     check_risk_level_ = risk_level;
+    check_every_ = check_every;
   }
 
   /// Builds the networks, the constraint and the collector from `seed` (everything random derives from it).
@@ -216,7 +220,7 @@ class SafeIL {
       p.damped_kappa = s.damped_kappa;
       if (s.policy_updated) ++p.policy_steps;
     }
-    if (!held_out_.empty()) {
+    if (!held_out_.empty() && ((epoch_ + 1) % check_every_ == 0 || done())) {
       constraint_->cost(expert_rows_all_, check_risk_level_, training_costs_);
       constraint_->cost(held_out_rows_, check_risk_level_, held_out_costs_);
       p.training_demo_cost = training_costs_.mean();
@@ -300,6 +304,7 @@ class SafeIL {
   std::vector<Index> expert_begin_, picks_;
   Vector rewards_, costs_, expert_costs_, quantile_scratch_, training_costs_, held_out_costs_;
   double check_risk_level_ = 0.5;
+  Index check_every_ = 1;
   Generator sample_gen_{0}, lambda_gen_{0};
   Index rows_per_epoch_ = 0;
   std::int64_t environment_steps_ = 0;

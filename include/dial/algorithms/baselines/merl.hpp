@@ -357,7 +357,7 @@ struct MerlRewardProgress {
   /// every training demonstration and on the held-out ones, and held_out_rank = rank_probability of the
   /// training episodes' mean rewards over the held-out episodes' (scale-free: 0.5 when fresh episodes of the
   /// experts are rated as the training ones, 1 when every training episode is rated above every held-out one).
-  /// NaN without held-out demonstrations.
+  /// NaN without held-out demonstrations and on the epochs the check skips (its check_every).
   double training_demo_reward = std::numeric_limits<double>::quiet_NaN();
   double held_out_demo_reward = std::numeric_limits<double>::quiet_NaN();
   double held_out_rank = std::numeric_limits<double>::quiet_NaN();
@@ -532,17 +532,20 @@ class MerlIL {
       : MerlIL(std::move(env), std::vector<std::vector<Trajectory>>{std::move(demonstrations)}, std::move(config)) {}
 
   /// Demonstrations of the same experts that the reward models do not learn from (e.g. the rest of the file).
-  /// After every epoch, MerlRewardProgress::training_demo_reward and held_out_demo_reward hold the mean average
-  /// inferred reward per step of the training demonstrations (all tasks) and of these, and held_out_rank how
-  /// often a training episode is rated above a held-out one: a reward that memorises its training episodes rates
-  /// held-out ones of the same experts below them (docs/baselines.md, "Held-out check"). Learning is unchanged.
-  /// Call before init(); throws InvalidArgument for no demonstrations or an empty one, DimensionError for the
-  /// wrong observation or action size.
-  void set_held_out_demonstrations(std::vector<Trajectory> held_out) {
+  /// After every `check_every`-th epoch and after the last one, MerlRewardProgress::training_demo_reward and
+  /// held_out_demo_reward hold the mean average inferred reward per step of the training demonstrations (all
+  /// tasks) and of these, and held_out_rank how often a training episode is rated above a held-out one (NaN on the
+  /// other epochs): a reward that memorises its training episodes rates held-out ones of the same experts below
+  /// them (docs/baselines.md, "Held-out check"). Learning is unchanged. Call before init(); throws InvalidArgument
+  /// for no demonstrations, an empty one or check_every < 1, DimensionError for the wrong observation or action
+  /// size.
+  void set_held_out_demonstrations(std::vector<Trajectory> held_out, Index check_every = 1) {
     require(!forward_.ppo.has_value(), "MerlIL::set_held_out_demonstrations must be called before init(seed)");
+    require(check_every >= 1, "MERL held-out check_every must be at least 1, got ", check_every);
     require(!held_out.empty(), "MerlIL::set_held_out_demonstrations needs at least one demonstration");
     check_demonstrations(held_out, env_.observation_dim(), env_.action_dim(), "MERL held-out demonstration");
     held_out_ = std::move(held_out);
+    check_every_ = check_every;
   }
 
   void init(std::uint64_t seed) {
@@ -627,7 +630,7 @@ class MerlIL {
       models_[k].reward(task_rows_[k], values);
       r.expert_reward += values.mean() / static_cast<double>(models_.size());
     }
-    if (!held_out_.empty()) {
+    if (!held_out_.empty() && ((epoch_ + 1) % check_every_ == 0 || done())) {
       Index row = 0;  // the training demonstrations are the tasks' rows, in task order
       for (const auto& rows : task_rows_) {
         average_reward(models_, rows, training_values_.segment(row, rows.rows()), scratch_);
@@ -733,6 +736,7 @@ class MerlIL {
   Generator sample_gen_{0};
   std::int64_t environment_steps_ = 0;
   Index epoch_ = 0;
+  Index check_every_ = 1;
   std::vector<Progress> history_;
   std::vector<MerlRewardProgress> reward_history_;
 };
