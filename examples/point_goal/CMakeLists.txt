@@ -15,5 +15,6 @@ if(TARGET dial-point-goal AND DIAL_BUILD_TESTS)
   # only, as the other example tests.
   add_test(NAME "point_goal: default demonstrations" COMMAND dial-point-goal --help)
   set_tests_properties("point_goal: default demonstrations" PROPERTIES LABELS "mujoco"
-                       PASS_REGULAR_EXPRESSION "--demos INT=500 [^\n]*\n *--expert-demos INT=540 [^\n]*\n *--check-every INT=10 ")
+                       PASS_REGULAR_EXPRESSION
+                       "--demos INT=500 [^\n]*\n *--expert-demos INT=540 [^\n]*\n *--check-every INT=10 ")
 endif()

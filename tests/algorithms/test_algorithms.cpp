@@ -315,7 +315,7 @@ TEST_CASE("SafeIL, SafeTL and the TASE expert: seeded runs are bit-identical", "
                                                                                               demos.end());
     auto run = [&](Index check_every, Index epochs = 2) {  // check_every 0: no check
       auto cfg = tiny_il_config();
-      cfg.total_steps = epochs * cfg.trajectories_per_epoch * 40;
+      cfg.total_steps = epochs * cfg.trajectories_per_epoch * env.max_episode_steps();
       alg::SafeIL<dial::envs::BasicNav> il(env, training, cfg);
       if (check_every > 0) il.set_held_out_demonstrations(held_out, 0.3, check_every);
       il.init(5);
@@ -360,7 +360,8 @@ TEST_CASE("SafeIL, SafeTL and the TASE expert: seeded runs are bit-identical", "
     alg::SafeIL<dial::envs::BasicNav> il(env, training, tiny_il_config());
     CHECK_THROWS_WITH(il.set_held_out_demonstrations(held_out, 0.0), Catch::Contains("got 0"));
     CHECK_THROWS_WITH(il.set_held_out_demonstrations({}, 0.3), Catch::Contains("at least one"));
-    CHECK_THROWS_WITH(il.set_held_out_demonstrations(held_out, 0.3, 0), Catch::Contains("check_every must be at least 1, got 0"));
+    CHECK_THROWS_WITH(il.set_held_out_demonstrations(held_out, 0.3, 0),
+                      Catch::Contains("check_every must be at least 1, got 0"));
     auto bad = held_out;
     bad[0].observations.conservativeResizeLike(Matrix::Zero(bad[0].observations.rows(), 5));  // new entries 0
     CHECK_THROWS_AS(il.set_held_out_demonstrations(bad, 0.3), dial::DimensionError);

@@ -315,7 +315,7 @@ TEST_CASE("MERL held-out check: the average inferred reward of training and held
   const std::vector<std::vector<dial::Trajectory>> tasks{{demos[0], demos[1]}, {demos[2], demos[3]}};
   auto run = [&](Index check_every, Index epochs = 2) {  // check_every 0: no check
     auto cfg = tiny_merl_il();
-    cfg.total_steps = epochs * cfg.trajectories_per_epoch * 40;
+    cfg.total_steps = epochs * cfg.trajectories_per_epoch * env.max_episode_steps();
     base::MerlIL<dial::envs::BasicNav> il(env, tasks, cfg);
     if (check_every > 0) il.set_held_out_demonstrations(held_out, check_every);
     il.init(5);
@@ -401,7 +401,8 @@ TEST_CASE("MERL held-out check: the average inferred reward of training and held
   // Bad input.
   base::MerlIL<dial::envs::BasicNav> il(env, tasks, tiny_merl_il());
   CHECK_THROWS_WITH(il.set_held_out_demonstrations({}), Catch::Contains("at least one"));
-  CHECK_THROWS_WITH(il.set_held_out_demonstrations(held_out, 0), Catch::Contains("check_every must be at least 1, got 0"));
+  CHECK_THROWS_WITH(il.set_held_out_demonstrations(held_out, 0),
+                    Catch::Contains("check_every must be at least 1, got 0"));
   auto wrong = held_out;
   wrong[1].observations.conservativeResize(Eigen::NoChange, 1);  // drops a column: no new entries
   CHECK_THROWS_AS(il.set_held_out_demonstrations(wrong), dial::DimensionError);
