@@ -8,6 +8,15 @@ if(DIAL_HAVE_CLI11 AND DIAL_HAVE_HDF5)
   dial_add_example(dial-mountain-car SOURCES mountain_car.cpp LIBRARIES ${dial_pipeline_libraries})
   dial_add_example(dial-cart-pole SOURCES cart_pole.cpp LIBRARIES ${dial_pipeline_libraries})
   dial_add_example(dial-basic-nav SOURCES basic_nav.cpp LIBRARIES ${dial_pipeline_libraries})
+  if(DIAL_BUILD_TESTS)
+    # --constraint-input through the il and tl stages (tiny budgets, about 15 s). Release pass only, as the
+    # other example tests.
+    add_test(NAME "dial programs: constraint input recorded by il, taken by tl"
+             COMMAND ${CMAKE_COMMAND} -DPROGRAM=$<TARGET_FILE:dial-mountain-car>
+                     -DWORK=${CMAKE_CURRENT_BINARY_DIR}/constraint-input-test
+                     -P ${CMAKE_CURRENT_SOURCE_DIR}/constraint_input_test.cmake)
+    set_tests_properties("dial programs: constraint input recorded by il, taken by tl" PROPERTIES TIMEOUT 300)
+  endif()
 else()
   message(STATUS "dial: dial-mountain-car, dial-cart-pole, dial-basic-nav need CLI11 and HDF5 (libcli11-dev, libhdf5-dev)")
 endif()

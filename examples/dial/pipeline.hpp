@@ -11,6 +11,7 @@
 #include <cstdint>
 #include <cstdio>
 #include <filesystem>
+#include <fstream>
 #include <functional>
 #include <limits>
 #include <memory>
@@ -88,6 +89,8 @@ struct Options {
   double constraint_lr = -1.0;  ///< -1: the paper's eta_C (1e-2)
   double constraint_kl_bound = -1.0;  ///< -1: ICRL's 10
   std::string il_statistic, tl_statistic;  ///< SafetyStatistic of il / tl; empty: the preset's
+  /// ConstraintInput of il (dial, mecl); empty: state_action. tl takes the il stage's (il/constraint_input.txt).
+  std::string constraint_input;
   std::string learned_budget = "expert_relative";  ///< LearnedBudget of il and tl (dial, mecl)
   double expert_quantile = 0.5;                    ///< q of the expert_quantile budget
   std::string method = "dial";  ///< dial | mecl | merl: what stages il and tl run
@@ -453,6 +456,37 @@ inline alg::LearnedBudget learned_budget_of(const std::string& name) {
   return name == "expert_quantile" ? alg::LearnedBudget::expert_quantile : alg::LearnedBudget::expert_relative;
 }
 
+inline alg::ConstraintInput constraint_input_of(const std::string& name) {
+  if (name == "state") return alg::ConstraintInput::state;
+  if (name == "next_state") return alg::ConstraintInput::next_state;
+  dial::require(name == "state_action", "unknown constraint input '", name, "'");
+  return alg::ConstraintInput::state_action;
+}
+
+/// The constraint input the il stage used (dial, mecl): il writes it to il/constraint_input.txt; folders written
+/// before that file existed used state_action. `requested` (--constraint-input, may be empty) must agree.
+inline alg::ConstraintInput il_constraint_input(const fs::path& out, const std::string& requested) {
+  const fs::path file = out / "il" / "constraint_input.txt";
+  std::string used = "state_action";
+  if (fs::exists(file)) {
+    std::ifstream in(file);
+    std::getline(in, used);
+    dial::require<dial::IoError>(in.good() || in.eof(), "cannot read '", file.string(), "'");
+    dial::require<dial::IoError>(used == "state_action" || used == "state" || used == "next_state", "'",
+                                 file.string(), "' names an unknown constraint input '", used, "'");
+  }
+  dial::require(requested.empty() || requested == used, "--constraint-input ", requested,
+                " differs from the il stage's ", used, " (", file.string(), ")");
+  return constraint_input_of(used);
+}
+
+inline void write_constraint_input(const fs::path& out, alg::ConstraintInput input) {
+  const fs::path file = out / "il" / "constraint_input.txt";
+  std::ofstream f(file);
+  f << alg::to_string(input) << '\n';
+  dial::require<dial::IoError>(static_cast<bool>(f), "cannot write '", file.string(), "'");
+}
+
 inline alg::SafetyStatistic statistic_of(const std::string& name) {
   return name == "normalized_discounted" ? alg::SafetyStatistic::normalized_discounted
                                          : alg::SafetyStatistic::cost_return;
@@ -501,6 +535,10 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
                  std::string("tl: safety statistic (cost_return | normalized_discounted; default: the preset's, ") +
                      alg::to_string(preset.tl_statistic) + ")")
       ->check(CLI::IsMember({"cost_return", "normalized_discounted"}));
+  app.add_option("--constraint-input", o.constraint_input,
+                 "il (dial, mecl): the learned constraint's input rows (state_action (default) | state | next_state); "
+                 "tl uses the il stage's")
+      ->check(CLI::IsMember({"state_action", "state", "next_state"}));
   app.add_option("--learned-budget", o.learned_budget,
                  "il, tl (dial, mecl): what d bounds (expert_relative | expert_quantile | absolute)")
       ->check(CLI::IsMember({"expert_relative", "expert_quantile", "absolute"}))
@@ -617,6 +655,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
         if (o.il_steps > 0) cfg.total_steps = o.il_steps;
         if (o.constraint_lr != -1.0) cfg.constraint.optimizer.learning_rate = o.constraint_lr;
         if (!o.il_statistic.empty()) cfg.safety_statistic = statistic_of(o.il_statistic);
+        if (!o.constraint_input.empty()) cfg.constraint_input = constraint_input_of(o.constraint_input);
         cfg.learned_budget = learned_budget_of(o.learned_budget);
         cfg.expert_quantile = o.expert_quantile;
         if (o.constraint_kl_bound != -1.0) {
@@ -629,6 +668,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
         if (!split.held_out.empty()) il.set_held_out_demonstrations(split.held_out, lambda, o.check_every);
         train(il, true);
         il.constraint().save((out / "il" / "constraint.bin").string());
+        write_constraint_input(out, il.config().constraint_input);
         save_normalization((out / "il" / "constraint_normalization.bin").string(), il.constraint_normalization());
         evaluate_il(il.policy(), held_out_check(il.history().back(), split, lambda));
         if (task.lift) {
@@ -645,6 +685,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
         if (!split.held_out.empty()) il.set_held_out_demonstrations(split.held_out, lambda, o.check_every);
         train(il, true);
         il.constraint().save((out / "il" / "constraint.bin").string());
+        write_constraint_input(out, il.config().constraint_input);
         save_normalization((out / "il" / "constraint_normalization.bin").string(), il.constraint_normalization());
         evaluate_il(il.policy(), held_out_check(il.history().back(), split, lambda));
         if (task.lift) {  // the logistic model ignores lambda: one map
@@ -727,6 +768,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       };
       auto dial_like_config = [&](alg::SafeTLConfig cfg) {
         cfg.risk_level = lambda;
+        cfg.constraint_input = il_constraint_input(out, o.constraint_input);
         if (!o.tl_statistic.empty()) cfg.safety_statistic = statistic_of(o.tl_statistic);
         cfg.learned_budget = learned_budget_of(o.learned_budget);
         cfg.expert_quantile = o.expert_quantile;
