@@ -5,15 +5,10 @@
 file(REMOVE_RECURSE "${WORK}")
 set(tiny --seed 1 --eval-episodes 1 --quiet --out "${WORK}")
 
-function(run_program out_var rc_var)
-  execute_process(COMMAND "${PROGRAM}" ${ARGN} OUTPUT_VARIABLE output ERROR_VARIABLE errors RESULT_VARIABLE rc)
-  message(STATUS "${PROGRAM} ${ARGN} -> ${rc}\n${output}${errors}")
-  set(${out_var} "${output}${errors}" PARENT_SCOPE)
-  set(${rc_var} "${rc}" PARENT_SCOPE)
-endfunction()
+include("${CMAKE_CURRENT_LIST_DIR}/../run_capture.cmake")
 
-run_program(output rc --stage all --expert-steps 2000 --il-steps 2000 --tl-steps 2000 --expert-demos 12
-            --constraint-input state ${tiny})
+dial_run_capture(output rc "${PROGRAM}" --stage all --expert-steps 2000 --il-steps 2000 --tl-steps 2000
+                 --expert-demos 12 --constraint-input state ${tiny})
 if(NOT rc EQUAL 0)
   message(FATAL_ERROR "the run with --constraint-input state failed (exit ${rc})")
 endif()
@@ -22,18 +17,18 @@ if(NOT recorded STREQUAL "state\n")
   message(FATAL_ERROR "il/constraint_input.txt holds '${recorded}', expected 'state'")
 endif()
 
-run_program(output rc --stage tl --tl-steps 2000 ${tiny})
+dial_run_capture(output rc "${PROGRAM}" --stage tl --tl-steps 2000 ${tiny})
 if(NOT rc EQUAL 0)
   message(FATAL_ERROR "tl without --constraint-input did not take the il stage's input (exit ${rc})")
 endif()
 
-run_program(output rc --stage tl --tl-steps 2000 --constraint-input state_action ${tiny})
+dial_run_capture(output rc "${PROGRAM}" --stage tl --tl-steps 2000 --constraint-input state_action ${tiny})
 if(rc EQUAL 0 OR NOT output MATCHES "--constraint-input state_action differs from the il stage's state")
   message(FATAL_ERROR "a conflicting --constraint-input was not rejected")
 endif()
 
 file(WRITE "${WORK}/il/constraint_input.txt" "sideways\n")
-run_program(output rc --stage tl --tl-steps 2000 ${tiny})
+dial_run_capture(output rc "${PROGRAM}" --stage tl --tl-steps 2000 ${tiny})
 if(rc EQUAL 0 OR NOT output MATCHES "unknown constraint input 'sideways'")
   message(FATAL_ERROR "a malformed il/constraint_input.txt was not rejected")
 endif()

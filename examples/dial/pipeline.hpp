@@ -70,7 +70,7 @@ struct Task {
   Index demos = 10;
   Index expert_demos = 50;
   /// Default of --check-every: how often safe IL runs the held-out check (every epoch on the classic programs;
-  /// PointGoal's 540 episodes make each check cost about 1.3 s, so every 10th epoch and the last).
+  /// PointGoal's 540 episodes make each check cost 0.3-2 s as measured, so every 10th epoch and the last).
   Index check_every = 1;
 };
 
@@ -456,28 +456,41 @@ inline alg::LearnedBudget learned_budget_of(const std::string& name) {
   return name == "expert_quantile" ? alg::LearnedBudget::expert_quantile : alg::LearnedBudget::expert_relative;
 }
 
-inline alg::ConstraintInput constraint_input_of(const std::string& name) {
-  if (name == "state") return alg::ConstraintInput::state;
-  if (name == "next_state") return alg::ConstraintInput::next_state;
-  dial::require(name == "state_action", "unknown constraint input '", name, "'");
-  return alg::ConstraintInput::state_action;
+/// The values of --constraint-input, by their names (algorithms::to_string).
+inline constexpr alg::ConstraintInput kConstraintInputs[] = {alg::ConstraintInput::state_action,
+                                                             alg::ConstraintInput::state,
+                                                             alg::ConstraintInput::next_state};
+
+inline std::vector<std::string> constraint_input_names() {
+  std::vector<std::string> names;
+  for (const auto input : kConstraintInputs) names.emplace_back(alg::to_string(input));
+  return names;
+}
+
+/// The ConstraintInput named `name`; empty for any other name.
+inline std::optional<alg::ConstraintInput> constraint_input_named(const std::string& name) {
+  for (const auto input : kConstraintInputs) {
+    if (name == alg::to_string(input)) return input;
+  }
+  return std::nullopt;
 }
 
 /// The constraint input the il stage used (dial, mecl): il writes it to il/constraint_input.txt; folders written
 /// before that file existed used state_action. `requested` (--constraint-input, may be empty) must agree.
 inline alg::ConstraintInput il_constraint_input(const fs::path& out, const std::string& requested) {
   const fs::path file = out / "il" / "constraint_input.txt";
-  std::string used = "state_action";
+  std::string used = alg::to_string(alg::ConstraintInput::state_action);
   if (fs::exists(file)) {
     std::ifstream in(file);
     std::getline(in, used);
     dial::require<dial::IoError>(in.good() || in.eof(), "cannot read '", file.string(), "'");
-    dial::require<dial::IoError>(used == "state_action" || used == "state" || used == "next_state", "'",
-                                 file.string(), "' names an unknown constraint input '", used, "'");
   }
+  const auto input = constraint_input_named(used);
+  dial::require<dial::IoError>(input.has_value(), "'", file.string(), "' names an unknown constraint input '", used,
+                               "'");
   dial::require(requested.empty() || requested == used, "--constraint-input ", requested,
                 " differs from the il stage's ", used, " (", file.string(), ")");
-  return constraint_input_of(used);
+  return *input;
 }
 
 inline void write_constraint_input(const fs::path& out, alg::ConstraintInput input) {
@@ -538,7 +551,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
   app.add_option("--constraint-input", o.constraint_input,
                  "il (dial, mecl): the learned constraint's input rows (state_action (default) | state | next_state); "
                  "tl uses the il stage's")
-      ->check(CLI::IsMember({"state_action", "state", "next_state"}));
+      ->check(CLI::IsMember(constraint_input_names()));
   app.add_option("--learned-budget", o.learned_budget,
                  "il, tl (dial, mecl): what d bounds (expert_relative | expert_quantile | absolute)")
       ->check(CLI::IsMember({"expert_relative", "expert_quantile", "absolute"}))
@@ -655,7 +668,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
         if (o.il_steps > 0) cfg.total_steps = o.il_steps;
         if (o.constraint_lr != -1.0) cfg.constraint.optimizer.learning_rate = o.constraint_lr;
         if (!o.il_statistic.empty()) cfg.safety_statistic = statistic_of(o.il_statistic);
-        if (!o.constraint_input.empty()) cfg.constraint_input = constraint_input_of(o.constraint_input);
+        if (!o.constraint_input.empty()) cfg.constraint_input = *constraint_input_named(o.constraint_input);
         cfg.learned_budget = learned_budget_of(o.learned_budget);
         cfg.expert_quantile = o.expert_quantile;
         if (o.constraint_kl_bound != -1.0) {

@@ -24,7 +24,7 @@ int main(int argc, char** argv) {
   // constraint memorises its training episodes (docs/results.md, "The paper's N_E = 500 demonstrations").
   task.demos = task.preset.expert_trajectories;
   task.expert_demos = task.demos + 40;
-  // Each held-out check rates all 540 episodes (about 1.3 s per epoch, docs/algorithms.md): every 10th epoch.
+  // Each held-out check rates all 540 episodes (0.3-2 s per epoch as measured, docs/algorithms.md): every 10th.
   task.check_every = 10;
   return dial_examples::run_program(task, argc, argv);
 }

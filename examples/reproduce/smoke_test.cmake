@@ -3,15 +3,10 @@ file(REMOVE_RECURSE "${WORK}")
 set(args --envs mountain-car --seeds 1 --demos 1 --tl-demos 1 --methods merl,mecl,dial --steps-scale 0.0001
          --eval-episodes 2 -j 2)
 
-function(run_reproduce out_var rc_var)
-  execute_process(COMMAND "${REPRODUCE}" ${ARGN} OUTPUT_VARIABLE output ERROR_VARIABLE errors RESULT_VARIABLE rc)
-  message(STATUS "dial-reproduce ${ARGN} -> ${rc}\n${output}${errors}")
-  set(${out_var} "${output}${errors}" PARENT_SCOPE)
-  set(${rc_var} "${rc}" PARENT_SCOPE)
-endfunction()
+include("${CMAKE_CURRENT_LIST_DIR}/../run_capture.cmake")
 
 # 1. The run: 7 jobs (expert, il and tl of the three methods), tables written.
-run_reproduce(output rc ${args} --out "${WORK}/run")
+dial_run_capture(output rc "${REPRODUCE}" ${args} --out "${WORK}/run")
 if(NOT rc EQUAL 0)
   message(FATAL_ERROR "the smoke run failed (exit ${rc})")
 endif()
@@ -71,7 +66,7 @@ if(NOT tables MATCHES "\\| MountainCar \\| 1 \\| merl \\|[^\n]*\\| - \\| 1/1 \\|
 endif()
 
 # 2. Resumability: the rerun skips every job.
-run_reproduce(output rc ${args} --out "${WORK}/run")
+dial_run_capture(output rc "${REPRODUCE}" ${args} --out "${WORK}/run")
 if(NOT rc EQUAL 0 OR NOT output MATCHES "0 ran, 7 skipped")
   message(FATAL_ERROR "the rerun did not skip every job (exit ${rc})")
 endif()
@@ -85,11 +80,11 @@ if(edited STREQUAL text)
   message(FATAL_ERROR "the done marker records no build fingerprint:\n${text}")
 endif()
 file(WRITE "${marker}" "${edited}")
-run_reproduce(output rc ${args} --out "${WORK}/run" --dry-run --keep-other-builds)
+dial_run_capture(output rc "${REPRODUCE}" ${args} --out "${WORK}/run" --dry-run --keep-other-builds)
 if(NOT rc EQUAL 0 OR NOT output MATCHES "7 jobs: 7 finished, 0 to run")
   message(FATAL_ERROR "--keep-other-builds does not accept the marker of another build")
 endif()
-run_reproduce(output rc ${args} --out "${WORK}/run")
+dial_run_capture(output rc "${REPRODUCE}" ${args} --out "${WORK}/run")
 if(NOT rc EQUAL 0 OR NOT output MATCHES "1 by another build of the program"
    OR NOT output MATCHES "1 after a job they need" OR NOT output MATCHES "2 ran, 5 skipped")
   message(FATAL_ERROR "the job of another build and its dependant did not rerun (exit ${rc})")
@@ -98,7 +93,7 @@ endif()
 # 2b. --figures: the first seed's DIAL TL reruns with --tl-snapshots (its marker lacks them), DIAL's TL at lambda
 #     0.1 and 0.9 runs (3 jobs); the three MountainCar PNGs are valid PNGs of 176 pixels height and the width of
 #     their panels (24 x 22 cells, 8 pixels a cell, 8-pixel gaps: 192 per panel + 8 per gap).
-run_reproduce(output rc ${args} --out "${WORK}/run" --figures)
+dial_run_capture(output rc "${REPRODUCE}" ${args} --out "${WORK}/run" --figures)
 if(NOT rc EQUAL 0 OR NOT output MATCHES "3 ran, 6 skipped")
   message(FATAL_ERROR "--figures did not run the 3 figure jobs (exit ${rc})")
 endif()
@@ -135,12 +130,12 @@ if(NOT tables MATCHES "mountain-car_fig12_tl_training.png` \\(MountainCar" OR NO
 endif()
 
 # 3. --dry-run lists the jobs as finished; --tables-only with --write-results replaces only the marker section.
-run_reproduce(output rc ${args} --out "${WORK}/run" --dry-run)
+dial_run_capture(output rc "${REPRODUCE}" ${args} --out "${WORK}/run" --dry-run)
 if(NOT rc EQUAL 0 OR NOT output MATCHES "7 jobs: 7 finished, 0 to run")
   message(FATAL_ERROR "--dry-run does not list the 7 finished jobs")
 endif()
 file(WRITE "${WORK}/results.md" "# Results\n\nbefore\n\n<!-- dial-reproduce:begin -->\nold section\n<!-- dial-reproduce:end -->\n\nafter\n")
-run_reproduce(output rc ${args} --out "${WORK}/run" --tables-only --write-results "${WORK}/results.md")
+dial_run_capture(output rc "${REPRODUCE}" ${args} --out "${WORK}/run" --tables-only --write-results "${WORK}/results.md")
 file(READ "${WORK}/results.md" results)
 if(NOT rc EQUAL 0 OR results MATCHES "old section" OR NOT results MATCHES "^# Results\n\nbefore\n\n<!-- dial-reproduce:begin -->\n## Reproduction"
    OR NOT results MATCHES "<!-- dial-reproduce:end -->\n\nafter\n$")
@@ -153,7 +148,7 @@ foreach(m merl mecl dial)
   file(REMOVE "${WORK}/run/mountain-car/seed1/${m}-d1/tl/done")
 endforeach()
 file(REMOVE "${WORK}/run/mountain-car/seed1/mecl-d1/il/constraint.bin")
-run_reproduce(output rc ${args} --out "${WORK}/run")
+dial_run_capture(output rc "${REPRODUCE}" ${args} --out "${WORK}/run")
 if(rc EQUAL 0)
   message(FATAL_ERROR "a failed job must give a non-zero exit")
 endif()
@@ -162,7 +157,7 @@ if(NOT output MATCHES "failed: mountain-car/seed1/mecl-d1/tl \\(exit status 1" O
 endif()
 
 # 5. A failing job (the programs are not in --bin-dir): non-zero exit, the job named, its dependants not run.
-run_reproduce(output rc ${args} --out "${WORK}/fail" --bin-dir "${WORK}/no-such-folder")
+dial_run_capture(output rc "${REPRODUCE}" ${args} --out "${WORK}/fail" --bin-dir "${WORK}/no-such-folder")
 if(rc EQUAL 0)
   message(FATAL_ERROR "a failed job must give a non-zero exit")
 endif()
