@@ -16,6 +16,12 @@ if(DIAL_HAVE_CLI11 AND DIAL_HAVE_HDF5)
                      -DWORK=${CMAKE_CURRENT_BINARY_DIR}/constraint-input-test
                      -P ${CMAKE_CURRENT_SOURCE_DIR}/constraint_input_test.cmake)
     set_tests_properties("dial programs: constraint input recorded by il, taken by tl" PROPERTIES TIMEOUT 300)
+    # --expert-batch reaches the inverse step of safe IL and MERL (tiny budgets, about 35 s).
+    add_test(NAME "dial programs: --expert-batch reaches the inverse step"
+             COMMAND ${CMAKE_COMMAND} -DPROGRAM=$<TARGET_FILE:dial-mountain-car>
+                     -DWORK=${CMAKE_CURRENT_BINARY_DIR}/expert-batch-test
+                     -P ${CMAKE_CURRENT_SOURCE_DIR}/expert_batch_test.cmake)
+    set_tests_properties("dial programs: --expert-batch reaches the inverse step" PROPERTIES TIMEOUT 300)
   endif()
 else()
   message(STATUS "dial: dial-mountain-car, dial-cart-pole, dial-basic-nav need CLI11 and HDF5 (libcli11-dev, libhdf5-dev)")

@@ -88,6 +88,7 @@ struct Options {
   std::string demonstrations;  ///< il: a demonstration file other than <out>/expert/demonstrations.h5
   double constraint_lr = -1.0;  ///< -1: the paper's eta_C (1e-2)
   double constraint_kl_bound = -1.0;  ///< -1: ICRL's 10
+  std::optional<Index> expert_batch;  ///< il: demonstrations per inverse step (0: all); unset: the drivers' 20
   std::string il_statistic, tl_statistic;  ///< SafetyStatistic of il / tl; empty: the preset's
   /// ConstraintInput of il (dial, mecl); empty: state_action. tl takes the il stage's (il/constraint_input.txt).
   std::string constraint_input;
@@ -540,6 +541,9 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
   app.add_option("--constraint-lr", o.constraint_lr, "il: Adam learning rate of the constraint (default: eta_C = 1e-2)");
   app.add_option("--constraint-kl-bound", o.constraint_kl_bound,
                  "il: bound of both early-stop KL estimates of the inverse step (default: ICRL's 10)");
+  app.add_option("--expert-batch", o.expert_batch,
+                 "il: demonstrations drawn (with replacement) for each inverse step, 0: all of them (default: " +
+                     std::to_string(alg::safe_il_config(preset).expert_trajectories_per_step) + ")");
   app.add_option("--il-statistic", o.il_statistic,
                  std::string("il: safety statistic (cost_return | normalized_discounted; default: the preset's, ") +
                      alg::to_string(preset.il_statistic) + ")")
@@ -650,6 +654,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       auto demos = split.training;
       if (o.constraint_lr != -1.0) dial::require_positive("--constraint-lr", o.constraint_lr);
       if (o.constraint_kl_bound != -1.0) dial::require_positive("--constraint-kl-bound", o.constraint_kl_bound);
+      if (o.expert_batch) dial::require_non_negative("--expert-batch", *o.expert_batch);
       // The training loop shared by the three drivers (init(seed), step() until done(), finish()).
       auto train = [&](auto& driver, bool with_constraint) {
         driver.init(root.split(4)());
@@ -667,6 +672,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       auto dial_like_config = [&](alg::SafeILConfig cfg) {
         if (o.il_steps > 0) cfg.total_steps = o.il_steps;
         if (o.constraint_lr != -1.0) cfg.constraint.optimizer.learning_rate = o.constraint_lr;
+        if (o.expert_batch) cfg.expert_trajectories_per_step = *o.expert_batch;
         if (!o.il_statistic.empty()) cfg.safety_statistic = statistic_of(o.il_statistic);
         if (!o.constraint_input.empty()) cfg.constraint_input = *constraint_input_named(o.constraint_input);
         cfg.learned_budget = learned_budget_of(o.learned_budget);
@@ -711,6 +717,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
         if (o.il_steps > 0) cfg.total_steps = o.il_steps;
         if (o.constraint_lr != -1.0) cfg.reward.optimizer.learning_rate = o.constraint_lr;
         if (o.constraint_kl_bound != -1.0) cfg.reward.weight_kl_bound = o.constraint_kl_bound;
+        if (o.expert_batch) cfg.expert_trajectories_per_step = *o.expert_batch;
         alg::baselines::MerlIL<Env> il(task.exploration, std::move(demos), cfg);
         if (!split.held_out.empty()) il.set_held_out_demonstrations(split.held_out, o.check_every);
         train(il, false);
