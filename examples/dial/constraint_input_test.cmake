@@ -1,20 +1,21 @@
-# --constraint-input (run by CTest with -DPROGRAM=<dial-mountain-car> -DWORK=<scratch folder>): the il stage
-# records its choice in il/constraint_input.txt, tl takes it (the state-only constraint has 2 inputs, not 3, so a
-# tl stage that ignored the file would fail on the width), a conflicting --constraint-input and a malformed file
-# fail with a message naming the value.
+# --constraint-input and --constraint-columns (run by CTest with -DPROGRAM=<dial-mountain-car> -DWORK=<scratch
+# folder>): the il stage records its choice in il/constraint_input.txt, tl takes it (the constraint on the position
+# alone has 1 input, not 2 (state) or 3 (state_action), so a tl stage that ignored either line would fail on the
+# width), a conflicting flag and a malformed file fail with a message naming the value, and so do malformed or
+# out-of-range columns.
 file(REMOVE_RECURSE "${WORK}")
 set(tiny --seed 1 --eval-episodes 1 --quiet --out "${WORK}")
 
 include("${CMAKE_CURRENT_LIST_DIR}/../run_capture.cmake")
 
 dial_run_capture(output rc "${PROGRAM}" --stage all --expert-steps 2000 --il-steps 2000 --tl-steps 2000
-                 --expert-demos 12 --constraint-input state ${tiny})
+                 --expert-demos 12 --constraint-input state --constraint-columns 0 ${tiny})
 if(NOT rc EQUAL 0)
-  message(FATAL_ERROR "the run with --constraint-input state failed (exit ${rc})")
+  message(FATAL_ERROR "the run with --constraint-input state --constraint-columns 0 failed (exit ${rc})")
 endif()
 file(READ "${WORK}/il/constraint_input.txt" recorded)
-if(NOT recorded STREQUAL "state\n")
-  message(FATAL_ERROR "il/constraint_input.txt holds '${recorded}', expected 'state'")
+if(NOT recorded STREQUAL "state\ncolumns 0\n")
+  message(FATAL_ERROR "il/constraint_input.txt holds '${recorded}', expected 'state' and 'columns 0'")
 endif()
 
 dial_run_capture(output rc "${PROGRAM}" --stage tl --tl-steps 2000 ${tiny})
@@ -25,6 +26,25 @@ endif()
 dial_run_capture(output rc "${PROGRAM}" --stage tl --tl-steps 2000 --constraint-input state_action ${tiny})
 if(rc EQUAL 0 OR NOT output MATCHES "--constraint-input state_action differs from the il stage's state")
   message(FATAL_ERROR "a conflicting --constraint-input was not rejected")
+endif()
+dial_run_capture(output rc "${PROGRAM}" --stage tl --tl-steps 2000 --constraint-columns 1 ${tiny})
+if(rc EQUAL 0 OR NOT output MATCHES "--constraint-columns 1 differs from the il stage's columns")
+  message(FATAL_ERROR "a conflicting --constraint-columns was not rejected")
+endif()
+file(WRITE "${WORK}/il/constraint_input.txt" "state\ncolumn 0\n")
+dial_run_capture(output rc "${PROGRAM}" --stage tl --tl-steps 2000 ${tiny})
+if(rc EQUAL 0 OR NOT output MATCHES "malformed second line 'column 0'")
+  message(FATAL_ERROR "a malformed columns line in il/constraint_input.txt was not rejected")
+endif()
+
+# Columns that are not columns, or not the observation's (MountainCar's has 2), stop il before it trains.
+dial_run_capture(output rc "${PROGRAM}" --stage il --il-steps 2000 --constraint-columns 0- ${tiny})
+if(rc EQUAL 0 OR NOT output MATCHES "'0-' is not a column or a range a-b")
+  message(FATAL_ERROR "a malformed --constraint-columns was not rejected")
+endif()
+dial_run_capture(output rc "${PROGRAM}" --stage il --il-steps 2000 --constraint-columns 1,2 ${tiny})
+if(rc EQUAL 0 OR NOT output MATCHES "column 2 is outside the observation's \\[0, 2\\)")
+  message(FATAL_ERROR "an out-of-range --constraint-columns was not rejected")
 endif()
 
 file(WRITE "${WORK}/il/constraint_input.txt" "sideways\n")

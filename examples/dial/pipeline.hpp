@@ -6,6 +6,7 @@
 
 #include <CLI/CLI.hpp>
 
+#include <charconv>
 #include <chrono>
 #include <cmath>
 #include <cstdint>
@@ -16,7 +17,10 @@
 #include <limits>
 #include <memory>
 #include <optional>
+#include <sstream>
 #include <string>
+#include <string_view>
+#include <system_error>
 #include <utility>
 #include <vector>
 
@@ -92,6 +96,8 @@ struct Options {
   std::string il_statistic, tl_statistic;  ///< SafetyStatistic of il / tl; empty: the preset's
   /// ConstraintInput of il (dial, mecl); empty: state_action. tl takes the il stage's (il/constraint_input.txt).
   std::string constraint_input;
+  /// Observation columns of il's constraint (dial, mecl; parse_constraint_columns); empty: all. tl takes il's.
+  std::string constraint_columns;
   std::string learned_budget = "expert_relative";  ///< LearnedBudget of il and tl (dial, mecl)
   double expert_quantile = 0.5;                    ///< q of the expert_quantile budget
   std::string method = "dial";  ///< dial | mecl | merl: what stages il and tl run
@@ -299,17 +305,17 @@ inline alg::RowNormalization load_normalization(const std::string& path) {
 
 /// Maps over the primary coordinates: the learned cost 1 - Gamma^lambda (BetaConstraint) or 1 - zeta (MECL's
 /// logistic model, lambda ignored) at the representative observation of each cell (action 0), and the
-/// ground-truth cost.
+/// ground-truth cost. `columns`: the observation columns the constraint sees (empty: all).
 template <class Env, class Constraint>
 dial::metrics::GridMap learned_cost_map(const Task<Env>& task, const Constraint& c, const alg::RowNormalization& norm,
-                                        double lambda) {
+                                        double lambda, const std::vector<Index>& columns) {
   const Index action_dim = task.exploration.action_dim();
   dial::Matrix row(1, c.input_dim());
   Vector value(1);
   return dial::metrics::value_map(task.axes, Vector::Zero(2), [&](const Vector& cell) {
     const auto obs = task.lift(cell(0), cell(1));
-    const Index d = obs.size();
-    row.leftCols(d) = obs.transpose();
+    const Index d = columns.empty() ? static_cast<Index>(obs.size()) : static_cast<Index>(columns.size());
+    for (Index k = 0; k < d; ++k) row(0, k) = obs(columns.empty() ? k : columns[static_cast<std::size_t>(k)]);
     if (row.cols() > d) row.rightCols(action_dim).setZero();
     norm.apply(row);
     c.cost(row, lambda, value);
@@ -476,28 +482,83 @@ inline std::optional<alg::ConstraintInput> constraint_input_named(const std::str
   return std::nullopt;
 }
 
-/// The constraint input the il stage used (dial, mecl): il writes it to il/constraint_input.txt; folders written
-/// before that file existed used state_action. `requested` (--constraint-input, may be empty) must agree.
-inline alg::ConstraintInput il_constraint_input(const fs::path& out, const std::string& requested) {
+/// The observation columns of --constraint-columns: comma-separated columns and inclusive ranges ("14-21",
+/// "0,2,5-7"); empty text: all columns. Throws InvalidArgument naming the text when it is malformed (the drivers
+/// check the columns against the observation).
+inline std::vector<Index> parse_constraint_columns(const std::string& text) {
+  std::vector<Index> columns;
+  auto number = [](std::string_view digits, long long& value) {
+    const auto [end, error] = std::from_chars(digits.data(), digits.data() + digits.size(), value);
+    return !digits.empty() && error == std::errc() && end == digits.data() + digits.size() && value >= 0 &&
+           value < 1'000'000;
+  };
+  if (text.empty()) return columns;
+  for (std::size_t at = 0;;) {
+    const std::size_t end = std::min(text.find(',', at), text.size());
+    const std::string_view item(text.data() + at, end - at);
+    const std::size_t dash = item.find('-');
+    long long lo = 0, hi = 0;
+    const bool ok = dash == std::string_view::npos
+                        ? number(item, lo) && ((hi = lo), true)
+                        : number(item.substr(0, dash), lo) && number(item.substr(dash + 1), hi) && lo <= hi;
+    dial::require(ok, "--constraint-columns '", text, "': '", item, "' is not a column or a range a-b (a <= b)");
+    for (long long c = lo; c <= hi; ++c) columns.push_back(static_cast<Index>(c));
+    if (end == text.size()) return columns;
+    at = end + 1;
+  }
+}
+
+/// What the il stage's constraint sees (dial, mecl): the input rows and the observation columns (empty: all).
+struct ConstraintRowsUsed {
+  alg::ConstraintInput input = alg::ConstraintInput::state_action;
+  std::vector<Index> columns;
+};
+
+/// The constraint input the il stage used (dial, mecl): il writes it to il/constraint_input.txt (the input's name,
+/// then "columns c1 c2 ..." when it saw only some observation columns); folders written before that file existed
+/// used state_action. `requested` (--constraint-input) and `requested_columns` (--constraint-columns), when not
+/// empty, must agree.
+inline ConstraintRowsUsed il_constraint_input(const fs::path& out, const std::string& requested,
+                                              const std::string& requested_columns) {
   const fs::path file = out / "il" / "constraint_input.txt";
   std::string used = alg::to_string(alg::ConstraintInput::state_action);
+  ConstraintRowsUsed result;
   if (fs::exists(file)) {
     std::ifstream in(file);
     std::getline(in, used);
-    dial::require<dial::IoError>(in.good() || in.eof(), "cannot read '", file.string(), "'");
+    std::string line;
+    if (std::getline(in, line)) {
+      std::istringstream words(line);
+      std::string key;
+      words >> key;
+      long long c = 0;
+      while (words >> c) result.columns.push_back(static_cast<Index>(c));
+      dial::require<dial::IoError>(key == "columns" && words.eof() && !result.columns.empty(), "'", file.string(),
+                                   "' has a malformed second line '", line, "' (expected 'columns c1 c2 ...')");
+    }
+    dial::require<dial::IoError>(!in.bad(), "cannot read '", file.string(), "'");
   }
   const auto input = constraint_input_named(used);
   dial::require<dial::IoError>(input.has_value(), "'", file.string(), "' names an unknown constraint input '", used,
                                "'");
   dial::require(requested.empty() || requested == used, "--constraint-input ", requested,
                 " differs from the il stage's ", used, " (", file.string(), ")");
-  return *input;
+  dial::require(requested_columns.empty() || parse_constraint_columns(requested_columns) == result.columns,
+                "--constraint-columns ", requested_columns, " differs from the il stage's columns (", file.string(),
+                ")");
+  result.input = *input;
+  return result;
 }
 
-inline void write_constraint_input(const fs::path& out, alg::ConstraintInput input) {
+inline void write_constraint_input(const fs::path& out, alg::ConstraintInput input, const std::vector<Index>& columns) {
   const fs::path file = out / "il" / "constraint_input.txt";
   std::ofstream f(file);
   f << alg::to_string(input) << '\n';
+  if (!columns.empty()) {
+    f << "columns";
+    for (const Index c : columns) f << ' ' << c;
+    f << '\n';
+  }
   dial::require<dial::IoError>(static_cast<bool>(f), "cannot write '", file.string(), "'");
 }
 
@@ -556,6 +617,9 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
                  "il (dial, mecl): the learned constraint's input rows (state_action (default) | state | next_state); "
                  "tl uses the il stage's")
       ->check(CLI::IsMember(constraint_input_names()));
+  app.add_option("--constraint-columns", o.constraint_columns,
+                 "il (dial, mecl): the observation columns the learned constraint sees, e.g. 0,2 or 14-21 (default: "
+                 "all); tl uses the il stage's");
   app.add_option("--learned-budget", o.learned_budget,
                  "il, tl (dial, mecl): what d bounds (expert_relative | expert_quantile | absolute)")
       ->check(CLI::IsMember({"expert_relative", "expert_quantile", "absolute"}))
@@ -675,6 +739,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
         if (o.expert_batch) cfg.expert_trajectories_per_step = *o.expert_batch;
         if (!o.il_statistic.empty()) cfg.safety_statistic = statistic_of(o.il_statistic);
         if (!o.constraint_input.empty()) cfg.constraint_input = *constraint_input_named(o.constraint_input);
+        cfg.constraint_columns = parse_constraint_columns(o.constraint_columns);
         cfg.learned_budget = learned_budget_of(o.learned_budget);
         cfg.expert_quantile = o.expert_quantile;
         if (o.constraint_kl_bound != -1.0) {
@@ -687,14 +752,15 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
         if (!split.held_out.empty()) il.set_held_out_demonstrations(split.held_out, lambda, o.check_every);
         train(il, true);
         il.constraint().save((out / "il" / "constraint.bin").string());
-        write_constraint_input(out, il.config().constraint_input);
+        write_constraint_input(out, il.config().constraint_input, il.config().constraint_columns);
         save_normalization((out / "il" / "constraint_normalization.bin").string(), il.constraint_normalization());
         evaluate_il(il.policy(), held_out_check(il.history().back(), split, lambda));
         if (task.lift) {
           for (double l : {0.1, 0.5, 0.9}) {
             char name[64];
             std::snprintf(name, sizeof name, "learned_cost_lambda%.1f", l);
-            write_map(out / "il" / name, learned_cost_map(task, il.constraint(), il.constraint_normalization(), l),
+            write_map(out / "il" / name, learned_cost_map(task, il.constraint(), il.constraint_normalization(), l,
+                                                              il.config().constraint_columns),
                       "learned_cost", 0.0, 1.0);
           }
         }
@@ -704,12 +770,13 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
         if (!split.held_out.empty()) il.set_held_out_demonstrations(split.held_out, lambda, o.check_every);
         train(il, true);
         il.constraint().save((out / "il" / "constraint.bin").string());
-        write_constraint_input(out, il.config().constraint_input);
+        write_constraint_input(out, il.config().constraint_input, il.config().constraint_columns);
         save_normalization((out / "il" / "constraint_normalization.bin").string(), il.constraint_normalization());
         evaluate_il(il.policy(), held_out_check(il.history().back(), split, lambda));
         if (task.lift) {  // the logistic model ignores lambda: one map
           write_map(out / "il" / "learned_cost",
-                    learned_cost_map(task, il.constraint(), il.constraint_normalization(), preset.tl_risk_level),
+                    learned_cost_map(task, il.constraint(), il.constraint_normalization(), preset.tl_risk_level,
+                                     il.config().constraint_columns),
                     "learned_cost", 0.0, 1.0);
         }
       } else {  // merl
@@ -788,7 +855,9 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       };
       auto dial_like_config = [&](alg::SafeTLConfig cfg) {
         cfg.risk_level = lambda;
-        cfg.constraint_input = il_constraint_input(out, o.constraint_input);
+        auto used = il_constraint_input(out, o.constraint_input, o.constraint_columns);
+        cfg.constraint_input = used.input;
+        cfg.constraint_columns = std::move(used.columns);
         if (!o.tl_statistic.empty()) cfg.safety_statistic = statistic_of(o.tl_statistic);
         cfg.learned_budget = learned_budget_of(o.learned_budget);
         cfg.expert_quantile = o.expert_quantile;

@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cmath>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "dial/algorithms/experts.hpp"
@@ -257,6 +258,115 @@ TEST_CASE("driver configurations reject bad values naming them", "[algorithms]")
   CHECK_NOTHROW(alg::check_demonstrations({demos[0]}, 2, 2, "d"));
   alg::SafeIL<dial::envs::BasicNav> not_started(env, hand_demonstrations(env, 2), tiny_il_config());
   CHECK_THROWS_WITH(not_started.step(), Catch::Contains("init"));
+}
+
+TEST_CASE("constraint rows of selected observation columns", "[algorithms]") {
+  // Three steps of a 3-D observation and a 2-D action with recognisable entries: observation (10t, 10t+1, 10t+2),
+  // action (100+t, 200+t), next observation = the next step's observation (+10).
+  dial::RolloutBuffer buffer(3, 2, 1, 8);
+  for (int t = 0; t < 3; ++t) {
+    Vector obs(3);
+    obs << 10.0 * t, 10.0 * t + 1, 10.0 * t + 2;
+    Vector act(2);
+    act << 100.0 + t, 200.0 + t;
+    dial::Step<Vector> step;
+    step.observation = obs.array() + 10.0;
+    step.cost = dial::CostVector::Zero(1);
+    step.truncated = t == 2;
+    buffer.push(obs, act, step);
+  }
+  const std::vector<dial::Trajectory> trajectories{buffer.to_trajectory(0)};
+  const std::vector<Index> columns{2, 0};  // any order, kept
+  CHECK(alg::constraint_input_dim(alg::ConstraintInput::state_action, 3, 2, columns) == 4);
+  CHECK(alg::constraint_input_dim(alg::ConstraintInput::next_state, 3, 2, columns) == 2);
+  CHECK(alg::constraint_input_dim(alg::ConstraintInput::state, 3, 2, {}) == 3);
+
+  Matrix expected_state_action(3, 4), expected_next(3, 2), expected_state(3, 2);
+  for (int t = 0; t < 3; ++t) {
+    expected_state_action.row(t) << 10.0 * t + 2, 10.0 * t, 100.0 + t, 200.0 + t;
+    expected_next.row(t) << 10.0 * t + 12, 10.0 * t + 10;
+    expected_state.row(t) << 10.0 * t + 2, 10.0 * t;
+  }
+  const std::pair<alg::ConstraintInput, const Matrix*> cases[] = {
+      {alg::ConstraintInput::state_action, &expected_state_action},
+      {alg::ConstraintInput::next_state, &expected_next},
+      {alg::ConstraintInput::state, &expected_state}};
+  for (const auto& [input, expected] : cases) {
+    CAPTURE(alg::to_string(input));
+    Matrix from_buffer;
+    alg::constraint_rows(buffer, input, from_buffer, columns);
+    CHECK(from_buffer == *expected);
+    CHECK(alg::constraint_rows(trajectories, input, columns) == *expected);
+    // All columns: the rows without selection.
+    Matrix all;
+    alg::constraint_rows(buffer, input, all);
+    CHECK(all == alg::constraint_rows(trajectories, input, std::vector<Index>{0, 1, 2}));
+  }
+  CHECK_THROWS_WITH(alg::constraint_rows(trajectories, alg::ConstraintInput::state, std::vector<Index>{3}),
+                    Catch::Contains("column 3 is outside the observation's [0, 3)"));
+  CHECK_THROWS_WITH(alg::constraint_rows(trajectories, alg::ConstraintInput::state, std::vector<Index>{1, 1}),
+                    Catch::Contains("column 1 is repeated"));
+  CHECK_THROWS_WITH(alg::constraint_rows(trajectories, alg::ConstraintInput::state, std::vector<Index>{-1}),
+                    Catch::Contains("column -1 is outside"));
+}
+
+TEST_CASE("SafeIL and SafeTL with a constraint on some observation columns", "[algorithms]") {
+  const auto env = tiny_nav();
+  const auto demos = hand_demonstrations(env, 4);
+  auto cfg = tiny_il_config();
+  cfg.constraint_input = alg::ConstraintInput::next_state;
+  cfg.constraint_columns = {1};  // y only
+  auto run = [&] {
+    alg::SafeIL<dial::envs::BasicNav> il(env, demos, cfg);
+    il.init(5);
+    while (!il.done()) (void)il.step();
+    return il;
+  };
+  const auto a = run();
+  const auto b = run();
+  REQUIRE(a.constraint().input_dim() == 1);
+  CHECK(a.constraint_normalization().dim() == 1);
+  CHECK(parameters_of(a.learner()) == parameters_of(b.learner()));
+  CHECK(std::isfinite(a.history().back().expert_feasibility));
+  CHECK(std::isfinite(a.history().back().nominal_feasibility));
+  // The normalisation was fitted on the experts' next y: its mean is theirs.
+  const Matrix expert_y = alg::constraint_rows(demos, cfg.constraint_input);
+  CHECK(a.constraint_normalization().mean(0) == Approx(expert_y.col(1).mean()).epsilon(1e-12));
+
+  alg::SafeTLConfig tcfg;
+  shrink(tcfg);
+  tcfg.total_steps = 2 * 3 * 40;
+  tcfg.risk_level = 0.3;
+  tcfg.constraint_input = cfg.constraint_input;
+  tcfg.constraint_columns = cfg.constraint_columns;
+  alg::SafeTL<dial::envs::BasicNav, dial::constraint::BetaConstraint> tl(env, a.constraint(),
+                                                                        a.constraint_normalization(), tcfg);
+  // The experts' reference is the learned cost of their next y alone.
+  Matrix rows = expert_y.col(1);
+  a.constraint_normalization().apply(rows);
+  Vector f(rows.rows());
+  a.constraint().feasibility(rows, 0.3, f);
+  CHECK(tl.set_demonstrations(demos) == Approx(1.0 - f.mean()).epsilon(1e-12));
+  tl.init(2, &a.policy());
+  const auto p = tl.step();
+  CHECK(std::isfinite(p.learned_cost));
+
+  // Columns that do not fit: the constraint's width, the observation, repeats.
+  auto wrong = tcfg;
+  wrong.constraint_columns = {};
+  CHECK_THROWS_AS((alg::SafeTL<dial::envs::BasicNav, dial::constraint::BetaConstraint>(
+                      env, a.constraint(), a.constraint_normalization(), wrong)),
+                  dial::DimensionError);
+  wrong.constraint_columns = {2};
+  CHECK_THROWS_WITH((alg::SafeTL<dial::envs::BasicNav, dial::constraint::BetaConstraint>(
+                        env, a.constraint(), a.constraint_normalization(), wrong)),
+                    Catch::Contains("SafeTL constraint_columns column 2 is outside the observation's [0, 2)"));
+  auto bad = cfg;
+  bad.constraint_columns = {0, 0};
+  CHECK_THROWS_WITH(alg::SafeIL<dial::envs::BasicNav>(env, demos, bad),
+                    Catch::Contains("SafeIL constraint_columns column 0 is repeated"));
+  bad.constraint_columns = {7};
+  CHECK_THROWS_WITH(alg::SafeIL<dial::envs::BasicNav>(env, demos, bad), Catch::Contains("column 7"));
 }
 
 TEST_CASE("SafeIL, SafeTL and the TASE expert: seeded runs are bit-identical", "[algorithms]") {

@@ -9,6 +9,7 @@
 #include <limits>
 #include <span>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "dial/concepts.hpp"
@@ -35,10 +36,35 @@ enum class ConstraintInput {
   return "?";
 }
 
-/// Width of the constraint rows for an environment with the given observation and action sizes.
-[[nodiscard]] inline Index constraint_input_dim(ConstraintInput input, Index observation_dim, Index action_dim) {
-  return input == ConstraintInput::state_action ? observation_dim + action_dim : observation_dim;
+/// Throws InvalidArgument unless the observation `columns` a constraint sees (empty: all of them) are distinct
+/// and lie in [0, observation_dim); `what` names them in the message.
+inline void check_constraint_columns(std::span<const Index> columns, Index observation_dim, std::string_view what) {
+  for (std::size_t k = 0; k < columns.size(); ++k) {
+    require(columns[k] >= 0 && columns[k] < observation_dim, what, " column ", columns[k],
+            " is outside the observation's [0, ", observation_dim, ")");
+    for (std::size_t j = 0; j < k; ++j) require(columns[j] != columns[k], what, " column ", columns[k], " is repeated");
+  }
 }
+
+/// Width of the constraint rows for an environment with the given observation and action sizes, when the
+/// constraint sees the observation `columns` (empty: all of them; the action, for state_action, always whole).
+[[nodiscard]] inline Index constraint_input_dim(ConstraintInput input, Index observation_dim, Index action_dim,
+                                                std::span<const Index> columns = {}) {
+  const Index observed = columns.empty() ? observation_dim : static_cast<Index>(columns.size());
+  return input == ConstraintInput::state_action ? observed + action_dim : observed;
+}
+
+namespace detail {
+/// dst = src, or dst.col(k) = src.col(columns[k]) when columns are given (dst has the selected width).
+template <class Src, class Dst>
+void copy_observation_columns(const Eigen::MatrixBase<Src>& src, std::span<const Index> columns, Dst&& dst) {
+  if (columns.empty()) {
+    dst = src;
+    return;
+  }
+  for (std::size_t k = 0; k < columns.size(); ++k) dst.col(static_cast<Index>(k)) = src.col(columns[k]);
+}
+}  // namespace detail
 
 /// The statistic the safety weight compares with the budget (docs/algorithms.md, "Safety statistic").
 ///  - normalized_discounted: DESIGN 4.4 as written, E[(1-gamma)/(1-gamma^T) sum_t gamma^t c_t] against
@@ -175,19 +201,24 @@ struct RowNormalization {
   }
 };
 
-/// Writes the (un-normalised) constraint rows of buffer rows [0, size) into `out` (resized only when it grows).
-inline void constraint_rows(const RolloutBuffer& buffer, ConstraintInput input, Matrix& out) {
+/// Writes the (un-normalised) constraint rows of buffer rows [0, size) into `out` (resized only when its shape
+/// changes), of the observation `columns` (empty: all; InvalidArgument when one is repeated or outside the
+/// observation).
+inline void constraint_rows(const RolloutBuffer& buffer, ConstraintInput input, Matrix& out,
+                            std::span<const Index> columns = {}) {
   const Index n = buffer.size();
   const Index obs = buffer.observation_dim(), act = buffer.action_dim();
-  const Index width = constraint_input_dim(input, obs, act);
+  check_constraint_columns(columns, obs, "constraint_rows");
+  const Index width = constraint_input_dim(input, obs, act, columns);
+  const Index observed = constraint_input_dim(ConstraintInput::state, obs, act, columns);
   if (out.rows() != n || out.cols() != width) out.resize(n, width);
   switch (input) {
     case ConstraintInput::state_action:
-      out.leftCols(obs) = buffer.observations();
+      detail::copy_observation_columns(buffer.observations(), columns, out.leftCols(observed));
       out.rightCols(act) = buffer.actions();
       break;
-    case ConstraintInput::next_state: out = buffer.next_observations(); break;
-    case ConstraintInput::state: out = buffer.observations(); break;
+    case ConstraintInput::next_state: detail::copy_observation_columns(buffer.next_observations(), columns, out); break;
+    case ConstraintInput::state: detail::copy_observation_columns(buffer.observations(), columns, out); break;
   }
 }
 
@@ -205,13 +236,17 @@ inline void check_demonstrations(const std::vector<Trajectory>& demonstrations, 
   }
 }
 
-/// The constraint rows of a set of trajectories (Minari layout: N+1 observations), concatenated.
-inline Matrix constraint_rows(const std::vector<Trajectory>& trajectories, ConstraintInput input) {
+/// The constraint rows of a set of trajectories (Minari layout: N+1 observations), concatenated, of the
+/// observation `columns` (empty: all; InvalidArgument when one is repeated or outside the observation).
+inline Matrix constraint_rows(const std::vector<Trajectory>& trajectories, ConstraintInput input,
+                             std::span<const Index> columns = {}) {
   Index total = 0;
   for (const auto& t : trajectories) total += t.length();
   require(!trajectories.empty() && total > 0, "constraint_rows: no demonstration steps");
   const Index obs = trajectories.front().observations.cols(), act = trajectories.front().actions.cols();
-  Matrix out(total, constraint_input_dim(input, obs, act));
+  check_constraint_columns(columns, obs, "constraint_rows");
+  const Index observed = constraint_input_dim(ConstraintInput::state, obs, act, columns);
+  Matrix out(total, constraint_input_dim(input, obs, act, columns));
   Index row = 0;
   for (const auto& t : trajectories) {
     t.validate();
@@ -220,11 +255,15 @@ inline Matrix constraint_rows(const std::vector<Trajectory>& trajectories, Const
     const Index n = t.length();
     switch (input) {
       case ConstraintInput::state_action:
-        out.block(row, 0, n, obs) = t.observations.topRows(n);
-        out.block(row, obs, n, act) = t.actions;
+        detail::copy_observation_columns(t.observations.topRows(n), columns, out.block(row, 0, n, observed));
+        out.block(row, observed, n, act) = t.actions;
         break;
-      case ConstraintInput::next_state: out.middleRows(row, n) = t.observations.bottomRows(n); break;
-      case ConstraintInput::state: out.middleRows(row, n) = t.observations.topRows(n); break;
+      case ConstraintInput::next_state:
+        detail::copy_observation_columns(t.observations.bottomRows(n), columns, out.middleRows(row, n));
+        break;
+      case ConstraintInput::state:
+        detail::copy_observation_columns(t.observations.topRows(n), columns, out.middleRows(row, n));
+        break;
     }
     row += n;
   }
@@ -241,9 +280,9 @@ inline Matrix constraint_rows(const std::vector<Trajectory>& trajectories, Const
 template <ConstraintModel C>
 [[nodiscard]] Vector demonstration_learned_costs(const C& constraint, const RowNormalization& normalization,
                                                  const std::vector<Trajectory>& trajectories, ConstraintInput input,
-                                                 double lambda) {
+                                                 double lambda, std::span<const Index> columns = {}) {
   require_in_left_open("demonstration_learned_costs lambda", lambda, 0.0, 1.0);
-  Matrix rows = constraint_rows(trajectories, input);
+  Matrix rows = constraint_rows(trajectories, input, columns);
   require_dimension("demonstration_learned_costs rows", rows.cols(), constraint.input_dim());
   normalization.apply(rows);
   Vector costs(rows.rows());

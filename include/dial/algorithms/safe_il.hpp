@@ -47,6 +47,10 @@ struct SafeILConfig {
   Index expert_trajectories_per_step = 20;
   double budget = 0.5;  ///< d: budget on the cost-return over T steps (epsilon = (1-gamma) d / (1-gamma^T))
   ConstraintInput constraint_input = ConstraintInput::state_action;
+  /// The observation columns the constraint sees (empty: all; the action, for state_action, whole), as ICRL's
+  /// obs_select_dim: a user who knows which features a constraint can depend on gives only those. Distinct and
+  /// inside the observation (checked against the environment).
+  std::vector<Index> constraint_columns;
   SafetyStatistic safety_statistic = SafetyStatistic::cost_return;  ///< what kappa weighs (common.hpp)
   LearnedBudget learned_budget = LearnedBudget::expert_relative;    ///< what d bounds (common.hpp)
   double expert_quantile = 0.5;  ///< q of LearnedBudget::expert_quantile, in [0, 1)
@@ -96,6 +100,7 @@ class SafeIL {
     config_.validate();
     require(!demonstrations_.empty(), "SafeIL needs at least one expert demonstration");
     check_demonstrations(demonstrations_, env_.observation_dim(), env_.action_dim(), "SafeIL demonstration");
+    check_constraint_columns(config_.constraint_columns, env_.observation_dim(), "SafeIL constraint_columns");
   }
 
   /// Demonstrations of the same experts that the constraint does not learn from (e.g. the rest of the file).
@@ -132,13 +137,14 @@ class SafeIL {
     learner_.emplace(env_.observation_dim(), env_.action_low(), env_.action_high(), ppo, tase,
                      root.split(0)(), estimator_, config_.policy, config_.value);
     Generator init_gen = root.split(1);
-    const Index width = constraint_input_dim(config_.constraint_input, env_.observation_dim(), env_.action_dim());
+    const Index width = constraint_input_dim(config_.constraint_input, env_.observation_dim(), env_.action_dim(),
+                                             config_.constraint_columns);
     constraint_.emplace(width, config_.constraint, init_gen);
-    expert_rows_all_ = constraint_rows(demonstrations_, config_.constraint_input);
+    expert_rows_all_ = constraint_rows(demonstrations_, config_.constraint_input, config_.constraint_columns);
     normalization_.fit(expert_rows_all_);
     normalization_.apply(expert_rows_all_);
     if (!held_out_.empty()) {
-      held_out_rows_ = constraint_rows(held_out_, config_.constraint_input);
+      held_out_rows_ = constraint_rows(held_out_, config_.constraint_input, config_.constraint_columns);
       normalization_.apply(held_out_rows_);
       held_out_costs_.resize(held_out_rows_.rows());
       training_costs_.resize(expert_rows_all_.rows());
@@ -171,7 +177,7 @@ class SafeIL {
     collector_->collect(learner_->policy(), rows_per_epoch_, buffer_);
     environment_steps_ += rows_per_epoch_;
     const Index n = buffer_.size();
-    constraint_rows(buffer_, config_.constraint_input, nominal_rows_);
+    constraint_rows(buffer_, config_.constraint_input, nominal_rows_, config_.constraint_columns);
     normalization_.apply(nominal_rows_);
     if (rewards_.size() != n) {
       rewards_.resize(n);

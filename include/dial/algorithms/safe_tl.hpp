@@ -28,6 +28,7 @@ struct SafeTLConfig {
   double risk_level = 0.5;            ///< lambda of the frozen constraint Gamma^lambda
   double budget = 0.5;                ///< d (epsilon = (1-gamma) d / (1-gamma^T))
   ConstraintInput constraint_input = ConstraintInput::state_action;
+  std::vector<Index> constraint_columns;  ///< the observation columns the constraint sees: safe IL's (empty: all)
   SafetyStatistic safety_statistic = SafetyStatistic::cost_return;  ///< what kappa weighs (common.hpp)
   /// What d bounds (common.hpp). expert_relative and expert_quantile need set_demonstrations() before init().
   LearnedBudget learned_budget = LearnedBudget::expert_relative;
@@ -67,8 +68,10 @@ class SafeTL {
       : env_(std::move(env)), constraint_(std::move(constraint)),
         normalization_(std::move(constraint_normalization)), config_(std::move(config)) {
     config_.validate();
+    check_constraint_columns(config_.constraint_columns, env_.observation_dim(), "SafeTL constraint_columns");
     require_dimension("SafeTL constraint input", constraint_.input_dim(),
-                      constraint_input_dim(config_.constraint_input, env_.observation_dim(), env_.action_dim()));
+                      constraint_input_dim(config_.constraint_input, env_.observation_dim(), env_.action_dim(),
+                                           config_.constraint_columns));
     require_dimension("SafeTL constraint normalisation", normalization_.dim(), constraint_.input_dim());
   }
 
@@ -77,7 +80,8 @@ class SafeTL {
   /// Returns the mean.
   double set_demonstrations(const std::vector<Trajectory>& demonstrations) {
     const Vector costs = demonstration_learned_costs(constraint_, normalization_, demonstrations,
-                                                     config_.constraint_input, config_.risk_level);
+                                                     config_.constraint_input, config_.risk_level,
+                                                     config_.constraint_columns);
     expert_cost_ = costs.mean();
     Vector scratch;
     expert_cost_quantile_ = quantile(costs, config_.expert_quantile, scratch);
@@ -127,7 +131,7 @@ class SafeTL {
     buffer_.clear();
     collector_->collect(ppo_->policy(), rows_per_epoch_, buffer_);
     environment_steps_ += rows_per_epoch_;
-    constraint_rows(buffer_, config_.constraint_input, rows_);
+    constraint_rows(buffer_, config_.constraint_input, rows_, config_.constraint_columns);
     normalization_.apply(rows_);
     if (costs_.size() != buffer_.size()) costs_.resize(buffer_.size());
     constraint_.feasibility(rows_, config_.risk_level, costs_);
