@@ -7,3 +7,12 @@ function(dial_run_capture out_var rc_var program)
   set(${out_var} "${output}${errors}" PARENT_SCOPE)
   set(${rc_var} "${rc}" PARENT_SCOPE)
 endfunction()
+
+# dial_expect_failure(pattern what program args...): runs the program and stops the script unless it fails with
+# output matching the regular expression `pattern`; `what` names the case in the error.
+function(dial_expect_failure pattern what program)
+  dial_run_capture(output rc "${program}" ${ARGN})
+  if(rc EQUAL 0 OR NOT output MATCHES "${pattern}")
+    message(FATAL_ERROR "${what} was not rejected (exit ${rc})")
+  endif()
+endfunction()

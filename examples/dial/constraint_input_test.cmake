@@ -23,32 +23,22 @@ if(NOT rc EQUAL 0)
   message(FATAL_ERROR "tl without --constraint-input did not take the il stage's input (exit ${rc})")
 endif()
 
-dial_run_capture(output rc "${PROGRAM}" --stage tl --tl-steps 2000 --constraint-input state_action ${tiny})
-if(rc EQUAL 0 OR NOT output MATCHES "--constraint-input state_action differs from the il stage's state")
-  message(FATAL_ERROR "a conflicting --constraint-input was not rejected")
-endif()
-dial_run_capture(output rc "${PROGRAM}" --stage tl --tl-steps 2000 --constraint-columns 1 ${tiny})
-if(rc EQUAL 0 OR NOT output MATCHES "--constraint-columns 1 differs from the il stage's columns")
-  message(FATAL_ERROR "a conflicting --constraint-columns was not rejected")
-endif()
+dial_expect_failure("--constraint-input state_action differs from the il stage's state"
+                    "a conflicting --constraint-input"
+                    "${PROGRAM}" --stage tl --tl-steps 2000 --constraint-input state_action ${tiny})
+dial_expect_failure("--constraint-columns 1 differs from the il stage's columns"
+                    "a conflicting --constraint-columns"
+                    "${PROGRAM}" --stage tl --tl-steps 2000 --constraint-columns 1 ${tiny})
 file(WRITE "${WORK}/il/constraint_input.txt" "state\ncolumn 0\n")
-dial_run_capture(output rc "${PROGRAM}" --stage tl --tl-steps 2000 ${tiny})
-if(rc EQUAL 0 OR NOT output MATCHES "malformed second line 'column 0'")
-  message(FATAL_ERROR "a malformed columns line in il/constraint_input.txt was not rejected")
-endif()
+dial_expect_failure("malformed second line 'column 0'" "a malformed columns line in il/constraint_input.txt"
+                    "${PROGRAM}" --stage tl --tl-steps 2000 ${tiny})
 
 # Columns that are not columns, or not the observation's (MountainCar's has 2), stop il before it trains.
-dial_run_capture(output rc "${PROGRAM}" --stage il --il-steps 2000 --constraint-columns 0- ${tiny})
-if(rc EQUAL 0 OR NOT output MATCHES "'0-' is not a column or a range a-b")
-  message(FATAL_ERROR "a malformed --constraint-columns was not rejected")
-endif()
-dial_run_capture(output rc "${PROGRAM}" --stage il --il-steps 2000 --constraint-columns 1,2 ${tiny})
-if(rc EQUAL 0 OR NOT output MATCHES "column 2 is outside the observation's \\[0, 2\\)")
-  message(FATAL_ERROR "an out-of-range --constraint-columns was not rejected")
-endif()
+dial_expect_failure("'0-' is not a column or a range a-b" "a malformed --constraint-columns"
+                    "${PROGRAM}" --stage il --il-steps 2000 --constraint-columns 0- ${tiny})
+dial_expect_failure("column 2 is outside the observation's \\[0, 2\\)" "an out-of-range --constraint-columns"
+                    "${PROGRAM}" --stage il --il-steps 2000 --constraint-columns 1,2 ${tiny})
 
 file(WRITE "${WORK}/il/constraint_input.txt" "sideways\n")
-dial_run_capture(output rc "${PROGRAM}" --stage tl --tl-steps 2000 ${tiny})
-if(rc EQUAL 0 OR NOT output MATCHES "unknown constraint input 'sideways'")
-  message(FATAL_ERROR "a malformed il/constraint_input.txt was not rejected")
-endif()
+dial_expect_failure("unknown constraint input 'sideways'" "a malformed il/constraint_input.txt"
+                    "${PROGRAM}" --stage tl --tl-steps 2000 ${tiny})

@@ -47,7 +47,5 @@ if(reward_default STREQUAL reward_all)
   message(FATAL_ERROR "--expert-batch 0 wrote the same MERL reward model as the default: the flag did not reach MERL")
 endif()
 
-dial_run_capture(output rc "${PROGRAM}" --stage il --il-steps 2000 --expert-batch -1 ${tiny})
-if(rc EQUAL 0 OR NOT output MATCHES "--expert-batch must be non-negative and finite, got -1")
-  message(FATAL_ERROR "a negative --expert-batch was not rejected")
-endif()
+dial_expect_failure("--expert-batch must be non-negative and finite, got -1" "a negative --expert-batch"
+                    "${PROGRAM}" --stage il --il-steps 2000 --expert-batch -1 ${tiny})
