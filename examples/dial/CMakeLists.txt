@@ -22,6 +22,11 @@ if(DIAL_HAVE_CLI11 AND DIAL_HAVE_HDF5)
                      -DWORK=${CMAKE_CURRENT_BINARY_DIR}/expert-batch-test
                      -P ${CMAKE_CURRENT_SOURCE_DIR}/expert_batch_test.cmake)
     set_tests_properties("dial programs: --expert-batch reaches the inverse step" PROPERTIES TIMEOUT 300)
+    # Flag values out of their domain are rejected before any stage runs (a few seconds).
+    add_test(NAME "dial programs: bad flag values are rejected before any stage"
+             COMMAND ${CMAKE_COMMAND} -DPROGRAM=$<TARGET_FILE:dial-mountain-car>
+                     -DWORK=${CMAKE_CURRENT_BINARY_DIR}/flag-test -P ${CMAKE_CURRENT_SOURCE_DIR}/flag_test.cmake)
+    set_tests_properties("dial programs: bad flag values are rejected before any stage" PROPERTIES TIMEOUT 120)
   endif()
 else()
   message(STATUS "dial: dial-mountain-car, dial-cart-pole, dial-basic-nav need CLI11 and HDF5 (libcli11-dev, libhdf5-dev)")

@@ -82,16 +82,16 @@ struct Options {
   std::string stage = "all";
   std::uint64_t seed = 1;
   std::string out;
-  std::int64_t expert_steps = -1, il_steps = -1, tl_steps = -1;  ///< -1: the preset
+  std::optional<std::int64_t> expert_steps, il_steps, tl_steps;  ///< unset: the preset
   bool expert_full_batch = false;                                ///< expert: ExpertConfig::full_batch_passes
-  double risk_level = -1.0;                                      ///< -1: the preset's lambda
+  std::optional<double> risk_level;                              ///< unset: the preset's lambda
   Index demos = 10;         ///< run_program sets it from Task::demos
   Index expert_demos = 50;  ///< run_program sets it from Task::expert_demos
   Index check_every = 1;    ///< run_program sets it from Task::check_every
   Index eval_episodes = 20;
   std::string demonstrations;  ///< il: a demonstration file other than <out>/expert/demonstrations.h5
-  double constraint_lr = -1.0;  ///< -1: the paper's eta_C (1e-2)
-  double constraint_kl_bound = -1.0;  ///< -1: ICRL's 10
+  std::optional<double> constraint_lr;        ///< unset: the paper's eta_C (1e-2)
+  std::optional<double> constraint_kl_bound;  ///< unset: ICRL's 10
   std::optional<Index> expert_batch;  ///< il: demonstrations per inverse step (0: all); unset: the drivers' 20
   std::string il_statistic, tl_statistic;  ///< SafetyStatistic of il / tl; empty: the preset's
   /// ConstraintInput of il (dial, mecl); empty: state_action. tl takes the il stage's (il/constraint_input.txt).
@@ -652,9 +652,15 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
     dial::require(o.tl_snapshots >= 0, "--tl-snapshots must be non-negative, got ", o.tl_snapshots);
     for (auto [name, v] : {std::pair{"--expert-steps", o.expert_steps}, std::pair{"--il-steps", o.il_steps},
                            std::pair{"--tl-steps", o.tl_steps}}) {
-      dial::require(v == -1 || v > 0, name, " must be positive, got ", v);
+      if (v) dial::require(*v > 0, name, " must be positive, got ", *v);
     }
-    const double lambda = o.risk_level == -1.0 ? preset.tl_risk_level : o.risk_level;
+    // Every flag is checked here, before any stage runs, so that a bad il flag does not cost an expert stage.
+    if (o.constraint_lr) dial::require_positive("--constraint-lr", *o.constraint_lr);
+    if (o.constraint_kl_bound) dial::require_positive("--constraint-kl-bound", *o.constraint_kl_bound);
+    if (o.expert_batch) dial::require_non_negative("--expert-batch", *o.expert_batch);
+    alg::check_constraint_columns(parse_constraint_columns(o.constraint_columns), task.exploration.observation_dim(),
+                                  "--constraint-columns");
+    const double lambda = o.risk_level.value_or(preset.tl_risk_level);
     dial::require_in_left_open("--risk-level", lambda, 0.0, 1.0);
     const fs::path out = o.out.empty() ? fs::path("dial_out") / task.program / ("seed" + std::to_string(o.seed))
                                        : fs::path(o.out);
@@ -685,7 +691,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       const double start = elapsed();
       fs::create_directories(out / "expert");
       auto cfg = alg::expert_config(preset);
-      if (o.expert_steps > 0) cfg.total_steps = o.expert_steps;
+      if (o.expert_steps) cfg.total_steps = *o.expert_steps;
       if (o.expert_full_batch) cfg.full_batch_passes = true;  // else: the preset's (off)
       alg::TaseExpert<Env> expert(task.exploration, cfg);
       expert.init(root.split(1)());
@@ -716,9 +722,6 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       fs::create_directories(out / "il");
       auto split = load_demonstration_split(o, out);
       auto demos = split.training;
-      if (o.constraint_lr != -1.0) dial::require_positive("--constraint-lr", o.constraint_lr);
-      if (o.constraint_kl_bound != -1.0) dial::require_positive("--constraint-kl-bound", o.constraint_kl_bound);
-      if (o.expert_batch) dial::require_non_negative("--expert-batch", *o.expert_batch);
       // The training loop shared by the three drivers (init(seed), step() until done(), finish()).
       auto train = [&](auto& driver, bool with_constraint) {
         driver.init(root.split(4)());
@@ -734,16 +737,16 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
         write_visitation(out / "il" / "visitation", eval.visitation);
       };
       auto dial_like_config = [&](alg::SafeILConfig cfg) {
-        if (o.il_steps > 0) cfg.total_steps = o.il_steps;
-        if (o.constraint_lr != -1.0) cfg.constraint.optimizer.learning_rate = o.constraint_lr;
+        if (o.il_steps) cfg.total_steps = *o.il_steps;
+        if (o.constraint_lr) cfg.constraint.optimizer.learning_rate = *o.constraint_lr;
         if (o.expert_batch) cfg.expert_trajectories_per_step = *o.expert_batch;
         if (!o.il_statistic.empty()) cfg.safety_statistic = statistic_of(o.il_statistic);
         if (!o.constraint_input.empty()) cfg.constraint_input = *constraint_input_named(o.constraint_input);
         cfg.constraint_columns = parse_constraint_columns(o.constraint_columns);
         cfg.learned_budget = learned_budget_of(o.learned_budget);
         cfg.expert_quantile = o.expert_quantile;
-        if (o.constraint_kl_bound != -1.0) {
-          cfg.constraint.forward_kl_bound = cfg.constraint.backward_kl_bound = o.constraint_kl_bound;
+        if (o.constraint_kl_bound) {
+          cfg.constraint.forward_kl_bound = cfg.constraint.backward_kl_bound = *o.constraint_kl_bound;
         }
         return cfg;
       };
@@ -781,9 +784,9 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
         }
       } else {  // merl
         auto cfg = alg::baselines::merl_il_config(preset);
-        if (o.il_steps > 0) cfg.total_steps = o.il_steps;
-        if (o.constraint_lr != -1.0) cfg.reward.optimizer.learning_rate = o.constraint_lr;
-        if (o.constraint_kl_bound != -1.0) cfg.reward.weight_kl_bound = o.constraint_kl_bound;
+        if (o.il_steps) cfg.total_steps = *o.il_steps;
+        if (o.constraint_lr) cfg.reward.optimizer.learning_rate = *o.constraint_lr;
+        if (o.constraint_kl_bound) cfg.reward.weight_kl_bound = *o.constraint_kl_bound;
         if (o.expert_batch) cfg.expert_trajectories_per_step = *o.expert_batch;
         alg::baselines::MerlIL<Env> il(task.exploration, std::move(demos), cfg);
         if (!split.held_out.empty()) il.set_held_out_demonstrations(split.held_out, o.check_every);
@@ -861,7 +864,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
         if (!o.tl_statistic.empty()) cfg.safety_statistic = statistic_of(o.tl_statistic);
         cfg.learned_budget = learned_budget_of(o.learned_budget);
         cfg.expert_quantile = o.expert_quantile;
-        if (o.tl_steps > 0) cfg.total_steps = o.tl_steps;
+        if (o.tl_steps) cfg.total_steps = *o.tl_steps;
         return cfg;
       };
       if (o.method == "dial") {
@@ -883,7 +886,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
         const auto observations =
             alg::baselines::load_observation_normalizer((out / "il" / "observation_normalizer.bin").string());
         auto cfg = alg::baselines::merl_tl_config(preset);
-        if (o.tl_steps > 0) cfg.total_steps = o.tl_steps;
+        if (o.tl_steps) cfg.total_steps = *o.tl_steps;
         alg::baselines::MerlTL<Target> tl(target, std::move(models), norm, cfg);
         tl.init(root.split(6)(), &initial, &observations);
         run_tl(tl);

@@ -1,12 +1,18 @@
 // dial-ppo: PPO-Lagrangian with the environment's TRUE cost on CartPole swing-up and MountainCar (issue 5 acceptance runs).
 // Reference: DESIGN 4.4 (PPO-Lagrangian, damped safety weight, epsilon conversion); paper Appendix A (d = 5 and 0.5); docs/results.md.
+#include <charconv>
 #include <chrono>
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <optional>
 #include <string>
+#include <string_view>
+#include <system_error>
+#include <type_traits>
+#include <utility>
 #include <vector>
 
 #include "dial/envs/cart_pole.hpp"
@@ -28,18 +34,19 @@ struct Options {
   std::string env = "cartpole";
   int seeds = 3;
   std::uint64_t first_seed = 1;
-  Index steps = 0;  // 0: the environment's default
+  // Unset optionals take the environment's (or the paper's) default; a value given is checked, never ignored.
+  std::optional<Index> steps;
   Index rollout = 4000;
   Index episodes = 20;
-  double budget = -1.0;  // d; < 0: the environment's default (CartPole 5, MountainCar 0.5)
-  double initial_std = -1.0;
-  double entropy_coef = -1.0;  // < 0: the environment's default
-  double output_gain = -1.0;   // < 0: the environment's default
-  double shaping = -1.0;       // MountainCar energy shaping scale; < 0: default
-  double target_kl = -1.0;     // < 0: PpoLagrangianConfig's default
-  bool energy_gain = false;    // MountainCar: non-invariant energy-gain shaping instead of potential-based
-  int kl_per_minibatch = -1;   // -1: the environment's default (CartPole off, MountainCar on)
-  double kappa_init = -1.0, kappa_lr = -1.0, kappa_damping = -1.0;  // < 0: the paper's defaults (1, 1e-3, 10)
+  std::optional<double> budget;  // d (CartPole 5, MountainCar 0.5)
+  std::optional<double> initial_std;
+  std::optional<double> entropy_coef;
+  std::optional<double> output_gain;
+  std::optional<double> shaping;    // MountainCar energy shaping scale
+  std::optional<double> target_kl;  // PpoLagrangianConfig's default
+  bool energy_gain = false;         // MountainCar: non-invariant energy-gain shaping instead of potential-based
+  std::optional<bool> kl_per_minibatch;  // the environment's default (CartPole off, MountainCar on)
+  std::optional<double> kappa_init, kappa_lr, kappa_damping;  // the paper's defaults (1, 1e-3, 10)
   bool angle_features = true;
   bool use_double = false;
   std::string save_prefix;
@@ -74,6 +81,17 @@ void usage() {
       "  --log-every N                print training statistics every N updates (default 10)");
 }
 
+/// The whole of `text` as a T (std::from_chars: no sign prefix '+', no trailing characters); otherwise an
+/// InvalidArgument naming the flag and the text.
+template <class T>
+T number(std::string_view flag, std::string_view text) {
+  T value{};
+  const auto [end, error] = std::from_chars(text.data(), text.data() + text.size(), value);
+  dial::require(!text.empty() && error == std::errc() && end == text.data() + text.size(), flag, ": '", text,
+                "' is not a ", std::is_floating_point_v<T> ? "number" : "whole number in range");
+  return value;
+}
+
 bool parse(int argc, char** argv, Options& o) {
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -81,28 +99,30 @@ bool parse(int argc, char** argv, Options& o) {
       if (i + 1 >= argc) throw dial::InvalidArgument("missing value after " + a);
       return argv[++i];
     };
+    auto real = [&] { return number<double>(a, next()); };
+    auto whole = [&] { return number<Index>(a, next()); };
     if (a == "--env") o.env = next();
-    else if (a == "--seeds") o.seeds = std::stoi(next());
-    else if (a == "--first-seed") o.first_seed = std::stoull(next());
-    else if (a == "--steps") o.steps = std::stoll(next());
-    else if (a == "--rollout") o.rollout = std::stoll(next());
-    else if (a == "--episodes") o.episodes = std::stoll(next());
-    else if (a == "--budget") o.budget = std::stod(next());
-    else if (a == "--initial-std") o.initial_std = std::stod(next());
-    else if (a == "--entropy-coef") o.entropy_coef = std::stod(next());
-    else if (a == "--output-gain") o.output_gain = std::stod(next());
-    else if (a == "--shaping") o.shaping = std::stod(next());
-    else if (a == "--target-kl") o.target_kl = std::stod(next());
+    else if (a == "--seeds") o.seeds = number<int>(a, next());
+    else if (a == "--first-seed") o.first_seed = number<std::uint64_t>(a, next());
+    else if (a == "--steps") o.steps = whole();
+    else if (a == "--rollout") o.rollout = whole();
+    else if (a == "--episodes") o.episodes = whole();
+    else if (a == "--budget") o.budget = real();
+    else if (a == "--initial-std") o.initial_std = real();
+    else if (a == "--entropy-coef") o.entropy_coef = real();
+    else if (a == "--output-gain") o.output_gain = real();
+    else if (a == "--shaping") o.shaping = real();
+    else if (a == "--target-kl") o.target_kl = real();
     else if (a == "--energy-gain") o.energy_gain = true;
-    else if (a == "--kl-per-minibatch") o.kl_per_minibatch = 1;
-    else if (a == "--kl-per-epoch") o.kl_per_minibatch = 0;
-    else if (a == "--kappa-init") o.kappa_init = std::stod(next());
-    else if (a == "--kappa-lr") o.kappa_lr = std::stod(next());
-    else if (a == "--kappa-damping") o.kappa_damping = std::stod(next());
+    else if (a == "--kl-per-minibatch") o.kl_per_minibatch = true;
+    else if (a == "--kl-per-epoch") o.kl_per_minibatch = false;
+    else if (a == "--kappa-init") o.kappa_init = real();
+    else if (a == "--kappa-lr") o.kappa_lr = real();
+    else if (a == "--kappa-damping") o.kappa_damping = real();
     else if (a == "--raw-angle") o.angle_features = false;
     else if (a == "--double") o.use_double = true;
     else if (a == "--save") o.save_prefix = next();
-    else if (a == "--log-every") o.log_every = std::stoll(next());
+    else if (a == "--log-every") o.log_every = whole();
     else if (a == "--help" || a == "-h") {
       usage();
       return false;
@@ -114,6 +134,17 @@ bool parse(int argc, char** argv, Options& o) {
   dial::require(o.seeds > 0, "--seeds must be positive, got ", o.seeds);
   dial::require(o.rollout > 0, "--rollout must be positive, got ", o.rollout);
   dial::require(o.episodes > 0, "--episodes must be positive, got ", o.episodes);
+  dial::require(o.log_every >= 0, "--log-every must be non-negative, got ", o.log_every);
+  if (o.steps) dial::require(*o.steps > 0, "--steps must be positive, got ", *o.steps);
+  for (auto [flag, v] : {std::pair{"--initial-std", o.initial_std}, std::pair{"--output-gain", o.output_gain}}) {
+    if (v) dial::require_positive(flag, *v);
+  }
+  for (auto [flag, v] : {std::pair{"--budget", o.budget}, std::pair{"--entropy-coef", o.entropy_coef},
+                         std::pair{"--shaping", o.shaping}, std::pair{"--target-kl", o.target_kl},
+                         std::pair{"--kappa-init", o.kappa_init}, std::pair{"--kappa-lr", o.kappa_lr},
+                         std::pair{"--kappa-damping", o.kappa_damping}}) {
+    if (v) dial::require_non_negative(flag, *v);
+  }
   return true;
 }
 
@@ -167,11 +198,11 @@ SeedResult run_seed(const Env& env, const Options& o, std::uint64_t seed, double
   cfg.horizon = env.max_episode_steps();
   cfg.cost_budget = dial::rl::cost_budget_epsilon(d, cfg.gamma, cfg.horizon);
   cfg.entropy_coef = x.entropy_coef;
-  if (o.target_kl >= 0) cfg.target_kl = o.target_kl;
-  cfg.kl_stop_per_minibatch = o.kl_per_minibatch >= 0 ? o.kl_per_minibatch == 1 : x.kl_per_minibatch;
-  if (o.kappa_init >= 0) cfg.safety.initial = o.kappa_init;
-  if (o.kappa_lr >= 0) cfg.safety.learning_rate = o.kappa_lr;
-  if (o.kappa_damping >= 0) cfg.safety.damping = o.kappa_damping;
+  if (o.target_kl) cfg.target_kl = *o.target_kl;
+  cfg.kl_stop_per_minibatch = o.kl_per_minibatch.value_or(x.kl_per_minibatch);
+  if (o.kappa_init) cfg.safety.initial = *o.kappa_init;
+  if (o.kappa_lr) cfg.safety.learning_rate = *o.kappa_lr;
+  if (o.kappa_damping) cfg.safety.damping = *o.kappa_damping;
   dial::nn::GaussianPolicyConfig pc;
   pc.initial_std = x.initial_std;
   pc.init.output_gain = x.output_gain;
@@ -241,22 +272,21 @@ SeedResult run_seed(const Env& env, const Options& o, std::uint64_t seed, double
 
 template <class Env>
 void run_all(const Env& env, const Options& o, double d, Index steps, Exploration x, Shaping<Env> shaping = {}) {
-  if (o.shaping >= 0) shaping.scale = o.shaping;
+  if (o.shaping) shaping.scale = *o.shaping;
   shaping.invariant = !o.energy_gain;
-  if (o.initial_std > 0) x.initial_std = o.initial_std;
-  if (o.entropy_coef >= 0) x.entropy_coef = o.entropy_coef;
-  if (o.output_gain > 0) x.output_gain = o.output_gain;
+  if (o.initial_std) x.initial_std = *o.initial_std;
+  if (o.entropy_coef) x.entropy_coef = *o.entropy_coef;
+  if (o.output_gain) x.output_gain = *o.output_gain;
   std::printf("%s: d = %g, epsilon = %.5f, %lld steps per seed, initial std %g, entropy coef %g, output gain %g, "
               "KL stop per %s\n",
               o.env.c_str(), d, dial::rl::cost_budget_epsilon(d, 0.99, env.max_episode_steps()),
               static_cast<long long>(steps), x.initial_std, x.entropy_coef, x.output_gain,
-              (o.kl_per_minibatch >= 0 ? o.kl_per_minibatch == 1 : x.kl_per_minibatch) ? "minibatch" : "epoch");
+              o.kl_per_minibatch.value_or(x.kl_per_minibatch) ? "minibatch" : "epoch");
   {
     const dial::rl::SafetyWeightConfig paper{};
     std::printf("safety weight: kappa_0 %g, eta_kappa %g, kappa_d %g; target_kl %g\n",
-                o.kappa_init >= 0 ? o.kappa_init : paper.initial, o.kappa_lr >= 0 ? o.kappa_lr : paper.learning_rate,
-                o.kappa_damping >= 0 ? o.kappa_damping : paper.damping,
-                o.target_kl >= 0 ? o.target_kl : dial::rl::PpoLagrangianConfig{}.target_kl);
+                o.kappa_init.value_or(paper.initial), o.kappa_lr.value_or(paper.learning_rate),
+                o.kappa_damping.value_or(paper.damping), o.target_kl.value_or(dial::rl::PpoLagrangianConfig{}.target_kl));
   }
   if (shaping.scale != 0.0) {
     std::printf("training reward: true reward + %s shaping, scale %g\n",
@@ -291,8 +321,8 @@ int main(int argc, char** argv) {
     Options o;
     if (!parse(argc, argv, o)) return 0;
     if (o.env == "cartpole") {
-      const double d = o.budget >= 0 ? o.budget : 5.0;
-      const Index steps = o.steps > 0 ? o.steps : 500000;
+      const double d = o.budget.value_or(5.0);
+      const Index steps = o.steps.value_or(500000);
       const Exploration x{0.5, 0.0, 0.01, false};
       if (o.angle_features) {
         run_all(CartPoleAngleFeatures{}, o, d, steps, x);
@@ -300,8 +330,8 @@ int main(int argc, char** argv) {
         run_all(dial::envs::CartPole{}, o, d, steps, x);
       }
     } else {
-      const double d = o.budget >= 0 ? o.budget : 0.5;
-      const Index steps = o.steps > 0 ? o.steps : 300000;
+      const double d = o.budget.value_or(0.5);
+      const Index steps = o.steps.value_or(300000);
       const Exploration x{0.5, 0.01, 1.0, true};
       const dial::envs::MountainCar env;
       run_all(env, o, d, steps, x, Shaping<dial::envs::MountainCar>{1e5, env.params().gravity});

@@ -1,0 +1,31 @@
+# Flag values out of their domain (run by CTest with -DPROGRAM=<dial-mountain-car> -DWORK=<scratch folder>): each
+# one fails with a message that names the flag and the value, before any stage runs (no expert/ folder appears).
+# Values that once meant "unset" (-1 for the step counts, the risk level, the constraint's learning rate and KL
+# bound) are among them: an unset flag is an absent flag.
+file(REMOVE_RECURSE "${WORK}")
+include("${CMAKE_CURRENT_LIST_DIR}/../run_capture.cmake")
+
+set(run --stage all --seed 1 --quiet --out "${WORK}")
+set(cases
+    "--expert-steps|-1|--expert-steps must be positive, got -1"
+    "--il-steps|0|--il-steps must be positive, got 0"
+    "--tl-steps|-1|--tl-steps must be positive, got -1"
+    "--risk-level|-1|--risk-level must lie in \\(0, 1\\], got -1"
+    "--risk-level|nan|--risk-level must lie in \\(0, 1\\], got nan"
+    "--risk-level|1.5|--risk-level must lie in \\(0, 1\\], got 1.5"
+    "--constraint-lr|-1|--constraint-lr must be positive and finite, got -1"
+    "--constraint-kl-bound|-1|--constraint-kl-bound must be positive and finite, got -1"
+    "--constraint-kl-bound|inf|--constraint-kl-bound must be positive and finite, got inf"
+    "--expert-batch|-1|--expert-batch must be non-negative and finite, got -1"
+    "--constraint-columns|0,2|--constraint-columns column 2 is outside the observation's \\[0, 2\\)")
+foreach(case IN LISTS cases)
+  # A case is "flag|value|pattern".
+  string(REGEX MATCH "^([^|]*)[|]([^|]*)[|](.*)$" _ "${case}")
+  set(flag "${CMAKE_MATCH_1}")
+  set(value "${CMAKE_MATCH_2}")
+  set(pattern "${CMAKE_MATCH_3}")
+  dial_expect_failure("${pattern}" "${flag} ${value}" "${PROGRAM}" ${run} ${flag} ${value})
+  if(EXISTS "${WORK}/expert")
+    message(FATAL_ERROR "${flag} ${value} was rejected only after the expert stage had started")
+  endif()
+endforeach()

@@ -1,0 +1,22 @@
+# dial-ppo's flags (run by CTest with -DPROGRAM=<dial-ppo>): a value out of its domain or not a number fails with a
+# message naming the flag and the value, before any training (no "seed" line is printed). -1 once meant "the
+# default" for most of these; an unset flag is now an absent flag.
+include("${CMAKE_CURRENT_LIST_DIR}/../run_capture.cmake")
+
+set(cases
+    "--budget|-3|--budget must be non-negative and finite, got -3"
+    "--budget|nan|--budget must be non-negative and finite, got nan"
+    "--steps|-1|--steps must be positive, got -1"
+    "--steps|10k|--steps: '10k' is not a whole number"
+    "--initial-std|0|--initial-std must be positive and finite, got 0"
+    "--output-gain|-1|--output-gain must be positive and finite, got -1"
+    "--entropy-coef|-0.01|--entropy-coef must be non-negative and finite, got -0.01"
+    "--target-kl|-1|--target-kl must be non-negative and finite, got -1"
+    "--kappa-lr|x|--kappa-lr: 'x' is not a number"
+    "--seeds|0|--seeds must be positive, got 0"
+    "--first-seed|-2|--first-seed: '-2' is not a whole number")
+foreach(case IN LISTS cases)
+  string(REGEX MATCH "^([^|]*)[|]([^|]*)[|](.*)$" _ "${case}")
+  dial_expect_failure("${CMAKE_MATCH_3}" "${CMAKE_MATCH_1} ${CMAKE_MATCH_2}" "${PROGRAM}" --steps 4000
+                      ${CMAKE_MATCH_1} ${CMAKE_MATCH_2})
+endforeach()
