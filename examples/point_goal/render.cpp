@@ -3,6 +3,8 @@
 #include <dial/envs/point_goal.hpp>
 #include <dial/io/point_goal_render.hpp>
 
+#include "../parse_number.hpp"
+
 #include <cstdio>
 #include <cstdlib>
 #include <string>
@@ -20,9 +22,9 @@ int main(int argc, char** argv) try {
     if (i + 1 >= argc) throw dial::InvalidArgument(dial::message(arg, " needs a value"));
     const std::string value = argv[++i];
     if (arg == "--seed") {
-      seed = std::stoull(value);
+      seed = dial_examples::parse_number<std::uint64_t>(arg, value);
     } else if (arg == "--steps") {
-      steps = std::stoi(value);
+      steps = dial_examples::parse_number<int>(arg, value);
       dial::require(steps >= 0, "--steps must be non-negative, got ", steps);
     } else if (arg == "--out") {
       out = value;

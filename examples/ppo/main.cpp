@@ -1,6 +1,5 @@
 // dial-ppo: PPO-Lagrangian with the environment's TRUE cost on CartPole swing-up and MountainCar (issue 5 acceptance runs).
 // Reference: DESIGN 4.4 (PPO-Lagrangian, damped safety weight, epsilon conversion); paper Appendix A (d = 5 and 0.5); docs/results.md.
-#include <charconv>
 #include <chrono>
 #include <cmath>
 #include <cstdint>
@@ -9,9 +8,6 @@
 #include <cstring>
 #include <optional>
 #include <string>
-#include <string_view>
-#include <system_error>
-#include <type_traits>
 #include <utility>
 #include <vector>
 
@@ -24,9 +20,12 @@
 #include "dial/rl/ppo_lagrangian.hpp"
 #include "dial/rl/rollout.hpp"
 
+#include "../parse_number.hpp"
+
 namespace {
 
 using dial::Index;
+using dial_examples::parse_number;
 
 using dial::envs::CartPoleAngleFeatures;  // (cos theta, sin theta) instead of the wrapped angle
 
@@ -81,17 +80,6 @@ void usage() {
       "  --log-every N                print training statistics every N updates (default 10)");
 }
 
-/// The whole of `text` as a T (std::from_chars: no sign prefix '+', no trailing characters); otherwise an
-/// InvalidArgument naming the flag and the text.
-template <class T>
-T number(std::string_view flag, std::string_view text) {
-  T value{};
-  const auto [end, error] = std::from_chars(text.data(), text.data() + text.size(), value);
-  dial::require(!text.empty() && error == std::errc() && end == text.data() + text.size(), flag, ": '", text,
-                "' is not a ", std::is_floating_point_v<T> ? "number" : "whole number in range");
-  return value;
-}
-
 bool parse(int argc, char** argv, Options& o) {
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -99,11 +87,11 @@ bool parse(int argc, char** argv, Options& o) {
       if (i + 1 >= argc) throw dial::InvalidArgument("missing value after " + a);
       return argv[++i];
     };
-    auto real = [&] { return number<double>(a, next()); };
-    auto whole = [&] { return number<Index>(a, next()); };
+    auto real = [&] { return parse_number<double>(a, next()); };
+    auto whole = [&] { return parse_number<Index>(a, next()); };
     if (a == "--env") o.env = next();
-    else if (a == "--seeds") o.seeds = number<int>(a, next());
-    else if (a == "--first-seed") o.first_seed = number<std::uint64_t>(a, next());
+    else if (a == "--seeds") o.seeds = parse_number<int>(a, next());
+    else if (a == "--first-seed") o.first_seed = parse_number<std::uint64_t>(a, next());
     else if (a == "--steps") o.steps = whole();
     else if (a == "--rollout") o.rollout = whole();
     else if (a == "--episodes") o.episodes = whole();
