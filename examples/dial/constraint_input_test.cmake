@@ -1,8 +1,8 @@
 # --constraint-input and --constraint-columns (run by CTest with -DPROGRAM=<dial-mountain-car> -DWORK=<scratch
 # folder>): the il stage records its choice in il/constraint_input.txt, tl takes it (the constraint on the position
 # alone has 1 input, not 2 (state) or 3 (state_action), so a tl stage that ignored either line would fail on the
-# width), a conflicting flag and a malformed file fail with a message naming the value, and so do malformed or
-# out-of-range columns.
+# width), a conflicting flag and a malformed file fail with a message naming the value, and so do malformed
+# columns.
 file(REMOVE_RECURSE "${WORK}")
 set(tiny --seed 1 --eval-episodes 1 --quiet --out "${WORK}")
 
@@ -33,11 +33,9 @@ file(WRITE "${WORK}/il/constraint_input.txt" "state\ncolumn 0\n")
 dial_expect_failure("malformed second line 'column 0'" "a malformed columns line in il/constraint_input.txt"
                     "${PROGRAM}" --stage tl --tl-steps 2000 ${tiny})
 
-# Columns that are not columns, or not the observation's (MountainCar's has 2), stop il before it trains.
+# Columns that are not columns stop il before it trains (columns outside the observation: flag_test.cmake).
 dial_expect_failure("'0-' is not a column or a range a-b" "a malformed --constraint-columns"
                     "${PROGRAM}" --stage il --il-steps 2000 --constraint-columns 0- ${tiny})
-dial_expect_failure("column 2 is outside the observation's \\[0, 2\\)" "an out-of-range --constraint-columns"
-                    "${PROGRAM}" --stage il --il-steps 2000 --constraint-columns 1,2 ${tiny})
 
 file(WRITE "${WORK}/il/constraint_input.txt" "sideways\n")
 dial_expect_failure("unknown constraint input 'sideways'" "a malformed il/constraint_input.txt"

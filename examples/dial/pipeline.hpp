@@ -6,7 +6,6 @@
 
 #include <CLI/CLI.hpp>
 
-#include <charconv>
 #include <chrono>
 #include <cmath>
 #include <cstdint>
@@ -20,7 +19,6 @@
 #include <sstream>
 #include <string>
 #include <string_view>
-#include <system_error>
 #include <utility>
 #include <vector>
 
@@ -43,6 +41,8 @@
 #if defined(DIAL_HAVE_STB)
 #include "dial/io/png.hpp"
 #endif
+
+#include "../parse_number.hpp"
 
 namespace dial_examples {
 
@@ -488,9 +488,9 @@ inline std::optional<alg::ConstraintInput> constraint_input_named(const std::str
 inline std::vector<Index> parse_constraint_columns(const std::string& text) {
   std::vector<Index> columns;
   auto number = [](std::string_view digits, long long& value) {
-    const auto [end, error] = std::from_chars(digits.data(), digits.data() + digits.size(), value);
-    return !digits.empty() && error == std::errc() && end == digits.data() + digits.size() && value >= 0 &&
-           value < 1'000'000;
+    const auto read = read_number<long long>(digits);
+    if (read) value = *read;
+    return read && value >= 0 && value < 1'000'000;
   };
   if (text.empty()) return columns;
   for (std::size_t at = 0;;) {
@@ -658,8 +658,8 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
     if (o.constraint_lr) dial::require_positive("--constraint-lr", *o.constraint_lr);
     if (o.constraint_kl_bound) dial::require_positive("--constraint-kl-bound", *o.constraint_kl_bound);
     if (o.expert_batch) dial::require_non_negative("--expert-batch", *o.expert_batch);
-    alg::check_constraint_columns(parse_constraint_columns(o.constraint_columns), task.exploration.observation_dim(),
-                                  "--constraint-columns");
+    const std::vector<Index> constraint_columns = parse_constraint_columns(o.constraint_columns);
+    alg::check_constraint_columns(constraint_columns, task.exploration.observation_dim(), "--constraint-columns");
     const double lambda = o.risk_level.value_or(preset.tl_risk_level);
     dial::require_in_left_open("--risk-level", lambda, 0.0, 1.0);
     const fs::path out = o.out.empty() ? fs::path("dial_out") / task.program / ("seed" + std::to_string(o.seed))
@@ -742,7 +742,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
         if (o.expert_batch) cfg.expert_trajectories_per_step = *o.expert_batch;
         if (!o.il_statistic.empty()) cfg.safety_statistic = statistic_of(o.il_statistic);
         if (!o.constraint_input.empty()) cfg.constraint_input = *constraint_input_named(o.constraint_input);
-        cfg.constraint_columns = parse_constraint_columns(o.constraint_columns);
+        cfg.constraint_columns = constraint_columns;
         cfg.learned_budget = learned_budget_of(o.learned_budget);
         cfg.expert_quantile = o.expert_quantile;
         if (o.constraint_kl_bound) {
