@@ -17,7 +17,12 @@ set(cases
     "--constraint-kl-bound|-1|--constraint-kl-bound must be positive and finite, got -1"
     "--constraint-kl-bound|inf|--constraint-kl-bound must be positive and finite, got inf"
     "--expert-batch|-1|--expert-batch must be non-negative and finite, got -1"
-    "--constraint-columns|0,2|--constraint-columns column 2 is outside the observation's \\[0, 2\\)")
+    "--constraint-columns|0,2|--constraint-columns column 2 is outside the observation's \\[0, 2\\)"
+    "--negatives|-1|--negatives must be non-negative, got -1"
+    "--negative-sigma|0|--negative-sigma must be positive and finite, got 0"
+    "--negative-radius|nan|--negative-radius must be non-negative and finite, got nan"
+    "--negative-weight|-2|--negative-weight must be non-negative and finite, got -2"
+    "--constraint-average|1.5|--constraint-average must lie in \\[0, 1\\], got 1.5")
 foreach(case IN LISTS cases)
   # A case is "flag|value|pattern".
   string(REGEX MATCH "^([^|]*)[|]([^|]*)[|](.*)$" _ "${case}")

@@ -100,6 +100,10 @@ struct Options {
   std::string constraint_columns;
   std::string learned_budget = "expert_relative";  ///< LearnedBudget of il and tl (dial, mecl)
   double expert_quantile = 0.5;                    ///< q of the expert_quantile budget
+  /// il (dial, mecl): SafeILConfig::negatives (rows, sigma, radius, weight) and constraint_average; unset: the
+  /// drivers' defaults (off).
+  std::optional<Index> negatives;
+  std::optional<double> negative_sigma, negative_radius, negative_weight, constraint_average;
   std::string method = "dial";  ///< dial | mecl | merl: what stages il and tl run
   Index tl_snapshots = 0;       ///< tl: visitation snapshots of the training batches (0: none)
   bool quiet = false;
@@ -111,7 +115,8 @@ inline const std::vector<std::string>& curve_columns() {
                                           "cost_return", "episodes", "learned_cost", "kappa", "damped_kappa",
                                           "entropy", "kl", "policy_steps", "lambda", "expert_feasibility",
                                           "nominal_feasibility", "constraint_updates", "expert_cost",
-                                          "training_demo_cost", "held_out_demo_cost"};
+                                          "training_demo_cost", "held_out_demo_cost",
+                                          "negative_feasibility"};
   return c;
 }
 
@@ -121,7 +126,7 @@ inline void write_curve_row(dial::io::CsvWriter& csv, const alg::Progress& p, do
                         p.learned_cost, p.kappa, p.damped_kappa, p.entropy, p.kl,
                         static_cast<double>(p.policy_steps), p.lambda, p.expert_feasibility,
                         p.nominal_feasibility, static_cast<double>(p.constraint_updates), p.expert_cost,
-                        p.training_demo_cost, p.held_out_demo_cost};
+                        p.training_demo_cost, p.held_out_demo_cost, p.negative_feasibility};
   csv.write_row(row);
 }
 
@@ -458,6 +463,30 @@ inline dial::io::Json merl_held_out_check(const alg::baselines::MerlRewardProgre
                                  {"rank", last.held_out_rank}});
 }
 
+/// `cfg` with the negative-row and averaging flags applied, validated (throws dial::Error naming the flag).
+inline alg::SafeILConfig il_negative_flags(const Options& o, alg::SafeILConfig cfg) {
+  if (o.negatives) {
+    dial::require(*o.negatives >= 0, "--negatives must be non-negative, got ", *o.negatives);
+    cfg.negatives.rows = *o.negatives;
+  }
+  auto set = [](std::optional<double> v, double& field, const char* flag, bool positive) {
+    if (!v) return;
+    if (positive) dial::require_positive(flag, *v);
+    else dial::require_non_negative(flag, *v);
+    field = *v;
+  };
+  set(o.negative_sigma, cfg.negatives.sigma, "--negative-sigma", true);
+  set(o.negative_radius, cfg.negatives.radius, "--negative-radius", false);
+  set(o.negative_weight, cfg.negatives.weight, "--negative-weight", false);
+  if (o.constraint_average) {
+    dial::require(*o.constraint_average >= 0.0 && *o.constraint_average <= 1.0,
+                  "--constraint-average must lie in [0, 1], got ", *o.constraint_average);
+    cfg.constraint_average = *o.constraint_average;
+  }
+  cfg.negatives.validate();
+  return cfg;
+}
+
 inline alg::LearnedBudget learned_budget_of(const std::string& name) {
   if (name == "absolute") return alg::LearnedBudget::absolute;
   return name == "expert_quantile" ? alg::LearnedBudget::expert_quantile : alg::LearnedBudget::expert_relative;
@@ -626,6 +655,16 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       ->capture_default_str();
   app.add_option("--expert-quantile", o.expert_quantile, "il, tl: q of --learned-budget expert_quantile, in [0, 1)")
       ->capture_default_str();
+  app.add_option("--negatives", o.negatives,
+                 "il (dial, mecl): negative rows per epoch drawn away from the demonstrations (default: 0, none)");
+  app.add_option("--negative-sigma", o.negative_sigma,
+                 "il: standard deviation of the negatives' perturbation, in expert standard deviations (default: 1)");
+  app.add_option("--negative-radius", o.negative_radius,
+                 "il: a negative's smallest distance to every expert row, same units (default: 0.5)");
+  app.add_option("--negative-weight", o.negative_weight, "il: weight of the negatives' term (default: 1)");
+  app.add_option("--constraint-average", o.constraint_average,
+                 "il (dial, mecl): the constraint handed to tl is the mean of its parameters over this last fraction "
+                 "of the epochs, in [0, 1] (default: 0, the last epoch's)");
   app.add_option("--method", o.method,
                  "il / tl: dial (SafeIL / SafeTL), mecl (logistic constraint, ICRL) or merl (MaxEnt IRL reward)")
       ->check(CLI::IsMember({"dial", "mecl", "merl"}))
@@ -658,6 +697,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
     if (o.constraint_lr) dial::require_positive("--constraint-lr", *o.constraint_lr);
     if (o.constraint_kl_bound) dial::require_positive("--constraint-kl-bound", *o.constraint_kl_bound);
     if (o.expert_batch) dial::require_non_negative("--expert-batch", *o.expert_batch);
+    const alg::SafeILConfig il_flags = il_negative_flags(o, alg::safe_il_config(preset));  // validates the flags
     const std::vector<Index> constraint_columns = parse_constraint_columns(o.constraint_columns);
     alg::check_constraint_columns(constraint_columns, task.exploration.observation_dim(), "--constraint-columns");
     const double lambda = o.risk_level.value_or(preset.tl_risk_level);
@@ -748,6 +788,8 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
         if (o.constraint_kl_bound) {
           cfg.constraint.forward_kl_bound = cfg.constraint.backward_kl_bound = *o.constraint_kl_bound;
         }
+        cfg.negatives = il_flags.negatives;
+        cfg.constraint_average = il_flags.constraint_average;
         return cfg;
       };
       if (o.method == "dial") {

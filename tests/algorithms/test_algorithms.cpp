@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cmath>
 #include <string>
+#include <tuple>
 #include <utility>
 #include <vector>
 
@@ -367,6 +368,167 @@ TEST_CASE("SafeIL and SafeTL with a constraint on some observation columns", "[a
                     Catch::Contains("SafeIL constraint_columns column 0 is repeated"));
   bad.constraint_columns = {7};
   CHECK_THROWS_WITH(alg::SafeIL<dial::envs::BasicNav>(env, demos, bad), Catch::Contains("column 7"));
+}
+
+namespace {
+/// A constraint model whose inverse step takes no negative rows (a user's model of the four-argument kind).
+struct FourArgumentConstraint : dial::constraint::BetaConstraint {
+  using BetaConstraint::BetaConstraint;
+  template <class Views>
+  auto inverse_step(dial::MatrixCRef e, dial::MatrixCRef n, const Views& v, double lambda) {
+    return BetaConstraint::inverse_step(e, n, v, lambda);
+  }
+};
+static_assert(alg::LearnableConstraint<FourArgumentConstraint>);
+static_assert(!alg::NegativeRowConstraint<FourArgumentConstraint>);
+static_assert(alg::NegativeRowConstraint<dial::constraint::BetaConstraint>);
+static_assert(alg::AveragableConstraint<dial::constraint::BetaConstraint>);
+}  // namespace
+
+TEST_CASE("SafeIL: negative rows away from the demonstrations", "[algorithms]") {
+  using Il = alg::SafeIL<dial::envs::BasicNav>;
+  const auto env = tiny_nav();
+  const auto demos = hand_demonstrations(env, 4);
+  auto cfg = tiny_il_config();
+  cfg.total_steps = 4 * 3 * 40;  // four epochs
+  cfg.negatives.rows = 50;
+  cfg.negatives.radius = 0.3;
+  cfg.negatives.weight = 3.0;
+  auto run = [&](const alg::SafeILConfig& c, std::uint64_t seed = 3) {
+    Il il(env, demos, c);
+    il.init(seed);
+    std::vector<alg::Progress> curve;
+    std::vector<Matrix> negatives;
+    while (!il.done()) {
+      curve.push_back(il.step());
+      negatives.emplace_back(il.negative_rows());
+    }
+    il.finish();
+    return std::make_tuple(std::move(il), std::move(curve), std::move(negatives));
+  };
+  const auto [a, curve_a, neg_a] = run(cfg);
+
+  // Every negative is an expert row (normalised space) moved in its observation columns only, and lies farther
+  // than the radius from every expert row in those columns (checked by brute force).
+  Matrix expert = alg::constraint_rows(demos, cfg.constraint_input);
+  a.constraint_normalization().apply(expert);
+  REQUIRE(neg_a.size() == 4);
+  for (const Matrix& neg : neg_a) {
+    REQUIRE(neg.rows() == 50);
+    for (Index i = 0; i < neg.rows(); ++i) {
+      double nearest = 1e300;
+      bool action_of_an_expert = false;
+      for (Index j = 0; j < expert.rows(); ++j) {
+        nearest = std::min(nearest, (neg.row(i).head(2) - expert.row(j).head(2)).norm());
+        action_of_an_expert = action_of_an_expert || neg.row(i).tail(2) == expert.row(j).tail(2);
+      }
+      INFO("negative " << i);
+      CHECK(nearest > 0.3);
+      CHECK(action_of_an_expert);
+    }
+  }
+  CHECK(neg_a[0] != neg_a[1]);  // fresh rows every epoch
+  for (const auto& p : curve_a) {
+    CHECK(p.negative_feasibility > 0.0);
+    CHECK(p.negative_feasibility < 1.0);
+  }
+
+  // Seeded: bit-identical again; weight 0 learns exactly what no negatives learn; the term lowers the
+  // negatives' feasibility.
+  const auto [b, curve_b, neg_b] = run(cfg);
+  CHECK(parameters_of(a.learner()) == parameters_of(b.learner()));
+  CHECK(a.constraint().parameters() == b.constraint().parameters());
+  CHECK(neg_a == neg_b);
+  auto zero = cfg;
+  zero.negatives.weight = 0.0;
+  auto off = cfg;
+  off.negatives.rows = 0;
+  const auto [z, curve_z, neg_z] = run(zero);
+  const auto [o, curve_o, neg_o] = run(off);
+  CHECK(std::isnan(curve_o.back().negative_feasibility));
+  CHECK(o.negative_rows().rows() == 0);
+  CHECK(neg_z == neg_a);
+  CHECK(parameters_of(z.learner()) == parameters_of(o.learner()));
+  CHECK(z.constraint().parameters() == o.constraint().parameters());
+  Vector fa(50), fz(50);
+  a.constraint().feasibility(neg_a.back(), 0.5, fa);
+  z.constraint().feasibility(neg_a.back(), 0.5, fz);
+  INFO("mean feasibility of the last negatives: weight 3 " << fa.mean() << ", weight 0 " << fz.mean());
+  CHECK(fa.mean() < 0.5 * fz.mean());  // measured: 0.032 against 0.214
+
+  // Bad values name themselves; a model without the six-argument step is refused.
+  auto bad = cfg;
+  bad.negatives.rows = -1;
+  CHECK_THROWS_WITH(bad.validate(), Catch::Contains("negatives.rows") && Catch::Contains("-1"));
+  bad = cfg;
+  bad.negatives.sigma = 0.0;
+  CHECK_THROWS_WITH(bad.validate(), Catch::Contains("negatives.sigma"));
+  bad = cfg;
+  bad.negatives.radius = std::nan("");
+  CHECK_THROWS_WITH(bad.validate(), Catch::Contains("negatives.radius") && Catch::Contains("nan"));
+  bad = cfg;
+  bad.negatives.weight = -2.0;
+  CHECK_THROWS_WITH(bad.validate(), Catch::Contains("negatives.weight") && Catch::Contains("-2"));
+  CHECK_THROWS_WITH((alg::SafeIL<dial::envs::BasicNav, FourArgumentConstraint>(env, demos, cfg)),
+                    Catch::Contains("negatives.rows = 50") && Catch::Contains("negative rows"));
+  CHECK_NOTHROW(alg::SafeIL<dial::envs::BasicNav, FourArgumentConstraint>(env, demos, off));
+}
+
+TEST_CASE("SafeIL: the averaged constraint is the mean of the last epochs' parameters", "[algorithms]") {
+  using Il = alg::SafeIL<dial::envs::BasicNav>;
+  const auto env = tiny_nav();
+  const auto demos = hand_demonstrations(env, 4);
+  const std::vector<dial::Trajectory> training(demos.begin(), demos.begin() + 3), held_out(demos.begin() + 3,
+                                                                                            demos.end());
+  auto cfg = tiny_il_config();
+  cfg.total_steps = 4 * 3 * 40;  // four epochs
+  std::vector<Vector> after_epoch;
+  Il plain(env, training, cfg);
+  plain.init(9);
+  while (!plain.done()) {
+    (void)plain.step();
+    after_epoch.push_back(plain.constraint().parameters());
+  }
+  plain.finish();
+  REQUIRE(after_epoch.size() == 4);
+  CHECK(plain.averaged_epochs() == 0);
+  CHECK(plain.constraint().parameters() == after_epoch.back());
+
+  for (const auto& [fraction, first] : {std::pair{0.5, 2}, std::pair{1.0, 0}, std::pair{0.2, 3}}) {
+    INFO("constraint_average " << fraction);
+    auto c = cfg;
+    c.constraint_average = fraction;
+    Il il(env, training, c);
+    il.set_held_out_demonstrations(held_out, 0.4);
+    il.init(9);
+    while (!il.done()) (void)il.step();
+    CHECK(il.constraint().parameters() == after_epoch.back());  // until finish()
+    const double held_out_before = il.history().back().held_out_demo_cost;
+    il.finish();
+    CHECK(parameters_of(il.learner()) == parameters_of(plain.learner()));  // learning unchanged
+    CHECK(il.averaged_epochs() == 4 - first);
+    Vector mean = Vector::Zero(after_epoch.back().size());
+    for (std::size_t e = static_cast<std::size_t>(first); e < 4; ++e) mean += after_epoch[e];
+    mean /= static_cast<double>(4 - first);
+    const Vector& phi = il.constraint().parameters();
+    CHECK((phi - mean).cwiseAbs().maxCoeff() <= 1e-13 * (1.0 + mean.cwiseAbs().maxCoeff()));
+    CHECK(il.constraint().snapshot_parameters() == phi);
+    // The last line's held-out check describes the averaged constraint.
+    const auto& last = il.history().back();
+    CHECK(last.held_out_demo_cost == Approx(alg::demonstration_learned_costs(il.constraint(), il.constraint_normalization(),
+                                                                            held_out, c.constraint_input, 0.4)
+                                                .mean())
+                                         .epsilon(1e-12));
+    if (first < 3) CHECK(last.held_out_demo_cost != held_out_before);  // 0.2: the last epoch alone
+    else CHECK(last.held_out_demo_cost == held_out_before);
+    il.finish();  // a second finish() changes nothing
+    CHECK(il.constraint().parameters() == phi);
+  }
+  auto bad = cfg;
+  bad.constraint_average = 1.5;
+  CHECK_THROWS_WITH(bad.validate(), Catch::Contains("constraint_average") && Catch::Contains("1.5"));
+  bad.constraint_average = -0.1;
+  CHECK_THROWS_AS(bad.validate(), dial::InvalidArgument);
 }
 
 TEST_CASE("SafeIL, SafeTL and the TASE expert: seeded runs are bit-identical", "[algorithms]") {

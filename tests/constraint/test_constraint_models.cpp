@@ -3,6 +3,7 @@
 // Reference: paper Eq. 7-8 and DESIGN 4.2 (loss, prior), DESIGN 5 (errors, determinism), nn/serialization.hpp.
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -254,6 +255,100 @@ TEST_CASE("LogisticConstraint: the inverse step's gradient matches central diffe
   check_against_central_differences(probe, model.gradient(), [&](const LogisticConstraint& m) {
     return logistic_objective(m, expert, nominal, w_rows);
   });
+}
+
+/// weight * mean log clip(1 - Gamma) over `rows`: the negative rows' term, from the model's public feasibility.
+template <class Model>
+double negative_term(const Model& m, const Matrix& rows, double lambda, double weight) {
+  Vector g(rows.rows());
+  m.feasibility(rows, lambda, g);
+  double t = 0.0;
+  for (Index i = 0; i < g.size(); ++i) t += std::log(std::clamp(1.0 - g(i), m.config().feasibility_floor, 1.0));
+  return weight * t / double(g.size());
+}
+
+TEST_CASE("constraint models: the inverse step with negative rows matches central differences", "[constraint]") {
+  dial::Generator gen(23);
+  const Matrix expert = uniform_rows(gen, 20, 3);
+  const Matrix nominal = uniform_rows(gen, 24, 3);
+  const Matrix negatives = uniform_rows(gen, 13, 3, 1.0, 3.0);  // away from the others
+  const auto views = views_of({9, 6, 9});
+  const double lambda = 0.45, weight = 1.7;
+
+  // One check for both models: `base(m, w_rows)` is the model's objective without the negatives.
+  auto check = [&](auto model, auto base) {
+    using Model = decltype(model);
+    model.snapshot();
+    perturb(model, 0.05, 8);
+    Model old_model = model;
+    old_model.parameters() = model.snapshot_parameters();
+    Vector g_new(nominal.rows()), g_old(nominal.rows());
+    model.feasibility(nominal, lambda, g_new);
+    old_model.feasibility(nominal, lambda, g_old);
+    const Vector w_rows =
+        row_weights(plain_weights(g_new, g_old, views, model.config().feasibility_floor), views, nominal.rows());
+    auto objective = [&](const Model& m) { return base(m, w_rows) + negative_term(m, negatives, lambda, weight); };
+    const double j0 = objective(model), neg0 = negative_term(model, negatives, lambda, 1.0);
+    Vector g_neg(negatives.rows());
+    model.feasibility(negatives, lambda, g_neg);
+
+    Model without = model;  // the same step without the negatives
+    const auto plain = without.inverse_step(expert, nominal, views, lambda);
+    const Vector before = model.parameters();
+    const auto stats = model.inverse_step(expert, nominal, views, lambda, negatives, weight);
+    REQUIRE_FALSE(stats.early_stopped);
+    CHECK(stats.loss == Approx(-j0).epsilon(1e-12));
+    CHECK(stats.negative_log_infeasibility == Approx(neg0).epsilon(1e-12));
+    CHECK(stats.mean_negative_feasibility == Approx(g_neg.mean()).epsilon(1e-12));
+    CHECK(plain.negative_log_infeasibility == 0.0);
+    CHECK(plain.loss == Approx(stats.loss + weight * stats.negative_log_infeasibility).epsilon(1e-12));
+    CHECK((model.gradient() - without.gradient()).norm() > 1e-4);  // the term moves the gradient
+
+    Model probe = model;
+    probe.parameters() = before;
+    check_against_central_differences(probe, model.gradient(), objective);
+  };
+  SECTION("BetaConstraint") {
+    check(BetaConstraint(3, small_beta_config(), gen), [&](const BetaConstraint& m, const Vector& w_rows) {
+      return beta_objective(m, expert, nominal, w_rows, lambda);
+    });
+  }
+  SECTION("LogisticConstraint") {
+    check(LogisticConstraint(3, small_logistic_config(), gen), [&](const LogisticConstraint& m, const Vector& w_rows) {
+      return logistic_objective(m, expert, nominal, w_rows);
+    });
+  }
+
+  SECTION("ascending the term lowers the negatives' feasibility; bad input names the value") {
+    BetaConstraintConfig cfg = small_beta_config();
+    BetaConstraint model(3, cfg, gen);
+    Vector g0(negatives.rows()), g1(negatives.rows());
+    model.feasibility(negatives, lambda, g0);
+    for (int i = 0; i < 20; ++i) {
+      model.snapshot();
+      (void)model.inverse_step(expert, nominal, views, lambda, negatives, 5.0);
+    }
+    model.feasibility(negatives, lambda, g1);
+    CHECK(g1.mean() < g0.mean() - 0.1);
+
+    CHECK_THROWS_WITH(model.inverse_step(expert, nominal, views, lambda, negatives, -1.0),
+                      Contains("negative_weight") && Contains("-1"));
+    CHECK_THROWS_WITH(model.inverse_step(expert, nominal, views, lambda, negatives,
+                                         std::numeric_limits<double>::quiet_NaN()),
+                      Contains("negative_weight") && Contains("nan"));
+    const Matrix wide = uniform_rows(gen, 4, 4);
+    CHECK_THROWS_AS(model.inverse_step(expert, nominal, views, lambda, wide, 1.0), dial::DimensionError);
+    Matrix bad = negatives;
+    bad(2, 1) = std::numeric_limits<double>::infinity();
+    CHECK_THROWS_WITH(model.inverse_step(expert, nominal, views, lambda, bad, 1.0),
+                      Contains("negative rows") && Contains("inf"));
+    // Zero negative rows: the four-argument step, bit for bit.
+    BetaConstraint a = model, b = model;
+    const auto sa = a.inverse_step(expert, nominal, views, lambda);
+    const auto sb = b.inverse_step(expert, nominal, views, lambda, Matrix(0, 3), 2.0);
+    CHECK(sa.loss == sb.loss);
+    CHECK(a.parameters() == b.parameters());
+  }
 }
 
 TEST_CASE("LogisticConstraint: feasibility is the sigmoid of the logits, lambda is ignored", "[constraint]") {

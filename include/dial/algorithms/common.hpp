@@ -318,6 +318,9 @@ struct Progress {
   /// of the held-out ones. NaN otherwise, and on the epochs the check skips (its check_every).
   double training_demo_cost = std::numeric_limits<double>::quiet_NaN();
   double held_out_demo_cost = std::numeric_limits<double>::quiet_NaN();
+  /// SafeIL with negative rows (SafeILConfig::negatives): mean Gamma over them at the epoch's last inverse step
+  /// that ran. NaN otherwise.
+  double negative_feasibility = std::numeric_limits<double>::quiet_NaN();
 
   [[nodiscard]] double fraction() const noexcept {
     return total_steps > 0 ? static_cast<double>(environment_steps) / static_cast<double>(total_steps) : 1.0;

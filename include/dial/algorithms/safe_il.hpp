@@ -34,6 +34,43 @@ concept LearnableConstraint =
       { model.inverse_step(rows, rows, views, lambda).early_stopped } -> std::convertible_to<bool>;
     };
 
+/// A LearnableConstraint whose inverse step also takes labelled negative rows (SafeILConfig::negatives), as
+/// the shipped models' six-argument inverse_step.
+template <class C>
+concept NegativeRowConstraint =
+    LearnableConstraint<C> && requires(C model, MatrixCRef rows, double lambda,
+                                       const std::vector<RolloutBuffer::View>& views) {
+      { model.inverse_step(rows, rows, views, lambda, rows, lambda).early_stopped } -> std::convertible_to<bool>;
+    };
+
+/// A LearnableConstraint whose parameters can be read and replaced (SafeILConfig::constraint_average).
+template <class C>
+concept AveragableConstraint = LearnableConstraint<C> && requires(C model) {
+  { model.parameters() } -> std::same_as<Vector&>;
+};
+
+/// Negative rows away from the demonstrations (docs/algorithms.md, "Negative rows away from the
+/// demonstrations"). Eq. 7 lowers Gamma only where the safe-IL batches go more often than the experts; in the
+/// states that neither visits, the constraint keeps its initial value, and safe TL, which explores them, finds
+/// them feasible. With rows > 0, every epoch draws candidates, each an expert row (in the normalised space of
+/// the constraint's input) with sigma * N(0, I) added to its observation columns (the action of a state_action
+/// row is kept), and keeps the first `rows` candidates farther than `radius` from every expert row in those
+/// columns (at most 50 * rows draws). Each inverse step then ascends weight * mean log(1 - Gamma) over them too
+/// (the constraint's six-argument inverse_step). Not in the paper: off by default.
+struct NegativeRowsConfig {
+  Index rows = 0;        ///< negatives per epoch (0: none, Eq. 7 alone)
+  double sigma = 1.0;    ///< standard deviation of the perturbation, in units of the experts' standard deviation
+  double radius = 0.5;   ///< the smallest distance to every expert row a kept candidate has
+  double weight = 1.0;   ///< the term's weight in the inverse step
+
+  void validate() const {
+    require(rows >= 0, "SafeIL negatives.rows must be non-negative, got ", rows);
+    require(std::isfinite(sigma) && sigma > 0.0, "SafeIL negatives.sigma must be finite and positive, got ", sigma);
+    require(std::isfinite(radius) && radius >= 0.0, "SafeIL negatives.radius must be finite and >= 0, got ", radius);
+    require(std::isfinite(weight) && weight >= 0.0, "SafeIL negatives.weight must be finite and >= 0, got ", weight);
+  }
+};
+
 /// Hyper-parameters of SafeIL. Defaults: the paper's unified table (N = 20 trajectories per rollout buffer,
 /// gamma 0.99, eta_C = eta_P = 1e-2, eta_kappa = 1e-3, kappa_0 = 1, kappa_d = 10, k = 4, Beta prior [0.1, 0.9]);
 /// the per-environment entries (steps, beta, delta, budget d) come from the presets in presets.hpp.
@@ -54,6 +91,14 @@ struct SafeILConfig {
   SafetyStatistic safety_statistic = SafetyStatistic::cost_return;  ///< what kappa weighs (common.hpp)
   LearnedBudget learned_budget = LearnedBudget::expert_relative;    ///< what d bounds (common.hpp)
   double expert_quantile = 0.5;  ///< q of LearnedBudget::expert_quantile, in [0, 1)
+  NegativeRowsConfig negatives{};  ///< negative rows away from the demonstrations (off by default)
+  /// The fraction f in [0, 1] of the run whose constraints finish() averages: the constraint SafeIL hands on
+  /// (constraint(), the saved file, safe TL) is the mean of its parameters after each epoch e (1-based) with
+  /// e > (1 - f) * total_steps / (N T), not the last epoch's. 0: the last epoch's (the paper). The learning and
+  /// every Progress value are unchanged, except that with held-out demonstrations finish() redoes the last
+  /// line's held-out check (training_demo_cost, held_out_demo_cost) on the averaged constraint. Not in the paper
+  /// (docs/algorithms.md, "An averaged constraint").
+  double constraint_average = 0.0;
   bool use_task_reward = false;  ///< the robot-control tasks give no reward in safe IL (DESIGN 4.4)
   Index collector_copies = 1;
   TaseConfig tase{};
@@ -80,6 +125,9 @@ struct SafeILConfig {
     require(expert_quantile >= 0.0 && expert_quantile < 1.0, "SafeIL expert_quantile must lie in [0, 1), got ",
             expert_quantile);
     require(collector_copies > 0, "SafeIL collector_copies must be positive, got ", collector_copies);
+    negatives.validate();
+    require(constraint_average >= 0.0 && constraint_average <= 1.0,
+            "SafeIL constraint_average must lie in [0, 1], got ", constraint_average);
     tase.validate();
     ppo.validate();
   }
@@ -101,6 +149,14 @@ class SafeIL {
     require(!demonstrations_.empty(), "SafeIL needs at least one expert demonstration");
     check_demonstrations(demonstrations_, env_.observation_dim(), env_.action_dim(), "SafeIL demonstration");
     check_constraint_columns(config_.constraint_columns, env_.observation_dim(), "SafeIL constraint_columns");
+    if constexpr (!NegativeRowConstraint<Constraint>) {
+      require(config_.negatives.rows == 0, "SafeIL negatives.rows = ", config_.negatives.rows,
+              " needs a constraint model whose inverse_step takes negative rows");
+    }
+    if constexpr (!AveragableConstraint<Constraint>) {
+      require(config_.constraint_average == 0.0, "SafeIL constraint_average = ", config_.constraint_average,
+              " needs a constraint model with parameters()");
+    }
   }
 
   /// Demonstrations of the same experts that the constraint does not learn from (e.g. the rest of the file).
@@ -159,6 +215,19 @@ class SafeIL {
     buffer_.configure(env_.observation_dim(), env_.action_dim(), env_.constraint_count(), rows_per_epoch_);
     sample_gen_ = root.split(3);
     lambda_gen_ = root.split(4);
+    negative_gen_ = root.split(5);
+    if (config_.negatives.rows > 0) {
+      const Index w = expert_rows_all_.cols();
+      negative_columns_ = w - (config_.constraint_input == ConstraintInput::state_action ? env_.action_dim() : 0);
+      negatives_.resize(config_.negatives.rows, w);
+      candidates_.resize(kNegativeChunk, w);
+      candidate_products_.resize(expert_rows_all_.rows(), kNegativeChunk);
+      candidate_norms_.resize(kNegativeChunk);
+      expert_norms_ = expert_rows_all_.leftCols(negative_columns_).rowwise().squaredNorm();
+    }
+    negative_count_ = 0;
+    average_.resize(0);
+    average_count_ = 0;
     environment_steps_ = 0;
     epoch_ = 0;
     history_.clear();
@@ -189,6 +258,7 @@ class SafeIL {
       rewards_.setZero();
     }
 
+    if (config_.negatives.rows > 0) draw_negatives();
     learner_->begin_epoch(buffer_);
     constraint_->snapshot();
     Progress p;
@@ -198,7 +268,7 @@ class SafeIL {
       p.lambda = lambda;
       if (!constraint_stopped) {
         sample_expert_rows();
-        const auto stats = constraint_->inverse_step(expert_rows_, nominal_rows_, buffer_.trajectories(), lambda);
+        const auto stats = inverse_step(lambda);
         if (stats.early_stopped) {
           constraint_stopped = true;
         } else {
@@ -206,6 +276,7 @@ class SafeIL {
         }
         p.expert_feasibility = stats.mean_expert_feasibility;
         p.nominal_feasibility = stats.mean_nominal_feasibility;
+        if (negative_count_ > 0) p.negative_feasibility = stats.mean_negative_feasibility;
       }
       constraint_->cost(nominal_rows_, lambda, costs_);
       p.learned_cost = costs_.mean();
@@ -232,6 +303,16 @@ class SafeIL {
       p.training_demo_cost = training_costs_.mean();
       p.held_out_demo_cost = held_out_costs_.mean();
     }
+    if constexpr (AveragableConstraint<Constraint>) {
+      const double epochs = static_cast<double>(config_.total_steps) / static_cast<double>(rows_per_epoch_);
+      if (config_.constraint_average > 0.0 &&
+          static_cast<double>(epoch_ + 1) > (1.0 - config_.constraint_average) * epochs) {
+        const Vector& phi = constraint_->parameters();
+        if (average_count_ == 0) average_ = phi;
+        else average_ += (phi - average_) / static_cast<double>(average_count_ + 1);
+        ++average_count_;
+      }
+    }
     record_epoch(p, ++epoch_, environment_steps_, config_.total_steps, collector_->finished_episodes(),
                  rows_per_epoch_, start);
     history_.push_back(p);
@@ -241,6 +322,18 @@ class SafeIL {
   /// Ends the run (no further step()). Returns the learning curve.
   const std::vector<Progress>& finish() {
     require(learner_.has_value(), "SafeIL::finish called before init(seed)");
+    if constexpr (AveragableConstraint<Constraint>) {
+      if (!finished_ && average_count_ > 0) {
+        constraint_->parameters() = average_;
+        constraint_->snapshot();
+        if (!held_out_.empty() && !history_.empty()) {  // the last line's check describes what is handed on
+          constraint_->cost(expert_rows_all_, check_risk_level_, training_costs_);
+          constraint_->cost(held_out_rows_, check_risk_level_, held_out_costs_);
+          history_.back().training_demo_cost = training_costs_.mean();
+          history_.back().held_out_demo_cost = held_out_costs_.mean();
+        }
+      }
+    }
     finished_ = true;
     return history_;
   }
@@ -257,6 +350,11 @@ class SafeIL {
   [[nodiscard]] const RolloutBuffer& last_batch() const noexcept { return buffer_; }
   [[nodiscard]] std::int64_t environment_steps() const noexcept { return environment_steps_; }
   [[nodiscard]] bool finished() const noexcept { return finished_; }
+  /// The epochs whose constraints finish() averages (SafeILConfig::constraint_average), so far.
+  [[nodiscard]] Index averaged_epochs() const noexcept { return average_count_; }
+  /// This epoch's negative rows (SafeILConfig::negatives), in the normalised space of the constraint's input:
+  /// fewer than negatives.rows when the draws ran out (none before the first step()).
+  [[nodiscard]] auto negative_rows() const { return negatives_.topRows(negative_count_); }
 
  private:
   template <class T>
@@ -268,6 +366,40 @@ class SafeIL {
   static const T* checked(const std::optional<T>& o) {
     require(o.has_value(), "SafeIL: call init(seed) first");
     return &*o;
+  }
+
+  auto inverse_step(double lambda) {
+    if constexpr (NegativeRowConstraint<Constraint>) {
+      if (negative_count_ > 0) {
+        return constraint_->inverse_step(expert_rows_, nominal_rows_, buffer_.trajectories(), lambda,
+                                         negatives_.topRows(negative_count_), config_.negatives.weight);
+      }
+    }
+    return constraint_->inverse_step(expert_rows_, nominal_rows_, buffer_.trajectories(), lambda);
+  }
+
+  // NegativeRowsConfig: candidates in chunks of kNegativeChunk; the distances to the expert rows come from
+  // |e|^2 - 2 e.c + |c|^2 (one product per chunk). Allocation-free after init().
+  void draw_negatives() {
+    const auto& cfg = config_.negatives;
+    const Index ne = expert_rows_all_.rows(), ow = negative_columns_;
+    const double r2 = cfg.radius * cfg.radius;
+    Index have = 0, draws = 0;
+    while (have < cfg.rows && draws < 50 * cfg.rows) {
+      for (Index i = 0; i < kNegativeChunk; ++i) {
+        const auto src = static_cast<Index>(negative_gen_.uniform_index(static_cast<std::uint64_t>(ne)));
+        candidates_.row(i) = expert_rows_all_.row(src);
+        for (Index j = 0; j < ow; ++j) candidates_(i, j) += cfg.sigma * negative_gen_.normal();
+      }
+      draws += kNegativeChunk;
+      candidate_products_.noalias() = expert_rows_all_.leftCols(ow) * candidates_.leftCols(ow).transpose();
+      candidate_norms_ = candidates_.leftCols(ow).rowwise().squaredNorm();
+      for (Index i = 0; i < kNegativeChunk && have < cfg.rows; ++i) {
+        const double nearest = (expert_norms_ - 2.0 * candidate_products_.col(i)).minCoeff() + candidate_norms_(i);
+        if (nearest > r2) negatives_.row(have++) = candidates_.row(i);
+      }
+    }
+    negative_count_ = have;
   }
 
   // lambda ~ U(0, 1], the domain of the CVaR kernel (1 - U[0,1) never returns 0).
@@ -311,7 +443,11 @@ class SafeIL {
   Vector rewards_, costs_, expert_costs_, quantile_scratch_, training_costs_, held_out_costs_;
   double check_risk_level_ = 0.5;
   Index check_every_ = 1;
-  Generator sample_gen_{0}, lambda_gen_{0};
+  Generator sample_gen_{0}, lambda_gen_{0}, negative_gen_{0};
+  static constexpr Index kNegativeChunk = 64;
+  Matrix negatives_, candidates_, candidate_products_;
+  Vector candidate_norms_, expert_norms_, average_;
+  Index negative_columns_ = 0, negative_count_ = 0, average_count_ = 0;
   Index rows_per_epoch_ = 0;
   std::int64_t environment_steps_ = 0;
   Index epoch_ = 0;

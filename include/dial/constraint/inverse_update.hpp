@@ -23,7 +23,8 @@
 namespace dial::constraint {
 
 /// What one inverse step measured, all at the parameters *before* its Adam step (the values whose gradient the
-/// step followed). "loss" is the minimised quantity: -(expert term - nominal term) + regulariser.
+/// step followed). "loss" is the minimised quantity: -(expert term - nominal term) + regulariser (- the negative
+/// rows' weighted term, when the step has them).
 struct InverseStepStats {
   double loss = 0.0;
   /// (1 / N_E) sum over expert rows of log clip(Gamma).
@@ -44,6 +45,10 @@ struct InverseStepStats {
   double backward_kl_normalized = 0.0;
   double mean_expert_feasibility = 0.0;
   double mean_nominal_feasibility = 0.0;
+  /// With negative rows (the six-argument inverse_step): (1 / M) sum over them of log clip(1 - Gamma), the term
+  /// the step ascends with their weight (the loss holds -weight times it), and their mean Gamma. 0 without.
+  double negative_log_infeasibility = 0.0;
+  double mean_negative_feasibility = 0.0;
   /// Largest and smallest per-trajectory importance weight (normalised to mean 1).
   double max_importance_weight = 1.0;
   double min_importance_weight = 1.0;
@@ -272,6 +277,33 @@ class LearnedConstraint {
   template <class Views>
   InverseStepStats inverse_step(MatrixCRef expert_rows, MatrixCRef nominal_rows, const Views& nominal_trajectories,
                                 double lambda) {
+    return inverse_step_impl(expert_rows, nominal_rows, nominal_trajectories, lambda, nullptr, 0.0);
+  }
+
+  /// The same step with labelled negative rows: rows known to be unsafe although no nominal batch visits them
+  /// (SafeIL's off-support negatives, docs/algorithms.md). The step ascends, besides Eq. 7 and the regulariser,
+  ///   negative_weight * (1/M) sum_i log clip(1 - Gamma^lambda_i, floor, 1)
+  /// over the M negative rows (a bounded cross-entropy term that pushes their Gamma towards 0; a row whose
+  /// 1 - Gamma is below the floor adds no gradient). The negatives take no part in the importance weights or
+  /// the early stop. Zero rows: the four-argument step. Throws DimensionError on a wrong width and
+  /// InvalidArgument on a non-finite row or a negative or non-finite weight.
+  template <class Views>
+  InverseStepStats inverse_step(MatrixCRef expert_rows, MatrixCRef nominal_rows, const Views& nominal_trajectories,
+                                double lambda, MatrixCRef negative_rows, double negative_weight) {
+    if (!(negative_weight >= 0.0 && std::isfinite(negative_weight))) {
+      throw InvalidArgument(message(name(), "::inverse_step negative_weight must be finite and >= 0, got ",
+                                    negative_weight));
+    }
+    if (negative_rows.rows() > 0) check_rows(negative_rows, "inverse_step negative rows");
+    return inverse_step_impl(expert_rows, nominal_rows, nominal_trajectories, lambda,
+                             negative_rows.rows() > 0 ? &negative_rows : nullptr, negative_weight);
+  }
+
+ private:
+  template <class Views>
+  InverseStepStats inverse_step_impl(MatrixCRef expert_rows, MatrixCRef nominal_rows,
+                                     const Views& nominal_trajectories, double lambda, const MatrixCRef* negatives,
+                                     double negative_weight) {
     check_rows(expert_rows, "inverse_step expert rows");
     check_rows(nominal_rows, "inverse_step nominal rows");
     check_lambda(lambda);
@@ -358,6 +390,29 @@ class LearnedConstraint {
     stats.loss = -(stats.expert_log_feasibility - stats.nominal_log_feasibility) + stats.regularizer;
     stats.mean_expert_feasibility = feas_sum_e / static_cast<double>(n_e);
     stats.mean_nominal_feasibility = feas_sum_n / static_cast<double>(n_n);
+    if (negatives != nullptr) {
+      // Negative term: coefficient +negative_weight / M on d log(1 - Gamma) = -d Gamma / (1 - Gamma).
+      const Index m = negatives->rows();
+      const double w = negative_weight / static_cast<double>(m);
+      double log_sum = 0.0, feas_sum = 0.0;
+      for_chunks(m, [&](Index begin, Index n) {
+        net_.forward(normalization_.apply(negatives->middleRows(begin, n)), ws_);
+        auto value = chunk_value_.head(n);
+        auto d_value = chunk_d_value_.topRows(n);
+        derived().head_gradients(ws_.output(), lambda, value, d_value);
+        for (Index i = 0; i < n; ++i) {
+          const double q = 1.0 - value(i);
+          feas_sum += value(i);
+          log_sum += clipped_log(q);
+          if (passes_clip(q)) d_value.row(i) *= -w / q;
+          else d_value.row(i).setZero();
+        }
+        if (step) net_.backward(ws_, d_value, gradient_);
+      });
+      stats.negative_log_infeasibility = log_sum / static_cast<double>(m);
+      stats.mean_negative_feasibility = feas_sum / static_cast<double>(m);
+      stats.loss -= negative_weight * stats.negative_log_infeasibility;
+    }
     if (step) stats.gradient_norm = apply_gradient();
     return stats;
   }
