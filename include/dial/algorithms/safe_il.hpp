@@ -56,7 +56,8 @@ concept AveragableConstraint = LearnableConstraint<C> && requires(C model) {
 /// the constraint's input) with sigma * N(0, I) added to its observation columns (the action of a state_action
 /// row is kept), and keeps the first `rows` candidates farther than `radius` from every expert row in those
 /// columns (at most 50 * rows draws). Each inverse step then ascends weight * mean log(1 - Gamma) over them too
-/// (the constraint's six-argument inverse_step). Not in the paper: off by default.
+/// (the constraint's six-argument inverse_step). Not in the paper: off by default. Each chunk of 64 candidates
+/// costs one product with the expert rows (N_E rows x the observation columns); the buffers are sized in init().
 struct NegativeRowsConfig {
   Index rows = 0;        ///< negatives per epoch (0: none, Eq. 7 alone)
   double sigma = 1.0;    ///< standard deviation of the perturbation, in units of the experts' standard deviation
@@ -226,7 +227,9 @@ class SafeIL {
       expert_norms_ = expert_rows_all_.leftCols(negative_columns_).rowwise().squaredNorm();
     }
     negative_count_ = 0;
-    average_.resize(0);
+    if constexpr (AveragableConstraint<Constraint>) {
+      if (config_.constraint_average > 0.0) average_ = Vector::Zero(constraint_->parameters().size());
+    }
     average_count_ = 0;
     environment_steps_ = 0;
     epoch_ = 0;
@@ -379,7 +382,7 @@ class SafeIL {
   }
 
   // NegativeRowsConfig: candidates in chunks of kNegativeChunk; the distances to the expert rows come from
-  // |e|^2 - 2 e.c + |c|^2 (one product per chunk). Allocation-free after init().
+  // |e|^2 - 2 e.c + |c|^2 (one product per chunk) into buffers sized in init().
   void draw_negatives() {
     const auto& cfg = config_.negatives;
     const Index ne = expert_rows_all_.rows(), ow = negative_columns_;
