@@ -428,6 +428,27 @@ TEST_CASE("SafeIL: negative rows away from the demonstrations", "[algorithms]") 
     }
   }
   CHECK(neg_a[0] != neg_a[1]);  // fresh rows every epoch
+  {
+    // More expert rows than one block of the distance check (4096): the same property, by brute force. The
+    // last 15 demonstrations, all in the second block, are moved away from the others, so that a check that
+    // missed a block would keep candidates next to them.
+    auto many = hand_demonstrations(env, 120);
+    for (std::size_t k = 105; k < many.size(); ++k) many[k].observations.col(0).array() += 3.0;
+    Matrix rows = alg::constraint_rows(many, cfg.constraint_input);
+    REQUIRE(rows.rows() > 4096);
+    REQUIRE(alg::constraint_rows({many.begin(), many.begin() + 105}, cfg.constraint_input).rows() > 4096);
+    Il il(env, many, cfg);
+    il.init(4);
+    (void)il.step();
+    il.constraint_normalization().apply(rows);
+    const Matrix neg = il.negative_rows();
+    REQUIRE(neg.rows() > 0);
+    Index violations = 0;
+    for (Index i = 0; i < neg.rows(); ++i) {
+      for (Index j = 0; j < rows.rows(); ++j) violations += (neg.row(i).head(2) - rows.row(j).head(2)).norm() <= 0.3;
+    }
+    CHECK(violations == 0);
+  }
   for (const auto& p : curve_a) {
     CHECK(p.negative_feasibility > 0.0);
     CHECK(p.negative_feasibility < 1.0);

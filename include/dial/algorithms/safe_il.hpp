@@ -2,9 +2,11 @@
 // task-agnostic safe exploration (TASE) policy. Reference: paper Alg. 1, Eq. 7-11; DESIGN 4.2, 4.3, 4.7.
 #pragma once
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdint>
+#include <limits>
 #include <optional>
 #include <string>
 #include <utility>
@@ -57,7 +59,8 @@ concept AveragableConstraint = LearnableConstraint<C> && requires(C model) {
 /// row is kept), and keeps the first `rows` candidates farther than `radius` from every expert row in those
 /// columns (at most 50 * rows draws). Each inverse step then ascends weight * mean log(1 - Gamma) over them too
 /// (the constraint's six-argument inverse_step). Not in the paper: off by default. Each chunk of 64 candidates
-/// costs one product with the expert rows (N_E rows x the observation columns); the buffers are sized in init().
+/// costs one product with the expert rows (N_E rows x the observation columns), in blocks of 4096 rows; the
+/// buffers are sized in init().
 struct NegativeRowsConfig {
   Index rows = 0;        ///< negatives per epoch (0: none, Eq. 7 alone)
   double sigma = 1.0;    ///< standard deviation of the perturbation, in units of the experts' standard deviation
@@ -222,7 +225,8 @@ class SafeIL {
       negative_columns_ = w - (config_.constraint_input == ConstraintInput::state_action ? env_.action_dim() : 0);
       negatives_.resize(config_.negatives.rows, w);
       candidates_.resize(kNegativeChunk, w);
-      candidate_products_.resize(expert_rows_all_.rows(), kNegativeChunk);
+      candidate_products_.resize(std::min(expert_rows_all_.rows(), kExpertBlock), kNegativeChunk);
+      nearest_.resize(kNegativeChunk);
       candidate_norms_.resize(kNegativeChunk);
       expert_norms_ = expert_rows_all_.leftCols(negative_columns_).rowwise().squaredNorm();
     }
@@ -382,7 +386,7 @@ class SafeIL {
   }
 
   // NegativeRowsConfig: candidates in chunks of kNegativeChunk; the distances to the expert rows come from
-  // |e|^2 - 2 e.c + |c|^2 (one product per chunk) into buffers sized in init().
+  // |e|^2 - 2 e.c + |c|^2 (products with blocks of the expert rows) into buffers sized in init().
   void draw_negatives() {
     const auto& cfg = config_.negatives;
     const Index ne = expert_rows_all_.rows(), ow = negative_columns_;
@@ -395,11 +399,19 @@ class SafeIL {
         for (Index j = 0; j < ow; ++j) candidates_(i, j) += cfg.sigma * negative_gen_.normal();
       }
       draws += kNegativeChunk;
-      candidate_products_.noalias() = expert_rows_all_.leftCols(ow) * candidates_.leftCols(ow).transpose();
+      // min over the expert rows of |e|^2 - 2 e.c, in blocks of kExpertBlock rows (a bounded buffer).
+      nearest_.setConstant(std::numeric_limits<double>::infinity());
+      for (Index b = 0; b < ne; b += kExpertBlock) {
+        const Index m = std::min(kExpertBlock, ne - b);
+        auto products = candidate_products_.topRows(m);
+        products.noalias() = expert_rows_all_.block(b, 0, m, ow) * candidates_.leftCols(ow).transpose();
+        for (Index i = 0; i < kNegativeChunk; ++i) {
+          nearest_(i) = std::min(nearest_(i), (expert_norms_.segment(b, m) - 2.0 * products.col(i)).minCoeff());
+        }
+      }
       candidate_norms_ = candidates_.leftCols(ow).rowwise().squaredNorm();
       for (Index i = 0; i < kNegativeChunk && have < cfg.rows; ++i) {
-        const double nearest = (expert_norms_ - 2.0 * candidate_products_.col(i)).minCoeff() + candidate_norms_(i);
-        if (nearest > r2) negatives_.row(have++) = candidates_.row(i);
+        if (nearest_(i) + candidate_norms_(i) > r2) negatives_.row(have++) = candidates_.row(i);
       }
     }
     negative_count_ = have;
@@ -448,8 +460,9 @@ class SafeIL {
   Index check_every_ = 1;
   Generator sample_gen_{0}, lambda_gen_{0}, negative_gen_{0};
   static constexpr Index kNegativeChunk = 64;
+  static constexpr Index kExpertBlock = 4096;
   Matrix negatives_, candidates_, candidate_products_;
-  Vector candidate_norms_, expert_norms_, average_;
+  Vector candidate_norms_, expert_norms_, nearest_, average_;
   Index negative_columns_ = 0, negative_count_ = 0, average_count_ = 0;
   Index rows_per_epoch_ = 0;
   std::int64_t environment_steps_ = 0;
