@@ -319,7 +319,7 @@ struct Progress {
   double training_demo_cost = std::numeric_limits<double>::quiet_NaN();
   double held_out_demo_cost = std::numeric_limits<double>::quiet_NaN();
   /// SafeIL with negative rows (SafeILConfig::negatives): mean Gamma over them at the epoch's last inverse step
-  /// that ran. NaN otherwise.
+  /// (an early-stopped one included, as expert_feasibility). NaN otherwise.
   double negative_feasibility = std::numeric_limits<double>::quiet_NaN();
 
   [[nodiscard]] double fraction() const noexcept {

@@ -304,12 +304,7 @@ class SafeIL {
       p.damped_kappa = s.damped_kappa;
       if (s.policy_updated) ++p.policy_steps;
     }
-    if (!held_out_.empty() && ((epoch_ + 1) % check_every_ == 0 || done())) {
-      constraint_->cost(expert_rows_all_, check_risk_level_, training_costs_);
-      constraint_->cost(held_out_rows_, check_risk_level_, held_out_costs_);
-      p.training_demo_cost = training_costs_.mean();
-      p.held_out_demo_cost = held_out_costs_.mean();
-    }
+    if (!held_out_.empty() && ((epoch_ + 1) % check_every_ == 0 || done())) held_out_check(p);
     if constexpr (AveragableConstraint<Constraint>) {
       const double epochs = static_cast<double>(config_.total_steps) / static_cast<double>(rows_per_epoch_);
       if (config_.constraint_average > 0.0 &&
@@ -333,12 +328,8 @@ class SafeIL {
       if (!finished_ && average_count_ > 0) {
         constraint_->parameters() = average_;
         constraint_->snapshot();
-        if (!held_out_.empty() && !history_.empty()) {  // the last line's check describes what is handed on
-          constraint_->cost(expert_rows_all_, check_risk_level_, training_costs_);
-          constraint_->cost(held_out_rows_, check_risk_level_, held_out_costs_);
-          history_.back().training_demo_cost = training_costs_.mean();
-          history_.back().held_out_demo_cost = held_out_costs_.mean();
-        }
+        // The last line's check describes what is handed on.
+        if (!held_out_.empty() && !history_.empty()) held_out_check(history_.back());
       }
     }
     finished_ = true;
@@ -373,6 +364,14 @@ class SafeIL {
   static const T* checked(const std::optional<T>& o) {
     require(o.has_value(), "SafeIL: call init(seed) first");
     return &*o;
+  }
+
+  // The held-out check of set_held_out_demonstrations on the current constraint, into p.
+  void held_out_check(Progress& p) {
+    constraint_->cost(expert_rows_all_, check_risk_level_, training_costs_);
+    constraint_->cost(held_out_rows_, check_risk_level_, held_out_costs_);
+    p.training_demo_cost = training_costs_.mean();
+    p.held_out_demo_cost = held_out_costs_.mean();
   }
 
   auto inverse_step(double lambda) {
