@@ -885,10 +885,26 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
         trained = tl.policy();
       };
       std::optional<alg::ConstraintActivity> activity;  // DIAL and MECL (docs/algorithms.md)
+      std::optional<dial::io::Json> expert_reference;    // DIAL and MECL: the budget's reference, for metrics.json
       auto safe_tl = [&](auto& tl) {  // DIAL and MECL: the learned-cost budget takes the experts as reference
         const double expert_cost = tl.set_demonstrations(load_il_demonstrations(o, out));
         if (!o.quiet) {
           std::printf("[tl] experts' mean learned cost at lambda = %g: %.4f per step\n", lambda, expert_cost);
+        }
+        expert_reference = dial::io::Json::object({{"lambda", lambda}, {"mean", expert_cost}});
+        if (o.learned_budget == "expert_quantile") {
+          const double cq = tl.expert_cost_quantile();
+          (*expert_reference)["q"] = o.expert_quantile;
+          (*expert_reference)["quantile"] = cq;
+          if (!o.quiet) std::printf("[tl] experts' %g-quantile of the learned cost: %.9g\n", o.expert_quantile, cq);
+          // The budget counts max(0, c - c_q) / (1 - c_q): with c_q within 1e-3 of 1 it scales differences of
+          // a saturated cost by more than 1000 (docs/algorithms.md, "Reading a safe-TL run"). Printed always.
+          if (1.0 - cq < 1e-3) {
+            std::printf("[tl] warning: the experts' %g-quantile of the learned cost is 1 - %.3g: at least a "
+                        "fraction %g of their steps are rated saturated, and the expert_quantile budget weighs "
+                        "differences in the learned cost below 1e-3 (scaled by 1 / (1 - c_q))\n",
+                        o.expert_quantile, 1.0 - cq, 1.0 - o.expert_quantile);
+          }
         }
         tl.init(root.split(6)(), &initial);
         run_tl(tl);
@@ -942,6 +958,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
                                     {"below_experts", static_cast<double>(activity->below_experts)},
                                     {"saturated", static_cast<double>(activity->saturated)}});
       }
+      if (expert_reference) metrics["expert_reference"] = *expert_reference;
       dial::io::write_json((out / "tl" / "metrics.json").string(), metrics);
       write_visitation(out / "tl" / "visitation", eval.visitation);
       stage_seconds.emplace_back("tl", elapsed() - start);

@@ -31,14 +31,16 @@ foreach(f mountain-car/seed1/expert/done mountain-car/seed1/merl-d1/il/reward_mo
   endif()
 endforeach()
 
-# 1b. DIAL's and MECL's TL metrics carry the learned constraint's activity (algorithms::constraint_activity);
-#     MERL's, which has no cost term, do not.
+# 1b. DIAL's and MECL's TL metrics carry the learned constraint's activity (algorithms::constraint_activity)
+#     and the budget's expert reference; MERL's, which has no cost term, do not.
 foreach(m dial mecl merl)
   file(READ "${WORK}/run/mountain-car/seed1/${m}-d1/tl/metrics.json" metrics)
-  string(FIND "${metrics}" "\"constraint_activity\"" at)
-  if((m STREQUAL "merl" AND NOT at EQUAL -1) OR (NOT m STREQUAL "merl" AND at EQUAL -1))
-    message(FATAL_ERROR "${m}'s tl/metrics.json: constraint_activity present where it should not be, or missing")
-  endif()
+  foreach(key constraint_activity expert_reference)
+    string(FIND "${metrics}" "\"${key}\"" at)
+    if((m STREQUAL "merl" AND NOT at EQUAL -1) OR (NOT m STREQUAL "merl" AND at EQUAL -1))
+      message(FATAL_ERROR "${m}'s tl/metrics.json: ${key} present where it should not be, or missing")
+    endif()
+  endforeach()
 endforeach()
 
 # 1c. The IL metrics carry the held-out check (the expert stage writes 50 demonstrations, --demos 1 learns from
