@@ -115,8 +115,8 @@ inline const std::vector<std::string>& curve_columns() {
                                           "cost_return", "episodes", "learned_cost", "kappa", "damped_kappa",
                                           "entropy", "kl", "policy_steps", "lambda", "expert_feasibility",
                                           "nominal_feasibility", "constraint_updates", "expert_cost",
-                                          "training_demo_cost", "held_out_demo_cost",
-                                          "negative_feasibility"};
+                                          "training_demo_cost", "held_out_demo_cost", "training_demo_saturated",
+                                          "held_out_demo_saturated", "negative_feasibility"};
   return c;
 }
 
@@ -126,7 +126,8 @@ inline void write_curve_row(dial::io::CsvWriter& csv, const alg::Progress& p, do
                         p.learned_cost, p.kappa, p.damped_kappa, p.entropy, p.kl,
                         static_cast<double>(p.policy_steps), p.lambda, p.expert_feasibility,
                         p.nominal_feasibility, static_cast<double>(p.constraint_updates), p.expert_cost,
-                        p.training_demo_cost, p.held_out_demo_cost, p.negative_feasibility};
+                        p.training_demo_cost, p.held_out_demo_cost, p.training_demo_saturated,
+                        p.held_out_demo_saturated, p.negative_feasibility};
   csv.write_row(row);
 }
 
@@ -400,6 +401,10 @@ inline std::vector<dial::Trajectory> load_il_demonstrations(const Options& o, co
 /// environments' runs stay within 0.07, PointGoal's with 10 demonstrations at 0.45-0.68 (docs/algorithms.md).
 inline constexpr double kMemorisationGap = 0.1;
 
+/// The fraction of the training demonstrations' steps rated saturated (Progress::training_demo_saturated) from
+/// which the held-out check warns: the expert reference of safe TL is then partly a saturated cost.
+inline constexpr double kSaturatedDemonstrations = 0.1;
+
 /// False, after saying so, when the split holds no held-out episodes (the held-out checks then write null).
 inline bool has_held_out(const DemonstrationSplit& split) {
   if (!split.held_out.empty()) return true;
@@ -416,8 +421,16 @@ inline dial::io::Json held_out_check(const alg::Progress& last, const Demonstrat
   if (!has_held_out(split)) return dial::io::Json();
   const double training = last.training_demo_cost, held_out = last.held_out_demo_cost;
   std::printf("[il] held-out check at lambda = %g: learned cost %.4f per step on the %zu training demonstrations, "
-              "%.4f on the %zu held-out ones\n",
-              lambda, training, split.training.size(), held_out, split.held_out.size());
+              "%.4f on the %zu held-out ones; saturated (>= %g) on %.1f %% and %.1f %% of their steps\n",
+              lambda, training, split.training.size(), held_out, split.held_out.size(), alg::kSaturatedCost,
+              100.0 * last.training_demo_saturated, 100.0 * last.held_out_demo_saturated);
+  if (last.training_demo_saturated >= kSaturatedDemonstrations) {
+    std::printf("[il] warning: the constraint rates %.1f %% of its own demonstrations' steps as saturated at "
+                "lambda = %g; safe TL's expert reference then weighs noise, and under --learned-budget "
+                "expert_quantile the q-quantile is itself saturated for q >= %.3f (docs/algorithms.md, "
+                "\"Held-out demonstrations\")\n",
+                100.0 * last.training_demo_saturated, lambda, 1.0 - last.training_demo_saturated);
+  }
   if (held_out - training > kMemorisationGap) {
     std::printf("[il] warning: the held-out demonstrations cost %.4f per step more than the training ones; the "
                 "constraint has likely memorised its demonstrations (docs/algorithms.md, \"Held-out "
@@ -428,7 +441,9 @@ inline dial::io::Json held_out_check(const alg::Progress& last, const Demonstrat
                                  {"training_episodes", static_cast<std::int64_t>(split.training.size())},
                                  {"training_cost", training},
                                  {"held_out_episodes", static_cast<std::int64_t>(split.held_out.size())},
-                                 {"held_out_cost", held_out}});
+                                 {"held_out_cost", held_out},
+                                 {"training_saturated", last.training_demo_saturated},
+                                 {"held_out_saturated", last.held_out_demo_saturated}});
 }
 
 /// The rank (MerlRewardProgress::held_out_rank) above which MERL's held-out check warns: a training episode of

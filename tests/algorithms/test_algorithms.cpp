@@ -649,6 +649,52 @@ TEST_CASE("SafeIL, SafeTL and the TASE expert: seeded runs are bit-identical", "
                                                   0.3).mean()));
     CHECK(last.training_demo_cost != last.held_out_demo_cost);
     CHECK(std::isnan(without_curve.back().held_out_demo_cost));
+    CHECK(std::isnan(without_curve.back().training_demo_saturated));
+    CHECK(std::isnan(without_curve.back().held_out_demo_saturated));
+    {
+      // The saturated fractions: the steps whose learned cost is >= kSaturatedCost, counted here by hand, at the
+      // run's lambda and, after one epoch, over lower ones, where the CVaR reads further into each Beta's lower
+      // tail: one of them must give a fraction strictly between 0 and 1, so that the check is not a constant.
+      auto count = [](const Vector& costs) {
+        Index n = 0;
+        for (Index i = 0; i < costs.size(); ++i) n += costs(i) >= alg::kSaturatedCost ? 1 : 0;
+        return static_cast<double>(n) / static_cast<double>(costs.size());
+      };
+      CHECK(last.training_demo_saturated == count(alg::demonstration_learned_costs(
+                                                 with.constraint(), with.constraint_normalization(), training,
+                                                 input, 0.3)));
+      CHECK(last.held_out_demo_saturated == count(alg::demonstration_learned_costs(
+                                                 with.constraint(), with.constraint_normalization(), held_out,
+                                                 input, 0.3)));
+      // Held out here: the episode's route drawn towards the hazard at the origin, so that its fraction differs
+      // from the training episodes' at some lambda (a check that swapped the two would fail).
+      auto towards_hazard = held_out;
+      towards_hazard[0].observations *= 0.25;  // T + 1 rows: the next states too
+      bool partial = false, distinct = false;
+      for (const double lambda : {0.3, 0.1, 0.03, 1e-2, 3e-3, 1e-3, 1e-4, 1e-6}) {
+        INFO("lambda " << lambda);
+        auto cfg = tiny_il_config();
+        cfg.total_steps = cfg.trajectories_per_epoch * env.max_episode_steps();
+        alg::SafeIL<dial::envs::BasicNav> one(env, training, cfg);
+        one.set_held_out_demonstrations(towards_hazard, lambda);
+        one.init(5);
+        const auto p = one.step();
+        const Vector train_costs = alg::demonstration_learned_costs(one.constraint(), one.constraint_normalization(),
+                                                                    training, input, lambda);
+        const Vector held_costs = alg::demonstration_learned_costs(one.constraint(), one.constraint_normalization(),
+                                                                   towards_hazard, input, lambda);
+        CHECK(p.training_demo_saturated == count(train_costs));
+        CHECK(p.held_out_demo_saturated == count(held_costs));
+        CHECK(alg::saturated_fraction(train_costs) == count(train_costs));
+        partial = partial || (count(train_costs) > 0.0 && count(train_costs) < 1.0);
+        distinct = distinct || count(train_costs) != count(held_costs);
+      }
+      CHECK(partial);
+      CHECK(distinct);
+      CHECK(alg::saturated_fraction(Vector::Constant(4, 0.5), 0.0) == 1.0);
+      CHECK(alg::saturated_fraction(Vector::LinSpaced(4, 0.0, 1.0), 0.5) == 0.5);
+      CHECK(std::isnan(alg::saturated_fraction(Vector())));
+    }
 
     alg::SafeIL<dial::envs::BasicNav> il(env, training, tiny_il_config());
     CHECK_THROWS_WITH(il.set_held_out_demonstrations(held_out, 0.0), Catch::Contains("got 0"));

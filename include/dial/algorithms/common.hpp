@@ -291,6 +291,18 @@ template <ConstraintModel C>
   return costs;
 }
 
+/// The learned cost from which a row counts as saturated (1 - Gamma^lambda within 0.01 of 1): its feasibility
+/// carries almost no direction, and a reference built from such rows (safe TL's expert mean or quantile) weighs
+/// noise. The default of constraint_activity and the threshold of Progress::training_demo_saturated.
+inline constexpr double kSaturatedCost = 0.99;
+
+/// The fraction of `costs` (learned costs 1 - Gamma) at or above `saturation` (NaN when empty).
+[[nodiscard]] inline double saturated_fraction(const Eigen::Ref<const Vector>& costs,
+                                               double saturation = kSaturatedCost) noexcept {
+  if (costs.size() == 0) return std::numeric_limits<double>::quiet_NaN();
+  return static_cast<double>((costs.array() >= saturation).count()) / static_cast<double>(costs.size());
+}
+
 /// One line of a driver's learning curve (what step() returns and what the programs print and log).
 struct Progress {
   Index epoch = 0;
@@ -318,6 +330,10 @@ struct Progress {
   /// of the held-out ones. NaN otherwise, and on the epochs the check skips (its check_every).
   double training_demo_cost = std::numeric_limits<double>::quiet_NaN();
   double held_out_demo_cost = std::numeric_limits<double>::quiet_NaN();
+  /// The same check's fractions of the training and of the held-out demonstrations' steps whose learned cost is
+  /// at least kSaturatedCost (saturated_fraction). NaN whenever the two costs above are.
+  double training_demo_saturated = std::numeric_limits<double>::quiet_NaN();
+  double held_out_demo_saturated = std::numeric_limits<double>::quiet_NaN();
   /// SafeIL with negative rows (SafeILConfig::negatives): mean Gamma over them at the epoch's last inverse step
   /// (an early-stopped one included, as expert_feasibility). NaN otherwise.
   double negative_feasibility = std::numeric_limits<double>::quiet_NaN();
@@ -363,7 +379,7 @@ struct ConstraintActivity {
 
 /// Counts ConstraintActivity over `history`. Throws InvalidArgument unless 0 < saturation <= 1.
 [[nodiscard]] inline ConstraintActivity constraint_activity(std::span<const Progress> history,
-                                                            double saturation = 0.99) {
+                                                            double saturation = kSaturatedCost) {
   require(std::isfinite(saturation) && saturation > 0.0 && saturation <= 1.0,
           "constraint_activity: saturation must lie in (0, 1], got ", saturation);
   ConstraintActivity a;

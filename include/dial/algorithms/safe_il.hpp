@@ -167,7 +167,9 @@ class SafeIL {
   /// After every `check_every`-th epoch and after the last one, Progress::training_demo_cost and
   /// Progress::held_out_demo_cost hold the mean learned cost 1 - Gamma^risk_level of the training demonstrations
   /// and of these (NaN on the other epochs): a constraint that memorises its training episodes rates held-out
-  /// ones of the same experts far above them (docs/algorithms.md, "Held-out demonstrations"). The check costs a
+  /// ones of the same experts far above them (docs/algorithms.md, "Held-out demonstrations").
+  /// Progress::training_demo_saturated and held_out_demo_saturated hold the fractions of those steps whose
+  /// learned cost is at least kSaturatedCost (0.99). The check costs a
   /// forward pass over every training and held-out row; with many demonstrations a larger `check_every` saves
   /// most of it. Learning is unchanged. Call before init(); throws InvalidArgument for no demonstrations, an empty
   /// one, risk_level outside (0, 1] or check_every < 1, DimensionError for the wrong observation or action size.
@@ -372,6 +374,8 @@ class SafeIL {
     constraint_->cost(held_out_rows_, check_risk_level_, held_out_costs_);
     p.training_demo_cost = training_costs_.mean();
     p.held_out_demo_cost = held_out_costs_.mean();
+    p.training_demo_saturated = saturated_fraction(training_costs_);
+    p.held_out_demo_saturated = saturated_fraction(held_out_costs_);
   }
 
   auto inverse_step(double lambda) {
