@@ -402,7 +402,8 @@ inline std::vector<dial::Trajectory> load_il_demonstrations(const Options& o, co
 inline constexpr double kMemorisationGap = 0.1;
 
 /// The fraction of the training demonstrations' steps rated saturated (Progress::training_demo_saturated) from
-/// which the held-out check warns: the expert reference of safe TL is then partly a saturated cost.
+/// which the held-out check warns: safe TL's q-quantile reference (expert_quantile) for q >= 0.9 is then itself a
+/// saturated cost.
 inline constexpr double kSaturatedDemonstrations = 0.1;
 
 /// False, after saying so, when the split holds no held-out episodes (the held-out checks then write null).
@@ -426,9 +427,8 @@ inline dial::io::Json held_out_check(const alg::Progress& last, const Demonstrat
               100.0 * last.training_demo_saturated, 100.0 * last.held_out_demo_saturated);
   if (last.training_demo_saturated >= kSaturatedDemonstrations) {
     std::printf("[il] warning: the constraint rates %.1f %% of its own demonstrations' steps as saturated at "
-                "lambda = %g; safe TL's expert reference then weighs noise, and under --learned-budget "
-                "expert_quantile the q-quantile is itself saturated for q >= %.3f (docs/algorithms.md, "
-                "\"Held-out demonstrations\")\n",
+                "lambda = %g; safe TL's reference under --learned-budget expert_quantile is then itself a "
+                "saturated cost for q >= %.3f (docs/algorithms.md, \"Held-out demonstrations\")\n",
                 100.0 * last.training_demo_saturated, lambda, 1.0 - last.training_demo_saturated);
   }
   if (held_out - training > kMemorisationGap) {

@@ -292,8 +292,8 @@ template <ConstraintModel C>
 }
 
 /// The learned cost from which a row counts as saturated (1 - Gamma^lambda within 0.01 of 1): its feasibility
-/// carries almost no direction, and a reference built from such rows (safe TL's expert mean or quantile) weighs
-/// noise. The default of constraint_activity and the threshold of Progress::training_demo_saturated.
+/// carries almost no direction, and a quantile reference that falls among such rows (safe TL's expert_quantile)
+/// is itself saturated. The default of constraint_activity and the threshold of Progress::training_demo_saturated.
 inline constexpr double kSaturatedCost = 0.99;
 
 /// The fraction of `costs` (learned costs 1 - Gamma) at or above `saturation` (NaN when empty).
