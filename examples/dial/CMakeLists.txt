@@ -9,7 +9,8 @@ if(DIAL_HAVE_CLI11 AND DIAL_HAVE_HDF5)
   dial_add_example(dial-cart-pole SOURCES cart_pole.cpp LIBRARIES ${dial_pipeline_libraries})
   dial_add_example(dial-basic-nav SOURCES basic_nav.cpp LIBRARIES ${dial_pipeline_libraries})
   if(DIAL_BUILD_TESTS)
-    # --constraint-input through the il and tl stages (tiny budgets, about 15 s). Release pass only, as the
+    # --constraint-input through the il and tl stages, and the held-out and expert-reference fields of their
+    # metrics.json (tiny budgets, about 25 s). Release pass only, as the
     # other example tests.
     add_test(NAME "dial programs: constraint input recorded by il, taken by tl"
              COMMAND ${CMAKE_COMMAND} -DPROGRAM=$<TARGET_FILE:dial-mountain-car>

@@ -23,6 +23,44 @@ if(NOT rc EQUAL 0)
   message(FATAL_ERROR "tl without --constraint-input did not take the il stage's input (exit ${rc})")
 endif()
 
+# The held-out check (12 demonstrations written, 10 learned from) reports the saturated fractions; tl/metrics.json
+# holds the budget's expert reference, with q and c_q under expert_quantile, and the tl stage warns exactly when
+# 1 - c_q < 1e-3 (pipeline.hpp, kSaturatedQuantileRange).
+file(READ "${WORK}/il/metrics.json" il_metrics)
+foreach(key training_saturated held_out_saturated)
+  string(JSON value ERROR_VARIABLE err GET "${il_metrics}" held_out_check ${key})
+  if(err OR NOT value MATCHES "^[0-9.e+-]+$" OR value GREATER 1)
+    message(FATAL_ERROR "il/metrics.json: held_out_check.${key} is '${value}' (${err}), expected a fraction")
+  endif()
+endforeach()
+file(READ "${WORK}/tl/metrics.json" tl_metrics)
+string(JSON mean ERROR_VARIABLE err GET "${tl_metrics}" expert_reference mean)
+string(JSON has_quantile ERROR_VARIABLE quantile_err GET "${tl_metrics}" expert_reference quantile)
+if(err OR NOT quantile_err)
+  message(FATAL_ERROR "tl/metrics.json (expert_relative): expert_reference.mean '${mean}' (${err}), quantile "
+                      "'${has_quantile}' where none belongs")
+endif()
+dial_run_capture(output rc "${PROGRAM}" --stage tl --tl-steps 2000 --learned-budget expert_quantile
+                 --expert-quantile 0.9 ${tiny})
+if(NOT rc EQUAL 0)
+  message(FATAL_ERROR "tl with --learned-budget expert_quantile failed (exit ${rc})")
+endif()
+file(READ "${WORK}/tl/metrics.json" tl_metrics)
+string(JSON q ERROR_VARIABLE err GET "${tl_metrics}" expert_reference q)
+string(JSON cq ERROR_VARIABLE cq_err GET "${tl_metrics}" expert_reference quantile)
+if(err OR cq_err OR NOT q EQUAL 0.9)
+  message(FATAL_ERROR "tl/metrics.json (expert_quantile): expert_reference q '${q}', quantile '${cq}' "
+                      "(${err} ${cq_err})")
+endif()
+string(FIND "${output}" "warning: the experts' 0.9-quantile" warned)
+if(cq GREATER 0.999)
+  if(warned EQUAL -1)
+    message(FATAL_ERROR "c_q = ${cq} is within 1e-3 of 1 but tl did not warn:\n${output}")
+  endif()
+elseif(NOT warned EQUAL -1)
+  message(FATAL_ERROR "c_q = ${cq} is not within 1e-3 of 1 but tl warned:\n${output}")
+endif()
+
 dial_expect_failure("--constraint-input state_action differs from the il stage's state"
                     "a conflicting --constraint-input"
                     "${PROGRAM}" --stage tl --tl-steps 2000 --constraint-input state_action ${tiny})

@@ -406,6 +406,10 @@ inline constexpr double kMemorisationGap = 0.1;
 /// saturated cost.
 inline constexpr double kSaturatedDemonstrations = 0.1;
 
+/// The range 1 - c_q below which safe TL warns about its expert_quantile reference c_q: the budget's
+/// max(0, c - c_q) / (1 - c_q) then scales differences of a saturated learned cost by more than 1 / this.
+inline constexpr double kSaturatedQuantileRange = 1e-3;
+
 /// False, after saying so, when the split holds no held-out episodes (the held-out checks then write null).
 inline bool has_held_out(const DemonstrationSplit& split) {
   if (!split.held_out.empty()) return true;
@@ -907,18 +911,17 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
           std::printf("[tl] experts' mean learned cost at lambda = %g: %.4f per step\n", lambda, expert_cost);
         }
         expert_reference = dial::io::Json::object({{"lambda", lambda}, {"mean", expert_cost}});
-        if (o.learned_budget == "expert_quantile") {
+        if (learned_budget_of(o.learned_budget) == alg::LearnedBudget::expert_quantile) {
           const double cq = tl.expert_cost_quantile();
           (*expert_reference)["q"] = o.expert_quantile;
           (*expert_reference)["quantile"] = cq;
           if (!o.quiet) std::printf("[tl] experts' %g-quantile of the learned cost: %.9g\n", o.expert_quantile, cq);
-          // The budget counts max(0, c - c_q) / (1 - c_q): with c_q within 1e-3 of 1 it scales differences of
-          // a saturated cost by more than 1000 (docs/algorithms.md, "Reading a safe-TL run"). Printed always.
-          if (1.0 - cq < 1e-3) {
+          // Printed always (docs/algorithms.md, "Reading a safe-TL run").
+          if (1.0 - cq < kSaturatedQuantileRange) {
             std::printf("[tl] warning: the experts' %g-quantile of the learned cost is 1 - %.3g: at least a "
-                        "fraction %g of their steps are rated saturated, and the expert_quantile budget weighs "
-                        "differences in the learned cost below 1e-3 (scaled by 1 / (1 - c_q))\n",
-                        o.expert_quantile, 1.0 - cq, 1.0 - o.expert_quantile);
+                        "fraction %g of their steps are rated within %g of a cost of 1, and the expert_quantile "
+                        "budget weighs differences in the learned cost below that (scaled by 1 / (1 - c_q))\n",
+                        o.expert_quantile, 1.0 - cq, 1.0 - o.expert_quantile, kSaturatedQuantileRange);
           }
         }
         tl.init(root.split(6)(), &initial);
