@@ -16,6 +16,8 @@ set(cases
     "--constraint-lr|-1|--constraint-lr must be positive and finite, got -1"
     "--constraint-kl-bound|-1|--constraint-kl-bound must be positive and finite, got -1"
     "--constraint-kl-bound|inf|--constraint-kl-bound must be positive and finite, got inf"
+    "--constraint-prior-weight|-0.5|--constraint-prior-weight must be non-negative and finite, got -0.5"
+    "--constraint-prior-weight|nan|--constraint-prior-weight must be non-negative and finite, got nan"
     "--expert-batch|-1|--expert-batch must be non-negative and finite, got -1"
     "--constraint-columns|0,2|--constraint-columns column 2 is outside the observation's \\[0, 2\\)"
     "--negatives|-1|--negatives must be non-negative, got -1"
@@ -34,3 +36,11 @@ foreach(case IN LISTS cases)
     message(FATAL_ERROR "${flag} ${value} was rejected only after the expert stage had started")
   endif()
 endforeach()
+
+# A dial-only flag with another method.
+dial_expect_failure("--constraint-prior-weight applies to --method dial only, got --method mecl"
+                    "--constraint-prior-weight with --method mecl" "${PROGRAM}" ${run} --method mecl
+                    --constraint-prior-weight 1)
+if(EXISTS "${WORK}/expert")
+  message(FATAL_ERROR "--constraint-prior-weight with --method mecl was rejected only after the expert stage")
+endif()

@@ -92,6 +92,7 @@ struct Options {
   std::string demonstrations;  ///< il: a demonstration file other than <out>/expert/demonstrations.h5
   std::optional<double> constraint_lr;        ///< unset: the paper's eta_C (1e-2)
   std::optional<double> constraint_kl_bound;  ///< unset: ICRL's 10
+  std::optional<double> constraint_prior_weight;  ///< unset: the paper's eta_P (1e-2); dial only
   std::optional<Index> expert_batch;  ///< il: demonstrations per inverse step (0: all); unset: the drivers' 20
   std::string il_statistic, tl_statistic;  ///< SafetyStatistic of il / tl; empty: the preset's
   /// ConstraintInput of il (dial, mecl); empty: state_action. tl takes the il stage's (il/constraint_input.txt).
@@ -650,6 +651,8 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
   app.add_option("--constraint-lr", o.constraint_lr, "il: Adam learning rate of the constraint (default: eta_C = 1e-2)");
   app.add_option("--constraint-kl-bound", o.constraint_kl_bound,
                  "il: bound of both early-stop KL estimates of the inverse step (default: ICRL's 10)");
+  app.add_option("--constraint-prior-weight", o.constraint_prior_weight,
+                 "il (dial): weight eta_P of the KL-to-prior term of the inverse step, Eq. 8 (default: 1e-2)");
   app.add_option("--expert-batch", o.expert_batch,
                  "il: demonstrations drawn (with replacement) for each inverse step, 0: all of them (default: " +
                      std::to_string(alg::safe_il_config(preset).expert_trajectories_per_step) + ")");
@@ -715,6 +718,11 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
     // Every flag is checked here, before any stage runs, so that a bad il flag does not cost an expert stage.
     if (o.constraint_lr) dial::require_positive("--constraint-lr", *o.constraint_lr);
     if (o.constraint_kl_bound) dial::require_positive("--constraint-kl-bound", *o.constraint_kl_bound);
+    if (o.constraint_prior_weight) {
+      dial::require_non_negative("--constraint-prior-weight", *o.constraint_prior_weight);
+      dial::require(o.method == "dial", "--constraint-prior-weight applies to --method dial only, got --method ",
+                    o.method);
+    }
     if (o.expert_batch) dial::require_non_negative("--expert-batch", *o.expert_batch);
     const alg::SafeILConfig il_flags = il_negative_flags(o, alg::safe_il_config(preset));  // validates the flags
     const std::vector<Index> constraint_columns = parse_constraint_columns(o.constraint_columns);
@@ -806,6 +814,9 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
         cfg.expert_quantile = o.expert_quantile;
         if (o.constraint_kl_bound) {
           cfg.constraint.forward_kl_bound = cfg.constraint.backward_kl_bound = *o.constraint_kl_bound;
+        }
+        if constexpr (requires { cfg.constraint.prior_weight; }) {  // the Beta model's eta_P
+          if (o.constraint_prior_weight) cfg.constraint.prior_weight = *o.constraint_prior_weight;
         }
         cfg.negatives = il_flags.negatives;
         cfg.constraint_average = il_flags.constraint_average;
