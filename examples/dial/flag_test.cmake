@@ -24,7 +24,10 @@ set(cases
     "--negative-sigma|0|--negative-sigma must be positive and finite, got 0"
     "--negative-radius|nan|--negative-radius must be non-negative and finite, got nan"
     "--negative-weight|-2|--negative-weight must be non-negative and finite, got -2"
-    "--constraint-average|1.5|--constraint-average must lie in \\[0, 1\\], got 1.5")
+    "--constraint-average|1.5|--constraint-average must lie in \\[0, 1\\], got 1.5"
+    "--risk-grid|0.5,1.5|--risk-grid '0.5,1.5': '1.5' is not a risk level in \\(0, 1\\]"
+    "--risk-grid|0.3,0.3|--risk-grid '0.3,0.3': '0.3' is given twice"
+    "--tuning-seed|7|--tuning-seed is the seed of --risk-grid's runs: give both")
 foreach(case IN LISTS cases)
   # A case is "flag|value|pattern".
   string(REGEX MATCH "^([^|]*)[|]([^|]*)[|](.*)$" _ "${case}")
@@ -44,3 +47,16 @@ dial_expect_failure("--constraint-prior-weight applies to --method dial only, go
 if(EXISTS "${WORK}/expert")
   message(FATAL_ERROR "--constraint-prior-weight with --method mecl was rejected only after the expert stage")
 endif()
+
+# --risk-grid with a flag it excludes.
+foreach(case "--risk-level;0.5|give --risk-grid or --risk-level, not both"
+             "--method;mecl|--risk-grid applies to --method dial only, got --method mecl"
+             "--tuning-seed;1|--tuning-seed must differ from --seed \\(1\\)")
+  string(REGEX MATCH "^([^|]*)[|](.*)$" _ "${case}")
+  set(extra "${CMAKE_MATCH_1}")
+  set(pattern "${CMAKE_MATCH_2}")
+  dial_expect_failure("${pattern}" "--risk-grid with ${extra}" "${PROGRAM}" ${run} --risk-grid 0.3 ${extra})
+  if(EXISTS "${WORK}/expert")
+    message(FATAL_ERROR "--risk-grid with ${extra} was rejected only after the expert stage had started")
+  endif()
+endforeach()

@@ -107,6 +107,10 @@ struct Options {
   std::optional<double> negative_sigma, negative_radius, negative_weight, constraint_average;
   std::string method = "dial";  ///< dial | mecl | merl: what stages il and tl run
   Index tl_snapshots = 0;       ///< tl: visitation snapshots of the training batches (0: none)
+  /// tl (dial): candidate lambdas of the grid search (parse_risk_grid); empty: no search, the preset's lambda or
+  /// --risk-level.
+  std::string risk_grid;
+  std::optional<std::uint64_t> tuning_seed;  ///< tl: seed of the grid's candidate runs; unset: --seed + 1000
   bool quiet = false;
 };
 
@@ -557,6 +561,25 @@ inline std::vector<Index> parse_constraint_columns(const std::string& text) {
   }
 }
 
+/// The candidate lambdas of --risk-grid: comma-separated numbers in (0, 1], each at most once ("0.1,0.5,0.9");
+/// empty text: no grid. Throws InvalidArgument naming the text and the entry otherwise.
+inline std::vector<double> parse_risk_grid(const std::string& text) {
+  std::vector<double> grid;
+  if (text.empty()) return grid;
+  for (std::size_t at = 0;;) {
+    const std::size_t end = std::min(text.find(',', at), text.size());
+    const std::string_view item(text.data() + at, end - at);
+    const auto value = read_number<double>(item);
+    dial::require(value && *value > 0.0 && *value <= 1.0, "--risk-grid '", text, "': '", item,
+                  "' is not a risk level in (0, 1]");
+    dial::require(std::find(grid.begin(), grid.end(), *value) == grid.end(), "--risk-grid '", text, "': '", item,
+                  "' is given twice");
+    grid.push_back(*value);
+    if (end == text.size()) return grid;
+    at = end + 1;
+  }
+}
+
 /// What the il stage's constraint sees (dial, mecl): the input rows and the observation columns (empty: all).
 struct ConstraintRowsUsed {
   alg::ConstraintInput input = alg::ConstraintInput::state_action;
@@ -695,6 +718,10 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
                  "tl: write tl/visitation_step<steps>.{csv,png} (training-batch visitation) after this many evenly "
                  "spaced epochs, the last included; 0: none")
       ->capture_default_str();
+  app.add_option("--risk-grid", o.risk_grid,
+                 "tl (dial): choose lambda by grid search over these values, e.g. 0.1,0.3,0.5,0.7,0.9: one safe TL "
+                 "per value on --tuning-seed, then the highest RR within the budget (else the lowest CR) on --seed");
+  app.add_option("--tuning-seed", o.tuning_seed, "tl: seed of the --risk-grid candidate runs (default: --seed + 1000)");
   app.add_flag("--quiet", o.quiet, "no progress lines");
   try {
     app.parse(argc, argv);
@@ -729,6 +756,15 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
     alg::check_constraint_columns(constraint_columns, task.exploration.observation_dim(), "--constraint-columns");
     const double lambda = o.risk_level.value_or(preset.tl_risk_level);
     dial::require_in_left_open("--risk-level", lambda, 0.0, 1.0);
+    const std::vector<double> risk_grid = parse_risk_grid(o.risk_grid);
+    if (!risk_grid.empty()) {
+      dial::require(o.method == "dial", "--risk-grid applies to --method dial only, got --method ", o.method);
+      dial::require(!o.risk_level, "--risk-grid chooses safe TL's lambda: give --risk-grid or --risk-level, not both");
+    }
+    dial::require(!o.tuning_seed || !risk_grid.empty(), "--tuning-seed is the seed of --risk-grid's runs: give both");
+    const std::uint64_t tuning_seed = o.tuning_seed.value_or(o.seed + 1000);
+    dial::require(risk_grid.empty() || tuning_seed != o.seed, "--tuning-seed must differ from --seed (", o.seed,
+                  "): the grid search tunes on other seeds than the run's");
     const fs::path out = o.out.empty() ? fs::path("dial_out") / task.program / ("seed" + std::to_string(o.seed))
                                        : fs::path(o.out);
     const bool all = o.stage == "all";
@@ -883,6 +919,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
     if (all || o.stage == "tl") {
       const double start = elapsed();
       fs::create_directories(out / "tl");
+      double tl_lambda = lambda;  // --risk-grid replaces it by the grid search's choice before the final run
       Ppo scratch(task.target.observation_dim(), task.target.action_low(), task.target.action_high(), {}, 0);
       PolicyType initial = scratch.policy();
       dial::nn::load_parameters((out / "il" / "policy.bin").string(), initial);
@@ -919,9 +956,9 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       auto safe_tl = [&](auto& tl) {  // DIAL and MECL: the learned-cost budget takes the experts as reference
         const double expert_cost = tl.set_demonstrations(load_il_demonstrations(o, out));
         if (!o.quiet) {
-          std::printf("[tl] experts' mean learned cost at lambda = %g: %.4f per step\n", lambda, expert_cost);
+          std::printf("[tl] experts' mean learned cost at lambda = %g: %.4f per step\n", tl_lambda, expert_cost);
         }
-        expert_reference = dial::io::Json::object({{"lambda", lambda}, {"mean", expert_cost}});
+        expert_reference = dial::io::Json::object({{"lambda", tl_lambda}, {"mean", expert_cost}});
         if (learned_budget_of(o.learned_budget) == alg::LearnedBudget::expert_quantile) {
           const double cq = tl.expert_cost_quantile();
           (*expert_reference)["q"] = o.expert_quantile;
@@ -944,7 +981,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
                     static_cast<long long>(activity->below_experts), static_cast<long long>(activity->saturated));
       };
       auto dial_like_config = [&](alg::SafeTLConfig cfg) {
-        cfg.risk_level = lambda;
+        cfg.risk_level = tl_lambda;
         auto used = il_constraint_input(out, o.constraint_input, o.constraint_columns);
         cfg.constraint_input = used.input;
         cfg.constraint_columns = std::move(used.columns);
@@ -954,9 +991,56 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
         if (o.tl_steps) cfg.total_steps = *o.tl_steps;
         return cfg;
       };
+      std::optional<dial::io::Json> grid_json;  // --risk-grid: the candidates and the choice, for metrics.json
       if (o.method == "dial") {
         const auto constraint = dial::constraint::BetaConstraint::load((out / "il" / "constraint.bin").string());
         const auto norm = load_normalization((out / "il" / "constraint_normalization.bin").string());
+        if (!risk_grid.empty()) {
+          // Paper, Sec. 4.2: safe TL's lambda by grid search. Each candidate trains and is evaluated on the
+          // tuning seed's streams (never the run's), in tl/risk_grid/lambda<value>/; the choice then trains on
+          // --seed like a run with --risk-level.
+          const dial::Generator tuning_root(tuning_seed);
+          const auto demos = load_il_demonstrations(o, out);
+          auto run_candidate = [&](double l) {
+            tl_lambda = l;
+            char name[64];
+            std::snprintf(name, sizeof name, "lambda%g", l);
+            const fs::path dir = out / "tl" / "risk_grid" / name;
+            fs::create_directories(dir);
+            alg::SafeTL<Target, dial::constraint::BetaConstraint> candidate(
+                target, constraint, norm, dial_like_config(alg::safe_tl_config(preset)));
+            candidate.set_demonstrations(demos);
+            candidate.init(tuning_root.split(6)(), &initial);
+            run_driver(candidate, dir, "tl-grid", false, start, nothing);
+            const auto eval = evaluate(task, task.target, candidate.policy(), o.eval_episodes, tuning_root.split(7)(),
+                                       true, budget);
+            if (!o.quiet) {
+              std::printf("[tl] risk grid: lambda = %g on tuning seed %llu: RR %.2f, CR %.2f\n", l,
+                          static_cast<unsigned long long>(tuning_seed), eval.summary.reward_return.mean,
+                          eval.summary.cost_return.mean);
+            }
+            return std::pair{eval.summary.reward_return.mean, eval.summary.cost_return.mean};
+          };
+          const auto [chosen, candidates] = alg::select_risk_level(risk_grid, budget, run_candidate);
+          dial::io::CsvWriter csv((out / "tl" / "risk_grid.csv").string(),
+                                  {"risk_level", "reward_return", "cost_return", "chosen"});
+          auto list = dial::io::Json::array();
+          for (const auto& c : candidates) {
+            const double row[] = {c.risk_level, c.reward_return, c.cost_return,
+                                  c.risk_level == chosen.risk_level ? 1.0 : 0.0};
+            csv.write_row(row);
+            list.push_back(dial::io::Json::object(
+                {{"lambda", c.risk_level}, {"RR", c.reward_return}, {"CR", c.cost_return}}));
+          }
+          csv.close();
+          grid_json = dial::io::Json::object({{"tuning_seed", static_cast<double>(tuning_seed)},
+                                              {"chosen", chosen.risk_level},
+                                              {"candidates", std::move(list)}});
+          std::printf("[tl] risk grid: lambda = %g chosen (%s)\n", chosen.risk_level,
+                      chosen.cost_return <= budget ? "the highest RR within the budget"
+                                                   : "no candidate within the budget: the lowest CR");
+          tl_lambda = chosen.risk_level;
+        }
         alg::SafeTL<Target, dial::constraint::BetaConstraint> tl(target, constraint, norm,
                                                               dial_like_config(alg::safe_tl_config(preset)));
         safe_tl(tl);
@@ -988,6 +1072,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
                                     {"saturated", static_cast<double>(activity->saturated)}});
       }
       if (expert_reference) metrics["expert_reference"] = *expert_reference;
+      if (grid_json) metrics["risk_grid"] = std::move(*grid_json);
       dial::io::write_json((out / "tl" / "metrics.json").string(), metrics);
       write_visitation(out / "tl" / "visitation", eval.visitation);
       stage_seconds.emplace_back("tl", elapsed() - start);
