@@ -16,3 +16,13 @@ function(dial_expect_failure pattern what program)
     message(FATAL_ERROR "${what} was not rejected (exit ${rc})")
   endif()
 endfunction()
+
+# dial_expect_success(out_var what program args...): runs the program, stops the script unless it exits with 0
+# (`what` names the run in the error), and returns its output.
+function(dial_expect_success out_var what program)
+  dial_run_capture(output rc "${program}" ${ARGN})
+  if(NOT rc EQUAL 0)
+    message(FATAL_ERROR "${what} (exit ${rc})")
+  endif()
+  set(${out_var} "${output}" PARENT_SCOPE)
+endfunction()

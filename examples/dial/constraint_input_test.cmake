@@ -8,20 +8,16 @@ set(tiny --seed 1 --eval-episodes 1 --quiet --out "${WORK}")
 
 include("${CMAKE_CURRENT_LIST_DIR}/../run_capture.cmake")
 
-dial_run_capture(output rc "${PROGRAM}" --stage all --expert-steps 2000 --il-steps 2000 --tl-steps 2000
-                 --expert-demos 12 --constraint-input state --constraint-columns 0 ${tiny})
-if(NOT rc EQUAL 0)
-  message(FATAL_ERROR "the run with --constraint-input state --constraint-columns 0 failed (exit ${rc})")
-endif()
+dial_expect_success(output "the run with --constraint-input state --constraint-columns 0 failed"
+                    "${PROGRAM}" --stage all --expert-steps 2000 --il-steps 2000 --tl-steps 2000
+                    --expert-demos 12 --constraint-input state --constraint-columns 0 ${tiny})
 file(READ "${WORK}/il/constraint_input.txt" recorded)
 if(NOT recorded STREQUAL "state\ncolumns 0\n")
   message(FATAL_ERROR "il/constraint_input.txt holds '${recorded}', expected 'state' and 'columns 0'")
 endif()
 
-dial_run_capture(output rc "${PROGRAM}" --stage tl --tl-steps 2000 ${tiny})
-if(NOT rc EQUAL 0)
-  message(FATAL_ERROR "tl without --constraint-input did not take the il stage's input (exit ${rc})")
-endif()
+dial_expect_success(output "tl without --constraint-input did not take the il stage's input"
+                    "${PROGRAM}" --stage tl --tl-steps 2000 ${tiny})
 
 # The held-out check (12 demonstrations written, 10 learned from) reports the saturated fractions; tl/metrics.json
 # holds the budget's expert reference, with q and c_q under expert_quantile, and the tl stage warns exactly when
@@ -40,11 +36,9 @@ if(err OR NOT quantile_err)
   message(FATAL_ERROR "tl/metrics.json (expert_relative): expert_reference.mean '${mean}' (${err}), quantile "
                       "'${has_quantile}' where none belongs")
 endif()
-dial_run_capture(output rc "${PROGRAM}" --stage tl --tl-steps 2000 --learned-budget expert_quantile
-                 --expert-quantile 0.9 ${tiny})
-if(NOT rc EQUAL 0)
-  message(FATAL_ERROR "tl with --learned-budget expert_quantile failed (exit ${rc})")
-endif()
+dial_expect_success(output "tl with --learned-budget expert_quantile failed"
+                    "${PROGRAM}" --stage tl --tl-steps 2000 --learned-budget expert_quantile
+                    --expert-quantile 0.9 ${tiny})
 file(READ "${WORK}/tl/metrics.json" tl_metrics)
 string(JSON q ERROR_VARIABLE err GET "${tl_metrics}" expert_reference q)
 string(JSON cq ERROR_VARIABLE cq_err GET "${tl_metrics}" expert_reference quantile)

@@ -535,6 +535,19 @@ inline std::optional<alg::ConstraintInput> constraint_input_named(const std::str
   return std::nullopt;
 }
 
+/// The comma-separated items of `text`, in order (an empty item where two commas meet or at either end); none for
+/// an empty text. The views point into `text`.
+inline std::vector<std::string_view> comma_items(const std::string& text) {
+  std::vector<std::string_view> items;
+  if (text.empty()) return items;
+  for (std::size_t at = 0;;) {
+    const std::size_t end = std::min(text.find(',', at), text.size());
+    items.emplace_back(text.data() + at, end - at);
+    if (end == text.size()) return items;
+    at = end + 1;
+  }
+}
+
 /// The observation columns of --constraint-columns: comma-separated columns and inclusive ranges ("14-21",
 /// "0,2,5-7"); empty text: all columns. Throws InvalidArgument naming the text when it is malformed (the drivers
 /// check the columns against the observation).
@@ -545,10 +558,7 @@ inline std::vector<Index> parse_constraint_columns(const std::string& text) {
     if (read) value = *read;
     return read && value >= 0 && value < 1'000'000;
   };
-  if (text.empty()) return columns;
-  for (std::size_t at = 0;;) {
-    const std::size_t end = std::min(text.find(',', at), text.size());
-    const std::string_view item(text.data() + at, end - at);
+  for (const std::string_view item : comma_items(text)) {
     const std::size_t dash = item.find('-');
     long long lo = 0, hi = 0;
     const bool ok = dash == std::string_view::npos
@@ -556,28 +566,23 @@ inline std::vector<Index> parse_constraint_columns(const std::string& text) {
                         : number(item.substr(0, dash), lo) && number(item.substr(dash + 1), hi) && lo <= hi;
     dial::require(ok, "--constraint-columns '", text, "': '", item, "' is not a column or a range a-b (a <= b)");
     for (long long c = lo; c <= hi; ++c) columns.push_back(static_cast<Index>(c));
-    if (end == text.size()) return columns;
-    at = end + 1;
   }
+  return columns;
 }
 
 /// The candidate lambdas of --risk-grid: comma-separated numbers in (0, 1], each at most once ("0.1,0.5,0.9");
 /// empty text: no grid. Throws InvalidArgument naming the text and the entry otherwise.
 inline std::vector<double> parse_risk_grid(const std::string& text) {
   std::vector<double> grid;
-  if (text.empty()) return grid;
-  for (std::size_t at = 0;;) {
-    const std::size_t end = std::min(text.find(',', at), text.size());
-    const std::string_view item(text.data() + at, end - at);
+  for (const std::string_view item : comma_items(text)) {
     const auto value = read_number<double>(item);
     dial::require(value && *value > 0.0 && *value <= 1.0, "--risk-grid '", text, "': '", item,
                   "' is not a risk level in (0, 1]");
     dial::require(std::find(grid.begin(), grid.end(), *value) == grid.end(), "--risk-grid '", text, "': '", item,
                   "' is given twice");
     grid.push_back(*value);
-    if (end == text.size()) return grid;
-    at = end + 1;
   }
+  return grid;
 }
 
 /// What the il stage's constraint sees (dial, mecl): the input rows and the observation columns (empty: all).

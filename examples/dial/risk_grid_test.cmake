@@ -8,19 +8,12 @@ set(tiny --seed 1 --eval-episodes 1 --quiet --out "${WORK}")
 
 include("${CMAKE_CURRENT_LIST_DIR}/../run_capture.cmake")
 
-dial_run_capture(output rc "${PROGRAM}" --stage expert --expert-steps 2000 --expert-demos 12 ${tiny})
-if(NOT rc EQUAL 0)
-  message(FATAL_ERROR "the expert stage failed (exit ${rc})")
-endif()
-dial_run_capture(output rc "${PROGRAM}" --stage il --il-steps 2000 ${tiny})
-if(NOT rc EQUAL 0)
-  message(FATAL_ERROR "the il stage failed (exit ${rc})")
-endif()
+dial_expect_success(output "the expert stage failed"
+                    "${PROGRAM}" --stage expert --expert-steps 2000 --expert-demos 12 ${tiny})
+dial_expect_success(output "the il stage failed" "${PROGRAM}" --stage il --il-steps 2000 ${tiny})
 
-dial_run_capture(output rc "${PROGRAM}" --stage tl --tl-steps 1600 --risk-grid 0.3,0.7 --tuning-seed 5 ${tiny})
-if(NOT rc EQUAL 0)
-  message(FATAL_ERROR "the tl stage with --risk-grid failed (exit ${rc}):\n${output}")
-endif()
+dial_expect_success(output "the tl stage with --risk-grid failed"
+                    "${PROGRAM}" --stage tl --tl-steps 1600 --risk-grid 0.3,0.7 --tuning-seed 5 ${tiny})
 if(NOT output MATCHES "risk grid: lambda = (0.3|0.7) chosen")
   message(FATAL_ERROR "the tl stage did not report its choice:\n${output}")
 endif()
@@ -55,15 +48,11 @@ if(NOT tuning EQUAL 5 OR NOT candidates EQUAL 2)
 endif()
 
 # A one-value grid trains the final policy exactly as --risk-level does.
-dial_run_capture(output rc "${PROGRAM}" --stage tl --tl-steps 1600 --risk-grid 0.7 ${tiny})
-if(NOT rc EQUAL 0)
-  message(FATAL_ERROR "the tl stage with --risk-grid 0.7 failed (exit ${rc})")
-endif()
+dial_expect_success(output "the tl stage with --risk-grid 0.7 failed"
+                    "${PROGRAM}" --stage tl --tl-steps 1600 --risk-grid 0.7 ${tiny})
 file(SHA256 "${WORK}/tl/policy.bin" grid_policy)
-dial_run_capture(output rc "${PROGRAM}" --stage tl --tl-steps 1600 --risk-level 0.7 ${tiny})
-if(NOT rc EQUAL 0)
-  message(FATAL_ERROR "the tl stage with --risk-level 0.7 failed (exit ${rc})")
-endif()
+dial_expect_success(output "the tl stage with --risk-level 0.7 failed"
+                    "${PROGRAM}" --stage tl --tl-steps 1600 --risk-level 0.7 ${tiny})
 file(SHA256 "${WORK}/tl/policy.bin" level_policy)
 if(NOT grid_policy STREQUAL level_policy)
   message(FATAL_ERROR "--risk-grid 0.7 and --risk-level 0.7 trained different tl policies")

@@ -6,10 +6,7 @@ set(args --envs mountain-car --seeds 1 --demos 1 --tl-demos 1 --methods merl,mec
 include("${CMAKE_CURRENT_LIST_DIR}/../run_capture.cmake")
 
 # 1. The run: 7 jobs (expert, il and tl of the three methods), tables written.
-dial_run_capture(output rc "${REPRODUCE}" ${args} --out "${WORK}/run")
-if(NOT rc EQUAL 0)
-  message(FATAL_ERROR "the smoke run failed (exit ${rc})")
-endif()
+dial_expect_success(output "the smoke run failed" "${REPRODUCE}" ${args} --out "${WORK}/run")
 if(NOT output MATCHES "7 ran, 0 skipped")
   message(FATAL_ERROR "expected 7 jobs to run")
 endif()
