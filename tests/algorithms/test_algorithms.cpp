@@ -14,6 +14,7 @@
 #include "dial/algorithms/presets.hpp"
 #include "dial/algorithms/safe_il.hpp"
 #include "dial/algorithms/safe_tl.hpp"
+#include "dial/constraint/beta_constraint.hpp"
 #include "dial/core/error.hpp"
 #include "dial/envs/basic_nav.hpp"
 
@@ -493,6 +494,120 @@ TEST_CASE("SafeIL: negative rows away from the demonstrations", "[algorithms]") 
   CHECK_THROWS_WITH((alg::SafeIL<dial::envs::BasicNav, FourArgumentConstraint>(env, demos, cfg)),
                     Catch::Contains("negatives.rows = 50") && Catch::Contains("negative rows"));
   CHECK_NOTHROW(alg::SafeIL<dial::envs::BasicNav, FourArgumentConstraint>(env, demos, off));
+}
+
+namespace {
+
+/// BetaConstraint as SafeIL sees it, with (Caching) or without network_outputs / cost_from_outputs, counting the
+/// network passes SafeIL asks for (`passes`) and the head evaluations from cached outputs (`heads`).
+template <bool Caching>
+class CountingBeta {
+ public:
+  CountingBeta(Index width, const dial::constraint::BetaConstraintConfig& config, dial::Generator& gen)
+      : model(width, config, gen) {}
+  [[nodiscard]] Index input_dim() const { return model.input_dim(); }
+  void feasibility(dial::MatrixCRef rows, double lambda, dial::VectorRef out) const {
+    model.feasibility(rows, lambda, out);
+  }
+  double accumulate_gradient(dial::MatrixCRef rows, dial::VectorCRef weights, double lambda) {
+    return model.accumulate_gradient(rows, weights, lambda);
+  }
+  void cost(dial::MatrixCRef rows, double lambda, dial::VectorRef out) const {
+    ++passes;
+    model.cost(rows, lambda, out);
+  }
+  void snapshot() { model.snapshot(); }
+  template <class Views>
+  auto inverse_step(dial::MatrixCRef expert, dial::MatrixCRef nominal, const Views& views, double lambda) {
+    return model.inverse_step(expert, nominal, views, lambda);
+  }
+  [[nodiscard]] static constexpr Index output_count()
+    requires Caching
+  {
+    return dial::constraint::BetaConstraint::output_count();
+  }
+  void network_outputs(dial::MatrixCRef rows, dial::MatrixRef out) const
+    requires Caching
+  {
+    ++passes;
+    model.network_outputs(rows, out);
+  }
+  void cost_from_outputs(dial::MatrixCRef outputs, double lambda, dial::VectorRef out) const
+    requires Caching
+  {
+    ++heads;
+    model.cost_from_outputs(outputs, lambda, out);
+  }
+
+  dial::constraint::BetaConstraint model;
+  mutable int passes = 0, heads = 0;
+};
+
+static_assert(alg::OutputCachingConstraint<CountingBeta<true>>);
+static_assert(alg::LearnableConstraint<CountingBeta<false>> && !alg::OutputCachingConstraint<CountingBeta<false>>);
+static_assert(alg::OutputCachingConstraint<dial::constraint::BetaConstraint>);
+
+}  // namespace
+
+TEST_CASE("SafeIL: an epoch's G learned costs run the network only when the rows or the parameters changed",
+          "[algorithms]") {
+  const auto env = tiny_nav();
+  const auto demos = hand_demonstrations(env, 4);
+  constexpr Index kEpochs = 3, kSteps = 6;
+  for (const bool stop_early : {true, false}) {
+    for (const auto budget : {alg::LearnedBudget::expert_relative, alg::LearnedBudget::expert_quantile,
+                              alg::LearnedBudget::absolute}) {
+      INFO("early stop after the first update " << stop_early << ", budget " << static_cast<int>(budget));
+      auto cfg = tiny_il_config();
+      cfg.total_steps = kEpochs * cfg.trajectories_per_epoch * env.max_episode_steps();
+      cfg.gradient_steps = kSteps;
+      cfg.learned_budget = budget;
+      // A bound of 1e-12 stops every epoch's inverse step at its second call (the first, right after the
+      // snapshot, sees weights of exactly 1); ICRL's 10 lets this tiny run take several updates in some epochs.
+      if (stop_early) cfg.constraint.forward_kl_bound = cfg.constraint.backward_kl_bound = 1e-12;
+      auto run = [&](auto tag) {
+        using C = typename decltype(tag)::type;
+        alg::SafeIL<dial::envs::BasicNav, C> il(env, demos, cfg);
+        il.init(5);
+        while (!il.done()) il.step();
+        return il;
+      };
+      struct Plain { using type = dial::constraint::BetaConstraint; };
+      struct Cached { using type = CountingBeta<true>; };
+      struct Uncached { using type = CountingBeta<false>; };
+      const auto plain = run(Plain{});
+      const auto cached = run(Cached{});
+      const auto uncached = run(Uncached{});
+      CHECK(parameters_of(cached.learner()) == parameters_of(uncached.learner()));
+      CHECK(parameters_of(plain.learner()) == parameters_of(uncached.learner()));
+      CHECK(cached.constraint().model.parameters() == uncached.constraint().model.parameters());
+      CHECK(plain.constraint().parameters() == uncached.constraint().model.parameters());
+      REQUIRE(cached.history().size() == static_cast<std::size_t>(kEpochs));
+      Index updates = 0, extra_updates = 0;
+      for (std::size_t e = 0; e < cached.history().size(); ++e) {
+        const auto &a = cached.history()[e], &b = uncached.history()[e];
+        CHECK(a.learned_cost == b.learned_cost);
+        CHECK(a.expert_cost == b.expert_cost);
+        CHECK(a.kappa == b.kappa);
+        CHECK(a.entropy == b.entropy);
+        CHECK(a.constraint_updates == b.constraint_updates);
+        updates += a.constraint_updates;
+        extra_updates += std::max<Index>(0, a.constraint_updates - 1);
+      }
+      const int sets = budget == alg::LearnedBudget::absolute ? 1 : 2;  // nominal rows, and the experts' if read
+      CHECK(uncached.constraint().passes == kEpochs * kSteps * sets);
+      CHECK(cached.constraint().heads == kEpochs * kSteps * sets);
+      if (stop_early) {
+        // Per epoch: the nominal rows once (after the one update), the expert rows at the two inverse steps
+        // that drew them.
+        CHECK(updates == kEpochs);
+        CHECK(cached.constraint().passes == kEpochs * (1 + (sets - 1) * 2));
+      } else {
+        CHECK(extra_updates > 0);  // updates after the first of an epoch: the invalidation path is exercised
+        CHECK(cached.constraint().passes < cached.constraint().heads);
+      }
+    }
+  }
 }
 
 TEST_CASE("SafeIL: the averaged constraint is the mean of the last epochs' parameters", "[algorithms]") {

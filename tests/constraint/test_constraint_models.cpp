@@ -366,6 +366,77 @@ TEST_CASE("LogisticConstraint: feasibility is the sigmoid of the logits, lambda 
   }
 }
 
+TEST_CASE("constraint models: one network pass, the head at many lambda, equals feasibility bit for bit",
+          "[constraint]") {
+  // SafeIL evaluates the same rows at a new lambda per gradient step; network_outputs + feasibility_from_outputs
+  // must give exactly what feasibility gives, on the chunked path (max_batch 16 < 50 rows) and the one-chunk one.
+  for (const Index max_batch : {Index(16), Index(32768)}) {
+    INFO("max_batch " << max_batch);
+    dial::Generator gen(21);
+    auto bc = small_beta_config();
+    bc.max_batch = max_batch;
+    BetaConstraint beta(3, bc, gen);
+    perturb(beta, 0.5, 4);
+    auto lc = small_logistic_config();
+    lc.max_batch = max_batch;
+    LogisticConstraint logistic(3, lc, gen);
+    perturb(logistic, 0.5, 5);
+    const Matrix rows = uniform_rows(gen, 50, 3, -2.0, 2.0);
+    Matrix ab(50, BetaConstraint::output_count()), z(50, LogisticConstraint::output_count());
+    CHECK(ab.cols() == 2);
+    CHECK(z.cols() == 1);
+    beta.network_outputs(rows, ab);
+    logistic.network_outputs(rows, z);
+    Matrix alpha(50, 2);
+    beta.beta_parameters(rows, alpha);
+    CHECK((alpha.array() - ab.array() - bc.alpha_floor).abs().maxCoeff() < 1e-15);  // the raw softplus outputs
+    Vector direct(50), cached(50), direct_cost(50), cached_cost(50), first(50);
+    beta.feasibility(rows, 1e-6, first);
+    bool lambda_matters = false;
+    for (const double lambda : {1e-6, 0.05, 0.3, 0.71, 1.0}) {
+      INFO("lambda " << lambda);
+      beta.feasibility(rows, lambda, direct);
+      beta.feasibility_from_outputs(ab, lambda, cached);
+      CHECK(cached == direct);
+      beta.cost(rows, lambda, direct_cost);
+      beta.cost_from_outputs(ab, lambda, cached_cost);
+      CHECK(cached_cost == direct_cost);
+      lambda_matters = lambda_matters || direct != first;
+      logistic.feasibility(rows, lambda, direct);
+      logistic.feasibility_from_outputs(z, lambda, cached);
+      CHECK(cached == direct);
+    }
+    CHECK(lambda_matters);  // the risk levels give different values: the comparisons are not of one vector
+    // A block of leading rows is contiguous too.
+    beta.feasibility_from_outputs(ab.topRows(20), 0.4, cached.head(20));
+    beta.feasibility(rows.topRows(20), 0.4, direct.head(20));
+    CHECK(cached.head(20) == direct.head(20));
+    // Outputs belong to the parameters they were computed with.
+    perturb(beta, 0.5, 6);
+    beta.feasibility(rows, 0.3, direct);
+    beta.feasibility_from_outputs(ab, 0.3, cached);
+    CHECK(cached != direct);
+  }
+
+  dial::Generator gen(22);
+  BetaConstraint beta(3, small_beta_config(), gen);
+  const Matrix rows = uniform_rows(gen, 6, 3);
+  Matrix ab(6, 2), wrong(5, 2), wide(6, 3), nan_rows = rows;
+  Vector out(6), short_out(5);
+  nan_rows(2, 1) = std::numeric_limits<double>::quiet_NaN();
+  CHECK_THROWS_AS(beta.network_outputs(rows, wrong), dial::DimensionError);
+  CHECK_THROWS_WITH(beta.network_outputs(rows, wrong), Contains("5 x 2") && Contains("6 x 2"));
+  CHECK_THROWS_WITH(beta.network_outputs(nan_rows, ab), Contains("nan") && Contains("(2, 1)"));
+  beta.network_outputs(rows, ab);
+  CHECK_THROWS_AS(beta.feasibility_from_outputs(ab, 0.5, short_out), dial::DimensionError);
+  CHECK_THROWS_AS(beta.feasibility_from_outputs(wide, 0.5, out), dial::DimensionError);
+  CHECK_THROWS_WITH(beta.feasibility_from_outputs(wide.leftCols(2), 0.5, out), Contains("outer stride 3"));
+  CHECK_THROWS_WITH(beta.feasibility_from_outputs(ab, 0.0, out), Contains("lambda") && Contains("got 0"));
+  CHECK_THROWS_WITH(beta.cost_from_outputs(ab, 1.5, out), Contains("lambda") && Contains("1.5"));
+  ab(3, 0) = std::numeric_limits<double>::infinity();
+  CHECK_THROWS_WITH(beta.feasibility_from_outputs(ab, 0.5, out), Contains("inf") && Contains("(3, 0)"));
+}
+
 TEST_CASE("constraint models: bad input raises dial::Error naming the value", "[constraint]") {
   dial::Generator gen(3);
   BetaConstraint beta(3, small_beta_config(), gen);

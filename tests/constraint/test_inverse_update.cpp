@@ -289,10 +289,14 @@ namespace {
 /// Every hot call of both models once (the set-up pass grows the buffers on the first call of each size).
 template <class Beta, class Logistic>
 void hot_calls(Beta& beta, Logistic& logistic, const Matrix& expert, const Matrix& nominal,
-               const std::vector<dial::RolloutBuffer::View>& views, const Vector& weights, Vector& out, Matrix& ab) {
+               const std::vector<dial::RolloutBuffer::View>& views, const Vector& weights, Vector& out, Matrix& ab,
+               Matrix& z) {
   beta.snapshot();
   beta.feasibility(nominal, 0.3, out);
   beta.cost(nominal, 0.7, out);
+  beta.network_outputs(nominal, ab);
+  beta.cost_from_outputs(ab, 0.6, out);
+  beta.feasibility_from_outputs(ab.topRows(150), 0.2, out.head(150));
   beta.beta_parameters(nominal, ab);
   beta.zero_gradient();
   (void)beta.accumulate_gradient(expert, weights, 0.4);
@@ -303,6 +307,8 @@ void hot_calls(Beta& beta, Logistic& logistic, const Matrix& expert, const Matri
   logistic.snapshot();
   logistic.feasibility(nominal, 1.0, out);
   logistic.logits(nominal, out);
+  logistic.network_outputs(nominal, z);
+  logistic.cost_from_outputs(z, 1.0, out);
   (void)logistic.accumulate_gradient(expert, weights, 1.0);
   (void)logistic.accumulate_prior_gradient(nominal);
   (void)logistic.inverse_step(expert, nominal, views, 1.0);
@@ -329,17 +335,19 @@ TEST_CASE("constraint models: no allocation in feasibility, gradients and invers
         lc.max_batch = max_batch;
         LogisticConstraint logistic(3, lc, gen);
         Vector out(200);
-        Matrix ab(200, 2);
+        Matrix ab(200, 2), z(200, 1);
         if (reserved) {
           beta.reserve(200, 3);
           logistic.reserve(200, 3);
         } else {
-          hot_calls(beta, logistic, expert, nominal, views, weights, out, ab);
+          hot_calls(beta, logistic, expert, nominal, views, weights, out, ab, z);
         }
 
         const long before = dial_test::allocation_count.load();
         Eigen::internal::set_is_malloc_allowed(false);
-        for (int repeat = 0; repeat < 2; ++repeat) hot_calls(beta, logistic, expert, nominal, views, weights, out, ab);
+        for (int repeat = 0; repeat < 2; ++repeat) {
+          hot_calls(beta, logistic, expert, nominal, views, weights, out, ab, z);
+        }
         Eigen::internal::set_is_malloc_allowed(true);
         CHECK(dial_test::allocation_count.load() - before == 0);
 

@@ -51,6 +51,19 @@ concept AveragableConstraint = LearnableConstraint<C> && requires(C model) {
   { model.parameters() } -> std::same_as<Vector&>;
 };
 
+/// A LearnableConstraint that can evaluate its network once and its head at many risk levels (the shipped
+/// models' network_outputs / cost_from_outputs). SafeIL draws a new lambda for each of an epoch's G cost
+/// evaluations, while the rows and, once the inverse step has stopped, the parameters stay the same; with such a
+/// model it then runs the network only when the rows or the parameters changed. The costs are bit-identical.
+template <class C>
+concept OutputCachingConstraint =
+    LearnableConstraint<C> &&
+    requires(const C cmodel, MatrixCRef rows, MatrixRef outputs, double lambda, VectorRef out) {
+      { C::output_count() } -> std::convertible_to<Index>;
+      { cmodel.network_outputs(rows, outputs) } -> std::same_as<void>;
+      { cmodel.cost_from_outputs(outputs, lambda, out) } -> std::same_as<void>;
+    };
+
 /// Negative rows away from the demonstrations (docs/algorithms.md, "Negative rows away from the
 /// demonstrations"). Eq. 7 lowers Gamma only where the safe-IL batches go more often than the experts; in the
 /// states that neither visits, the constraint keeps its initial value, and safe TL, which explores them, finds
@@ -272,26 +285,31 @@ class SafeIL {
     constraint_->snapshot();
     Progress p;
     bool constraint_stopped = false;
+    // Whether nominal_outputs_ / expert_outputs_ hold the network's outputs on this epoch's rows for the
+    // current parameters (OutputCachingConstraint).
+    bool nominal_current = false, expert_current = false;
     for (Index g = 0; g < config_.gradient_steps; ++g) {
       const double lambda = draw_lambda();
       p.lambda = lambda;
       if (!constraint_stopped) {
         sample_expert_rows();
+        expert_current = false;
         const auto stats = inverse_step(lambda);
         if (stats.early_stopped) {
           constraint_stopped = true;
         } else {
           ++p.constraint_updates;
+          nominal_current = false;
         }
         p.expert_feasibility = stats.mean_expert_feasibility;
         p.nominal_feasibility = stats.mean_nominal_feasibility;
         if (negative_count_ > 0) p.negative_feasibility = stats.mean_negative_feasibility;
       }
-      constraint_->cost(nominal_rows_, lambda, costs_);
+      learned_cost(nominal_rows_, nominal_outputs_, nominal_current, lambda, costs_);
       p.learned_cost = costs_.mean();
       if (config_.learned_budget != LearnedBudget::absolute) {
         if (expert_costs_.size() != expert_rows_.rows()) expert_costs_.resize(expert_rows_.rows());
-        constraint_->cost(expert_rows_, lambda, expert_costs_);
+        learned_cost(expert_rows_, expert_outputs_, expert_current, lambda, expert_costs_);
         const double mean = expert_costs_.mean();
         const double q = config_.learned_budget == LearnedBudget::expert_quantile
                              ? quantile(expert_costs_, config_.expert_quantile, quantile_scratch_)
@@ -378,6 +396,22 @@ class SafeIL {
     p.held_out_demo_saturated = saturated_fraction(held_out_costs_);
   }
 
+  // 1 - Gamma^lambda on `rows` into `out`; with an OutputCachingConstraint through the first rows.rows() rows of
+  // `outputs` (grown, never shrunk), recomputed only when `current` is false (then set).
+  void learned_cost(const Matrix& rows, Matrix& outputs, bool& current, double lambda, Vector& out) {
+    if constexpr (OutputCachingConstraint<Constraint>) {
+      const Index n = rows.rows();
+      if (!current) {
+        if (outputs.rows() < n) outputs.resize(n, Constraint::output_count());
+        constraint_->network_outputs(rows, outputs.topRows(n));
+        current = true;
+      }
+      constraint_->cost_from_outputs(outputs.topRows(n), lambda, out);
+    } else {
+      constraint_->cost(rows, lambda, out);
+    }
+  }
+
   auto inverse_step(double lambda) {
     if constexpr (NegativeRowConstraint<Constraint>) {
       if (negative_count_ > 0) {
@@ -456,7 +490,7 @@ class SafeIL {
   std::optional<rl::RolloutCollector<Env>> collector_;
   RolloutBuffer buffer_;
   RowNormalization normalization_;
-  Matrix expert_rows_all_, expert_rows_, nominal_rows_, held_out_rows_;
+  Matrix expert_rows_all_, expert_rows_, nominal_rows_, held_out_rows_, nominal_outputs_, expert_outputs_;
   std::vector<Index> expert_begin_, picks_;
   Vector rewards_, costs_, expert_costs_, quantile_scratch_, training_costs_, held_out_costs_;
   double check_risk_level_ = 0.5;

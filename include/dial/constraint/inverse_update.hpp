@@ -214,6 +214,52 @@ class LearnedConstraint {
     out.array() = 1.0 - out.array();
   }
 
+  /// Network outputs per row (the raw inputs of the feasibility head).
+  [[nodiscard]] static constexpr Index output_count() noexcept { return Derived::kOutputs; }
+
+  /// The network's outputs for every row into `out` (rows.rows() x output_count()), computed in the same chunks
+  /// as feasibility(). The outputs do not depend on lambda, so a caller that evaluates the same rows at several
+  /// risk levels with unchanged parameters runs the network once: feasibility_from_outputs(out, lambda, v) then
+  /// equals feasibility(rows, lambda, v) bit for bit. The outputs belong to the parameters of this call: after an
+  /// inverse step, a load or any change of parameters(), compute them again. Throws as feasibility() on bad
+  /// rows, DimensionError on a wrong output shape.
+  void network_outputs(MatrixCRef rows, MatrixRef out) const {
+    check_rows(rows, "network_outputs rows");
+    if (out.rows() != rows.rows() || out.cols() != Derived::kOutputs) {
+      throw DimensionError(message(name(), "::network_outputs output is ", out.rows(), " x ", out.cols(),
+                                   ", expected ", rows.rows(), " x ", Derived::kOutputs));
+    }
+    for_chunks(rows.rows(), [&](Index begin, Index n) {
+      net_.forward(normalization_.apply(rows.middleRows(begin, n)), ws_);
+      out.middleRows(begin, n) = ws_.output();
+    });
+  }
+
+  /// Gamma^lambda from outputs written by network_outputs() (see there), row by row into `out`. `outputs` must be
+  /// contiguous (a whole row-major Matrix of output_count() columns, or a block of its rows). Throws
+  /// DimensionError on a wrong shape or a strided `outputs`, InvalidArgument on lambda outside (0, 1] or a
+  /// non-finite output.
+  void feasibility_from_outputs(MatrixCRef outputs, double lambda, VectorRef out) const {
+    if (outputs.cols() != Derived::kOutputs || out.size() != outputs.rows() ||
+        (outputs.rows() > 1 && outputs.outerStride() != Derived::kOutputs)) {
+      throw DimensionError(message(name(), "::feasibility_from_outputs takes contiguous ", Derived::kOutputs,
+                                   "-column outputs and as many output entries, got ", outputs.rows(), " x ",
+                                   outputs.cols(), " (outer stride ", outputs.outerStride(), ") and ", out.size()));
+    }
+    check_lambda(lambda);
+    check_finite(outputs, "feasibility_from_outputs outputs");
+    for_chunks(outputs.rows(), [&](Index begin, Index n) {
+      const Eigen::Map<const Matrix> chunk(outputs.data() + begin * Derived::kOutputs, n, Derived::kOutputs);
+      derived().head_values(chunk, lambda, out.segment(begin, n));
+    });
+  }
+
+  /// The learned per-step cost 1 - Gamma^lambda from network_outputs() (see feasibility_from_outputs).
+  void cost_from_outputs(MatrixCRef outputs, double lambda, VectorRef out) const {
+    feasibility_from_outputs(outputs, lambda, out);
+    out.array() = 1.0 - out.array();
+  }
+
   /// Adds d/dphi of sum_i weights_i log clip(Gamma_i, floor, 1) to gradient() and returns that sum (the
   /// ConstraintModel member). The gradient of a clipped row is 0 (as torch.clamp).
   double accumulate_gradient(MatrixCRef rows, VectorCRef weights, double lambda) {
