@@ -24,6 +24,8 @@ find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(Boost 1.74 REQUIRED)
 # Debian's nanoflann 1.4.3 reports itself as 1.4.2: ask for no version (DESIGN 6).
 find_package(nanoflann REQUIRED)
+# dial::set_threads' pool (core/parallel.hpp) uses std::thread.
+find_package(Threads REQUIRED)
 
 include(GNUInstallDirs)  # before the target: its install interface uses CMAKE_INSTALL_INCLUDEDIR
 
@@ -32,7 +34,7 @@ add_library(dial::dial ALIAS dial)
 target_include_directories(dial INTERFACE $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
                                           $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_compile_features(dial INTERFACE cxx_std_20)
-target_link_libraries(dial INTERFACE Eigen3::Eigen Boost::headers nanoflann::nanoflann)
+target_link_libraries(dial INTERFACE Eigen3::Eigen Boost::headers nanoflann::nanoflann Threads::Threads)
 
 # Warnings for dial's own targets (tests, examples, benchmarks); never imposed on users.
 add_library(dial_warnings INTERFACE)

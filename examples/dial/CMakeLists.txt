@@ -30,6 +30,11 @@ if(DIAL_HAVE_CLI11 AND DIAL_HAVE_HDF5)
                      -P ${CMAKE_CURRENT_SOURCE_DIR}/risk_grid_test.cmake)
     set_tests_properties("dial programs: --risk-grid chooses safe TL's lambda on the tuning seed"
                          PROPERTIES TIMEOUT 300)
+    # --threads 2 writes the same policies and constraint as --threads 1 (tiny budgets, about 30 s).
+    add_test(NAME "dial programs: --threads 2 writes the same files as one thread"
+             COMMAND ${CMAKE_COMMAND} -DPROGRAM=$<TARGET_FILE:dial-mountain-car>
+                     -DWORK=${CMAKE_CURRENT_BINARY_DIR}/threads-test -P ${CMAKE_CURRENT_SOURCE_DIR}/threads_test.cmake)
+    set_tests_properties("dial programs: --threads 2 writes the same files as one thread" PROPERTIES TIMEOUT 300)
     # Flag values out of their domain are rejected before any stage runs (a few seconds).
     add_test(NAME "dial programs: bad flag values are rejected before any stage"
              COMMAND ${CMAKE_COMMAND} -DPROGRAM=$<TARGET_FILE:dial-mountain-car>

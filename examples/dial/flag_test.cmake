@@ -19,6 +19,7 @@ set(cases
     "--constraint-prior-weight|-0.5|--constraint-prior-weight must be non-negative and finite, got -0.5"
     "--constraint-prior-weight|nan|--constraint-prior-weight must be non-negative and finite, got nan"
     "--expert-batch|-1|--expert-batch must be non-negative and finite, got -1"
+    "--threads|0|--threads must be at least 1, got 0"
     "--constraint-columns|0,2|--constraint-columns column 2 is outside the observation's \\[0, 2\\)"
     "--negatives|-1|--negatives must be non-negative, got -1"
     "--negative-sigma|0|--negative-sigma must be positive and finite, got 0"

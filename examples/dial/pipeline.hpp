@@ -30,6 +30,7 @@
 #include "dial/algorithms/safe_tl.hpp"
 #include "dial/constraint/beta_constraint.hpp"
 #include "dial/core/error.hpp"
+#include "dial/core/parallel.hpp"
 #include "dial/core/primary_dimensions.hpp"
 #include "dial/core/random.hpp"
 #include "dial/io/csv.hpp"
@@ -89,6 +90,7 @@ struct Options {
   Index expert_demos = 50;  ///< run_program sets it from Task::expert_demos
   Index check_every = 1;    ///< run_program sets it from Task::check_every
   Index eval_episodes = 20;
+  int threads = 1;  ///< dial::set_threads: results are the same for every value
   std::string demonstrations;  ///< il: a demonstration file other than <out>/expert/demonstrations.h5
   std::optional<double> constraint_lr;        ///< unset: the paper's eta_C (1e-2)
   std::optional<double> constraint_kl_bound;  ///< unset: ICRL's 10
@@ -675,6 +677,9 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
                  "il: run the held-out check after every this many epochs and after the last one")
       ->capture_default_str();
   app.add_option("--eval-episodes", o.eval_episodes, "evaluation episodes per policy")->capture_default_str();
+  app.add_option("--threads", o.threads,
+                 "threads of the large matrix products (dial::set_threads); the outputs are the same for every value")
+      ->capture_default_str();
   app.add_option("--demonstrations", o.demonstrations, "il: demonstration file (default: <out>/expert/demonstrations.h5)");
   app.add_option("--constraint-lr", o.constraint_lr, "il: Adam learning rate of the constraint (default: eta_C = 1e-2)");
   app.add_option("--constraint-kl-bound", o.constraint_kl_bound,
@@ -742,6 +747,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
                   ")");
     dial::require(o.eval_episodes > 0, "--eval-episodes must be positive, got ", o.eval_episodes);
     dial::require(o.check_every > 0, "--check-every must be positive, got ", o.check_every);
+    dial::require(o.threads >= 1, "--threads must be at least 1, got ", o.threads);
     dial::require(o.tl_snapshots >= 0, "--tl-snapshots must be non-negative, got ", o.tl_snapshots);
     for (auto [name, v] : {std::pair{"--expert-steps", o.expert_steps}, std::pair{"--il-steps", o.il_steps},
                            std::pair{"--tl-steps", o.tl_steps}}) {
@@ -773,6 +779,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
     const fs::path out = o.out.empty() ? fs::path("dial_out") / task.program / ("seed" + std::to_string(o.seed))
                                        : fs::path(o.out);
     const bool all = o.stage == "all";
+    dial::set_threads(o.threads);
     const dial::Generator root(o.seed);
     const auto t0 = std::chrono::steady_clock::now();
     auto elapsed = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(); };

@@ -5,6 +5,7 @@
 #include "dial/version.hpp"
 
 #include "dial/core/error.hpp"
+#include "dial/core/parallel.hpp"
 #include "dial/core/primary_dimensions.hpp"
 #include "dial/core/random.hpp"
 #include "dial/core/step.hpp"

@@ -1,11 +1,14 @@
 // Tests of dial/core: errors, random streams, rollout buffer and trajectories.
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <set>
+#include <thread>
 #include <vector>
 
 #include "dial/core/error.hpp"
+#include "dial/core/parallel.hpp"
 #include "dial/core/random.hpp"
 #include "dial/core/trajectory.hpp"
 #include "dial/core/types.hpp"
@@ -210,4 +213,50 @@ TEST_CASE("RolloutBuffer grows past its reservation without losing data", "[core
   CHECK(buffer.size() == 5);
   CHECK(buffer.capacity() >= 5);
   for (int t = 0; t < 5; ++t) CHECK(buffer.observations()(t, 0) == t);
+}
+
+TEST_CASE("parallel_for runs every task once on the pool, rethrows a task's error, and does not nest", "[core]") {
+  CHECK(dial::threads() == 1);
+  for (const int threads : {1, 2, 4}) {
+    INFO("threads " << threads);
+    dial::set_threads(threads);
+    CHECK(dial::threads() == threads);
+    std::vector<int> hits(1000, 0);
+    std::vector<std::thread::id> who(1000);
+    dial::parallel_for(1000, [&](dial::Index i) {
+      ++hits[static_cast<std::size_t>(i)];
+      who[static_cast<std::size_t>(i)] = std::this_thread::get_id();
+    });
+    CHECK(std::all_of(hits.begin(), hits.end(), [](int h) { return h == 1; }));
+    const std::set<std::thread::id> distinct(who.begin(), who.end());
+    CHECK(static_cast<int>(distinct.size()) <= threads);
+    // A loop inside a task runs on that task's thread (no Catch2 macro inside tasks: it is not thread-safe).
+    std::vector<int> inner(64, 0), same(8, 1);
+    dial::parallel_for(8, [&](dial::Index i) {
+      const auto id = std::this_thread::get_id();
+      dial::parallel_for(8, [&](dial::Index j) {
+        if (std::this_thread::get_id() != id) same[static_cast<std::size_t>(i)] = 0;
+        ++inner[static_cast<std::size_t>(8 * i + j)];
+      });
+    });
+    CHECK(std::all_of(inner.begin(), inner.end(), [](int h) { return h == 1; }));
+    CHECK(std::all_of(same.begin(), same.end(), [](int h) { return h == 1; }));
+    // The first error is rethrown after every task has run; the pool stays usable.
+    std::vector<int> ran(50, 0);
+    CHECK_THROWS_WITH(dial::parallel_for(50,
+                                         [&](dial::Index i) {
+                                           ran[static_cast<std::size_t>(i)] = 1;
+                                           if (i == 17) throw dial::InvalidArgument("task 17 failed");
+                                         }),
+                      Catch::Contains("task 17 failed"));
+    CHECK(std::all_of(ran.begin(), ran.end(), [](int h) { return h == 1; }));
+    int after = 0;
+    dial::parallel_for(1, [&](dial::Index) { ++after; });
+    dial::parallel_for(0, [&](dial::Index) { ++after; });
+    CHECK(after == 1);
+  }
+  dial::set_threads(1);
+  CHECK(dial::threads() == 1);
+  CHECK_THROWS_AS(dial::set_threads(0), dial::InvalidArgument);
+  CHECK_THROWS_WITH(dial::set_threads(-3), Catch::Contains("-3"));
 }

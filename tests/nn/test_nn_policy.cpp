@@ -10,8 +10,10 @@
 #include <string>
 
 #include "dial/concepts.hpp"
+#include "dial/core/parallel.hpp"
 #include "dial/nn/adam.hpp"
 #include "dial/nn/gaussian_policy.hpp"
+#include "dial/nn/gemm.hpp"
 #include "dial/nn/serialization.hpp"
 #include "dial/nn/value_function.hpp"
 #include "no_allocation.hpp"
@@ -367,6 +369,65 @@ TEST_CASE("no heap allocation in forward, backward, Adam, clipping and single-sa
   INFO(where);
   CHECK_FALSE(threw);  // Eigen's EIGEN_RUNTIME_NO_MALLOC check throws on any Eigen heap allocation
   CHECK(news == 0);    // and the operator new counter sees every other one
+}
+
+TEST_CASE("set_threads: forward, backward and the products give the same bits with 1, 2 and 3 threads, without "
+          "allocating", "[nn]") {
+  // nn::gemm splits large products by output tile; every tile is the same Eigen calls on any thread, so the
+  // results must be bit-identical, and the pool hands out tasks without allocating.
+  Generator gen(41);
+  const auto layout = dial::nn::MlpLayout::make(5, {256, 256}, 3, dial::nn::Activation::relu,
+                                                dial::nn::Activation::tanh);
+  dial::nn::Mlp<double> net_d(layout, gen);
+  dial::nn::Mlp<float> net_f(layout, gen);
+  const Matrix x = random_rows(3000, 5, gen), g = random_rows(3000, 3, gen);
+  const Matrix a = random_rows(700, 600, gen), b = random_rows(600, 300, gen);
+  struct Result {
+    Matrix out_d, product;
+    dial::MatrixOf<float> out_f;
+    VecD grad_d;
+    dial::VectorOf<float> grad_f;
+  };
+  auto compute = [&](int threads) {
+    dial::set_threads(threads);
+    CHECK(dial::threads() == threads);
+    auto ws_d = net_d.make_workspace(3000);
+    auto ws_f = net_f.make_workspace(3000);
+    Result r;
+    r.product.resize(700, 300);
+    r.grad_d = VecD::Zero(net_d.parameter_count());
+    r.grad_f = dial::VectorOf<float>::Zero(net_f.parameter_count());
+    std::size_t news = 0;
+    bool threw = false;
+    {
+      AllocationGuard guard;
+      try {
+        net_d.forward(x, ws_d);
+        net_d.backward(ws_d, g, r.grad_d, true);
+        net_f.forward(x, ws_f);
+        net_f.backward(ws_f, g, r.grad_f, true);
+        dial::nn::gemm(a, b, r.product, false);
+      } catch (const std::exception&) {
+        threw = true;
+      }
+      news = guard.count();
+    }
+    CHECK_FALSE(threw);
+    CHECK(news == 0);
+    r.out_d = ws_d.output();
+    r.out_f = ws_f.output();
+    return r;
+  };
+  const Result one = compute(1), two = compute(2), three = compute(3);
+  dial::set_threads(1);
+  for (const Result* r : {&two, &three}) {
+    CHECK(r->out_d == one.out_d);
+    CHECK(r->out_f == one.out_f);
+    CHECK(r->grad_d == one.grad_d);
+    CHECK(r->grad_f == one.grad_f);
+    CHECK(r->product == one.product);
+  }
+  CHECK((one.product - a * b).cwiseAbs().maxCoeff() < 1e-10);  // and the product is the product
 }
 
 TEST_CASE("allocation guards: both detectors fire on an allocation", "[nn]") {

@@ -1,0 +1,25 @@
+# --threads (run by CTest with -DPROGRAM=<dial-mountain-car> -DWORK=<scratch folder>): the same run on 1 and on 2
+# threads writes the same policies and constraint, bit for bit (dial::set_threads splits the large matrix products
+# by output tile; docs/learning.md, "Threads"). The budgets are tiny, but every stage's batches are large enough
+# (at least 2,000 rows through 256-wide layers) for its products to be split.
+include("${CMAKE_CURRENT_LIST_DIR}/../run_capture.cmake")
+
+set(files expert/policy.bin il/policy.bin il/constraint.bin tl/policy.bin expert/visitation.csv il/visitation.csv)
+foreach(threads 1 2)
+  set(dir "${WORK}/threads${threads}")
+  file(REMOVE_RECURSE "${dir}")
+  dial_expect_success(output "the run on ${threads} thread(s) failed"
+                      "${PROGRAM}" --stage all --seed 3 --expert-steps 4000 --expert-demos 12 --il-steps 4000
+                      --tl-steps 4000 --eval-episodes 2 --quiet --threads ${threads} --out "${dir}")
+  foreach(f IN LISTS files)
+    if(NOT EXISTS "${dir}/${f}")
+      message(FATAL_ERROR "the run on ${threads} thread(s) wrote no ${f}")
+    endif()
+    file(SHA256 "${dir}/${f}" hash_${threads}_${f})
+  endforeach()
+endforeach()
+foreach(f IN LISTS files)
+  if(NOT hash_1_${f} STREQUAL hash_2_${f})
+    message(FATAL_ERROR "${f} differs between --threads 1 and --threads 2")
+  endif()
+endforeach()
