@@ -45,18 +45,16 @@ class ThreadPool {
  public:
   explicit ThreadPool(int threads) {
     Eigen::initParallel();
-    for (int i = 1; i < threads; ++i) workers_.emplace_back([this] { work(); });
+    try {
+      for (int i = 1; i < threads; ++i) workers_.emplace_back([this] { work(); });
+    } catch (...) {  // a thread that could not start: stop the ones that did, then report it
+      stop();
+      throw;
+    }
   }
   ThreadPool(const ThreadPool&) = delete;
   ThreadPool& operator=(const ThreadPool&) = delete;
-  ~ThreadPool() {
-    {
-      const std::lock_guard<std::mutex> lock(mutex_);
-      stopping_ = true;
-    }
-    wake_.notify_all();
-    for (auto& w : workers_) w.join();
-  }
+  ~ThreadPool() { stop(); }
 
   [[nodiscard]] int threads() const noexcept { return static_cast<int>(workers_.size()) + 1; }
 
@@ -89,6 +87,15 @@ class ThreadPool {
   }
 
  private:
+  void stop() noexcept {
+    {
+      const std::lock_guard<std::mutex> lock(mutex_);
+      stopping_ = true;
+    }
+    wake_.notify_all();
+    for (auto& w : workers_) w.join();
+  }
+
   static bool& inside_task() noexcept {
     thread_local bool inside = false;
     return inside;
@@ -152,7 +159,8 @@ inline std::unique_ptr<ThreadPool>& pool_slot() {
 
 /// Sets the number of threads of the library's parallel kernels (1, the default: none is started). Results are
 /// bit-identical for every value. Call it between computations, not while one runs on another thread. Throws
-/// InvalidArgument when `threads` is not positive.
+/// InvalidArgument when `threads` is not positive, std::system_error when a thread cannot be started (then
+/// threads() is 1).
 inline void set_threads(int threads) {
   require(threads >= 1, "set_threads: the thread count must be at least 1, got ", threads);
   auto& pool = detail::pool_slot();
