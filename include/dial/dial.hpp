@@ -52,3 +52,4 @@
 #include "dial/io/csv.hpp"
 #include "dial/io/json.hpp"
 #include "dial/io/number_format.hpp"
+#include "dial/io/svg_plot.hpp"

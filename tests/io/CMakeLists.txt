@@ -1,5 +1,5 @@
 # io tests: CSV and JSON always; PNG only with stb, demonstrations only with HDF5 (their headers need them).
-set(io_sources test_csv_json.cpp)
+set(io_sources test_csv_json.cpp test_svg_plot.cpp)
 set(io_libraries "")
 if(DIAL_HAVE_STB)
   list(APPEND io_sources test_png.cpp)
