@@ -198,7 +198,6 @@ struct Legend {
   };
   std::vector<Entry> entries;
   std::vector<std::pair<double, int>> placed;  // x offset, row, per entry
-  int rows = 0;
 };
 
 inline const char* dash_array(LineStyle style) {
@@ -353,7 +352,6 @@ inline void append_text(std::string& svg, double x, double y, std::string_view a
       layout.legend.placed.emplace_back(cursor, row - 1);
       cursor += w;
     }
-    layout.legend.rows = row;
     legend_rows = std::max(legend_rows, row);
   }
 
