@@ -275,3 +275,92 @@ TEST_CASE("PPO-Lagrangian KL early stop: after the epoch by default, at the mini
   CHECK(all.epochs_run == 5);
   CHECK(all.minibatches == 25);
 }
+
+TEST_CASE("PPO-Lagrangian with set_threads(2, 3): the networks' steps as tasks give the same bits, without allocating",
+          "[rl]") {
+  // run_epochs steps the policy and the critics of a minibatch as the tasks of one parallel_for; each task must
+  // compute the same bits on any thread. Checked on the three task lists (policy + both critics, policy + cost
+  // critic, policy alone) and with the per-minibatch KL stop, whose check runs before the tasks.
+  struct Variant {
+    const char* name;
+    bool reward, cost_critic, per_minibatch;
+    double target_kl;
+  };
+  const Variant variants[] = {{"policy and both critics", true, true, false, 0.02},
+                              {"policy and the cost critic (reward-free)", false, true, false, 0.02},
+                              {"policy alone (Monte-Carlo cost)", true, false, false, 0.02},
+                              {"per-minibatch KL stop", true, true, true, 2e-4}};
+  dial_test::PointEnv env;
+  env.unsafe_above = 0.3;
+  for (const Variant& v : variants) {
+    dial::rl::PpoLagrangianConfig cfg;
+    cfg.epochs = 3;
+    cfg.horizon = env.horizon;
+    cfg.cost_budget = 0.05;
+    cfg.use_reward_advantages = v.reward;
+    cfg.use_cost_critic = v.cost_critic;
+    cfg.kl_stop_per_minibatch = v.per_minibatch;
+    cfg.target_kl = v.target_kl;
+    cfg.entropy_coef = 0.01;
+    dial::nn::GaussianPolicyConfig pc;
+    pc.hidden = {32, 32};
+    dial::nn::ValueFunctionConfig vc;
+    vc.hidden = {32, 32};
+    struct Outcome {
+      Vector policy, reward_critic, cost_critic;
+      std::vector<double> stats;
+      std::size_t news = 0;
+      bool threw = false;
+    };
+    auto run = [&](int threads) {
+      dial::set_threads(threads);
+      dial::rl::PpoLagrangian<float> ppo(1, env.action_low(), env.action_high(), cfg, 11);
+      dial::rl::RolloutCollector<dial_test::PointEnv> collector(env, 2, 12);
+      RolloutBuffer buffer(1, 1, 1, 500);
+      Vector extra;
+      Outcome out;
+      for (int u = 0; u < 3; ++u) {
+        buffer.clear();
+        collector.collect(ppo.policy(), 400, buffer);
+        const Vector costs = buffer.costs().col(0);
+        const Vector rewards = buffer.rewards();
+        extra = Vector::LinSpaced(buffer.size(), -0.5, 0.5);
+        ppo.prepare(buffer, rewards, costs);
+        dial::rl::PpoUpdateStats stats;
+        const std::size_t start = dial_test::new_calls();
+        Eigen::internal::set_is_malloc_allowed(false);
+        try {
+          ppo.run_epochs(buffer, 0.7, &extra, stats);
+        } catch (const std::exception&) {
+          out.threw = true;
+        }
+        Eigen::internal::set_is_malloc_allowed(true);
+        if (u > 0) out.news += dial_test::new_calls() - start;  // the first update sizes the workspaces
+        for (double s : {stats.policy_objective, stats.reward_value_loss, stats.cost_value_loss, stats.approx_kl,
+                         stats.clip_fraction, double(stats.epochs_run), double(stats.minibatches)}) {
+          out.stats.push_back(s);
+        }
+      }
+      out.policy = ppo.policy().parameters().cast<double>();
+      out.reward_critic = ppo.reward_critic().parameters().cast<double>();
+      out.cost_critic = ppo.cost_critic().parameters().cast<double>();
+      dial::set_threads(1);
+      return out;
+    };
+    const Outcome one = run(1);
+    INFO(v.name);
+    CHECK_FALSE(one.threw);
+    if (v.per_minibatch) CHECK(one.stats[6] < 3 * ((400 + 63) / 64));  // the stop fired in the first update
+    if (!v.reward) CHECK(one.stats[1] == 0.0);
+    for (int threads : {2, 3}) {
+      const Outcome many = run(threads);
+      INFO(threads << " threads");
+      CHECK_FALSE(many.threw);
+      CHECK(many.news == 0);
+      CHECK(many.stats == one.stats);
+      CHECK(many.policy == one.policy);
+      CHECK(many.reward_critic == one.reward_critic);
+      CHECK(many.cost_critic == one.cost_critic);
+    }
+  }
+}

@@ -4,12 +4,14 @@
 
 #include <Eigen/Core>
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <cstdint>
 #include <vector>
 
 #include "dial/core/error.hpp"
+#include "dial/core/parallel.hpp"
 #include "dial/core/random.hpp"
 #include "dial/core/trajectory.hpp"
 #include "dial/core/types.hpp"
@@ -196,6 +198,9 @@ class ObservationNormalizer {
 /// update kappa several times per batch or add the TASE gradient through `extra_log_prob_coef`.
 /// Allocation: the epochs (minibatch gathering, forward, backward, clipping, Adam) never allocate; prepare()
 /// allocates only when the batch grows beyond every earlier one (plus two small vectors for the statistics).
+/// Threads: with dial::set_threads(n > 1), the policy's and the critics' steps of each minibatch run as the tasks
+/// of one dial::parallel_for, with the same bits as on one thread. A task that throws does not stop the others;
+/// the first exception is rethrown after the minibatch (on one thread: the policy's, then the critics').
 template <class Scalar = float>
 class PpoLagrangian {
  public:
@@ -231,7 +236,7 @@ class PpoLagrangian {
     mb_obs_.resize(mb, observation_dim);
     mb_act_.resize(mb, policy_.action_dim());
     for (auto* v : {&mb_adv_r_, &mb_adv_c_, &mb_old_logp_, &mb_ret_r_, &mb_ret_c_, &mb_logp_, &mb_ratio_, &mb_coef_,
-                    &mb_extra_, &mb_dvalue_}) {
+                    &mb_extra_, &mb_dvalue_r_, &mb_dvalue_c_}) {
       v->resize(mb);
     }
   }
@@ -344,6 +349,10 @@ class PpoLagrangian {
     double objective_sum = 0.0, value_r_sum = 0.0, value_c_sum = 0.0;
     Index clipped = 0, rows_seen = 0, minibatches = 0;
     bool stopped = false;
+    std::array<StepTask, 3> tasks{StepTask::policy, StepTask::policy, StepTask::policy};
+    Index task_count = 1;
+    if (config_.use_reward_advantages) tasks[static_cast<std::size_t>(task_count++)] = StepTask::reward_critic;
+    if (config_.use_cost_critic) tasks[static_cast<std::size_t>(task_count++)] = StepTask::cost_critic;
     for (Index epoch = 0; epoch < config_.epochs; ++epoch) {
       shuffle(n);
       double kl_sum = 0.0;
@@ -361,38 +370,64 @@ class PpoLagrangian {
           mb_extra_(r) = extra_log_prob_coef ? static_cast<Scalar>((*extra_log_prob_coef)(t)) : Scalar(0);
         }
         const auto o = mb_obs_.topRows(rows);
-        // Policy: ascend the surrogate, i.e. descend its negative.
-        policy_.evaluate(o, mb_act_.topRows(rows), policy_ws_, mb_logp_.head(rows));
-        mb_ratio_.head(rows) = (mb_logp_.head(rows) - mb_old_logp_.head(rows)).array().exp().matrix();
+        // log pi and the ratio of the minibatch; its approximate KL (Schulman's k3).
         double mb_kl = 0.0;
-        for (Index r = 0; r < rows; ++r) {
-          const double ratio = static_cast<double>(mb_ratio_(r));
-          const double k3 = (ratio - 1.0) - std::log(ratio);
-          kl_sum += k3;
-          mb_kl += k3;
+        auto evaluate_policy = [&] {
+          policy_.evaluate(o, mb_act_.topRows(rows), policy_ws_, mb_logp_.head(rows));
+          mb_ratio_.head(rows) = (mb_logp_.head(rows) - mb_old_logp_.head(rows)).array().exp().matrix();
+          for (Index r = 0; r < rows; ++r) {
+            const double ratio = static_cast<double>(mb_ratio_(r));
+            const double k3 = (ratio - 1.0) - std::log(ratio);
+            kl_sum += k3;
+            mb_kl += k3;
+          }
+        };
+        const bool check_minibatch_kl = config_.kl_stop_per_minibatch && config_.target_kl > 0.0;
+        if (check_minibatch_kl) {
+          evaluate_policy();
+          if (mb_kl / static_cast<double>(rows) > config_.target_kl) {
+            stats.approx_kl = mb_kl / static_cast<double>(rows);  // this minibatch takes no step (nor do the critics)
+            stopped = true;
+            break;
+          }
         }
-        mb_kl /= static_cast<double>(rows);
-        if (config_.kl_stop_per_minibatch && config_.target_kl > 0.0 && mb_kl > config_.target_kl) {
-          stats.approx_kl = mb_kl;  // this minibatch takes no step (neither do the critics)
-          stopped = true;
-          break;
-        }
-        objective_sum += ppo_lagrangian_surrogate<Scalar>(mb_ratio_.head(rows), mb_adv_r_.head(rows),
-                                                          mb_adv_c_.head(rows), damped_kappa, config_.clip,
-                                                          mb_coef_.head(rows), clipped);
-        const Scalar inv_rows = Scalar(1) / static_cast<Scalar>(rows);
-        mb_coef_.head(rows) = -(mb_coef_.head(rows) + mb_extra_.head(rows)) * inv_rows;
-        policy_grad_.setZero();
-        policy_.backward(policy_ws_, mb_coef_.head(rows), static_cast<Scalar>(-config_.entropy_coef), policy_grad_);
-        nn::clip_gradient_norm(policy_grad_, config_.max_grad_norm);
-        policy_adam_.step(policy_.parameters(), policy_grad_);
-        // Critics: 0.5 * mean (V - R)^2.
-        if (config_.use_reward_advantages) {
-          value_r_sum += fit_critic(reward_critic_, reward_ws_, reward_adam_, reward_grad_, o, mb_ret_r_.head(rows));
-        }
-        if (config_.use_cost_critic) {
-          value_c_sum += fit_critic(cost_critic_, cost_ws_, cost_adam_, cost_grad_, o, mb_ret_c_.head(rows));
-        }
+        // The networks' steps are independent: each reads the minibatch and writes only its own parameters,
+        // gradient, Adam state, workspace and sums. With dial::set_threads(n > 1) they are the tasks of one
+        // parallel_for; each task is the same operations on whichever thread runs it, so the result is the
+        // same bit for bit as on one thread (where the tasks run in order, on the caller).
+        double mb_objective = 0.0, mb_value_r = 0.0, mb_value_c = 0.0;
+        Index mb_clipped = 0;
+        auto network_step = [&](Index task) {
+          switch (tasks[static_cast<std::size_t>(task)]) {
+            case StepTask::policy: {  // ascend the surrogate, i.e. descend its negative
+              if (!check_minibatch_kl) evaluate_policy();
+              mb_objective = ppo_lagrangian_surrogate<Scalar>(mb_ratio_.head(rows), mb_adv_r_.head(rows),
+                                                              mb_adv_c_.head(rows), damped_kappa, config_.clip,
+                                                              mb_coef_.head(rows), mb_clipped);
+              const Scalar inv_rows = Scalar(1) / static_cast<Scalar>(rows);
+              mb_coef_.head(rows) = -(mb_coef_.head(rows) + mb_extra_.head(rows)) * inv_rows;
+              policy_grad_.setZero();
+              policy_.backward(policy_ws_, mb_coef_.head(rows), static_cast<Scalar>(-config_.entropy_coef),
+                               policy_grad_);
+              nn::clip_gradient_norm(policy_grad_, config_.max_grad_norm);
+              policy_adam_.step(policy_.parameters(), policy_grad_);
+              break;
+            }
+            case StepTask::reward_critic:  // 0.5 * mean (V - R)^2
+              mb_value_r = fit_critic(reward_critic_, reward_ws_, reward_adam_, reward_grad_, mb_dvalue_r_, o,
+                                      mb_ret_r_.head(rows));
+              break;
+            case StepTask::cost_critic:
+              mb_value_c = fit_critic(cost_critic_, cost_ws_, cost_adam_, cost_grad_, mb_dvalue_c_, o,
+                                      mb_ret_c_.head(rows));
+              break;
+          }
+        };
+        dial::parallel_for(task_count, network_step);
+        objective_sum += mb_objective;
+        value_r_sum += mb_value_r;
+        value_c_sum += mb_value_c;
+        clipped += mb_clipped;
         rows_seen += rows;
         ++minibatches;
       }
@@ -411,6 +446,9 @@ class PpoLagrangian {
   }
 
  private:
+  /// The independent steps of one minibatch (run_epochs).
+  enum class StepTask { policy, reward_critic, cost_critic };
+
   void resize(Index n, Index trajectories) {
     for (Vector* v : {&adv_r_, &adv_c_, &ret_r_, &ret_c_, &values_r_, &values_c_, &old_logp_, &scaled_rewards_}) {
       if (v->size() != n) v->resize(n);
@@ -449,14 +487,14 @@ class PpoLagrangian {
 
   template <class Obs>
   double fit_critic(CriticType& critic, nn::MlpWorkspace<Scalar>& ws, nn::Adam<Scalar>& adam, VectorS& grad,
-                    const Obs& observations, const Eigen::Ref<const VectorS>& targets) {
+                    VectorS& dvalue, const Obs& observations, const Eigen::Ref<const VectorS>& targets) {
     const Index rows = observations.rows();
     critic.forward(observations, ws);
-    mb_dvalue_.head(rows) = ws.output().col(0) - targets;
-    const double loss = 0.5 * static_cast<double>(mb_dvalue_.head(rows).squaredNorm()) / static_cast<double>(rows);
-    mb_dvalue_.head(rows) /= static_cast<Scalar>(rows);
+    dvalue.head(rows) = ws.output().col(0) - targets;
+    const double loss = 0.5 * static_cast<double>(dvalue.head(rows).squaredNorm()) / static_cast<double>(rows);
+    dvalue.head(rows) /= static_cast<Scalar>(rows);
     grad.setZero();
-    critic.backward(ws, mb_dvalue_.head(rows), grad);
+    critic.backward(ws, dvalue.head(rows), grad);
     nn::clip_gradient_norm(grad, config_.max_grad_norm);
     adam.step(critic.parameters(), grad);
     return loss;
@@ -482,7 +520,7 @@ class PpoLagrangian {
   VectorS policy_grad_, reward_grad_, cost_grad_;
   MatrixS mb_obs_, mb_act_, bootstrap_obs_;
   VectorS mb_adv_r_, mb_adv_c_, mb_old_logp_, mb_ret_r_, mb_ret_c_, mb_logp_, mb_ratio_, mb_coef_, mb_extra_,
-      mb_dvalue_;
+      mb_dvalue_r_, mb_dvalue_c_;
   VectorS predict_values_, predict_logp_;
   Vector adv_r_, adv_c_, ret_r_, ret_c_, values_r_, values_c_, bootstrap_r_, bootstrap_c_, old_logp_, scaled_rewards_;
   std::vector<Index> permutation_;
