@@ -4,7 +4,8 @@
 # Beta constraint distribution and the exploration policy from 10 of them, safe TL adapts to the goal-reaching
 # task with the learned constraint at lambda = 0.5, and the final table (RR, CR, CV, SE) is printed.
 # The paper's MountainCar budgets (50k steps for safe IL and safe TL) and the preset's 1M expert steps take about
-# 6 minutes on 2 cores (the expert about 5).
+# 4 minutes on 2 cores (the expert about 3.5). The run uses every core (--threads $(nproc), or DIAL_THREADS);
+# the results are the same bit for bit for any thread count.
 # Usage: scripts/demo.sh [arguments passed to the program, e.g. --seed 3 --out my_run]; --help lists them.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -13,4 +14,8 @@ cd "$root"
 export CCACHE_BASEDIR="$root"
 cmake -S . -B build/release -DCMAKE_BUILD_TYPE=Release
 cmake --build build/release -j "${DIAL_JOBS:-$(nproc)}" --target dial-mountain-car
-exec build/release/examples/dial/dial-mountain-car --stage all "$@"
+threads=(--threads "${DIAL_THREADS:-$(nproc)}")
+for arg in "$@"; do
+  case "$arg" in --threads | --threads=*) threads=() ;; esac  # the caller's own --threads wins
+done
+exec build/release/examples/dial/dial-mountain-car --stage all "${threads[@]}" "$@"
