@@ -200,7 +200,7 @@ class ObservationNormalizer {
 /// allocates only when the batch grows beyond every earlier one (plus two small vectors for the statistics).
 /// Threads: with dial::set_threads(n > 1), the policy's and the critics' steps of each minibatch run as the tasks
 /// of one dial::parallel_for, with the same bits as on one thread. A task that throws does not stop the others;
-/// the first exception is rethrown after the minibatch (on one thread: the policy's, then the critics').
+/// the first exception is rethrown after the minibatch (on one thread: the first in policy, critics order).
 template <class Scalar = float>
 class PpoLagrangian {
  public:
