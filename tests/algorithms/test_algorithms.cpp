@@ -667,6 +667,110 @@ TEST_CASE("SafeIL: the averaged constraint is the mean of the last epochs' param
   CHECK_THROWS_AS(bad.validate(), dial::InvalidArgument);
 }
 
+TEST_CASE("TaseLearner: a step evaluates only what it uses, with the bits of evaluating everything", "[algorithms]") {
+  // A step once the trust region is reached updates only the safety weight: entropy_and_kl() gives its last
+  // result again for unchanged parameters, and the PPO preparation runs only before a PPO pass. Two learners
+  // with one seed: `lean` as shipped, and `full`, given a fresh copy of the batch at every step (the remembered
+  // result is for another buffer, so the policy's pass runs every time) and an explicit PPO preparation before
+  // every step (the order before the change). Their parameters and every step's statistics must agree bit for
+  // bit, and each step's entropy and KL must equal a computation from scratch (log ratios, weights, estimator).
+  const auto env = tiny_nav();
+  dial::rl::PpoLagrangianConfig ppo;
+  ppo.minibatch_size = 30;
+  ppo.horizon = env.max_episode_steps();
+  ppo.cost_budget = 1.0;
+  ppo.use_reward_advantages = false;
+  alg::TaseConfig tase;
+  tase.entropy_coef = 0.5;
+  tase.trust_region = 0.02;
+  dial::nn::GaussianPolicyConfig policy_config;
+  policy_config.hidden = {16, 16};
+  dial::nn::ValueFunctionConfig value_config;
+  value_config.hidden = {16, 16};
+  using Learner = alg::TaseLearner<>;
+  auto make = [&] {
+    return Learner(env.observation_dim(), env.action_low(), env.action_high(), ppo, tase, 9,
+                   dial::entropy::KnnEntropy{}, policy_config, value_config);
+  };
+  Learner lean = make(), full = make();
+  dial::rl::RolloutCollector<dial::envs::BasicNav> collector(env, 1, 4);
+  const Index rows = 4 * env.max_episode_steps();
+  dial::RolloutBuffer buffer(env.observation_dim(), env.action_dim(), 1, rows);
+  Vector old_log_prob(rows), log_ratio(rows), weights(rows);
+  dial::entropy::KnnEntropy estimator;
+  // The entropy and KL of lean's current policy from scratch, against log pi_old of the epoch's start.
+  auto scratch = [&] {
+    lean.policy().log_prob(buffer.observations(), buffer.actions(), log_ratio);
+    log_ratio -= old_log_prob;
+    (void)dial::entropy::importance_weights(log_ratio, buffer.trajectories(), weights);
+    return std::pair<double, double>{estimator.entropy(weights), estimator.kl(weights)};
+  };
+  constexpr Index kEpochs = 4, kSteps = 6;
+  Index stopped_steps = 0, updates = 0, backtracks = 0;
+  for (Index epoch = 0; epoch < kEpochs; ++epoch) {
+    buffer.clear();
+    collector.collect(lean.policy(), rows, buffer);
+    REQUIRE(buffer.size() == rows);
+    const Vector rewards = Vector::Zero(rows);
+    const Vector costs = buffer.costs().col(0);
+    lean.begin_epoch(buffer);
+    full.begin_epoch(buffer);
+    lean.policy().log_prob(buffer.observations(), buffer.actions(), old_log_prob);
+    estimator.prepare(buffer.next_observations());
+    for (Index g = 0; g < kSteps; ++g) {
+      INFO("epoch " << epoch << ", step " << g);
+      const auto [h, kl] = scratch();
+      const dial::RolloutBuffer copy = buffer;
+      (void)full.ppo().prepare(copy, rewards, costs);
+      const auto a = lean.step(buffer, rewards, costs);
+      const auto b = full.step(copy, rewards, costs);
+      CHECK(a.entropy == h);
+      CHECK(a.kl == kl);
+      CHECK(b.entropy == a.entropy);
+      CHECK(b.kl == a.kl);
+      CHECK(b.kappa == a.kappa);
+      CHECK(b.damped_kappa == a.damped_kappa);
+      CHECK(b.policy_updated == a.policy_updated);
+      CHECK(b.backtracks == a.backtracks);
+      CHECK(b.ppo.policy_objective == a.ppo.policy_objective);
+      CHECK(b.ppo.cost_value_loss == a.ppo.cost_value_loss);
+      CHECK(lean.weights() == full.weights());
+      CHECK(lean.policy().parameters() == full.policy().parameters());
+      CHECK(lean.ppo().cost_critic().parameters() == full.ppo().cost_critic().parameters());
+      if (a.policy_updated) {
+        ++updates;
+      } else {
+        ++stopped_steps;
+      }
+      backtracks += a.backtracks;
+    }
+  }
+  // Both paths ran: steps that moved the policy (some after halvings) and steps after the trust region.
+  CHECK(updates > 0);
+  CHECK(stopped_steps > kEpochs);
+  CHECK(backtracks > 0);
+
+  // What the remembered result is keyed on: a change of the parameters or of the input normalisation between
+  // two calls is seen, and the value recomputed.
+  const auto before = lean.entropy_and_kl(buffer);
+  CHECK(lean.entropy_and_kl(buffer) == before);
+  CHECK(scratch() == before);
+  const auto theta = lean.policy().parameters();
+  lean.policy().parameters()(0) += 0.5F;
+  const auto moved = lean.entropy_and_kl(buffer);
+  CHECK(moved != before);
+  CHECK(moved == scratch());
+  lean.policy().parameters() = theta;
+  CHECK(lean.entropy_and_kl(buffer) == before);
+  const auto normalization = lean.policy().input_normalization();
+  lean.policy().input_normalization().set(Vector::Constant(2, 0.3), Vector::Constant(2, 2.0));
+  const auto renormalized = lean.entropy_and_kl(buffer);
+  CHECK(renormalized != before);
+  CHECK(renormalized == scratch());
+  lean.policy().input_normalization() = normalization;
+  CHECK(lean.entropy_and_kl(buffer) == before);
+}
+
 TEST_CASE("SafeIL, SafeTL and the TASE expert: seeded runs are bit-identical", "[algorithms]") {
   const auto env = tiny_nav();
   const auto demos = hand_demonstrations(env, 4);

@@ -61,7 +61,12 @@ struct TaseStepStats {
 /// sum_t c_t grad log pi(a_t|s_t)). Usage per epoch:
 ///   begin_epoch(buffer)                      // theta_old = theta: log pi_old, particles, neighbour search (once)
 ///   for each gradient step: step(buffer, rewards, costs)   // kappa update + (if KL <= delta) one PPO pass
-/// Within an epoch the neighbour search is never repeated; only the weights change.
+/// Within an epoch the neighbour search is never repeated; only the weights change. Nor is the policy's pass over
+/// the batch for the entropy and KL while the policy is unchanged: entropy_and_kl() keeps its last result and
+/// gives it again for the same parameters, input normalisation and buffer (once the trust region is reached,
+/// the epoch's remaining steps update only the safety weight). A step that will not move the policy skips the
+/// PPO preparation (critic values, advantages, log pi_old) too. The results are those of computing everything
+/// on every step, bit for bit.
 template <EntropyEstimator Estimator = entropy::KnnEntropy, class Scalar = float>
 class TaseLearner {
  public:
@@ -132,17 +137,26 @@ class TaseLearner {
     saved_parameters_ = ppo_.policy().parameters();
     stopped_ = false;
     rows_ = n;
+    estimate_buffer_ = nullptr;
   }
 
   /// The IW entropy and KL of the batch under the current policy (relative to pi_old of begin_epoch()).
-  /// Leaves the weights in weights().
+  /// Leaves the weights in weights(). When the policy's parameters and input normalisation and the buffer are
+  /// those of the last call in this epoch, that call's result is returned without evaluating the policy again.
   std::pair<double, double> entropy_and_kl(const RolloutBuffer& buffer) {
     require_dimension("TASE batch (call begin_epoch first)", buffer.size(), rows_);
-    ppo_.policy().log_prob(buffer.observations(), buffer.actions(), log_prob_);
-    log_prob_ -= old_log_prob_;  // log ratios
-    if (!log_prob_.allFinite()) return {std::numeric_limits<double>::quiet_NaN(), std::numeric_limits<double>::infinity()};
-    (void)entropy::importance_weights(log_prob_, buffer.trajectories(), weights_);
-    return {estimator_.entropy(weights_), estimator_.kl(weights_)};
+    const auto& policy = ppo_.policy();
+    if (estimate_buffer_ == &buffer && policy.parameters() == estimate_parameters_ &&
+        policy.input_normalization().shift == estimate_normalization_.shift &&
+        policy.input_normalization().inv_scale == estimate_normalization_.inv_scale) {
+      return estimate_;
+    }
+    estimate_buffer_ = nullptr;  // until the new result is complete (the evaluation may throw)
+    estimate_ = evaluate_entropy_and_kl(buffer);
+    estimate_buffer_ = &buffer;
+    estimate_parameters_ = policy.parameters();
+    estimate_normalization_ = policy.input_normalization();
+    return estimate_;
   }
 
   /// One gradient step (Alg. 1, policy part) with the per-row reward and cost signals: PPO advantages for the
@@ -152,7 +166,7 @@ class TaseLearner {
   TaseStepStats step(const RolloutBuffer& buffer, const Eigen::Ref<const Vector>& rewards,
                      const Eigen::Ref<const Vector>& costs) {
     TaseStepStats stats;
-    (void)ppo_.prepare(buffer, rewards, costs);
+    ppo_.check_batch(buffer, rewards, costs);
     stats.expected_cost =
         safety_statistic(config_.safety_statistic, buffer, costs, ppo_.config().gamma, ppo_.config().horizon);
     if (ppo_.config().update_safety_weight) ppo_.safety_weight().update(stats.expected_cost);
@@ -169,6 +183,9 @@ class TaseLearner {
       stopped_ = true;
       return stats;
     }
+    // Critic values, advantages and log pi_old: read by the PPO pass alone, and independent of the kappa update
+    // and of the entropy above, so computing them only here changes no bit.
+    (void)ppo_.prepare(buffer, rewards, costs);
     saved_parameters_ = ppo_.policy().parameters();
     // c_t = dH / dlog pi(a_t|s_t); the minibatch objective averages extra_i log pi_i over its rows, so
     // extra = beta * N * c makes each minibatch an unbiased estimate of beta * grad H.
@@ -213,6 +230,17 @@ class TaseLearner {
     return c;
   }
 
+  // entropy_and_kl() without its memory: one pass of the policy over the batch.
+  std::pair<double, double> evaluate_entropy_and_kl(const RolloutBuffer& buffer) {
+    ppo_.policy().log_prob(buffer.observations(), buffer.actions(), log_prob_);
+    log_prob_ -= old_log_prob_;  // log ratios
+    if (!log_prob_.allFinite()) {
+      return {std::numeric_limits<double>::quiet_NaN(), std::numeric_limits<double>::infinity()};
+    }
+    (void)entropy::importance_weights(log_prob_, buffer.trajectories(), weights_);
+    return {estimator_.entropy(weights_), estimator_.kl(weights_)};
+  }
+
   TaseConfig config_;
   bool normalize_ = true;
   Ppo ppo_;
@@ -222,6 +250,11 @@ class TaseLearner {
   typename Ppo::VectorS saved_parameters_;
   bool stopped_ = false;
   Index rows_ = 0;
+  // entropy_and_kl()'s last result and what it was computed for (no result this epoch: null buffer).
+  std::pair<double, double> estimate_{};
+  const RolloutBuffer* estimate_buffer_ = nullptr;
+  typename Ppo::VectorS estimate_parameters_;
+  nn::InputNormalization<Scalar> estimate_normalization_;
 };
 
 }  // namespace dial::algorithms

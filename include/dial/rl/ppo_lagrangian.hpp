@@ -273,10 +273,10 @@ class PpoLagrangian {
     return stats;
   }
 
-  /// Observation statistics, values, GAE for both signals and old log-probabilities. Returns the batch's
-  /// normalised discounted cost (the input of the safety weight).
-  double prepare(const RolloutBuffer& buffer, const Eigen::Ref<const Vector>& rewards,
-                 const Eigen::Ref<const Vector>& costs) {
+  /// The checks of prepare() alone: raises dial::Error unless the batch is non-empty, of the policy's
+  /// dimensions and made of closed trajectories, and the two signals have one finite entry per row.
+  void check_batch(const RolloutBuffer& buffer, const Eigen::Ref<const Vector>& rewards,
+                   const Eigen::Ref<const Vector>& costs) const {
     const Index n = buffer.size();
     require(n > 0, "PPO-Lagrangian update needs a non-empty buffer");
     require_dimension("PPO reward signal", rewards.size(), n);
@@ -288,6 +288,14 @@ class PpoLagrangian {
     require(buffer.trajectory_count() > 0 &&
                 buffer.trajectories().back().begin + buffer.trajectories().back().length == n,
             "PPO-Lagrangian needs every buffer row inside a closed trajectory (call cut_trajectory())");
+  }
+
+  /// Observation statistics, values, GAE for both signals and old log-probabilities. Returns the batch's
+  /// normalised discounted cost (the input of the safety weight).
+  double prepare(const RolloutBuffer& buffer, const Eigen::Ref<const Vector>& rewards,
+                 const Eigen::Ref<const Vector>& costs) {
+    check_batch(buffer, rewards, costs);
+    const Index n = buffer.size();
     resize(n, buffer.trajectory_count());
 
     if (config_.normalize_observations) {
