@@ -6,10 +6,12 @@
 #include <boost/math/special_functions/erf.hpp>
 #include <boost/math/special_functions/gamma.hpp>
 #include <cmath>
+#include <string>
 #include <tuple>
 #include <utility>
 #include <vector>
 
+#include "dial/core/parallel.hpp"
 #include "dial/core/random.hpp"
 #include "dial/core/types.hpp"
 #include "dial/math/beta.hpp"
@@ -305,6 +307,76 @@ TEST_CASE("batched kernels equal the scalar ones, accept strided columns and all
     CHECK(scalar_a[i] == value[i]);
     CHECK(scalar_b[i] == beta_upper_cvar(a[i], b[i], 0.25));
   }
+}
+
+TEST_CASE("batched kernels with set_threads(2, 3): the same bits, the lowest bad row's error, no allocation",
+          "[math]") {
+  // A batch of more than kParallelRows rows is split into chunks over the pool; each row is the same scalar
+  // computation on any thread, and the error reported is that of the lowest bad row, as on one thread.
+  constexpr dial::Index n = 9 * dial::math::kParallelRows + 17;
+  dial::Generator g(11);
+  Eigen::ArrayXd a(n), b(n), lambda(n);
+  for (dial::Index i = 0; i < n; ++i) {
+    a[i] = std::exp(g.uniform(std::log(0.05), std::log(200.0)));
+    b[i] = std::exp(g.uniform(std::log(0.05), std::log(200.0)));
+    lambda[i] = g.uniform(1e-4, 1.0);
+  }
+  struct Result {
+    Eigen::ArrayXd var, value, d_a, d_b, one_level, upper, upper_a, upper_b, kl, kl_a, kl_b;
+  };
+  auto compute = [&](int threads) {
+    dial::set_threads(threads);
+    CHECK(dial::threads() == threads);
+    Result r;
+    for (auto* v : {&r.var, &r.value, &r.d_a, &r.d_b, &r.one_level, &r.upper, &r.upper_a, &r.upper_b, &r.kl, &r.kl_a,
+                    &r.kl_b}) {
+      v->resize(n);
+    }
+    Eigen::internal::set_is_malloc_allowed(false);
+    const long before = test_math_allocation_count();
+    dial::math::beta_var(a, b, lambda, r.var);
+    dial::math::beta_cvar_with_gradient(a, b, lambda, r.value, r.d_a, r.d_b);
+    dial::math::beta_cvar(a, b, 0.25, r.one_level);
+    dial::math::beta_upper_cvar_with_gradient(a, b, lambda, r.upper, r.upper_a, r.upper_b);
+    dial::math::beta_kl_with_gradient(a, b, 0.9, 0.1, r.kl, r.kl_a, r.kl_b);
+    const long after = test_math_allocation_count();
+    Eigen::internal::set_is_malloc_allowed(true);
+    CHECK(after == before);
+    return r;
+  };
+  const Result one = compute(1), two = compute(2), three = compute(3);
+  for (const Result* r : {&two, &three}) {
+    CHECK((r->var == one.var).all());
+    CHECK((r->value == one.value).all());
+    CHECK((r->d_a == one.d_a).all());
+    CHECK((r->d_b == one.d_b).all());
+    CHECK((r->one_level == one.one_level).all());
+    CHECK((r->upper == one.upper).all());
+    CHECK((r->upper_a == one.upper_a).all());
+    CHECK((r->upper_b == one.upper_b).all());
+    CHECK((r->kl == one.kl).all());
+    CHECK((r->kl_a == one.kl_a).all());
+    CHECK((r->kl_b == one.kl_b).all());
+  }
+  // And the values are the scalar kernel's, on a sample of rows of every chunk.
+  for (dial::Index i = 0; i < n; i += 97) CHECK(two.value[i] == beta_cvar(a[i], b[i], lambda[i]));
+
+  // Bad rows in the eighth chunk and, lower, in the third: every thread count names the third chunk's row,
+  // and the rows of the first two chunks, before it, are written.
+  const dial::Index low = 2 * dial::math::kParallelRows + 5, high = 7 * dial::math::kParallelRows + 1;
+  a[high] = -1.0;
+  lambda[low] = 0.0;
+  const std::string expected = "lambda[" + std::to_string(low) + "]";
+  for (int threads : {1, 2, 3}) {
+    dial::set_threads(threads);
+    Eigen::ArrayXd value = Eigen::ArrayXd::Constant(n, -1.0), d_a(n), d_b(n);
+    CHECK_THROWS_WITH(dial::math::beta_cvar_with_gradient(a, b, lambda, value, d_a, d_b),
+                      Catch::Contains(expected));
+    CHECK((value.head(2 * dial::math::kParallelRows) == one.value.head(2 * dial::math::kParallelRows)).all());
+    CHECK_THROWS_WITH(dial::math::beta_cvar(a, b, 0.5, value),
+                      Catch::Contains("a[" + std::to_string(high) + "] must be positive"));
+  }
+  dial::set_threads(1);
 }
 
 TEST_CASE("invalid input raises dial::Error naming the value", "[math]") {

@@ -3,10 +3,14 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <algorithm>
 #include <cmath>
+#include <exception>
+#include <mutex>
 #include <string_view>
 
 #include "dial/core/error.hpp"
+#include "dial/core/parallel.hpp"
 #include "dial/core/types.hpp"
 #include "dial/math/ibeta_derivatives.hpp"
 #include "dial/math/special.hpp"
@@ -294,19 +298,48 @@ inline void check_sizes(std::string_view function, Index n, Index b, Index other
 // ---------------------------------------------------------------------------------------------------------------
 // Batched kernels over columns of rows (one Beta per row). Outputs must have the rows' size already; nothing is
 // allocated. lambda is either one level per row or a single level for the whole batch (the constraint model's
-// use). A bad entry throws naming its index; rows before it have been written.
+// use). A bad entry throws naming its index (the lowest bad one); rows before it have been written. A batch of
+// more than kParallelRows rows is split into chunks of that many over dial::set_threads' pool: every row is the
+// same computation on whichever thread, so the values are the same bit for bit with any thread count.
+
+/// Rows per task of the batched kernels when dial::threads() > 1 (a lower-tail CVaR row with its gradient
+/// costs about 2 microseconds of one core, docs/performance.md "math: Beta risk kernels").
+inline constexpr Index kParallelRows = 256;
 
 namespace detail {
 
 template <class Level, class Kernel>
 void for_each_row(std::string_view function, const ArrayCRef& a, const ArrayCRef& b, Level&& level, Kernel&& kernel) {
   const Index n = a.size();
-  for (Index i = 0; i < n; ++i) {
-    const double ai = a[i], bi = b[i], li = level(i);
-    check_shape(function, "a", ai, i);
-    check_shape(function, "b", bi, i);
-    kernel(i, ai, bi, li);
+  const auto rows = [&](Index begin, Index end) {
+    for (Index i = begin; i < end; ++i) {
+      const double ai = a[i], bi = b[i], li = level(i);
+      check_shape(function, "a", ai, i);
+      check_shape(function, "b", bi, i);
+      kernel(i, ai, bi, li);
+    }
+  };
+  const Index chunks = (n + kParallelRows - 1) / kParallelRows;
+  if (chunks < 2 || dial::threads() < 2) {
+    rows(0, n);
+    return;
   }
+  // Each chunk stops at its first bad row; the error of the lowest such chunk is the one of the lowest row.
+  std::mutex mutex;
+  Index failed = chunks;
+  std::exception_ptr error;
+  dial::parallel_for(chunks, [&](Index c) {
+    try {
+      rows(c * kParallelRows, std::min(n, (c + 1) * kParallelRows));
+    } catch (...) {
+      const std::lock_guard<std::mutex> lock(mutex);
+      if (c < failed) {
+        failed = c;
+        error = std::current_exception();
+      }
+    }
+  });
+  if (error) std::rethrow_exception(error);
 }
 
 template <bool Upper, bool WithGradient, class Level>
