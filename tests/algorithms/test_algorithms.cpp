@@ -4,6 +4,7 @@
 #include <catch2/catch.hpp>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <string>
 #include <tuple>
@@ -670,9 +671,9 @@ TEST_CASE("SafeIL: the averaged constraint is the mean of the last epochs' param
 TEST_CASE("TaseLearner: a step evaluates only what it uses, with the bits of evaluating everything", "[algorithms]") {
   // A step once the trust region is reached updates only the safety weight: entropy_and_kl() gives its last
   // result again for unchanged parameters, and the PPO preparation runs only before a PPO pass. Two learners
-  // with one seed: `lean` as shipped, and `full`, given a fresh copy of the batch at every step (the remembered
-  // result is for another buffer, so the policy's pass runs every time) and an explicit PPO preparation before
-  // every step (the order before the change). Their parameters and every step's statistics must agree bit for
+  // with one seed: `lean` as shipped, and `full`, given the batch in two copies that alternate from step to step
+  // (so the remembered result is always for the other buffer and the policy's pass runs every time) and an
+  // explicit PPO preparation before every step (the order before the change). Their parameters and every step's statistics must agree bit for
   // bit, and each step's entropy and KL must equal a computation from scratch (log ratios, weights, estimator).
   const auto env = tiny_nav();
   dial::rl::PpoLagrangianConfig ppo;
@@ -717,10 +718,11 @@ TEST_CASE("TaseLearner: a step evaluates only what it uses, with the bits of eva
     full.begin_epoch(buffer);
     lean.policy().log_prob(buffer.observations(), buffer.actions(), old_log_prob);
     estimator.prepare(buffer.next_observations());
+    const std::array<dial::RolloutBuffer, 2> copies{buffer, buffer};
     for (Index g = 0; g < kSteps; ++g) {
       INFO("epoch " << epoch << ", step " << g);
       const auto [h, kl] = scratch();
-      const dial::RolloutBuffer copy = buffer;
+      const dial::RolloutBuffer& copy = copies[static_cast<std::size_t>(g % 2)];
       (void)full.ppo().prepare(copy, rewards, costs);
       const auto a = lean.step(buffer, rewards, costs);
       const auto b = full.step(copy, rewards, costs);
