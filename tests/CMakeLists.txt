@@ -15,6 +15,14 @@ function(dial_add_test name)
   catch_discover_tests(${name} TEST_SPEC ${spec} TEST_PREFIX "${name}: " PROPERTIES LABELS "${name}")
 endfunction()
 
+# The one allocation counter of the no-allocation tests (tests/support/allocation_counter.hpp): an object library,
+# so that its replacements of operator new/delete (and, on glibc without sanitizers, malloc) are linked into every
+# test binary that names it in LIBRARIES, and compiled with that build's flags.
+add_library(dial_test_allocations OBJECT support/allocation_counter.cpp)
+target_include_directories(dial_test_allocations PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/support)
+target_compile_features(dial_test_allocations PUBLIC cxx_std_20)
+target_link_libraries(dial_test_allocations PRIVATE dial_warnings)
+
 # Every module keeps its tests in tests/<module>/ with its own CMakeLists.txt.
 file(GLOB dial_test_dirs LIST_DIRECTORIES true RELATIVE ${CMAKE_CURRENT_SOURCE_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/*)
 list(SORT dial_test_dirs)

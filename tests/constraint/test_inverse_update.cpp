@@ -343,22 +343,22 @@ TEST_CASE("constraint models: no allocation in feasibility, gradients and invers
           hot_calls(beta, logistic, expert, nominal, views, weights, out, ab, z);
         }
 
-        const long before = dial_test::allocation_count.load();
+        const long before = dial_test::allocations();
         Eigen::internal::set_is_malloc_allowed(false);
         for (int repeat = 0; repeat < 2; ++repeat) {
           hot_calls(beta, logistic, expert, nominal, views, weights, out, ab, z);
         }
         Eigen::internal::set_is_malloc_allowed(true);
-        CHECK(dial_test::allocation_count.load() - before == 0);
+        CHECK(dial_test::allocations() - before == 0);
 
         // The counter is live: a batch larger than any before grows the buffers (Eigen's malloc, counted where
         // malloc is interposed).
         if (DIAL_TEST_COUNT_MALLOC && max_batch > 200) {
           const Matrix more = uniform_rows(gen, 300, 3);
           Vector more_out(300);
-          const long grown = dial_test::allocation_count.load();
+          const long grown = dial_test::allocations();
           beta.feasibility(more, 0.5, more_out);
-          CHECK(dial_test::allocation_count.load() > grown);
+          CHECK(dial_test::allocations() > grown);
         }
       }
     }

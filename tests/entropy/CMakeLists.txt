@@ -1,1 +1,1 @@
-dial_add_test(test-entropy SOURCES test_knn_entropy.cpp test_knn_gradients.cpp)
+dial_add_test(test-entropy SOURCES test_knn_entropy.cpp test_knn_gradients.cpp LIBRARIES dial_test_allocations)

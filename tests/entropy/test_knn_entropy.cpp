@@ -4,10 +4,7 @@
 // Eigen then checks its own heap use inside set_is_malloc_allowed(false) (assert builds; defined in every
 // TU of this test so the inline functions agree).
 #define EIGEN_RUNTIME_NO_MALLOC
-#include <atomic>
 #include <cmath>
-#include <cstdlib>
-#include <new>
 #include <numbers>
 #include <string>
 #include <vector>
@@ -18,41 +15,7 @@
 #include "dial/concepts.hpp"
 #include "dial/core/random.hpp"
 #include "dial/entropy/knn_entropy.hpp"
-
-// Counts heap allocations while `g_count_allocations` is set (the re-evaluations must not allocate).
-// malloc/free go through volatile pointers so that GCC does not pair the replaced operators with the
-// built-in malloc/free (its -Wmismatched-new-delete would fire).
-namespace {
-std::atomic<bool> g_count_allocations{false};
-std::atomic<long> g_allocations{0};
-void* (*volatile g_malloc)(std::size_t) = std::malloc;
-void (*volatile g_free)(void*) = std::free;
-}  // namespace
-
-namespace {
-void* counted_malloc(std::size_t size) noexcept {
-  if (g_count_allocations.load(std::memory_order_relaxed)) g_allocations.fetch_add(1, std::memory_order_relaxed);
-  return g_malloc(size == 0 ? 1 : size);
-}
-}  // namespace
-
-// Every non-aligned form is replaced, so that each pointer is freed by the family that allocated it.
-void* operator new(std::size_t size) {
-  if (void* p = counted_malloc(size)) return p;
-  throw std::bad_alloc();
-}
-void* operator new[](std::size_t size) {
-  if (void* p = counted_malloc(size)) return p;
-  throw std::bad_alloc();
-}
-void* operator new(std::size_t size, const std::nothrow_t&) noexcept { return counted_malloc(size); }
-void* operator new[](std::size_t size, const std::nothrow_t&) noexcept { return counted_malloc(size); }
-void operator delete(void* p) noexcept { g_free(p); }
-void operator delete[](void* p) noexcept { g_free(p); }
-void operator delete(void* p, std::size_t) noexcept { g_free(p); }
-void operator delete[](void* p, std::size_t) noexcept { g_free(p); }
-void operator delete(void* p, const std::nothrow_t&) noexcept { g_free(p); }
-void operator delete[](void* p, const std::nothrow_t&) noexcept { g_free(p); }
+#include "allocation_counter.hpp"
 
 namespace {
 
@@ -416,23 +379,20 @@ TEST_CASE("re-evaluating entropy, KL and gradient with new weights does not allo
   Vector gradient(2000);
   const dial::VectorCRef w_view(w);
   dial::VectorRef gradient_view(gradient);
-  g_allocations = 0;
-  g_count_allocations = true;
   Eigen::internal::set_is_malloc_allowed(false);
   double sink = 0.0;
-  for (int repeat = 0; repeat < 3; ++repeat) {
-    sink += estimator.entropy(w_view) + estimator.kl(w_view) + estimator.entropy();
-    estimator.gradient(w_view, gradient_view);
-    sink += estimator.entropy_and_gradient(w_view, gradient_view);
-  }
+  const long allocations = dial_test::allocations_during([&] {
+    for (int repeat = 0; repeat < 3; ++repeat) {
+      sink += estimator.entropy(w_view) + estimator.kl(w_view) + estimator.entropy();
+      estimator.gradient(w_view, gradient_view);
+      sink += estimator.entropy_and_gradient(w_view, gradient_view);
+    }
+  });
   Eigen::internal::set_is_malloc_allowed(true);
-  g_count_allocations = false;
   REQUIRE(std::isfinite(sink));
-  REQUIRE(g_allocations.load() == 0);
+  REQUIRE(allocations == 0);
   // Control: the counter does see an allocation.
-  g_count_allocations = true;
-  auto* control = new std::vector<double>(8);
-  g_count_allocations = false;
+  std::vector<double>* control = nullptr;
+  REQUIRE(dial_test::allocations_during([&] { control = new std::vector<double>(8); }) >= 1);
   delete control;
-  REQUIRE(g_allocations.load() >= 1);
 }

@@ -1,5 +1,5 @@
 # Intersection environment ([envs][intersection]) and the constrained cross-entropy method ([rl]).
-set(dial_intersection_test_libraries "")
+set(dial_intersection_test_libraries dial_test_allocations)
 if(DIAL_HAVE_STB)
   list(APPEND dial_intersection_test_libraries dial_stb)
 endif()

@@ -1,23 +1,16 @@
 // Tests of the Intersection environment: geometry, kinematics, IDM / linear controllers, collisions, regulation,
 // features, observation, determinism and validation. Reference: ENVIRONMENTS.md section 5 (HighwayEnv 1.8.2 + Lindner).
-// The allocation counter below replaces operator new/delete with malloc/free; GCC's -Wmismatched-new-delete then
-// flags every delete in the file, although the pair is consistent.
-#if defined(__GNUC__) && !defined(__clang__)
-#pragma GCC diagnostic ignored "-Wmismatched-new-delete"
-#endif
 #include <catch2/catch.hpp>
 
-#include <atomic>
 #include <cmath>
-#include <cstdlib>
 #include <limits>
-#include <new>
 #include <numbers>
 #include <vector>
 
 #include "dial/concepts.hpp"
 #include "dial/envs/intersection/intersection.hpp"
 #include "dial/envs/intersection/render.hpp"
+#include "allocation_counter.hpp"
 #if defined(DIAL_HAVE_STB)
 #include <cstdio>
 #include <filesystem>
@@ -28,35 +21,6 @@ using namespace dial::envs::intersection;
 constexpr double pi = std::numbers::pi;
 
 static_assert(dial::Environment<Intersection>);
-
-// Counts heap allocations of this test program (the replaceable global operator new), for the no-allocation test.
-namespace {
-std::atomic<long> g_allocations{0};
-}  // namespace
-void* operator new(std::size_t size) {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  if (void* p = std::malloc(size == 0 ? 1 : size)) return p;
-  throw std::bad_alloc();
-}
-void* operator new[](std::size_t size) {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  if (void* p = std::malloc(size == 0 ? 1 : size)) return p;
-  throw std::bad_alloc();
-}
-void* operator new(std::size_t size, const std::nothrow_t&) noexcept {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  return std::malloc(size == 0 ? 1 : size);
-}
-void* operator new[](std::size_t size, const std::nothrow_t&) noexcept {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  return std::malloc(size == 0 ? 1 : size);
-}
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
-void operator delete(void* p, const std::nothrow_t&) noexcept { std::free(p); }
-void operator delete[](void* p, const std::nothrow_t&) noexcept { std::free(p); }
-void operator delete[](void* p) noexcept { std::free(p); }
-void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
 
 namespace {
 
@@ -745,14 +709,14 @@ TEST_CASE("step() allocates nothing once the traffic buffers are set up", "[envs
   long during_steps = 0;
   for (int e = 0; e < 5; ++e) {
     env.reset(gen);
-    const long before = g_allocations.load();
+    const long before = dial_test::allocations();
     for (int t = 0; t < 15; ++t) (void)env.step(theta);
-    during_steps += g_allocations.load() - before;
+    during_steps += dial_test::allocations() - before;
   }
   CHECK(during_steps == 0);
   // the counter works: a vector allocates
-  const long before = g_allocations.load();
+  const long before = dial_test::allocations();
   std::vector<double> v(100);
-  CHECK(g_allocations.load() > before);
+  CHECK(dial_test::allocations() > before);
   CHECK(v.size() == 100);
 }

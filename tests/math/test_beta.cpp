@@ -16,9 +16,9 @@
 #include "dial/core/types.hpp"
 #include "dial/math/beta.hpp"
 #include "dial/math/beta_sampling.hpp"
+#include "allocation_counter.hpp"
 
 // Counts every operator new of this binary (allocation_counter.cpp).
-long test_math_allocation_count();
 
 namespace {
 
@@ -265,10 +265,10 @@ TEST_CASE("batched kernels equal the scalar ones, accept strided columns and all
   Eigen::ArrayXd value(n), d_a(n), d_b(n), var(n), upper(n), upper_a(n), upper_b(n), kl(n), kl_a(n), kl_b(n);
   dial::Matrix out(n, 3);  // outputs written into strided columns
   Eigen::ArrayXd scalar_level(n), scalar_a(n), scalar_b(n);
-  // operator new is counted (allocation_counter.cpp); Eigen's malloc-based temporaries are forbidden as well
+  // operator new is counted (tests/support/allocation_counter.hpp), malloc too in Release; Eigen's malloc-based temporaries are forbidden as well
   // (EIGEN_RUNTIME_NO_MALLOC; an eigen_assert, so enforced in the Debug/sanitizer build).
   Eigen::internal::set_is_malloc_allowed(false);
-  const long before = test_math_allocation_count();
+  const long before = dial_test::allocations();
   dial::math::beta_var(a, b, lambda, var);
   dial::math::beta_cvar_with_gradient(a, b, lambda, value, d_a, d_b);
   dial::math::beta_cvar_with_gradient(ab.col(0).array(), ab.col(1).array(), 0.25, out.col(0).array(),
@@ -276,7 +276,7 @@ TEST_CASE("batched kernels equal the scalar ones, accept strided columns and all
   dial::math::beta_upper_cvar_with_gradient(a, b, lambda, upper, upper_a, upper_b);
   dial::math::beta_kl_with_gradient(a, b, 0.9, 0.1, kl, kl_a, kl_b);
   dial::math::beta_cvar(a, b, 0.25, scalar_level);
-  const long after = test_math_allocation_count();
+  const long after = dial_test::allocations();
   Eigen::internal::set_is_malloc_allowed(true);
   CHECK(after == before);
 
@@ -333,13 +333,13 @@ TEST_CASE("batched kernels with set_threads(2, 3): the same bits, the lowest bad
       v->resize(n);
     }
     Eigen::internal::set_is_malloc_allowed(false);
-    const long before = test_math_allocation_count();
+    const long before = dial_test::allocations();
     dial::math::beta_var(a, b, lambda, r.var);
     dial::math::beta_cvar_with_gradient(a, b, lambda, r.value, r.d_a, r.d_b);
     dial::math::beta_cvar(a, b, 0.25, r.one_level);
     dial::math::beta_upper_cvar_with_gradient(a, b, lambda, r.upper, r.upper_a, r.upper_b);
     dial::math::beta_kl_with_gradient(a, b, 0.9, 0.1, r.kl, r.kl_a, r.kl_b);
-    const long after = test_math_allocation_count();
+    const long after = dial_test::allocations();
     Eigen::internal::set_is_malloc_allowed(true);
     CHECK(after == before);
     return r;

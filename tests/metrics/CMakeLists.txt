@@ -1,1 +1,1 @@
-dial_add_test(test-metrics SOURCES test_metrics.cpp test_evaluate.cpp allocation_counter.cpp)
+dial_add_test(test-metrics SOURCES test_metrics.cpp test_evaluate.cpp LIBRARIES dial_test_allocations)

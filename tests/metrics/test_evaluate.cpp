@@ -4,6 +4,9 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
+#include <cstdlib>
+#include <new>
 #include <vector>
 
 #include "allocation_counter.hpp"
@@ -192,18 +195,31 @@ TEST_CASE("evaluate rejects a NaN reward naming the episode and step, and bad ep
   CHECK_THROWS_WITH(metrics::evaluate(fine, act, gen, 0), Contains("episodes") && Contains("0"));
 }
 
+TEST_CASE("the allocation counter sees each form of operator new, and malloc where it says it does", "[metrics]") {
+  void* volatile p = nullptr;
+  CHECK(dial_test::allocations_during([&] { p = ::operator new(24); }) == 1);
+  ::operator delete(p);
+  CHECK(dial_test::allocations_during([&] { p = ::operator new[](8, std::nothrow); }) == 1);
+  ::operator delete[](p);
+  CHECK(dial_test::allocations_during([&] { p = ::operator new(100, std::align_val_t(64)); }) == 1);
+  CHECK(reinterpret_cast<std::uintptr_t>(p) % 64 == 0);
+  ::operator delete(p, std::align_val_t(64));
+  const long mallocs = dial_test::allocations_during([&] { p = std::malloc(40); });
+  std::free(p);
+  CHECK(mallocs == (dial_test::kCountsMalloc ? 1 : 0));
+#if defined(__GLIBC__) && !defined(__SANITIZE_ADDRESS__) && !defined(__SANITIZE_THREAD__)
+  CHECK(dial_test::kCountsMalloc);  // the Release build of the test suite counts malloc
+#endif
+}
+
 TEST_CASE("evaluate allocates nothing per step", "[metrics]") {
-  if (!DIAL_TEST_COUNT_ALLOCATIONS) {
-    WARN("allocation counting is off in this build (sanitizers bring their own malloc)");
-    return;
-  }
   auto allocations = [&](Index horizon) {
     LineEnv<true> env(horizon);
     dial::Generator gen(6);
     auto act = [](const Observation&, Action& out) { out(0) = 0.0; };  // never terminates: full horizon
-    const long before = dial_test::allocation_count.load();
+    const long before = dial_test::allocations();
     const auto stats = metrics::evaluate(env, act, gen, 2);
-    const long after = dial_test::allocation_count.load();
+    const long after = dial_test::allocations();
     CHECK(stats[0].length == horizon);
     return after - before;
   };
@@ -261,9 +277,9 @@ long allocations_of_evaluation(const Env& env_prototype, const typename Env::Act
   Env env = env_prototype;
   dial::Generator gen(9);
   auto act = [&action](const typename Env::Observation&, typename Env::Action& out) { out = action; };
-  const long before = dial_test::allocation_count.load();
+  const long before = dial_test::allocations();
   const auto stats = metrics::evaluate(env, act, gen, 2);
-  return dial_test::allocation_count.load() - before;
+  return dial_test::allocations() - before;
 }
 
 }  // namespace
@@ -278,10 +294,6 @@ TEST_CASE("evaluate on MountainCar, CartPole and BasicNav matches a hand-written
 }
 
 TEST_CASE("evaluate on the classic environments allocates nothing per step", "[metrics]") {
-  if (!DIAL_TEST_COUNT_ALLOCATIONS) {
-    WARN("allocation counting is off in this build (sanitizers bring their own malloc)");
-    return;
-  }
   dial::envs::MountainCarParams short_car, long_car;
   short_car.max_episode_steps = 20;
   long_car.max_episode_steps = 400;
@@ -294,4 +306,10 @@ TEST_CASE("evaluate on the classic environments allocates nothing per step", "[m
   const dial::envs::BasicNav::Action still(0.0, 0.0);
   CHECK(allocations_of_evaluation(dial::envs::BasicNav(long_nav), still) ==
         allocations_of_evaluation(dial::envs::BasicNav(short_nav), still));
+  dial::envs::CartPoleParams short_pole, long_pole;
+  short_pole.max_episode_steps = 20;
+  long_pole.max_episode_steps = 400;
+  const dial::envs::CartPole::Action rest(0.0);  // the pole hangs at rest: full-length episodes
+  CHECK(allocations_of_evaluation(dial::envs::CartPole(long_pole), rest) ==
+        allocations_of_evaluation(dial::envs::CartPole(short_pole), rest));
 }

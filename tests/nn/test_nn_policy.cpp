@@ -16,6 +16,7 @@
 #include "dial/nn/gemm.hpp"
 #include "dial/nn/serialization.hpp"
 #include "dial/nn/value_function.hpp"
+#include "allocation_counter.hpp"
 #include "no_allocation.hpp"
 
 using dial::Generator;
@@ -31,10 +32,10 @@ static_assert(dial::Policy<GaussianPolicy<float>>);
 namespace {
 
 struct AllocationGuard {
-  std::size_t start;
-  AllocationGuard() : start(dial_test::new_calls()) { Eigen::internal::set_is_malloc_allowed(false); }
+  long start;
+  AllocationGuard() : start(dial_test::allocations()) { Eigen::internal::set_is_malloc_allowed(false); }
   ~AllocationGuard() { Eigen::internal::set_is_malloc_allowed(true); }
-  [[nodiscard]] std::size_t count() const { return dial_test::new_calls() - start; }
+  [[nodiscard]] long count() const { return dial_test::allocations() - start; }
 };
 
 Matrix random_rows(Index rows, Index cols, Generator& gen, double scale = 1.0) {
@@ -341,7 +342,7 @@ TEST_CASE("no heap allocation in forward, backward, Adam, clipping and single-sa
   auto vws = value.make_workspace(64);
   dial::VectorOf<float> values(4000);
 
-  std::size_t news = 0;
+  long news = 0;
   bool threw = false;
   std::string where;
   try {
@@ -368,7 +369,7 @@ TEST_CASE("no heap allocation in forward, backward, Adam, clipping and single-sa
   }
   INFO(where);
   CHECK_FALSE(threw);  // Eigen's EIGEN_RUNTIME_NO_MALLOC check throws on any Eigen heap allocation
-  CHECK(news == 0);    // and the operator new counter sees every other one
+  CHECK(news == 0);    // and the allocation counter sees every other one
 }
 
 TEST_CASE("set_threads: forward, backward and the products give the same bits with 1, 2 and 3 threads, without "
@@ -397,7 +398,7 @@ TEST_CASE("set_threads: forward, backward and the products give the same bits wi
     r.product.resize(700, 300);
     r.grad_d = VecD::Zero(net_d.parameter_count());
     r.grad_f = dial::VectorOf<float>::Zero(net_f.parameter_count());
-    std::size_t news = 0;
+    long news = 0;
     bool threw = false;
     {
       AllocationGuard guard;
@@ -432,7 +433,7 @@ TEST_CASE("set_threads: forward, backward and the products give the same bits wi
 
 TEST_CASE("allocation guards: both detectors fire on an allocation", "[nn]") {
   bool eigen_threw = false;
-  std::size_t news = 0;
+  long news = 0;
   {
     AllocationGuard guard;
     try {

@@ -8,6 +8,7 @@
 #include "dial/rl/lagrange.hpp"
 #include "dial/rl/ppo_lagrangian.hpp"
 #include "dial/rl/rollout.hpp"
+#include "allocation_counter.hpp"
 #include "point_env.hpp"
 
 using dial::Index;
@@ -169,9 +170,9 @@ TEST_CASE("PPO-Lagrangian epochs do not allocate", "[rl]") {
   ppo.prepare(buffer, rewards, costs);
   dial::rl::PpoUpdateStats stats;
   bool threw = false;
-  std::size_t news = 0;
+  long news = 0;
   {
-    const std::size_t start = dial_test::new_calls();
+    const long start = dial_test::allocations();
     Eigen::internal::set_is_malloc_allowed(false);
     try {
       ppo.run_epochs(buffer, 1.0, nullptr, stats);
@@ -181,7 +182,7 @@ TEST_CASE("PPO-Lagrangian epochs do not allocate", "[rl]") {
       threw = true;
     }
     Eigen::internal::set_is_malloc_allowed(true);
-    news = dial_test::new_calls() - start;
+    news = dial_test::allocations() - start;
   }
   CHECK_FALSE(threw);
   CHECK(news == 0);
@@ -309,7 +310,7 @@ TEST_CASE("PPO-Lagrangian with set_threads(2, 3): the networks' steps as tasks g
     struct Outcome {
       Vector policy, reward_critic, cost_critic;
       std::vector<double> stats;
-      std::size_t news = 0;
+      long news = 0;
       bool threw = false;
     };
     auto run = [&](int threads) {
@@ -327,7 +328,7 @@ TEST_CASE("PPO-Lagrangian with set_threads(2, 3): the networks' steps as tasks g
         extra = Vector::LinSpaced(buffer.size(), -0.5, 0.5);
         ppo.prepare(buffer, rewards, costs);
         dial::rl::PpoUpdateStats stats;
-        const std::size_t start = dial_test::new_calls();
+        const long start = dial_test::allocations();
         Eigen::internal::set_is_malloc_allowed(false);
         try {
           ppo.run_epochs(buffer, 0.7, &extra, stats);
@@ -335,7 +336,7 @@ TEST_CASE("PPO-Lagrangian with set_threads(2, 3): the networks' steps as tasks g
           out.threw = true;
         }
         Eigen::internal::set_is_malloc_allowed(true);
-        if (u > 0) out.news += dial_test::new_calls() - start;  // the first update sizes the workspaces
+        if (u > 0) out.news += dial_test::allocations() - start;  // the first update sizes the workspaces
         for (double s : {stats.policy_objective, stats.reward_value_loss, stats.cost_value_loss, stats.approx_kl,
                          stats.clip_fraction, double(stats.epochs_run), double(stats.minibatches)}) {
           out.stats.push_back(s);
