@@ -1,6 +1,6 @@
 # PointGoal needs MuJoCo (libmujoco-dev); its tests are built only when it was found. The render test also needs stb.
 if(DIAL_HAVE_MUJOCO)
-  set(libs dial_mujoco)
+  set(libs dial_mujoco dial_test_allocations)
   if(DIAL_HAVE_STB)
     list(APPEND libs dial_stb)
   endif()

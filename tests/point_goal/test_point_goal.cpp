@@ -2,10 +2,12 @@
 // Reference: ENVIRONMENTS.md section 4 (Safety Gym Goal1, 8 lidar bins; behaviour measured in MuJoCo 2.2.2).
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <numbers>
 #include <vector>
 
+#include "allocation_counter.hpp"
 #include "dial/concepts.hpp"
 #include "dial/envs/point_goal.hpp"
 
@@ -226,6 +228,31 @@ TEST_CASE("PointGoal: truncation at T = 500; invalid actions and parameters rais
   PointGoal crowded(p);
   CHECK_THROWS_WITH(crowded.reset(gen), Catch::Contains("no valid layout"));
   CHECK_THROWS_AS(env.set_layout(V2(0, 0), 0.0, V2(1, 1), std::vector<V2>(3), far_vase()), dial::DimensionError);
+}
+
+TEST_CASE("PointGoal: reset() and step(), goal respawns included, allocate nothing after construction",
+          "[envs][mujoco]") {
+  const PointGoal prototype;
+  PointGoal env(prototype);  // a copy, as the rollout collectors make one per worker
+  Generator gen(4);
+  dial::Index steps = 0, goals = 0;
+  const long allocations = dial_test::allocations_during([&] {
+    for (int episode = 0; episode < 3; ++episode) {
+      env.reset(gen);
+      for (;;) {
+        // Towards the goal: turn by the heading error, forward while roughly facing it.
+        const V2 to_goal = env.goal_position() - env.robot_position();
+        const double error = std::remainder(std::atan2(to_goal(1), to_goal(0)) - env.robot_yaw(), 2.0 * pi);
+        const auto s = env.step(V2(std::abs(error) < 0.5 ? 1.0 : 0.0, std::clamp(2.0 * error, -1.0, 1.0)));
+        ++steps;
+        if (s.terminated || s.truncated) break;
+      }
+      goals += env.goals_reached();
+    }
+  });
+  CHECK(steps >= 1000);
+  CHECK(goals >= 3);  // the goal respawn ran
+  CHECK(allocations == 0);
 }
 
 #ifdef DIAL_HAVE_STB

@@ -382,6 +382,13 @@ class PointGoal {
     hazard_xy_.resize(static_cast<std::size_t>(params_.hazard_count), Eigen::Vector2d::Zero());
     vase_xy_.resize(static_cast<std::size_t>(params_.vase_count), Eigen::Vector2d::Zero());
     vase_yaw_.resize(static_cast<std::size_t>(params_.vase_count), 0.0);
+    // The layout's keepouts in placement order, and room for every object in the scratch list, so that reset()
+    // and the goal respawn of step() allocate nothing.
+    keepouts_.assign({params_.robot_keepout, params_.goal_keepout});
+    keepouts_.insert(keepouts_.end(), static_cast<std::size_t>(params_.hazard_count), params_.hazard_keepout);
+    keepouts_.insert(keepouts_.end(), static_cast<std::size_t>(params_.vase_count), params_.vase_keepout);
+    placed_.clear();
+    placed_.reserve(keepouts_.size());
   }
 
   // One object of the layout: position and keepout.
@@ -403,15 +410,11 @@ class PointGoal {
   }
 
   void sample_layout(Generator& gen) {
-    std::vector<Placed> placed;
-    placed.reserve(static_cast<std::size_t>(2 + params_.hazard_count + params_.vase_count));
-    std::vector<double> keepouts{params_.robot_keepout, params_.goal_keepout};
-    for (int i = 0; i < params_.hazard_count; ++i) keepouts.push_back(params_.hazard_keepout);
-    for (int i = 0; i < params_.vase_count; ++i) keepouts.push_back(params_.vase_keepout);
+    auto& placed = placed_;
     for (int attempt = 0; attempt < params_.layout_attempts; ++attempt) {
       placed.clear();
       bool ok = true;
-      for (double keepout : keepouts) {
+      for (double keepout : keepouts_) {
         bool found = false;
         for (int d = 0; d < params_.placement_draws; ++d) {
           const Eigen::Vector2d xy = draw(gen, keepout);
@@ -466,10 +469,13 @@ class PointGoal {
   // Safety Gym's continue_goal: the layout takes the objects' current positions, then a new goal is drawn
   // (single draws, each checked against every other object's keepout).
   bool respawn_goal() {
-    std::vector<Placed> others;
+    auto& others = placed_;  // scratch, reserved for every object (resolve_ids)
+    others.clear();
     others.push_back({robot_position(), params_.robot_keepout});
     for (const auto& h : hazard_xy_) others.push_back({h, params_.hazard_keepout});
-    for (const auto& v : vase_positions()) others.push_back({v, params_.vase_keepout});
+    for (int b : vase_body_) {
+      others.push_back({Eigen::Vector2d(data_->xpos[3 * b], data_->xpos[3 * b + 1]), params_.vase_keepout});
+    }
     for (int d = 0; d < params_.goal_respawn_draws; ++d) {
       const Eigen::Vector2d xy = draw(respawn_rng_, params_.goal_keepout);
       if (fits(xy, params_.goal_keepout, others)) {
@@ -493,6 +499,8 @@ class PointGoal {
   double robot_yaw_ = 0.0;
   std::vector<Eigen::Vector2d> hazard_xy_, vase_xy_;
   std::vector<double> vase_yaw_;
+  std::vector<double> keepouts_;  // robot, goal, hazards, vases: the order of sample_layout's draws
+  std::vector<Placed> placed_;    // scratch of sample_layout and respawn_goal (capacity: every object)
   Generator respawn_rng_{0};
   double last_goal_distance_ = 0.0;
   Index goals_reached_ = 0;
