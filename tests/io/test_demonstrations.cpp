@@ -4,12 +4,16 @@
 
 #include <hdf5.h>
 
+#include <algorithm>
+#include <chrono>
+#include <cstddef>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <iterator>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include <fcntl.h>
@@ -133,6 +137,24 @@ TEST_CASE("demonstrations round-trip bit-exactly with their metadata", "[io]") {
   for (std::size_t e = 0; e < 3; ++e) require_same(plain[e], plain_back[e]);
   CHECK(io::load_demonstration_info(file).episode_seeds.empty());
   CHECK(open_hdf5_objects() == 0);
+}
+
+TEST_CASE("the same demonstrations make the same file, byte for byte, at any time", "[io]") {
+  // HDF5 stamps each object with its creation time unless told not to; the stamps have a resolution of one
+  // second, so the second file is written more than a second after the first.
+  TempPath first(".hdf5"), second(".hdf5");
+  const auto demos = sample_demonstrations();
+  io::DemonstrationInfo info;
+  info.environment = "MountainCar";
+  info.episode_seeds = {4, 5, 6};
+  io::save_demonstrations(first, demos, info);
+  std::this_thread::sleep_for(std::chrono::milliseconds(1100));
+  io::save_demonstrations(second, demos, info);
+  const std::string a = bytes_of(first), b = bytes_of(second);
+  REQUIRE(a.size() > 0);
+  REQUIRE(a.size() == b.size());
+  const auto first_difference = std::mismatch(a.begin(), a.end(), b.begin()).first - a.begin();
+  CHECK(first_difference == static_cast<std::ptrdiff_t>(a.size()));  // no byte differs
 }
 
 TEST_CASE("demonstration files follow Minari's layout", "[io]") {

@@ -134,6 +134,14 @@ inline Handle string_type() {
   return t;
 }
 
+/// A creation property list of class `cls` (file, group or dataset) that records no modification times, so that
+/// the same demonstrations make the same file, byte for byte (HDF5 stamps each object with the time otherwise).
+inline Handle untimed(hid_t cls, const std::string& where) {
+  Handle list = check(H5Pcreate(cls), H5Pclose, where + ": cannot create a property list");
+  check(H5Pset_obj_track_times(list.get(), false), where + ": cannot turn off the objects' time stamps");
+  return list;
+}
+
 inline void write_attribute(hid_t object, const char* name, hid_t file_type, hid_t memory_type, const void* value,
                             const std::string& file) {
   Handle space = check(H5Screate(H5S_SCALAR), H5Sclose, "'" + file + "': cannot create a dataspace");
@@ -172,7 +180,8 @@ inline void write_doubles(hid_t group, const char* name, const double* data, Ind
   const std::array<hsize_t, 2> dims{static_cast<hsize_t>(rows), static_cast<hsize_t>(cols)};
   Handle space = check(H5Screate_simple(rank, dims.data(), nullptr), H5Sclose,
                        where + ": cannot create the dataspace of '" + name + "'");
-  Handle dataset = check(H5Dcreate2(group, name, H5T_IEEE_F64LE, space.get(), H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT),
+  const Handle creation = untimed(H5P_DATASET_CREATE, where);
+  Handle dataset = check(H5Dcreate2(group, name, H5T_IEEE_F64LE, space.get(), H5P_DEFAULT, creation.get(), H5P_DEFAULT),
                          H5Dclose, where + ": cannot create dataset '" + name + "'");
   if (rows > 0 && (rank == 1 || cols > 0)) {
     check(H5Dwrite(dataset.get(), H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, data),
@@ -184,7 +193,8 @@ inline void write_flags(hid_t group, const char* name, const std::vector<std::ui
   const hsize_t n = flags.size();
   Handle space = check(H5Screate_simple(1, &n, nullptr), H5Sclose, where + ": cannot create a dataspace");
   const Handle t = bool_type();
-  Handle dataset = check(H5Dcreate2(group, name, t.get(), space.get(), H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT),
+  const Handle creation = untimed(H5P_DATASET_CREATE, where);
+  Handle dataset = check(H5Dcreate2(group, name, t.get(), space.get(), H5P_DEFAULT, creation.get(), H5P_DEFAULT),
                          H5Dclose, where + ": cannot create dataset '" + name + "'");
   std::vector<std::int8_t> values(flags.size());
   for (std::size_t i = 0; i < flags.size(); ++i) values[i] = flags[i] != 0 ? 1 : 0;
@@ -404,7 +414,9 @@ inline void save_demonstrations(const std::string& path, const std::vector<Traje
   const std::string temporary = path + ".partial";
   QuietErrors quiet;
   try {
-    Handle file = check(H5Fcreate(temporary.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT), H5Fclose,
+    const Handle file_creation = untimed(H5P_FILE_CREATE, "save_demonstrations: '" + temporary + "'");
+    const Handle group_creation = untimed(H5P_GROUP_CREATE, "save_demonstrations: '" + temporary + "'");
+    Handle file = check(H5Fcreate(temporary.c_str(), H5F_ACC_TRUNC, file_creation.get(), H5P_DEFAULT), H5Fclose,
                         "save_demonstrations: cannot create '" + temporary + "'");
     const hid_t root = file.get();
     write_int_attribute(root, "total_episodes", static_cast<std::int64_t>(trajectories.size()), path);
@@ -426,7 +438,7 @@ inline void save_demonstrations(const std::string& path, const std::vector<Traje
       const Trajectory& t = trajectories[e];
       const std::string name = "episode_" + std::to_string(e);
       const std::string where = "save_demonstrations: '" + path + "' " + name;
-      Handle group = check(H5Gcreate2(root, name.c_str(), H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT), H5Gclose,
+      Handle group = check(H5Gcreate2(root, name.c_str(), H5P_DEFAULT, group_creation.get(), H5P_DEFAULT), H5Gclose,
                            where + ": cannot create the group");
       write_int_attribute(group.get(), "id", static_cast<std::int64_t>(e), path);
       write_int_attribute(group.get(), "total_steps", static_cast<std::int64_t>(t.length()), path);
