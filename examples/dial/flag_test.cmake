@@ -6,40 +6,44 @@ file(REMOVE_RECURSE "${WORK}")
 include("${CMAKE_CURRENT_LIST_DIR}/../run_capture.cmake")
 
 set(run --stage all --seed 1 --quiet --out "${WORK}")
-set(cases
-    "--expert-steps|-1|--expert-steps must be positive, got -1"
-    "--il-steps|0|--il-steps must be positive, got 0"
-    "--tl-steps|-1|--tl-steps must be positive, got -1"
-    "--risk-level|-1|--risk-level must lie in \\(0, 1\\], got -1"
-    "--risk-level|nan|--risk-level must lie in \\(0, 1\\], got nan"
-    "--risk-level|1.5|--risk-level must lie in \\(0, 1\\], got 1.5"
-    "--constraint-lr|-1|--constraint-lr must be positive and finite, got -1"
-    "--constraint-kl-bound|-1|--constraint-kl-bound must be positive and finite, got -1"
-    "--constraint-kl-bound|inf|--constraint-kl-bound must be positive and finite, got inf"
-    "--constraint-prior-weight|-0.5|--constraint-prior-weight must be non-negative and finite, got -0.5"
-    "--constraint-prior-weight|nan|--constraint-prior-weight must be non-negative and finite, got nan"
-    "--expert-batch|-1|--expert-batch must be non-negative and finite, got -1"
-    "--threads|0|--threads must be at least 1, got 0"
-    "--constraint-columns|0,2|--constraint-columns column 2 is outside the observation's \\[0, 2\\)"
-    "--negatives|-1|--negatives must be non-negative, got -1"
-    "--negative-sigma|0|--negative-sigma must be positive and finite, got 0"
-    "--negative-radius|nan|--negative-radius must be non-negative and finite, got nan"
-    "--negative-weight|-2|--negative-weight must be non-negative and finite, got -2"
-    "--constraint-average|1.5|--constraint-average must lie in \\[0, 1\\], got 1.5"
-    "--risk-grid|0.5,1.5|--risk-grid '0.5,1.5': '1.5' is not a risk level in \\(0, 1\\]"
-    "--risk-grid|0.3,0.3|--risk-grid '0.3,0.3': '0.3' is given twice"
-    "--tuning-seed|7|--tuning-seed is the seed of --risk-grid's runs: give both")
-foreach(case IN LISTS cases)
-  # A case is "flag|value|pattern".
-  string(REGEX MATCH "^([^|]*)[|]([^|]*)[|](.*)$" _ "${case}")
-  set(flag "${CMAKE_MATCH_1}")
-  set(value "${CMAKE_MATCH_2}")
-  set(pattern "${CMAKE_MATCH_3}")
+# reject(flag value pattern): the program fails with output matching `pattern` and no stage has started. One
+# call a case (not a CMake list of "flag|value|pattern" strings: a pattern with square brackets joins the list
+# elements after it into one, whose '|' then reads as alternation, so most cases once went unchecked).
+set(rejected 0)
+function(reject flag value pattern)
   dial_expect_failure("${pattern}" "${flag} ${value}" "${PROGRAM}" ${run} ${flag} ${value})
   if(EXISTS "${WORK}/expert")
     message(FATAL_ERROR "${flag} ${value} was rejected only after the expert stage had started")
   endif()
-endforeach()
+  math(EXPR n "${rejected} + 1")
+  set(rejected ${n} PARENT_SCOPE)
+endfunction()
+
+reject(--expert-steps -1 "--expert-steps must be positive, got -1")
+reject(--il-steps 0 "--il-steps must be positive, got 0")
+reject(--tl-steps -1 "--tl-steps must be positive, got -1")
+reject(--risk-level -1 "--risk-level must lie in \\(0, 1\\], got -1")
+reject(--risk-level nan "--risk-level must lie in \\(0, 1\\], got nan")
+reject(--risk-level 1.5 "--risk-level must lie in \\(0, 1\\], got 1.5")
+reject(--constraint-lr -1 "--constraint-lr must be positive and finite, got -1")
+reject(--constraint-kl-bound -1 "--constraint-kl-bound must be positive and finite, got -1")
+reject(--constraint-kl-bound inf "--constraint-kl-bound must be positive and finite, got inf")
+reject(--constraint-prior-weight -0.5 "--constraint-prior-weight must be non-negative and finite, got -0.5")
+reject(--constraint-prior-weight nan "--constraint-prior-weight must be non-negative and finite, got nan")
+reject(--expert-batch -1 "--expert-batch must be non-negative and finite, got -1")
+reject(--threads 0 "--threads must be at least 1, got 0")
+reject(--constraint-columns 0,2 "--constraint-columns column 2 is outside the observation's \\[0, 2\\)")
+reject(--negatives -1 "--negatives must be non-negative, got -1")
+reject(--negative-sigma 0 "--negative-sigma must be positive and finite, got 0")
+reject(--negative-radius nan "--negative-radius must be non-negative and finite, got nan")
+reject(--negative-weight -2 "--negative-weight must be non-negative and finite, got -2")
+reject(--constraint-average 1.5 "--constraint-average must lie in \\[0, 1\\], got 1.5")
+reject(--risk-grid 0.5,1.5 "--risk-grid '0.5,1.5': '1.5' is not a risk level in \\(0, 1\\]")
+reject(--risk-grid 0.3,0.3 "--risk-grid '0.3,0.3': '0.3' is given twice")
+reject(--tuning-seed 7 "--tuning-seed is the seed of --risk-grid's runs: give both")
+if(NOT rejected EQUAL 22)
+  message(FATAL_ERROR "${rejected} flag cases ran, not 22")
+endif()
 
 # A dial-only flag with another method.
 dial_expect_failure("--constraint-prior-weight applies to --method dial only, got --method mecl"
