@@ -41,8 +41,13 @@ reject(--constraint-average 1.5 "--constraint-average must lie in \\[0, 1\\], go
 reject(--risk-grid 0.5,1.5 "--risk-grid '0.5,1.5': '1.5' is not a risk level in \\(0, 1\\]")
 reject(--risk-grid 0.3,0.3 "--risk-grid '0.3,0.3': '0.3' is given twice")
 reject(--tuning-seed 7 "--tuning-seed is the seed of --risk-grid's runs: give both")
-if(NOT rejected EQUAL 22)
-  message(FATAL_ERROR "${rejected} flag cases ran, not 22")
+# CLI11 alone would read these as 2^64 - 1 (a wrapped sign) and 2^63 - 1 (a saturated overflow).
+reject(--seed -1 "--seed: '-1' is not a whole number in \\[0, 18446744073709551615\\]")
+reject(--il-steps 99999999999999999999
+       "--il-steps: '99999999999999999999' is not a whole number in \\[-9223372036854775808, 9223372036854775807")
+reject(--tuning-seed 18446744073709551616 "--tuning-seed: '18446744073709551616' is not a whole number")
+if(NOT rejected EQUAL 25)
+  message(FATAL_ERROR "${rejected} flag cases ran, not 25")
 endif()
 
 # A dial-only flag with another method.
@@ -65,3 +70,9 @@ foreach(case "--risk-level;0.5|give --risk-grid or --risk-level, not both"
     message(FATAL_ERROR "--risk-grid with ${extra} was rejected only after the expert stage had started")
   endif()
 endforeach()
+
+# An output folder that cannot be made (its parent is a file): an error naming it, not a crash.
+file(MAKE_DIRECTORY "${WORK}")
+file(WRITE "${WORK}/a-file" "")
+dial_expect_failure("cannot create the output folder '[^']*a-file/out/expert'" "an --out under a file" "${PROGRAM}"
+                    --stage all --seed 1 --quiet --out "${WORK}/a-file/out")

@@ -19,6 +19,7 @@
 #include <sstream>
 #include <string>
 #include <string_view>
+#include <system_error>
 #include <utility>
 #include <vector>
 
@@ -51,6 +52,27 @@ using dial::Index;
 using dial::Vector;
 namespace alg = dial::algorithms;
 namespace fs = std::filesystem;
+
+/// A CLI11 check of an integer flag's text: the whole of it reads as a T (read_number: no sign on an unsigned
+/// type, nothing after the digits, within T's range). CLI11 itself wraps "-1" to 2^64 - 1 for an unsigned
+/// option and saturates a 64-bit value that overflows; this check rejects both, naming the flag and the text.
+template <class T>
+CLI::Validator whole_number() {
+  return CLI::Validator(
+      [](std::string& text) -> std::string {
+        if (read_number<T>(text)) return {};
+        return "'" + text + "' is not a whole number in [" + std::to_string(std::numeric_limits<T>::min()) + ", " +
+               std::to_string(std::numeric_limits<T>::max()) + "]";
+      },
+      "");
+}
+
+/// fs::create_directories, with a failure as a dial::IoError that names the folder (not a filesystem_error).
+inline void make_directories(const fs::path& dir) {
+  std::error_code ec;
+  fs::create_directories(dir, ec);
+  if (ec) throw dial::IoError("cannot create the output folder '" + dir.string() + "': " + ec.message());
+}
 
 /// What a program knows about its environment: the preset, the exploration and target tasks, and how its
 /// observations map onto the two primary dimensions of the SE metric and the maps.
@@ -661,24 +683,35 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
   app.add_option("--stage", o.stage, "expert | il | tl | eval | all")
       ->check(CLI::IsMember({"expert", "il", "tl", "eval", "all"}))
       ->capture_default_str();
-  app.add_option("--seed", o.seed, "run seed (every stage derives its streams from it)")->capture_default_str();
+  app.add_option("--seed", o.seed, "run seed (every stage derives its streams from it)")
+      ->check(whole_number<std::uint64_t>())
+      ->capture_default_str();
   app.add_option("--out", o.out, "output folder (default: dial_out/<program>/seed<seed>)");
   app.add_option("--expert-steps", o.expert_steps,
                  "expert training steps (default: the preset's, " +
-                     std::to_string(alg::expert_config(preset).total_steps) + ")");
+                     std::to_string(alg::expert_config(preset).total_steps) + ")")
+      ->check(whole_number<std::int64_t>());
   app.add_flag("--expert-full-batch", o.expert_full_batch,
                "expert: each TASE pass is one gradient step on the whole batch instead of minibatches of 64");
-  app.add_option("--il-steps", o.il_steps, "safe IL steps (default: the preset)");
-  app.add_option("--tl-steps", o.tl_steps, "safe TL steps (default: the preset)");
+  app.add_option("--il-steps", o.il_steps, "safe IL steps (default: the preset)")->check(whole_number<std::int64_t>());
+  app.add_option("--tl-steps", o.tl_steps, "safe TL steps (default: the preset)")->check(whole_number<std::int64_t>());
   app.add_option("--risk-level", o.risk_level, "lambda of the frozen constraint in safe TL (default: the preset)");
-  app.add_option("--demos", o.demos, "demonstrations used by safe IL")->capture_default_str();
-  app.add_option("--expert-demos", o.expert_demos, "demonstrations the expert stage writes")->capture_default_str();
+  app.add_option("--demos", o.demos, "demonstrations used by safe IL")
+      ->check(whole_number<Index>())
+      ->capture_default_str();
+  app.add_option("--expert-demos", o.expert_demos, "demonstrations the expert stage writes")
+      ->check(whole_number<Index>())
+      ->capture_default_str();
   app.add_option("--check-every", o.check_every,
                  "il: run the held-out check after every this many epochs and after the last one")
+      ->check(whole_number<Index>())
       ->capture_default_str();
-  app.add_option("--eval-episodes", o.eval_episodes, "evaluation episodes per policy")->capture_default_str();
+  app.add_option("--eval-episodes", o.eval_episodes, "evaluation episodes per policy")
+      ->check(whole_number<Index>())
+      ->capture_default_str();
   app.add_option("--threads", o.threads,
                  "threads of the large matrix products (dial::set_threads); the outputs are the same for every value")
+      ->check(whole_number<int>())
       ->capture_default_str();
   app.add_option("--demonstrations", o.demonstrations, "il: demonstration file (default: <out>/expert/demonstrations.h5)");
   app.add_option("--constraint-lr", o.constraint_lr, "il: Adam learning rate of the constraint (default: eta_C = 1e-2)");
@@ -688,7 +721,8 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
                  "il (dial): weight eta_P of the KL-to-prior term of the inverse step, Eq. 8 (default: 1e-2)");
   app.add_option("--expert-batch", o.expert_batch,
                  "il: demonstrations drawn (with replacement) for each inverse step, 0: all of them (default: " +
-                     std::to_string(alg::safe_il_config(preset).expert_trajectories_per_step) + ")");
+                     std::to_string(alg::safe_il_config(preset).expert_trajectories_per_step) + ")")
+      ->check(whole_number<Index>());
   app.add_option("--il-statistic", o.il_statistic,
                  std::string("il: safety statistic (cost_return | normalized_discounted; default: the preset's, ") +
                      alg::to_string(preset.il_statistic) + ")")
@@ -711,7 +745,8 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
   app.add_option("--expert-quantile", o.expert_quantile, "il, tl: q of --learned-budget expert_quantile, in [0, 1)")
       ->capture_default_str();
   app.add_option("--negatives", o.negatives,
-                 "il (dial, mecl): negative rows per epoch drawn away from the demonstrations (default: 0, none)");
+                 "il (dial, mecl): negative rows per epoch drawn away from the demonstrations (default: 0, none)")
+      ->check(whole_number<Index>());
   app.add_option("--negative-sigma", o.negative_sigma,
                  "il: standard deviation of the negatives' perturbation, in expert standard deviations (default: 1)");
   app.add_option("--negative-radius", o.negative_radius,
@@ -727,11 +762,13 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
   app.add_option("--tl-snapshots", o.tl_snapshots,
                  "tl: write tl/visitation_step<steps>.{csv,png} (training-batch visitation) after this many evenly "
                  "spaced epochs, the last included; 0: none")
+      ->check(whole_number<Index>())
       ->capture_default_str();
   app.add_option("--risk-grid", o.risk_grid,
                  "tl (dial): choose lambda by grid search over these values, e.g. 0.1,0.3,0.5,0.7,0.9: one safe TL "
                  "per value on --tuning-seed, then the highest RR within the budget (else the lowest CR) on --seed");
-  app.add_option("--tuning-seed", o.tuning_seed, "tl: seed of the --risk-grid candidate runs (default: --seed + 1000)");
+  app.add_option("--tuning-seed", o.tuning_seed, "tl: seed of the --risk-grid candidate runs (default: --seed + 1000)")
+      ->check(whole_number<std::uint64_t>());
   app.add_flag("--quiet", o.quiet, "no progress lines");
   try {
     app.parse(argc, argv);
@@ -804,7 +841,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
     // ---- expert: TASE with the true cost; demonstrations ----
     if (all || o.stage == "expert") {
       const double start = elapsed();
-      fs::create_directories(out / "expert");
+      make_directories(out / "expert");
       auto cfg = alg::expert_config(preset);
       if (o.expert_steps) cfg.total_steps = *o.expert_steps;
       if (o.expert_full_batch) cfg.full_batch_passes = true;  // else: the preset's (off)
@@ -834,7 +871,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
     // ---- il: SafeIL (Alg. 1), or MECL's / MERL's imitation stage ----
     if (all || o.stage == "il") {
       const double start = elapsed();
-      fs::create_directories(out / "il");
+      make_directories(out / "il");
       auto split = load_demonstration_split(o, out);
       auto demos = split.training;
       // The training loop shared by the three drivers (init(seed), step() until done(), finish()).
@@ -930,7 +967,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
     // ---- tl: SafeTL (Alg. 2), or MECL's / MERL's transfer stage ----
     if (all || o.stage == "tl") {
       const double start = elapsed();
-      fs::create_directories(out / "tl");
+      make_directories(out / "tl");
       double tl_lambda = lambda;  // --risk-grid replaces it by the grid search's choice before the final run
       Ppo scratch(task.target.observation_dim(), task.target.action_low(), task.target.action_high(), {}, 0);
       PolicyType initial = scratch.policy();
@@ -1018,7 +1055,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
             char name[64];
             std::snprintf(name, sizeof name, "lambda%g", l);
             const fs::path dir = out / "tl" / "risk_grid" / name;
-            fs::create_directories(dir);
+            make_directories(dir);
             alg::SafeTL<Target, dial::constraint::BetaConstraint> candidate(
                 target, constraint, norm, dial_like_config(alg::safe_tl_config(preset)));
             candidate.set_demonstrations(demos);
@@ -1093,7 +1130,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
     // ---- eval: the final table ----
     if (all || o.stage == "eval") {
       const double start = elapsed();
-      fs::create_directories(out / "eval");
+      make_directories(out / "eval");
       Ppo scratch(task.target.observation_dim(), task.target.action_low(), task.target.action_high(), {}, 0);
       std::vector<std::pair<std::string, Evaluation>> rows;
       for (const char* stage : {"expert", "il", "tl"}) {
@@ -1131,6 +1168,9 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
     std::printf("  (total %.1f s); outputs in %s\n", elapsed(), out.c_str());
     return 0;
   } catch (const dial::Error& e) {
+    std::fprintf(stderr, "%s: %s\n", task.program.c_str(), e.what());
+    return 1;
+  } catch (const std::exception& e) {  // from the standard library (a file system error, memory): no crash either
     std::fprintf(stderr, "%s: %s\n", task.program.c_str(), e.what());
     return 1;
   }

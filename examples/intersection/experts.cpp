@@ -20,10 +20,14 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <cerrno>
 #include <cstring>
 #include <filesystem>
+#include <limits>
 #include <string>
 #include <vector>
+
+#include "../parse_number.hpp"
 
 namespace ix = dial::envs::intersection;
 using dial::Generator;
@@ -62,11 +66,14 @@ struct Options {
   std::exit(code);
 }
 
-long parse_long(const char* flag, const char* value, long min) {
+/// The whole of `value` as an integer in [min, max] (strtol alone would saturate an overflow to LONG_MAX).
+long parse_long(const char* flag, const char* value, long min, long max = std::numeric_limits<int>::max()) {
   char* end = nullptr;
+  errno = 0;
   const long v = std::strtol(value, &end, 10);
-  if (end == value || *end != '\0' || v < min) {
-    throw dial::InvalidArgument(dial::message(flag, ": expected an integer >= ", min, ", got '", value, "'"));
+  if (end == value || *end != '\0' || errno == ERANGE || v < min || v > max) {
+    throw dial::InvalidArgument(
+        dial::message(flag, ": expected an integer in [", min, ", ", max, "], got '", value, "'"));
   }
   return v;
 }
@@ -94,7 +101,7 @@ Options parse(int argc, char** argv) {
     }
     const char* v = argv[++i];
     if (a == "--experts") o.experts = static_cast<int>(parse_long("--experts", v, 1));
-    else if (a == "--seed") o.seed = static_cast<std::uint64_t>(parse_long("--seed", v, 0));
+    else if (a == "--seed") o.seed = dial_examples::parse_number<std::uint64_t>("--seed", v);
     else if (a == "--trajectories") o.trajectories = static_cast<int>(parse_long("--trajectories", v, 1));
     else if (a == "--eval-episodes") o.eval_episodes = static_cast<int>(parse_long("--eval-episodes", v, 1));
     else if (a == "--demos") o.demos = static_cast<int>(parse_long("--demos", v, 0));
@@ -306,7 +313,11 @@ int main(int argc, char** argv) try {
   if (o.benchmark_frames > 0) return benchmark(o);
   if (o.grid) return grid(o);
   if (o.crashes) return crashes(o);
-  std::filesystem::create_directories(o.out_dir);
+  {
+    std::error_code ec;
+    std::filesystem::create_directories(o.out_dir, ec);
+    if (ec) throw dial::IoError("cannot create the output folder '" + o.out_dir + "': " + ec.message());
+  }
 
   dial::rl::CrossEntropyMethodConfig cfg;
   cfg.samples = o.samples;
@@ -527,6 +538,9 @@ int main(int argc, char** argv) try {
   }
   return 0;
 } catch (const dial::Error& e) {
+  std::fprintf(stderr, "dial-intersection-experts: %s\n", e.what());
+  return 1;
+} catch (const std::exception& e) {  // from the standard library (a file system error, memory): no crash either
   std::fprintf(stderr, "dial-intersection-experts: %s\n", e.what());
   return 1;
 }

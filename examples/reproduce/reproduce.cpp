@@ -43,6 +43,8 @@
 #if defined(DIAL_HAVE_STB)
 #include "dial/io/png.hpp"
 #endif
+
+#include "../parse_number.hpp"
 #include "json_reader.hpp"
 
 extern char** environ;
@@ -143,22 +145,33 @@ struct Options {
 constexpr int kSnapshots = 3;                      ///< --tl-snapshots of the figure runs
 constexpr std::array<double, 2> kFigureLambdas{0.1, 0.9};  ///< besides the preset's 0.5 (the Table 2 job)
 
+/// fs::create_directories, with a failure as a dial::IoError that names the folder.
+void make_directories(const fs::path& dir) {
+  std::error_code ec;
+  fs::create_directories(dir, ec);
+  if (ec) throw dial::IoError("cannot create the output folder '" + dir.string() + "': " + ec.message());
+}
+
 /// "1-5", "1,3,7", "2-3,9": the seeds.
 std::vector<std::uint64_t> parse_seeds(const std::string& text) {
   std::vector<std::uint64_t> out;
   std::stringstream ss(text);
   std::string token;
-  auto number = [&](const std::string& s) {
-    dial::require(!s.empty() && s.find_first_not_of("0123456789") == std::string::npos, "--seeds: '", s,
-                  "' is not a non-negative integer (expected e.g. 1-5 or 1,2,3)");
-    return static_cast<std::uint64_t>(std::stoull(s));
+  auto number = [&](const std::string& s, const std::string& in) {
+    // Digits only (no sign, no spaces), within 64 bits: std::stoull would wrap "-1" and throw on overflow.
+    const auto value = s.find_first_not_of("0123456789") == std::string::npos
+                           ? dial_examples::read_number<std::uint64_t>(s)
+                           : std::nullopt;
+    dial::require(value.has_value(), "--seeds: '", s, "'", s == in ? "" : " (in '" + in + "')",
+                  " is not a non-negative integer of at most 64 bits (expected e.g. 1-5 or 1,2,3)");
+    return *value;
   };
   while (std::getline(ss, token, ',')) {
     const auto dash = token.find('-');
     if (dash == std::string::npos) {
-      out.push_back(number(token));
+      out.push_back(number(token, token));
     } else {
-      const auto a = number(token.substr(0, dash)), b = number(token.substr(dash + 1));
+      const auto a = number(token.substr(0, dash), token), b = number(token.substr(dash + 1), token);
       dial::require(a <= b && b - a < 1000, "--seeds: bad range '", token, "'");
       for (auto s = a; s <= b; ++s) out.push_back(s);
     }
@@ -1160,7 +1173,7 @@ int main(int argc, char** argv) {
     int failures = 0;
     double run_seconds = 0.0;
     if (!o.tables_only) {
-      fs::create_directories(out);
+      make_directories(out);
       std::printf("dial-reproduce: %zu jobs, %zu finished before (skipped), %zu to run with -j %d; programs from %s\n",
                   jobs.size(), resumed, jobs.size() - resumed, o.jobs, bin.c_str());
       std::fflush(stdout);
@@ -1189,7 +1202,7 @@ int main(int argc, char** argv) {
         }
       }
     }
-    fs::create_directories(out);
+    make_directories(out);
     Tables t = aggregate(jobs, o, seeds, invocation, run_seconds);
     if (o.figures) {
       const fs::path dir = o.figures_dir.empty() ? out / "figures" : fs::absolute(o.figures_dir);
@@ -1211,6 +1224,9 @@ int main(int argc, char** argv) {
     }
     return failures > 0 ? 1 : 0;
   } catch (const dial::Error& e) {
+    std::fprintf(stderr, "dial-reproduce: %s\n", e.what());
+    return 2;
+  } catch (const std::exception& e) {  // from the standard library (a file system error, memory): no crash either
     std::fprintf(stderr, "dial-reproduce: %s\n", e.what());
     return 2;
   }

@@ -163,3 +163,13 @@ endif()
 if(NOT output MATCHES "failed: mountain-car/seed1/expert" OR NOT output MATCHES "6 not run")
   message(FATAL_ERROR "the failed job is not named, or its dependants ran")
 endif()
+
+# 6. Seeds that are not 64-bit whole numbers, and an output folder that cannot be made, fail naming the value
+# (std::stoull once wrapped "-1" and threw on an overflow; a file system error once ended the program).
+dial_expect_failure("--seeds: '99999999999999999999' is not a non-negative integer of at most 64 bits"
+                    "a seed beyond 64 bits" "${REPRODUCE}" --seeds 99999999999999999999 --dry-run)
+dial_expect_failure("--seeds: '' \\(in '-1'\\) is not a non-negative integer" "a negative seed" "${REPRODUCE}"
+                    --seeds -1 --dry-run)
+file(WRITE "${WORK}/a-file" "")
+dial_expect_failure("cannot create the output folder '[^']*a-file/out'" "an --out under a file" "${REPRODUCE}"
+                    ${args} --out "${WORK}/a-file/out")
