@@ -1,12 +1,19 @@
-// Tests of dial/core: errors, random streams, rollout buffer and trajectories.
+// Tests of dial/core: errors, random streams, rollout buffer and trajectories, atomic file replacement.
 #include <catch2/catch.hpp>
 
 #include <algorithm>
 #include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <iterator>
 #include <set>
+#include <string>
 #include <thread>
 #include <vector>
 
+#include <unistd.h>
+
+#include "dial/core/atomic_file.hpp"
 #include "dial/core/error.hpp"
 #include "dial/core/parallel.hpp"
 #include "dial/core/random.hpp"
@@ -259,4 +266,48 @@ TEST_CASE("parallel_for runs every task once on the pool, rethrows a task's erro
   CHECK(dial::threads() == 1);
   CHECK_THROWS_AS(dial::set_threads(0), dial::InvalidArgument);
   CHECK_THROWS_WITH(dial::set_threads(-3), Catch::Contains("-3"));
+}
+
+namespace {
+std::string contents(const std::filesystem::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+}
+}  // namespace
+
+TEST_CASE("write_file_atomically replaces a file whole, and a failed write leaves the previous one", "[core]") {
+  namespace fs = std::filesystem;
+  const fs::path dir = fs::temp_directory_path() / ("dial-core-atomic-" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  const std::string path = (dir / "checkpoint.bin").string();
+
+  dial::write_file_atomically(path, "first", "checkpoint");
+  CHECK(contents(path) == "first");
+  dial::write_file_atomically(path, std::string("second\0with a zero byte", 23), "checkpoint");
+  CHECK(contents(path) == std::string("second\0with a zero byte", 23));
+  CHECK_FALSE(fs::exists(path + ".partial"));
+
+  // The partial file cannot be created (a folder stands there): IoError naming what and where; the previous
+  // file and the folder are untouched.
+  fs::create_directory(path + ".partial");
+  CHECK_THROWS_AS(dial::write_file_atomically(path, "third", "checkpoint"), dial::IoError);
+  CHECK_THROWS_WITH(dial::write_file_atomically(path, "third", "checkpoint"),
+                    Catch::Contains("checkpoint") && Catch::Contains(path));
+  CHECK(contents(path) == std::string("second\0with a zero byte", 23));
+  CHECK(fs::is_directory(path + ".partial"));
+  fs::remove(path + ".partial");
+
+  // The target cannot be replaced (a non-empty folder of that name): IoError, and no partial file is left.
+  const std::string folder = (dir / "folder").string();
+  fs::create_directories(dir / "folder" / "inside");
+  CHECK_THROWS_WITH(dial::write_file_atomically(folder, "x", "metrics"),
+                    Catch::Contains("metrics") && Catch::Contains("cannot replace"));
+  CHECK_FALSE(fs::exists(folder + ".partial"));
+  CHECK(fs::is_directory(dir / "folder" / "inside"));
+
+  // A missing parent folder.
+  CHECK_THROWS_AS(dial::write_file_atomically((dir / "no" / "such" / "file").string(), "x", "metrics"),
+                  dial::IoError);
+  fs::remove_all(dir);
 }

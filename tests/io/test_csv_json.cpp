@@ -9,6 +9,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <limits>
 #include <sstream>
 #include <string>
@@ -235,6 +236,15 @@ TEST_CASE("Json escapes strings and rejects invalid UTF-8 and non-finite numbers
   io::Json twice = io::Json::object({{"run", io::Json::object({{"a", 1}, {"a", 2}})}});
   CHECK_THROWS_WITH(twice.dump(), Contains("$.run") && Contains("'a' twice"));
   CHECK_THROWS_AS(io::write_json("/nonexistent-dir-dial/x.json", io::Json(1)), dial::IoError);
+  // A write that fails (its partial file cannot be created) leaves the previous file as it was.
+  TempPath kept(".json");
+  io::write_json(kept, io::Json::object({{"RR", 92.9}}));
+  std::filesystem::create_directory(kept.str() + ".partial");
+  CHECK_THROWS_WITH(io::write_json(kept, io::Json(1)), Contains("write_json") && Contains(kept.str()));
+  std::filesystem::remove(kept.str() + ".partial");
+  std::ifstream in(kept.str());
+  const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  CHECK(text == "{\n  \"RR\": 92.9\n}\n");
 }
 
 TEST_CASE("write_json output is read back exactly by Python's json module", "[io]") {

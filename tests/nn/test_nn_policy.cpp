@@ -284,6 +284,16 @@ TEST_CASE("parameter files: round trip, and corrupt / truncated / foreign files 
   CHECK_THROWS_WITH(dial::nn::load_parameters(path, loaded), Catch::Contains("magic"));
   CHECK_THROWS_AS(dial::nn::load_parameters(temp_path("missing.bin"), loaded), dial::IoError);
 
+  // A save that fails (here: its partial file cannot be created) leaves the previous file loadable.
+  write(bytes);
+  std::filesystem::create_directory(path + ".partial");
+  const GaussianPolicy<float> fresh(3, low, high, other, small_config());
+  REQUIRE(fresh.parameters() != policy.parameters());
+  CHECK_THROWS_AS(dial::nn::save_parameters(path, fresh), dial::IoError);
+  std::filesystem::remove(path + ".partial");
+  dial::nn::load_parameters(path, loaded);
+  CHECK(loaded.parameters() == policy.parameters());
+
   // Another architecture or action box is refused, and the target stays unchanged.
   write(bytes);
   auto cfg = small_config();

@@ -17,6 +17,7 @@
 #include <variant>
 #include <vector>
 
+#include "dial/core/atomic_file.hpp"
 #include "dial/core/error.hpp"
 #include "dial/core/types.hpp"
 #include "dial/io/number_format.hpp"
@@ -289,15 +290,13 @@ class Json {
                        {"length", to_json(summary.length)}});
 }
 
-/// Writes `value.dump(indent)` to `path` (created or truncated). Throws IoError when the file cannot be
-/// written, InvalidArgument for values JSON cannot hold (see Json). Nothing is written when dump() throws.
+/// Writes `value.dump(indent)` to `path`, replacing it only once the whole text is written
+/// (write_file_atomically: a failed write leaves the previous file as it was). Throws IoError when the file
+/// cannot be written, InvalidArgument for values JSON cannot hold (see Json). Nothing is written when dump()
+/// throws.
 inline void write_json(const std::string& path, const Json& value, int indent = 2) {
   const std::string text = value.dump(indent);
-  std::ofstream out(path, std::ios::out | std::ios::trunc | std::ios::binary);
-  if (!out) throw IoError(message("write_json: cannot create '", path, "'"));
-  out.write(text.data(), static_cast<std::streamsize>(text.size()));
-  out.close();
-  if (!out) throw IoError(message("write_json: writing '", path, "' failed"));
+  write_file_atomically(path, text, "write_json");
 }
 
 }  // namespace dial::io

@@ -11,6 +11,7 @@
 #include <string>
 #include <vector>
 
+#include "dial/core/atomic_file.hpp"
 #include "dial/core/error.hpp"
 #include "dial/core/types.hpp"
 #include "dial/nn/gaussian_policy.hpp"
@@ -68,7 +69,8 @@ struct Reader {
 };
 }  // namespace detail
 
-/// Writes `blocks` to `path` (replacing it). Throws IoError when the file cannot be written.
+/// Writes `blocks` to `path`, replacing it only once the whole file is written (write_file_atomically: a failed
+/// write leaves the previous file as it was). Throws IoError when the file cannot be written.
 inline void write_parameter_file(const std::string& path, const std::vector<ParameterBlock>& blocks) {
   std::string out("DIALPARM", 8);
   detail::put<std::uint32_t>(out, kParameterFileVersion);
@@ -80,10 +82,7 @@ inline void write_parameter_file(const std::string& path, const std::vector<Para
     for (double v : b.values) detail::put<double>(out, v);
   }
   detail::put<std::uint64_t>(out, detail::fnv1a(out));
-  std::ofstream file(path, std::ios::binary | std::ios::trunc);
-  if (!file) throw IoError(message("cannot open parameter file '", path, "' for writing"));
-  file.write(out.data(), static_cast<std::streamsize>(out.size()));
-  if (!file) throw IoError(message("writing parameter file '", path, "' failed"));
+  write_file_atomically(path, out, "parameter file");
 }
 
 /// Reads every block of `path`. Throws IoError when the file is missing, truncated, of another format or
