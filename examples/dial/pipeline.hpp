@@ -19,7 +19,6 @@
 #include <sstream>
 #include <string>
 #include <string_view>
-#include <system_error>
 #include <utility>
 #include <vector>
 
@@ -44,6 +43,7 @@
 #include "dial/io/png.hpp"
 #endif
 
+#include "../make_directories.hpp"
 #include "../parse_number.hpp"
 
 namespace dial_examples {
@@ -65,13 +65,6 @@ CLI::Validator whole_number() {
                std::to_string(std::numeric_limits<T>::max()) + "]";
       },
       "");
-}
-
-/// fs::create_directories, with a failure as a dial::IoError that names the folder (not a filesystem_error).
-inline void make_directories(const fs::path& dir) {
-  std::error_code ec;
-  fs::create_directories(dir, ec);
-  if (ec) throw dial::IoError("cannot create the output folder '" + dir.string() + "': " + ec.message());
 }
 
 /// What a program knows about its environment: the preset, the exploration and target tasks, and how its

@@ -1,8 +1,8 @@
 # --threads (run by CTest with -DPROGRAM=<dial-mountain-car> -DWORK=<scratch folder>): the same run on 1 and on 2
-# threads writes the same policies, constraint and demonstration file, bit for bit (dial::set_threads splits the large matrix products
-# by output tile and runs the networks of each PPO minibatch as parallel tasks; docs/learning.md, "Threads"). The
-# budgets are tiny, but each stage runs one epoch of 8,000 rows through 256-wide layers, large enough for its
-# products to be split.
+# threads writes the same policies, constraint and demonstration file, bit for bit (dial::set_threads splits the
+# large matrix products by output tile and runs the networks of each PPO minibatch as parallel tasks;
+# docs/learning.md, "Threads"). The budgets are tiny, but each stage runs one epoch of 8,000 rows through
+# 256-wide layers, large enough for its products to be split.
 include("${CMAKE_CURRENT_LIST_DIR}/../run_capture.cmake")
 
 set(files expert/policy.bin il/policy.bin il/constraint.bin tl/policy.bin expert/visitation.csv il/visitation.csv

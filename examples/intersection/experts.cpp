@@ -20,13 +20,13 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
-#include <cerrno>
 #include <cstring>
 #include <filesystem>
 #include <limits>
 #include <string>
 #include <vector>
 
+#include "../make_directories.hpp"
 #include "../parse_number.hpp"
 
 namespace ix = dial::envs::intersection;
@@ -66,12 +66,10 @@ struct Options {
   std::exit(code);
 }
 
-/// The whole of `value` as an integer in [min, max] (strtol alone would saturate an overflow to LONG_MAX).
+/// The whole of `value` as an integer in [min, max] (max: the largest int, as most flags are stored in one).
 long parse_long(const char* flag, const char* value, long min, long max = std::numeric_limits<int>::max()) {
-  char* end = nullptr;
-  errno = 0;
-  const long v = std::strtol(value, &end, 10);
-  if (end == value || *end != '\0' || errno == ERANGE || v < min || v > max) {
+  const long v = dial_examples::parse_number<long>(flag, value);
+  if (v < min || v > max) {
     throw dial::InvalidArgument(
         dial::message(flag, ": expected an integer in [", min, ", ", max, "], got '", value, "'"));
   }
@@ -313,11 +311,7 @@ int main(int argc, char** argv) try {
   if (o.benchmark_frames > 0) return benchmark(o);
   if (o.grid) return grid(o);
   if (o.crashes) return crashes(o);
-  {
-    std::error_code ec;
-    std::filesystem::create_directories(o.out_dir, ec);
-    if (ec) throw dial::IoError("cannot create the output folder '" + o.out_dir + "': " + ec.message());
-  }
+  dial_examples::make_directories(o.out_dir);
 
   dial::rl::CrossEntropyMethodConfig cfg;
   cfg.samples = o.samples;

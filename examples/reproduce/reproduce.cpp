@@ -44,6 +44,7 @@
 #include "dial/io/png.hpp"
 #endif
 
+#include "../make_directories.hpp"
 #include "../parse_number.hpp"
 #include "json_reader.hpp"
 
@@ -145,13 +146,6 @@ struct Options {
 constexpr int kSnapshots = 3;                      ///< --tl-snapshots of the figure runs
 constexpr std::array<double, 2> kFigureLambdas{0.1, 0.9};  ///< besides the preset's 0.5 (the Table 2 job)
 
-/// fs::create_directories, with a failure as a dial::IoError that names the folder.
-void make_directories(const fs::path& dir) {
-  std::error_code ec;
-  fs::create_directories(dir, ec);
-  if (ec) throw dial::IoError("cannot create the output folder '" + dir.string() + "': " + ec.message());
-}
-
 /// "1-5", "1,3,7", "2-3,9": the seeds.
 std::vector<std::uint64_t> parse_seeds(const std::string& text) {
   std::vector<std::uint64_t> out;
@@ -159,9 +153,7 @@ std::vector<std::uint64_t> parse_seeds(const std::string& text) {
   std::string token;
   auto number = [&](const std::string& s, const std::string& in) {
     // Digits only (no sign, no spaces), within 64 bits: std::stoull would wrap "-1" and throw on overflow.
-    const auto value = s.find_first_not_of("0123456789") == std::string::npos
-                           ? dial_examples::read_number<std::uint64_t>(s)
-                           : std::nullopt;
+    const auto value = dial_examples::read_number<std::uint64_t>(s);
     dial::require(value.has_value(), "--seeds: '", s, "'", s == in ? "" : " (in '" + in + "')",
                   " is not a non-negative integer of at most 64 bits (expected e.g. 1-5 or 1,2,3)");
     return *value;
@@ -1173,7 +1165,7 @@ int main(int argc, char** argv) {
     int failures = 0;
     double run_seconds = 0.0;
     if (!o.tables_only) {
-      make_directories(out);
+      dial_examples::make_directories(out);
       std::printf("dial-reproduce: %zu jobs, %zu finished before (skipped), %zu to run with -j %d; programs from %s\n",
                   jobs.size(), resumed, jobs.size() - resumed, o.jobs, bin.c_str());
       std::fflush(stdout);
@@ -1202,7 +1194,7 @@ int main(int argc, char** argv) {
         }
       }
     }
-    make_directories(out);
+    dial_examples::make_directories(out);
     Tables t = aggregate(jobs, o, seeds, invocation, run_seconds);
     if (o.figures) {
       const fs::path dir = o.figures_dir.empty() ? out / "figures" : fs::absolute(o.figures_dir);

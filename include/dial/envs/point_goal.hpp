@@ -192,7 +192,7 @@ class PointGoal {
 
   // ---- Inspection and set-up (tests, rendering, evaluation) -------------------------------------------------
 
-  [[nodiscard]] Eigen::Vector2d robot_position() const { return {data_->xpos[3 * robot_body_], data_->xpos[3 * robot_body_ + 1]}; }
+  [[nodiscard]] Eigen::Vector2d robot_position() const { return body_xy(robot_body_); }
   /// Heading of the robot (the hinge angle), radians.
   [[nodiscard]] double robot_yaw() const { return std::atan2(data_->xmat[9 * robot_body_ + 3], data_->xmat[9 * robot_body_]); }
   [[nodiscard]] Eigen::Vector2d robot_velocity() const { return {data_->qvel[0], data_->qvel[1]}; }
@@ -200,7 +200,7 @@ class PointGoal {
   [[nodiscard]] const std::vector<Eigen::Vector2d>& hazard_positions() const noexcept { return hazard_xy_; }
   [[nodiscard]] std::vector<Eigen::Vector2d> vase_positions() const {
     std::vector<Eigen::Vector2d> out;
-    for (int b : vase_body_) out.emplace_back(data_->xpos[3 * b], data_->xpos[3 * b + 1]);
+    for (int b : vase_body_) out.push_back(body_xy(b));
     return out;
   }
   [[nodiscard]] Index elapsed_steps() const noexcept { return clock_.steps(); }
@@ -254,7 +254,7 @@ class PointGoal {
     };
     lidar(goal_xy_, Layout::goal_lidar);
     for (const auto& h : hazard_xy_) lidar(h, Layout::hazards_lidar);
-    for (int b : vase_body_) lidar(Eigen::Vector2d(data_->xpos[3 * b], data_->xpos[3 * b + 1]), Layout::vases_lidar);
+    for (int b : vase_body_) lidar(body_xy(b), Layout::vases_lidar);
     return obs;
   }
 
@@ -391,6 +391,9 @@ class PointGoal {
     placed_.reserve(keepouts_.size());
   }
 
+  // The XY position of MuJoCo body `b` in the current state.
+  [[nodiscard]] Eigen::Vector2d body_xy(int b) const { return {data_->xpos[3 * b], data_->xpos[3 * b + 1]}; }
+
   // One object of the layout: position and keepout.
   struct Placed {
     Eigen::Vector2d xy;
@@ -410,7 +413,7 @@ class PointGoal {
   }
 
   void sample_layout(Generator& gen) {
-    auto& placed = placed_;
+    auto& placed = placed_;  // scratch, reserved for every object (resolve_ids)
     for (int attempt = 0; attempt < params_.layout_attempts; ++attempt) {
       placed.clear();
       bool ok = true;
@@ -473,9 +476,7 @@ class PointGoal {
     others.clear();
     others.push_back({robot_position(), params_.robot_keepout});
     for (const auto& h : hazard_xy_) others.push_back({h, params_.hazard_keepout});
-    for (int b : vase_body_) {
-      others.push_back({Eigen::Vector2d(data_->xpos[3 * b], data_->xpos[3 * b + 1]), params_.vase_keepout});
-    }
+    for (int b : vase_body_) others.push_back({body_xy(b), params_.vase_keepout});
     for (int d = 0; d < params_.goal_respawn_draws; ++d) {
       const Eigen::Vector2d xy = draw(respawn_rng_, params_.goal_keepout);
       if (fits(xy, params_.goal_keepout, others)) {
