@@ -396,3 +396,60 @@ TEST_CASE("re-evaluating entropy, KL and gradient with new weights does not allo
   REQUIRE(dial_test::allocations_during([&] { control = new std::vector<double>(8); }) >= 1);
   delete control;
 }
+
+TEST_CASE("points of huge or tiny magnitude raise NumericalError instead of an infinite or floored entropy",
+          "[entropy]") {
+  for (const KnnBackend backend : {KnnBackend::kd_tree, KnnBackend::brute_force}) {
+    KnnEntropyConfig config;
+    config.backend = backend;
+    KnnEntropy estimator(config);
+    INFO("backend " << dial::entropy::to_string(backend));
+    // Two clusters at -1e308 and +1e308 in the first coordinate: the neighbour distances (second coordinate)
+    // are finite, the coordinate extent (2e308) is not (the entropy was +inf before).
+    Matrix clusters = uniform_points(20, 2, 9);
+    for (Index i = 0; i < 20; ++i) clusters(i, 0) = i < 10 ? -1e308 : 1e308;
+    try {
+      estimator.prepare(clusters);
+      FAIL("an overflowing extent accepted, entropy " << estimator.entropy());
+    } catch (const dial::NumericalError& e) {
+      REQUIRE(message_contains(e, "overflow"));
+    }
+    // Coordinates of magnitude 1.7e308: the squared distances overflow.
+    Matrix huge(8, 1);
+    for (Index i = 0; i < 8; ++i) huge(i, 0) = (i % 2 ? 1.7e308 : -1.7e308) * (1.0 - static_cast<double>(i) * 1e-3);
+    REQUIRE_THROWS_AS(estimator.prepare(huge), dial::NumericalError);
+    // Distinct points 1e-165 apart: the squared distances underflow to 0 and every radius would be floored.
+    const Matrix tiny = uniform_points(50, 2, 5) * 1e-165;
+    try {
+      estimator.prepare(tiny);
+      FAIL("underflowed distances accepted, zero radii " << estimator.zero_radius_count());
+    } catch (const dial::NumericalError& e) {
+      REQUIRE(message_contains(e, "underflows"));
+    }
+    // With an explicit floor above the underflow the floored radii are the documented result.
+    KnnEntropyConfig floored = config;
+    floored.radius_floor = 1e-100;
+    KnnEntropy with_floor(floored);
+    with_floor.prepare(tiny);
+    REQUIRE(with_floor.zero_radius_count() == 50);
+    // 1e-150 apart is still fine (squared distances near 1e-300, normal doubles): the scaled entropy.
+    const Matrix unit = uniform_points(50, 2, 5);
+    estimator.prepare(unit);
+    const double reference = estimator.entropy();
+    estimator.prepare(unit * 1e-150);
+    REQUIRE(estimator.entropy() == Approx(reference + 2.0 * std::log(1e-150)).epsilon(1e-12));
+  }
+}
+
+TEST_CASE("the configuration is validated at construction, whichever backend runs", "[entropy]") {
+  KnnEntropyConfig bad_block;
+  bad_block.backend = KnnBackend::kd_tree;
+  bad_block.brute_force.row_block = 0;
+  REQUIRE_THROWS_WITH(KnnEntropy(bad_block), Catch::Contains("block sizes must be positive, got 0"));
+  KnnEntropyConfig bad_extra;
+  bad_extra.brute_force.extra_candidates = -1;
+  REQUIRE_THROWS_AS(KnnEntropy(bad_extra), dial::InvalidArgument);
+  KnnEntropyConfig bad_backend;
+  bad_backend.backend = static_cast<KnnBackend>(7);
+  REQUIRE_THROWS_WITH(KnnEntropy(bad_backend), Catch::Contains("backend") && Catch::Contains("7"));
+}

@@ -366,3 +366,55 @@ TEST_CASE("the smallest batches (M = k+1, k+2) work on both backends", "[entropy
     }
   }
 }
+
+TEST_CASE("squared distances that overflow raise NumericalError on both backends, never garbage", "[entropy]") {
+  // Spacing 1e155: every squared distance overflows to +inf; nanoflann then finds only the point itself.
+  Matrix spread(8, 1);
+  for (Index i = 0; i < 8; ++i) spread(i, 0) = static_cast<double>(i - 4) * 1e155;
+  NeighbourTable table;
+  BruteForceWorkspace workspace;
+  REQUIRE_THROWS_AS(dial::entropy::kd_tree_neighbours(spread, 4, table), dial::NumericalError);
+  REQUIRE_THROWS_WITH(dial::entropy::kd_tree_neighbours(spread, 4, table), Catch::Contains("overflow"));
+  REQUIRE_THROWS_AS(dial::entropy::brute_force_neighbours(spread, 4, table, workspace), dial::NumericalError);
+  // Finite coordinates of magnitude 1.7e308: the column mean or the differences overflow.
+  Matrix huge(8, 1);
+  for (Index i = 0; i < 8; ++i) huge(i, 0) = (i % 2 ? 1.7e308 : -1.7e308) * (1.0 - static_cast<double>(i) * 1e-3);
+  REQUIRE_THROWS_AS(dial::entropy::kd_tree_neighbours(huge, 4, table), dial::NumericalError);
+  REQUIRE_THROWS_AS(dial::entropy::brute_force_neighbours(huge, 4, table, workspace), dial::NumericalError);
+  // Just below the overflow the backends still agree with the naive search.
+  const Matrix x = random_points(40, 2, 17, true);
+  const Matrix big = x * 1e153;
+  const NeighbourTable expected = naive_neighbours(big, 4);
+  dial::entropy::kd_tree_neighbours(big, 4, table);
+  REQUIRE(table.indices == expected.indices);
+  (void)dial::entropy::brute_force_neighbours(big, 4, table, workspace);
+  REQUIRE(table.indices == expected.indices);
+}
+
+TEST_CASE("brute force: extra_candidates near INT_MAX does not overflow", "[entropy]") {
+  const Matrix x = random_points(30, 3, 23, true);
+  const NeighbourTable expected = naive_neighbours(x, 4);
+  NeighbourTable table;
+  BruteForceWorkspace workspace;
+  dial::entropy::BruteForceConfig config;
+  config.extra_candidates = std::numeric_limits<int>::max();  // k + 1 + extra overflowed int before
+  (void)dial::entropy::brute_force_neighbours(x, 4, table, workspace, config);
+  REQUIRE(table.indices == expected.indices);
+  require_same_distances(table, expected);
+}
+
+TEST_CASE("importance weights: a trajectory length near INT64_MAX is a DimensionError naming it", "[entropy]") {
+  Vector log_ratios = Vector::Zero(1);
+  Vector w(1);
+  const Index huge = std::numeric_limits<Index>::max();
+  const std::vector<Span> first{{1, huge}};
+  REQUIRE_THROWS_AS(dial::entropy::importance_weights(log_ratios, first, w), dial::DimensionError);
+  REQUIRE_THROWS_WITH(dial::entropy::importance_weights(log_ratios, first, w),
+                      Catch::Contains("length 9223372036854775807"));
+  // begin matches, but next + length would overflow (it wrapped to a negative row count before).
+  const std::vector<Span> second{{0, 1}, {1, huge}};
+  REQUIRE_THROWS_WITH(dial::entropy::importance_weights(log_ratios, second, w),
+                      Catch::Contains("length 9223372036854775807") && Catch::Contains("beyond the batch of 1 rows"));
+  Vector g = Vector::Zero(1), c(1);
+  REQUIRE_THROWS_AS(dial::entropy::log_prob_coefficients(log_ratios, g, second, c), dial::DimensionError);
+}

@@ -9,6 +9,7 @@
 #include <limits>
 #include <vector>
 
+#include "dial/core/error.hpp"
 #include "dial/core/types.hpp"
 #include "dial/entropy/neighbours.hpp"
 
@@ -110,15 +111,26 @@ inline BruteForceStats brute_force_neighbours(MatrixCRef points, int k, Neighbou
   const Index m = points.rows();
   const Index d = points.cols();
   const int kk = k + 1;
-  const int capacity = static_cast<int>(std::min<Index>(m, kk + config.extra_candidates));
+  // In Index: kk + extra_candidates overflows int for extra_candidates near INT_MAX.
+  const int capacity = static_cast<int>(std::min<Index>(m, static_cast<Index>(kk) + config.extra_candidates));
   BruteForceStats stats;
   out.resize(m, k);
 
   // Centre (less cancellation in |x|^2 + |y|^2 - 2 x.y) and scale by a power of two to [-1, 1] (no float
   // overflow or underflow trouble; power-of-two scaling is exact in both precisions).
   const Eigen::RowVectorXd mean = points.colwise().mean();
+  for (Index c = 0; c < d; ++c) {
+    if (!std::isfinite(mean(c))) {
+      throw NumericalError(message("brute_force_neighbours: the mean of column ", c, " overflows (got ", mean(c),
+                                   "): coordinates too large; rescale the points"));
+    }
+  }
   double max_abs = 0.0;
   for (Index i = 0; i < m; ++i) max_abs = std::max(max_abs, (points.row(i) - mean).cwiseAbs().maxCoeff());
+  if (!std::isfinite(max_abs)) {
+    throw NumericalError(message("brute_force_neighbours: coordinates minus their column mean overflow (got ",
+                                 max_abs, "); rescale the points"));
+  }
   int exponent = 0;
   if (max_abs > 0.0) std::frexp(max_abs, &exponent);  // max_abs < 2^exponent
   const double scale = std::ldexp(1.0, -exponent);
@@ -204,6 +216,10 @@ inline BruteForceStats brute_force_neighbours(MatrixCRef points, int k, Neighbou
       }
     }
     detail::put_self_first(i, idx, dist, kk);
+    if (!std::isfinite(dist[kk - 1])) {
+      throw NumericalError(message("brute_force_neighbours: squared distance from point ", i, " to its neighbour ",
+                                   idx[kk - 1], " overflows (got ", dist[kk - 1], "); rescale the points"));
+    }
   }
   return stats;
 }

@@ -32,9 +32,13 @@ void require_tiling(const Views& views, Index rows, std::string_view who) {
   for (const auto& view : views) {
     const auto begin = static_cast<Index>(view.begin);
     const auto length = static_cast<Index>(view.length);
-    require<DimensionError>(begin == next && length >= 0, who, ": trajectory ", count, " covers rows [", begin, ", ",
-                            begin + length, "), expected it to start at row ", next,
-                            " (trajectories must tile the batch in order)");
+    // No begin + length here: a huge length would overflow (next <= rows holds throughout, so next += length
+    // cannot overflow once length <= rows - next).
+    require<DimensionError>(begin == next && length >= 0, who, ": trajectory ", count, " starts at row ", begin,
+                            " with length ", length, ", expected it to start at row ", next,
+                            " with a non-negative length (trajectories must tile the batch in order)");
+    require<DimensionError>(length <= rows - next, who, ": trajectory ", count, " starts at row ", begin,
+                            " with length ", length, ", beyond the batch of ", rows, " rows");
     next += length;
     ++count;
   }

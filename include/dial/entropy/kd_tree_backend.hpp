@@ -7,6 +7,7 @@
 
 #include <nanoflann.hpp>
 
+#include "dial/core/error.hpp"
 #include "dial/core/types.hpp"
 #include "dial/entropy/neighbours.hpp"
 
@@ -66,6 +67,13 @@ void kd_tree_search(const RowMajorPoints& points, int k, NeighbourTable& out, st
     nanoflann::KNNResultSet<double, std::uint32_t, std::size_t> result(static_cast<std::size_t>(kk));
     result.init(found_index, found_d2);
     tree.findNeighbors(result, points.row(i), parameters);
+    // nanoflann keeps only neighbours closer than +inf: where squared distances overflow (coordinates ~1e154
+    // apart) it finds fewer than k + 1, and the rest of the buffers would be uninitialised.
+    if (result.size() < static_cast<std::size_t>(kk)) {
+      throw NumericalError(message("kd_tree_neighbours: found only ", result.size(), " of ", kk,
+                                   " neighbours (itself included) for point ", i,
+                                   ": squared distances overflow to infinity; rescale the points"));
+    }
     NeighbourIndex* idx = out.indices.row(i).data();
     double* d2 = out.squared_distances.row(i).data();
     for (int m = 0; m < kk; ++m) {

@@ -70,6 +70,16 @@ class KnnEntropy {
     require_positive("KnnEntropy weight_sum_tolerance", config_.weight_sum_tolerance);
     require(config_.kd_tree_leaf_size >= 1, "KnnEntropy: kd_tree_leaf_size must be positive, got ",
             config_.kd_tree_leaf_size);
+    require(config_.backend == KnnBackend::automatic || config_.backend == KnnBackend::kd_tree ||
+                config_.backend == KnnBackend::brute_force,
+            "KnnEntropy: backend must be automatic, kd_tree or brute_force, got the value ",
+            static_cast<int>(config_.backend));
+    // Checked here too (not only when the brute force runs), so a bad configuration fails at construction.
+    require(config_.brute_force.row_block >= 1 && config_.brute_force.column_block >= 1,
+            "KnnEntropy: brute_force block sizes must be positive, got ", config_.brute_force.row_block, " x ",
+            config_.brute_force.column_block);
+    require(config_.brute_force.extra_candidates >= 0,
+            "KnnEntropy: brute_force.extra_candidates must be non-negative, got ", config_.brute_force.extra_candidates);
     bias_ = std::log(static_cast<double>(config_.k)) - digamma_of_integer(config_.k);
   }
 
@@ -98,6 +108,8 @@ class KnnEntropy {
     double floor = config_.radius_floor;
     if (floor == 0.0) {
       const double extent = (points.colwise().maxCoeff() - points.colwise().minCoeff()).maxCoeff();
+      require<NumericalError>(std::isfinite(extent), "KnnEntropy::prepare: the coordinate extent of the batch ",
+                              "overflows (got ", extent, "); rescale the points");
       floor = extent > 0.0 ? 1e-10 * extent : std::numeric_limits<double>::min();
     }
     radius_floor_ = floor;
@@ -107,8 +119,21 @@ class KnnEntropy {
     log_volume_.resize(m);
     zero_radius_count_ = 0;
     double sum = 0.0;
+    // A squared distance below 2^-1048 (a denormal with fewer than 26 significant bits, or 0) has underflowed:
+    // it can be trusted only where the floor replaces it anyway or where the two points coincide.
+    constexpr double kUnderflow = 0x1.0p-1048;
+    const bool underflow_matters = floor < 0x1.0p-524;
     for (Index i = 0; i < m; ++i) {
-      double log_radius = 0.5 * std::log(table_.squared_distances(i, config_.k));  // -inf for R = 0
+      const double d2 = table_.squared_distances(i, config_.k);
+      require<NumericalError>(std::isfinite(d2), "KnnEntropy::prepare: squared distance of point ", i,
+                              " to its k-th neighbour overflows (got ", d2, "); rescale the points");
+      if (underflow_matters && d2 < kUnderflow) {
+        const Index j = table_.indices(i, config_.k);
+        require<NumericalError>((points.row(i).array() == points.row(j).array()).all(),
+                                "KnnEntropy::prepare: squared distance between the distinct points ", i, " and ", j,
+                                " underflows (got ", d2, ", radius floor ", floor, "); rescale the points");
+      }
+      double log_radius = 0.5 * std::log(d2);  // -inf for R = 0
       if (!(log_radius >= log_floor)) {
         log_radius = log_floor;
         ++zero_radius_count_;
