@@ -437,3 +437,81 @@ TEST_CASE("the docs/math.md example", "[math]") {
   CHECK(one.d_b < 0.0);
   CHECK(kl > 0.0);
 }
+
+TEST_CASE("beta_cvar: thin tails of concentrated Betas at tiny lambda match the closed forms, no cancellation",
+          "[math]") {
+  // Beta(a, 1) lower CVaR = a/(a+1) lambda^(1/a), d/da = lambda^(1/a) [1/(a+1)^2 - ln(lambda) / (a (a+1))];
+  // by symmetry the upper CVaR of Beta(1, b) is 1 - b/(b+1) lambda^(1/b) = -expm1(L/b) + exp(L/b)/(b+1).
+  // Here the mirror series is the cheaper one and the requested tail followed from the mean by a subtraction
+  // that cancelled (beta_cvar(1e4, 1, 1e-20) gave 0, beta_upper_cvar(1, 1e4, 1e-20) gave 0).
+  // (a = 1e6 costs about 1e6 series terms per call: checked once below, without the differences.)
+  for (const double a : {3e3, 1e4}) {
+    for (const double lambda : {1e-8, 1e-12, 1e-20}) {
+      INFO("a = " << a << ", lambda = " << lambda);
+      const double log_lambda = std::log(lambda);
+      const double q = std::exp(log_lambda / a);
+      const auto g = dial::math::beta_cvar_with_gradient(a, 1.0, lambda);
+      CHECK(g.value == Approx(a * q / (a + 1)).epsilon(1e-13));
+      CHECK(beta_cvar(a, 1.0, lambda) == g.value);
+      CHECK(g.d_a == Approx(q * (1.0 / ((a + 1) * (a + 1)) - log_lambda / (a * (a + 1)))).epsilon(1e-9));
+      const auto u = dial::math::beta_upper_cvar_with_gradient(1.0, a, lambda);
+      CHECK(u.value == Approx(-std::expm1(log_lambda / a) + q / (a + 1)).epsilon(1e-11));
+      CHECK(beta_upper_cvar(1.0, a, lambda) == u.value);
+      CHECK(u.d_b == Approx(-g.d_a).epsilon(1e-9));
+      // Central differences of both partial derivatives (relative steps 1e-5 in the large shape, 1e-4 in the other).
+      for (const bool upper : {false, true}) {
+        const double big = a, h_big = a * 1e-5, h_one = 1e-4;
+        const auto f = [&](double p, double r) {
+          return upper ? beta_upper_cvar(r, p, lambda) : beta_cvar(p, r, lambda);
+        };
+        const double d_big = (f(big + h_big, 1.0) - f(big - h_big, 1.0)) / (2 * h_big);
+        const double d_one = (f(big, 1.0 + h_one) - f(big, 1.0 - h_one)) / (2 * h_one);
+        const auto r = upper ? u : g;
+        CHECK((upper ? r.d_b : r.d_a) == Approx(d_big).epsilon(1e-5));
+        CHECK((upper ? r.d_a : r.d_b) == Approx(d_one).epsilon(1e-5));
+      }
+    }
+  }
+  {
+    const double a = 1e6, lambda = 1e-10, q = std::exp(std::log(lambda) / a);
+    const auto g = dial::math::beta_cvar_with_gradient(a, 1.0, lambda);
+    CHECK(g.value == Approx(a * q / (a + 1)).epsilon(1e-13));
+    CHECK(g.d_a == Approx(q * (1.0 / ((a + 1) * (a + 1)) - std::log(lambda) / (a * (a + 1)))).epsilon(1e-9));
+  }
+  // Further cases of the audit: in range and on the right side of the quantile, never 0, negative or > 1.
+  for (const auto& [a, b, lambda] : {std::tuple{0.05, 1e5, 1e-20}, std::tuple{1e-6, 1e8, 1e-300},
+                                     std::tuple{4.0, 1e4, 1e-12}, std::tuple{100.0, 1e4, 1e-10}}) {
+    INFO("a = " << a << ", b = " << b << ", lambda = " << lambda);
+    double complement = 0.0;
+    const double q = dial::math::detail::upper_quantile(a, b, lambda, complement);
+    const double v = beta_upper_cvar(a, b, lambda);
+    CHECK(v >= q);
+    CHECK(v <= 1.0);
+    CHECK(beta_cvar(b, a, lambda) == Approx(1.0 - v).epsilon(1e-12));
+  }
+  // Where the direct sum needs more than the series' 1e7 terms: a NumericalError naming the call (it was
+  // 1.000000082 > 1 before), never a value out of range.
+  try {
+    const double v = beta_cvar(1e8, 1.0, 1e-10);
+    CHECK(v == Approx(1e8 / (1e8 + 1) * std::exp(std::log(1e-10) / 1e8)).epsilon(1e-12));
+  } catch (const dial::NumericalError& e) {
+    CHECK_THAT(e.what(), Catch::Contains("beta_cvar(a=100000000, b=1, lambda=1e-10)"));
+  }
+}
+
+TEST_CASE("beta kernels: shapes whose sum overflows are refused, huge ones raise NumericalError", "[math]") {
+  using Catch::Contains;
+  // a = b = 1e308 aborted inside Boost (an assertion in ibeta_fraction2) in assert builds.
+  CHECK_THROWS_WITH(beta_cvar(1e308, 1e308, 0.3), Contains("beta_cvar: a + b must be finite") && Contains("1e+308"));
+  CHECK_THROWS_AS(dial::math::beta_var(1e308, 1e308, 0.3), dial::InvalidArgument);
+  CHECK_THROWS_AS(dial::math::beta_upper_cvar_with_gradient(1.5e308, 1e308, 0.3), dial::InvalidArgument);
+  CHECK_THROWS_AS(dial::math::beta_kl(1e308, 1e308, 1.0, 1.0), dial::InvalidArgument);
+  CHECK_THROWS_WITH(dial::math::beta_kl(1.0, 1.0, 1e308, 1e308), Contains("a0 + b0 must be finite"));
+  Eigen::ArrayXd a(2), b(2), out(2);
+  a << 1.0, 1e308;
+  b << 1.0, 1e308;
+  CHECK_THROWS_WITH(dial::math::beta_cvar(a, b, 0.3, out), Contains("a[1] + b[1] must be finite"));
+  // Boost's quantile is NaN (no error) for a = b = 1e200: refused instead of returned.
+  CHECK_THROWS_AS(dial::math::beta_var(1e200, 1e200, 0.3), dial::NumericalError);
+  CHECK_THROWS_AS(beta_cvar(1e200, 1e200, 0.3), dial::NumericalError);
+}

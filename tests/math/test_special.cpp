@@ -7,6 +7,7 @@
 #include <boost/math/special_functions/gamma.hpp>
 #include <boost/math/special_functions/trigamma.hpp>
 #include <cmath>
+#include <utility>
 #include <vector>
 
 #include "dial/math/ibeta_derivatives.hpp"
@@ -171,4 +172,33 @@ TEST_CASE("ibeta_derivatives: closed forms and edge values", "[math]") {
   CHECK(one.d_b == 0.0);
   CHECK_THROWS_AS(dial::math::ibeta_derivatives(0.0, 3.0, 0.5), dial::InvalidArgument);
   CHECK_THROWS_WITH(dial::math::ibeta_derivatives(1.0, 3.0, 2.0), Catch::Contains("x must lie in [0, 1], got 2"));
+}
+
+TEST_CASE("ibeta_derivatives: tiny lower tails and small shapes keep their relative accuracy", "[math]") {
+  // Far below the bulk of a concentrated Beta(a, 1) the mirror series is the cheaper one; 1 - (upper tail)
+  // gave -2.2e-16 for I_0.996(1e4, 1) = 3.9e-18 before. I_x(a, 1) = x^a, dI/da = x^a ln x.
+  for (const auto& [a, x] : {std::pair{1e4, 0.996}, std::pair{1e5, 0.999}, std::pair{3e3, 0.99}}) {
+    INFO("a = " << a << ", x = " << x);
+    const auto d = dial::math::ibeta_derivatives(a, 1.0, x);
+    const double exact = std::exp(a * std::log(x));
+    CHECK(d.value > 0.0);
+    CHECK(d.value == Approx(exact).epsilon(1e-11));
+    CHECK(d.d_a == Approx(exact * std::log(x)).epsilon(1e-10));
+  }
+  // Small a: slope_a - 1/a cancelled (-psi(a) ~ 1/a); I_0.5(a, 1) = 0.5^a, dI/da = 0.5^a ln 0.5.
+  for (const double a : {1e-4, 1e-6, 1e-10, 1e-14, 1e-20}) {
+    INFO("a = " << a);
+    const auto d = dial::math::ibeta_derivatives(a, 1.0, 0.5);
+    CHECK(d.value == Approx(std::pow(0.5, a)).epsilon(1e-13));
+    CHECK(d.d_a == Approx(std::pow(0.5, a) * std::log(0.5)).epsilon(1e-13));
+  }
+  // Small b on the mirror side (I_0.9(1, b) is summed as 1 - I_0.1(b, 1)): dI/db = -(1 - x)^b ln(1 - x).
+  for (const double b : {1e-4, 1e-5}) {
+    INFO("b = " << b);
+    const auto d = dial::math::ibeta_derivatives(1.0, b, 0.9);
+    CHECK(d.value == Approx(-std::expm1(b * std::log(0.1))).epsilon(1e-11));
+    CHECK(d.d_b == Approx(-std::pow(0.1, b) * std::log(0.1)).epsilon(1e-13));
+  }
+  // a + b must not overflow.
+  CHECK_THROWS_WITH(dial::math::ibeta_derivatives(1e308, 1e308, 0.5), Catch::Contains("a + b must be finite"));
 }

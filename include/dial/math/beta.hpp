@@ -43,12 +43,54 @@ struct TailMoments {
   double upper_d_a = 0.0, upper_d_b = 0.0;
 };
 
+/// Below this fraction of the mean, the tail that follows from the mean by subtraction (mean - p E[X | X <= x]
+/// or mean - pc E[X | X > x]) has lost more than 20 bits to cancellation: that tail is then summed directly
+/// from its own series instead (its rounding error would otherwise exceed about 2^20 eps relative).
+inline constexpr double kTailCancellation = 0x1.0p-20;
+
+/// The lower tail summed directly from the series of (a, b, x): E[X | X <= x] and its derivatives.
+template <bool WithGradient>
+inline void lower_tail_direct(double a, double b, double x, double slope_a, double slope_b, TailMoments& m) {
+  // Lower tail: p = prefix S / a and E[X; X <= x] = prefix (S - 1) / (a + b).
+  const double apb = a + b;
+  const double inv_apb2 = 1.0 / (apb * apb);
+  const auto s = beta_series<WithGradient>(a, b, x);
+  m.lower_mean = a * s.sum_minus_one / (apb * s.sum);
+  if constexpr (WithGradient) {
+    const double scaled = a / s.sum;  // prefix / p
+    const double k = scaled * (s.sum_minus_one / apb - x * s.sum / a);
+    m.lower_d_a = k * slope_a + scaled * (s.d_first / apb - s.sum_minus_one * inv_apb2 - x * s.d_first / a +
+                                          x * s.sum / (a * a));
+    m.lower_d_b = k * slope_b + scaled * (s.d_second / apb - s.sum_minus_one * inv_apb2 - x * s.d_second / a);
+  }
+}
+
+/// The upper tail summed directly from the mirror series of (b, a, y): E[X | X > x] and its derivatives.
+template <bool WithGradient>
+inline void upper_tail_direct(double a, double b, double y, double slope_a, double slope_b, TailMoments& m) {
+  // Mirror: 1 - X ~ Beta(b, a); S' is the series of (b, a, y), d_first = dS'/db, d_second = dS'/da.
+  // pc = prefix S' / b and E[X; X > x] = pc - E[1 - X; X > x] = prefix (a S' / b + 1) / (a + b).
+  const double apb = a + b;
+  const double inv_apb2 = 1.0 / (apb * apb);
+  const auto s = beta_series<WithGradient>(b, a, y);
+  m.upper_mean = (a + b / s.sum) / apb;
+  if constexpr (WithGradient) {
+    const double scaled = b / s.sum;  // prefix / pc
+    const double u = scaled * (y * s.sum / b - s.sum_minus_one / apb);
+    m.upper_d_b = u * slope_b - scaled * (s.d_first / apb - s.sum_minus_one * inv_apb2 - y * s.d_first / b +
+                                          y * s.sum / (b * b));
+    m.upper_d_a = u * slope_a - scaled * (s.d_second / apb - s.sum_minus_one * inv_apb2 - y * s.d_second / b);
+  }
+}
+
 /// x and y = 1 - x must both be accurate (as ibeta_inv returns them), and p = I_x(a, b), pc = 1 - p the two tail
 /// probabilities the quantile was solved for. The Beta prefix x^a y^b / B(a, b) is normalised through the tail
 /// probability of the series in use (prefix = a p / S or b pc / S'), so no lbeta or power is evaluated and the
 /// result is the exact conditional moment at the computed quantile. The tail on the side of the faster series is
-/// summed directly (positive terms only); the other follows from the mean. docs/math.md has the algebra.
-template <bool WithGradient>
+/// summed directly (positive terms only); the other follows from the mean, unless that subtraction cancels
+/// (kTailCancellation) on the side the caller asks for (`Upper`), which is then summed directly too.
+/// docs/math.md has the algebra.
+template <bool WithGradient, bool Upper>
 [[nodiscard]] inline TailMoments tail_moments(double a, double b, double x, double y, double p, double pc) {
   TailMoments m;
   const double apb = a + b;
@@ -75,33 +117,37 @@ template <bool WithGradient>
     slope_a = log_x - boost::math::digamma(a, BoostPolicy()) + psi_ab;
     slope_b = log_y - boost::math::digamma(b, BoostPolicy()) + psi_ab;
   }
-  const double inv_apb2 = 1.0 / (apb * apb);
+  // The requested tail summed directly where the subtraction cancels; its series may be too long (1e7 terms).
+  const auto direct = [&](auto&& sum) {
+    try {
+      sum();
+    } catch (const NumericalError& e) {
+      throw NumericalError(message("dial::math::", Upper ? "beta_upper_cvar" : "beta_cvar", "(a=", a, ", b=", b,
+                                   ", lambda=", Upper ? pc : p, "): the tail is too thin to follow from the mean ",
+                                   "without cancellation, and summing it directly failed: ", e.what()));
+    }
+  };
   if (use_lower_series(a, b, x, y)) {
-    // Lower tail: p = prefix S / a and E[X; X <= x] = prefix (S - 1) / (a + b).
-    const auto s = beta_series<WithGradient>(a, b, x);
-    m.lower_mean = a * s.sum_minus_one / (apb * s.sum);
-    m.upper_mean = (mean - p * m.lower_mean) / pc;
+    lower_tail_direct<WithGradient>(a, b, x, slope_a, slope_b, m);
+    const double rest = mean - p * m.lower_mean;  // pc E[X | X > x]
+    if (Upper && !(rest > kTailCancellation * mean)) {
+      direct([&] { upper_tail_direct<WithGradient>(a, b, y, slope_a, slope_b, m); });
+      return m;
+    }
+    m.upper_mean = rest / pc;
     if constexpr (WithGradient) {
-      const double scaled = a / s.sum;  // prefix / p
-      const double k = scaled * (s.sum_minus_one / apb - x * s.sum / a);
-      m.lower_d_a = k * slope_a + scaled * (s.d_first / apb - s.sum_minus_one * inv_apb2 - x * s.d_first / a +
-                                            x * s.sum / (a * a));
-      m.lower_d_b = k * slope_b + scaled * (s.d_second / apb - s.sum_minus_one * inv_apb2 - x * s.d_second / a);
       m.upper_d_a = (mean_d_a - p * m.lower_d_a) / pc;
       m.upper_d_b = (mean_d_b - p * m.lower_d_b) / pc;
     }
   } else {
-    // Mirror: 1 - X ~ Beta(b, a); S' is the series of (b, a, y), d_first = dS'/db, d_second = dS'/da.
-    // pc = prefix S' / b and E[X; X > x] = pc - E[1 - X; X > x] = prefix (a S' / b + 1) / (a + b).
-    const auto s = beta_series<WithGradient>(b, a, y);
-    m.upper_mean = (a + b / s.sum) / apb;
-    m.lower_mean = (mean - pc * m.upper_mean) / p;
+    upper_tail_direct<WithGradient>(a, b, y, slope_a, slope_b, m);
+    const double rest = mean - pc * m.upper_mean;  // p E[X | X <= x]
+    if (!Upper && !(rest > kTailCancellation * mean)) {
+      direct([&] { lower_tail_direct<WithGradient>(a, b, x, slope_a, slope_b, m); });
+      return m;
+    }
+    m.lower_mean = rest / p;
     if constexpr (WithGradient) {
-      const double scaled = b / s.sum;  // prefix / pc
-      const double u = scaled * (y * s.sum / b - s.sum_minus_one / apb);
-      m.upper_d_b = u * slope_b - scaled * (s.d_first / apb - s.sum_minus_one * inv_apb2 - y * s.d_first / b +
-                                            y * s.sum / (b * b));
-      m.upper_d_a = u * slope_a - scaled * (s.d_second / apb - s.sum_minus_one * inv_apb2 - y * s.d_second / b);
       m.lower_d_a = (mean_d_a - pc * m.upper_d_a) / p;
       m.lower_d_b = (mean_d_b - pc * m.upper_d_b) / p;
     }
@@ -116,6 +162,18 @@ inline void check_shape(std::string_view function, std::string_view name, double
       message(function, ": ", name, "[", index, "] must be positive and finite, got ", value));
 }
 
+/// a + b must not overflow (Boost's incomplete-beta inverse aborts on an assertion for a = b = 1e308).
+inline void check_sum(std::string_view function, double a, double b, Index index = -1,
+                      std::string_view a_name = "a", std::string_view b_name = "b") {
+  if (std::isfinite(a + b)) return;
+  if (index < 0) {
+    throw InvalidArgument(message(function, ": ", a_name, " + ", b_name, " must be finite, got ", a_name, "=", a, ", ",
+                                  b_name, "=", b));
+  }
+  throw InvalidArgument(message(function, ": ", a_name, "[", index, "] + ", b_name, "[", index,
+                                "] must be finite, got ", a, " and ", b));
+}
+
 inline void check_level(std::string_view function, double lambda, Index index = -1) {
   if (lambda > 0.0 && lambda <= 1.0) return;
   if (index < 0) throw InvalidArgument(message(function, ": lambda must lie in (0, 1], got ", lambda));
@@ -125,26 +183,39 @@ inline void check_level(std::string_view function, double lambda, Index index = 
 inline void check_beta(std::string_view function, double a, double b, double lambda, Index index = -1) {
   check_shape(function, "a", a, index);
   check_shape(function, "b", b, index);
+  check_sum(function, a, b, index);
   check_level(function, lambda, index);
 }
 
 /// Lower quantile with its accurate complement, Boost errors mapped to dial::Error (arguments already checked).
+/// Boost returns NaN (no error) for some huge shapes (a = b = 1e200): refused, naming the arguments.
 [[nodiscard]] inline double lower_quantile(double a, double b, double lambda, double& complement) {
-  return guarded([&] { return boost::math::ibeta_inv(a, b, lambda, &complement, BoostPolicy()); },
-                 [&] { return message("dial::math::beta_var(a=", a, ", b=", b, ", lambda=", lambda, ")"); });
+  const double x = guarded([&] { return boost::math::ibeta_inv(a, b, lambda, &complement, BoostPolicy()); },
+                           [&] { return message("dial::math::beta_var(a=", a, ", b=", b, ", lambda=", lambda, ")"); });
+  if (!(x >= 0.0 && x <= 1.0 && complement >= 0.0 && complement <= 1.0)) {
+    throw NumericalError(message("dial::math::beta_var(a=", a, ", b=", b, ", lambda=", lambda,
+                                 "): the quantile could not be computed, got ", x, " (complement ", complement, ")"));
+  }
+  return x;
 }
 
 /// Upper quantile: the x with P(X > x) = lambda, and 1 - x.
 [[nodiscard]] inline double upper_quantile(double a, double b, double lambda, double& complement) {
-  return guarded([&] { return boost::math::ibetac_inv(a, b, lambda, &complement, BoostPolicy()); },
-                 [&] { return message("dial::math::beta_upper_var(a=", a, ", b=", b, ", lambda=", lambda, ")"); });
+  const double x = guarded(
+      [&] { return boost::math::ibetac_inv(a, b, lambda, &complement, BoostPolicy()); },
+      [&] { return message("dial::math::beta_upper_var(a=", a, ", b=", b, ", lambda=", lambda, ")"); });
+  if (!(x >= 0.0 && x <= 1.0 && complement >= 0.0 && complement <= 1.0)) {
+    throw NumericalError(message("dial::math::beta_upper_var(a=", a, ", b=", b, ", lambda=", lambda,
+                                 "): the quantile could not be computed, got ", x, " (complement ", complement, ")"));
+  }
+  return x;
 }
 
-/// Throws NumericalError unless the kernel's results are finite (only extreme arguments, such as denormal a or b,
-/// can reach this).
+/// Throws NumericalError unless the kernel's results are finite and the value a probability-weighted mean in
+/// [0, 1] (only extreme arguments, such as denormal a or b, can reach this).
 inline const ValueGradient& check_result(const ValueGradient& r, std::string_view function, double a, double b,
                                          double c, std::string_view c_name) {
-  if (std::isfinite(r.value) && std::isfinite(r.d_a) && std::isfinite(r.d_b)) return r;
+  if (r.value >= 0.0 && r.value <= 1.0 && std::isfinite(r.d_a) && std::isfinite(r.d_b)) return r;
   throw NumericalError(message("dial::math::", function, "(a=", a, ", b=", b, ", ", c_name, "=", c,
                                ") gave a non-finite result: value=", r.value, ", d_a=", r.d_a, ", d_b=", r.d_b));
 }
@@ -161,7 +232,7 @@ template <bool WithGradient>
   }
   double y = 0.0;
   const double x = lower_quantile(a, b, lambda, y);
-  const auto m = tail_moments<WithGradient>(a, b, x, y, lambda, 1.0 - lambda);
+  const auto m = tail_moments<WithGradient, false>(a, b, x, y, lambda, 1.0 - lambda);
   out.value = m.lower_mean;
   out.d_a = m.lower_d_a;
   out.d_b = m.lower_d_b;
@@ -180,7 +251,7 @@ template <bool WithGradient>
   }
   double y = 0.0;
   const double x = upper_quantile(a, b, lambda, y);
-  const auto m = tail_moments<WithGradient>(a, b, x, y, 1.0 - lambda, lambda);
+  const auto m = tail_moments<WithGradient, true>(a, b, x, y, 1.0 - lambda, lambda);
   out.value = m.upper_mean;
   out.d_a = m.upper_d_a;
   out.d_b = m.upper_d_b;
@@ -282,6 +353,8 @@ inline void check_sizes(std::string_view function, Index n, Index b, Index other
   detail::check_shape("beta_kl", "b", b);
   detail::check_shape("beta_kl", "a0", a0);
   detail::check_shape("beta_kl", "b0", b0);
+  detail::check_sum("beta_kl", a, b);
+  detail::check_sum("beta_kl", a0, b0, -1, "a0", "b0");
   return detail::kl(a, b, a0, b0).value;
 }
 
@@ -292,6 +365,8 @@ inline void check_sizes(std::string_view function, Index n, Index b, Index other
   detail::check_shape("beta_kl_with_gradient", "b", b);
   detail::check_shape("beta_kl_with_gradient", "a0", a0);
   detail::check_shape("beta_kl_with_gradient", "b0", b0);
+  detail::check_sum("beta_kl_with_gradient", a, b);
+  detail::check_sum("beta_kl_with_gradient", a0, b0, -1, "a0", "b0");
   return detail::kl(a, b, a0, b0);
 }
 
@@ -316,6 +391,7 @@ void for_each_row(std::string_view function, const ArrayCRef& a, const ArrayCRef
       const double ai = a[i], bi = b[i], li = level(i);
       check_shape(function, "a", ai, i);
       check_shape(function, "b", bi, i);
+      check_sum(function, ai, bi, i);
       kernel(i, ai, bi, li);
     }
   };
@@ -474,6 +550,7 @@ inline void beta_kl(const ArrayCRef& a, const ArrayCRef& b, double a0, double b0
   detail::check_outputs(fn, a.size(), value, nullptr, nullptr);
   detail::check_shape(fn, "a0", a0);
   detail::check_shape(fn, "b0", b0);
+  detail::check_sum(fn, a0, b0, -1, "a0", "b0");
   detail::for_each_row(fn, a, b, [](Index) { return 1.0; },
                        [&](Index i, double ai, double bi, double) { value[i] = detail::kl(ai, bi, a0, b0).value; });
 }
@@ -486,6 +563,7 @@ inline void beta_kl_with_gradient(const ArrayCRef& a, const ArrayCRef& b, double
   detail::check_outputs(fn, a.size(), value, &d_a, &d_b);
   detail::check_shape(fn, "a0", a0);
   detail::check_shape(fn, "b0", b0);
+  detail::check_sum(fn, a0, b0, -1, "a0", "b0");
   detail::for_each_row(fn, a, b, [](Index) { return 1.0; }, [&](Index i, double ai, double bi, double) {
     const ValueGradient r = detail::kl(ai, bi, a0, b0);
     value[i] = r.value;

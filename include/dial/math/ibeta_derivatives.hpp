@@ -65,6 +65,11 @@ struct BetaSeries {
   return upper_cost > 8.0 * lower_cost + 1000.0;
 }
 
+/// Below this, I = 1 - (upper tail) has lost more than 20 bits to cancellation and is summed directly instead.
+inline constexpr double kComplementCancellation = 0x1.0p-20;
+/// Below this shape a, psi(a) ~ -1/a cancels against 1/a (10 bits or more lost): psi(a + 1) is used instead.
+inline constexpr double kSmallShape = 0x1.0p-10;
+
 template <bool WithDerivatives>
 [[nodiscard]] inline BetaSeries beta_series(double A, double B, double x) {
   constexpr double kTolerance = 0x1.0p-60;
@@ -117,6 +122,9 @@ template <bool WithDerivatives>
   detail::require_shape("ibeta_derivatives", "a", a);
   detail::require_shape("ibeta_derivatives", "b", b);
   detail::require_unit("ibeta_derivatives", "x", x);
+  if (!std::isfinite(a + b)) {
+    throw InvalidArgument(message("ibeta_derivatives: a + b must be finite, got a=", a, ", b=", b));
+  }
   IbetaDerivatives out;
   if (x == 0.0) return out;
   if (x == 1.0) {
@@ -130,19 +138,29 @@ template <bool WithDerivatives>
   const double slope_b = log_y - digamma(b) + psi_ab;  // d ln prefix / db
   const double log_prefix = a * log_x + b * log_y - lbeta(a, b);
   const double prefix = std::exp(log_prefix);
-  if (detail::use_lower_series(a, b, x, y)) {
+  const auto lower = [&] {
     // I = prefix * S / a.
     const auto s = detail::beta_series<true>(a, b, x);
     out.value = prefix * s.sum / a;
-    out.d_a = out.value * (slope_a - 1.0 / a) + prefix * s.d_first / a;
+    // slope_a - 1/a = ln x - psi(a + 1) + psi(a + b); for small a, -psi(a) ~ 1/a and the difference cancels.
+    const double slope = a < detail::kSmallShape ? log_x - digamma(a + 1.0) + psi_ab : slope_a - 1.0 / a;
+    out.d_a = out.value * slope + prefix * s.d_first / a;
     out.d_b = out.value * slope_b + prefix * s.d_second / a;
+  };
+  if (detail::use_lower_series(a, b, x, y)) {
+    lower();
   } else {
     // 1 - I = prefix * S' / b with S' the series of (b, a, 1 - x).
     const auto s = detail::beta_series<true>(b, a, y);
     const double upper = prefix * s.sum / b;
     out.value = 1.0 - upper;
-    out.d_b = -(upper * (slope_b - 1.0 / b) + prefix * s.d_first / b);
+    // As in the lower series: slope_b - 1/b = ln(1 - x) - psi(b + 1) + psi(a + b), cancellation-free for small b.
+    const double slope = b < detail::kSmallShape ? log_y - digamma(b + 1.0) + psi_ab : slope_b - 1.0 / b;
+    out.d_b = -(upper * slope + prefix * s.d_first / b);
     out.d_a = -(upper * slope_a + prefix * s.d_second / b);
+    // 1 - upper has lost more than 20 bits (the mirror was chosen for its cost, not as the smaller tail): sum
+    // the lower series directly.
+    if (!(out.value > detail::kComplementCancellation)) lower();
   }
   return out;
 }
