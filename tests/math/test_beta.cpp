@@ -515,3 +515,26 @@ TEST_CASE("beta kernels: shapes whose sum overflows are refused, huge ones raise
   CHECK_THROWS_AS(dial::math::beta_var(1e200, 1e200, 0.3), dial::NumericalError);
   CHECK_THROWS_AS(beta_cvar(1e200, 1e200, 0.3), dial::NumericalError);
 }
+
+TEST_CASE("sample_beta terminates for shapes whose Gamma draws always underflow", "[math]") {
+  // Beta(1e-20, 1e-20) puts half its mass next to 0 and half next to 1; both Gamma draws underflow to 0, so the
+  // retry loop never ended before.
+  dial::Generator g(5);
+  int low = 0;
+  for (int i = 0; i < 400; ++i) {
+    const double x = dial::math::sample_beta(g, 1e-20, 1e-20);
+    REQUIRE(x >= 0.0);
+    REQUIRE(x <= 1.0);
+    low += x < 0.5;
+  }
+  CHECK(low > 140);
+  CHECK(low < 260);
+  // Beta(1e-20, 1): almost all mass at 0.
+  for (int i = 0; i < 20; ++i) CHECK(dial::math::sample_beta(g, 1e-20, 1.0) < 1e-300);
+  std::vector<double> workspace(50);
+  const double mc = dial::math::beta_cvar_monte_carlo(1e-20, 1e-20, 0.5, g, workspace);
+  CHECK(mc >= 0.0);
+  CHECK(mc <= 1.0);
+  CHECK_THROWS_WITH(dial::math::beta_cvar_monte_carlo(-1.0, 2.0, 0.5, g, workspace),
+                    Catch::Contains("beta_cvar_monte_carlo: a must be positive and finite, got -1"));
+}
