@@ -311,3 +311,33 @@ TEST_CASE("write_file_atomically replaces a file whole, and a failed write leave
                   dial::IoError);
   fs::remove_all(dir);
 }
+
+TEST_CASE("RolloutBuffer::terminated / truncated check the row index", "[core]") {
+  dial::RolloutBuffer buffer(1, 1, 1, 4);
+  dial::Step<dial::Vector> s;
+  s.observation = dial::Vector::Zero(1);
+  s.cost = dial::CostVector::Zero(1);
+  s.truncated = true;
+  buffer.push(dial::Vector::Zero(1), dial::Vector::Zero(1), s);
+  CHECK(buffer.truncated(0));
+  CHECK_FALSE(buffer.terminated(0));
+  CHECK_THROWS_AS(buffer.terminated(100), dial::InvalidArgument);
+  CHECK_THROWS_WITH(buffer.truncated(1), Catch::Contains("truncated") && Catch::Contains("1"));  // within capacity
+  CHECK_THROWS_WITH(buffer.terminated(-1), Catch::Contains("-1"));
+}
+
+TEST_CASE("Trajectory::validate rejects non-finite features", "[core]") {
+  dial::Trajectory t;
+  t.observations = dial::Matrix::Zero(2, 1);
+  t.actions = dial::Matrix::Zero(1, 1);
+  t.rewards = dial::Vector::Zero(1);
+  t.costs = dial::Matrix::Zero(1, 1);
+  t.terminations = {0};
+  t.truncations = {1};
+  CHECK_NOTHROW(t.validate());  // no features
+  t.features = dial::Matrix::Zero(1, 2);
+  CHECK_NOTHROW(t.validate());
+  t.features(0, 1) = NAN;
+  CHECK_THROWS_AS(t.validate(), dial::InvalidArgument);
+  CHECK_THROWS_WITH(t.validate(), Catch::Contains("features") && Catch::Contains("nan"));
+}

@@ -39,6 +39,7 @@ struct Trajectory {
     require_all_finite("trajectory actions", actions);
     require_all_finite("trajectory rewards", rewards);
     require_all_finite("trajectory costs", costs);
+    if (features.size() > 0) require_all_finite("trajectory features", features);
   }
 };
 
@@ -139,8 +140,15 @@ class RolloutBuffer {
   [[nodiscard]] auto rewards() const { return rewards_.head(size_); }
   [[nodiscard]] auto costs() const { return costs_.topRows(size_); }
   [[nodiscard]] auto features() const { return features_.topRows(size_); }
-  [[nodiscard]] bool terminated(Index t) const { return terminated_[static_cast<std::size_t>(t)] != 0; }
-  [[nodiscard]] bool truncated(Index t) const { return truncated_[static_cast<std::size_t>(t)] != 0; }
+  /// The flags of stored row t; throws InvalidArgument unless 0 <= t < size().
+  [[nodiscard]] bool terminated(Index t) const {
+    check_row(t, "terminated");
+    return terminated_[static_cast<std::size_t>(t)] != 0;
+  }
+  [[nodiscard]] bool truncated(Index t) const {
+    check_row(t, "truncated");
+    return truncated_[static_cast<std::size_t>(t)] != 0;
+  }
 
   /// Copies trajectory `i` out as an owning Trajectory (Minari layout, N+1 observations).
   [[nodiscard]] Trajectory to_trajectory(Index i) const {
@@ -187,6 +195,11 @@ class RolloutBuffer {
   }
 
  private:
+  // Builds its message only on failure (terminated/truncated sit on the GAE hot path).
+  void check_row(Index t, const char* what) const {
+    require(t >= 0 && t < size_, "RolloutBuffer::", what, " row ", t, " out of range [0, ", size_, ")");
+  }
+
   void close_trajectory(bool complete) {
     if (size_ == open_begin_) return;
     views_.push_back(View{open_begin_, size_ - open_begin_, complete});
