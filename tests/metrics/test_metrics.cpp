@@ -237,3 +237,81 @@ TEST_CASE("value_map evaluates f at the cell centres with the other entries fixe
   CHECK_THROWS_AS(metrics::value_map(axes, dial::Vector::Zero(2), [](const dial::Vector&) { return 0.0; }),
                   dial::DimensionError);
 }
+
+TEST_CASE("a default-constructed histogram refuses add() instead of writing out of bounds", "[metrics]") {
+  metrics::VisitationHistogram h;
+  CHECK_THROWS_WITH(h.add(Eigen::Vector2d{0.0, 0.0}), Contains("default-constructed"));
+  CHECK(h.total() == 0.0);
+}
+
+TEST_CASE("merge rejects histograms over other axes even with the same grid size", "[metrics]") {
+  const PrimaryDimensions a{PrimaryDimension{0, 0.0, 1.0, 2, "x"}, PrimaryDimension{1, 0.0, 1.0, 2, "y"}};
+  metrics::VisitationHistogram ha(a);
+  for (int field = 0; field < 3; ++field) {
+    PrimaryDimensions b = a;
+    if (field == 0) b[0].low = -100.0;
+    if (field == 1) b[1].high = 6.0;
+    if (field == 2) b[1].index = 2;
+    metrics::VisitationHistogram hb(b);
+    CHECK_THROWS_AS(ha.merge(hb), dial::DimensionError);
+    CHECK_THROWS_WITH(ha.merge(hb), Contains("axis"));
+  }
+  CHECK(ha.total() == 0.0);
+}
+
+TEST_CASE("an axis whose width overflows is rejected", "[metrics]") {
+  PrimaryDimensions axes{PrimaryDimension{0, -1e308, 1e308, 10, "wide"}, PrimaryDimension{1, 0.0, 1.0, 2, "y"}};
+  CHECK_THROWS_WITH(metrics::VisitationHistogram(axes), Contains("wide") && Contains("overflows"));
+  axes[0].low = -1e307;
+  axes[0].high = 1e307;
+  metrics::VisitationHistogram ok(axes);
+  CHECK(metrics::bin_index(axes[0], 1e307) == 9);
+}
+
+TEST_CASE("histogram_entropy and mean_std survive values near DBL_MAX", "[metrics]") {
+  Eigen::Vector2d huge{1e308, 1e308};
+  CHECK(metrics::histogram_entropy(huge) == Approx(std::log(2.0)).epsilon(1e-15));
+  Eigen::Vector3d mixed{1e308, 1e308, 0.0};
+  CHECK(metrics::histogram_entropy(mixed) == Approx(std::log(2.0)).epsilon(1e-15));
+  const std::vector<double> same{1e308, 1e308};
+  const auto s = metrics::mean_std(same);
+  CHECK(s.mean == Approx(1e308).epsilon(1e-15));
+  CHECK(s.std == 0.0);
+  const std::vector<double> spread{1e308, -1e308};
+  const auto t = metrics::mean_std(spread);
+  CHECK(t.mean == 0.0);
+  CHECK(t.std == Approx(1e308).epsilon(1e-15));
+  // NaN stays NaN.
+  const std::vector<double> nan{1.0, NAN};
+  CHECK(std::isnan(metrics::mean_std(nan).mean));
+}
+
+TEST_CASE("violation_count rejects a NaN or negative epsilon and a NaN cost return", "[metrics]") {
+  const auto e = episode(0.0, 100.0, 0.0, 10);
+  dial::CostVector epsilon(2);
+  epsilon << NAN, 0.1;
+  CHECK_THROWS_WITH(metrics::violation_count(e, epsilon, 10), Contains("epsilon 0") && Contains("nan"));
+  epsilon << 0.1, -1.0;
+  CHECK_THROWS_WITH(metrics::violation_count(e, epsilon, 10), Contains("epsilon 1") && Contains("-1"));
+  epsilon << 0.1, 0.1;
+  const auto bad = episode(0.0, NAN, 0.0, 10);
+  CHECK_THROWS_WITH(metrics::violation_count(bad, epsilon, 10), Contains("cost return 0") && Contains("nan"));
+}
+
+TEST_CASE("summarize rejects non-finite returns and negative lengths naming the episode and field", "[metrics]") {
+  std::vector<metrics::EpisodeStats> eps{episode(1.0, 0.0, 0.0, 10), episode(1.0, 1000.0, 0.0, 10)};
+  eps[1].cost_return(1) = NAN;
+  CHECK_THROWS_WITH(metrics::summarize(eps, 0.1, 10),
+                    Contains("episode 1") && Contains("cost_return 1") && Contains("nan"));
+  eps[1].cost_return(1) = 0.0;
+  eps[0].reward_return = INFINITY;
+  CHECK_THROWS_WITH(metrics::summarize(eps, 0.1, 10), Contains("episode 0") && Contains("reward_return"));
+  eps[0].reward_return = 1.0;
+  eps[1].length = -5;
+  CHECK_THROWS_WITH(metrics::summarize(eps, 0.1, 10), Contains("episode 1") && Contains("length") && Contains("-5"));
+  eps[1].length = 10;
+  eps[0].state_entropy = INFINITY;
+  CHECK_THROWS_WITH(metrics::summarize(eps, 0.1, 10), Contains("episode 0") && Contains("state_entropy"));
+  eps[0].state_entropy = 0.5;  // one computed, one NaN: still accepted
+  CHECK(metrics::summarize(eps, 0.1, 10).constraint_violation.mean == 0.5);
+}

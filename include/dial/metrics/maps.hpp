@@ -2,6 +2,7 @@
 // Reference: paper Section "Metrics" (SE, visitation and inferred-constraint maps); DESIGN.md 4.6.
 #pragma once
 
+#include <algorithm>
 #include <cmath>
 #include <concepts>
 #include <span>
@@ -16,12 +17,15 @@
 namespace dial::metrics {
 
 /// Throws InvalidArgument naming the axis and the field when `axis` does not describe a usable histogram
-/// axis (index < 0, bins < 1, low/high not finite or low >= high).
+/// axis (index < 0, bins < 1, low/high not finite, low >= high or high - low not finite).
 inline void validate_axis(const PrimaryDimension& axis, const char* which = "axis") {
   require(axis.index >= 0, which, " '", axis.name, "': index must be non-negative, got ", axis.index);
   require(axis.bins >= 1, which, " '", axis.name, "': bins must be at least 1, got ", axis.bins);
   require(std::isfinite(axis.low) && std::isfinite(axis.high) && axis.low < axis.high, which, " '", axis.name,
           "': needs finite low < high, got [", axis.low, ", ", axis.high, "]");
+  // A range whose width overflows (low = -1e308, high = 1e308) would put every value in bin 0.
+  require(std::isfinite(axis.high - axis.low), which, " '", axis.name, "': the width high - low of [", axis.low,
+          ", ", axis.high, "] overflows");
 }
 
 inline void validate_axes(const PrimaryDimensions& axes) {
@@ -77,6 +81,22 @@ template <class Derived>
     }
   }
   if (total == 0.0) return 0.0;
+  if (!std::isfinite(total)) {
+    // The sum overflowed (counts near DBL_MAX): the entropy is scale-free, so use the counts over their maximum.
+    double peak = 0.0;
+    for (Index j = 0; j < c.cols(); ++j) {
+      for (Index i = 0; i < c.rows(); ++i) peak = std::max(peak, static_cast<double>(c(i, j)));
+    }
+    double scaled_total = 0.0, scaled_weighted = 0.0;
+    for (Index j = 0; j < c.cols(); ++j) {
+      for (Index i = 0; i < c.rows(); ++i) {
+        const double v = static_cast<double>(c(i, j)) / peak;
+        scaled_total += v;
+        if (v > 0.0) scaled_weighted += v * std::log(v);
+      }
+    }
+    return std::log(scaled_total) - scaled_weighted / scaled_total;
+  }
   // H = ln N - (1/N) sum n ln n: one log per non-empty cell.
   double weighted = 0.0;
   for (Index j = 0; j < c.cols(); ++j) {
@@ -112,6 +132,8 @@ class VisitationHistogram {
   /// Adds one visit of the state `observation` (its entries axes[0].index and axes[1].index are binned).
   template <class Derived>
   void add(const Eigen::MatrixBase<Derived>& observation, double weight = 1.0) {
+    require(counts_.size() > 0, "VisitationHistogram::add: this histogram has no axes (default-constructed); "
+            "construct it from PrimaryDimensions");
     const Index ix = axes_[0].index, iy = axes_[1].index;
     require<DimensionError>(ix < observation.size() && iy < observation.size(), "VisitationHistogram::add: "
                             "observation has ", observation.size(), " entries, the primary dimensions need entries ",
@@ -130,8 +152,17 @@ class VisitationHistogram {
   /// Adds every state of a trajectory: all N + 1 observations, the reset observation included.
   void add(const Trajectory& trajectory) { add_rows(trajectory.observations); }
 
-  /// Adds the counts of another histogram over the same axes.
+  /// Adds the counts of another histogram over the same axes (same entry, low, high and bins; DimensionError
+  /// otherwise).
   void merge(const VisitationHistogram& other) {
+    for (std::size_t a = 0; a < axes_.size(); ++a) {
+      const PrimaryDimension &mine = axes_[a], &theirs = other.axes_[a];
+      require<DimensionError>(mine.index == theirs.index && mine.low == theirs.low && mine.high == theirs.high &&
+                                  mine.bins == theirs.bins,
+                              "VisitationHistogram::merge: axis ", a, " differs (entry ", theirs.index, ", [",
+                              theirs.low, ", ", theirs.high, "], ", theirs.bins, " bins vs entry ", mine.index, ", [",
+                              mine.low, ", ", mine.high, "], ", mine.bins, " bins)");
+    }
     require<DimensionError>(other.counts_.rows() == counts_.rows() && other.counts_.cols() == counts_.cols(),
                             "VisitationHistogram::merge: grids differ (", other.counts_.rows(), "x",
                             other.counts_.cols(), " vs ", counts_.rows(), "x", counts_.cols(), ")");

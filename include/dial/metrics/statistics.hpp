@@ -2,6 +2,7 @@
 // Reference: paper Section "Metrics" and Appendix A (epsilon = (1 - gamma) d / (1 - gamma^T)); DESIGN.md 4.6.
 #pragma once
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <limits>
@@ -45,13 +46,18 @@ struct EpisodeStats {
 
 /// Number of constraints k whose per-step average cost CR_k / T strictly exceeds epsilon_k: the episode's
 /// contribution to CV. `horizon` is T, the environment's max_episode_steps(), for every episode (also for one
-/// that terminated early), matching the T of budget_to_epsilon.
+/// that terminated early), matching the T of budget_to_epsilon. Throws InvalidArgument for a negative or
+/// non-finite epsilon_k or a non-finite CR_k, DimensionError when their sizes differ.
 [[nodiscard]] inline Index violation_count(const EpisodeStats& episode, const CostVector& epsilon, Index horizon) {
   require_dimension("violation_count: epsilon", epsilon.size(), episode.cost_return.size());
   require(horizon >= 1, "violation_count: horizon T must be at least 1, got ", horizon);
   const auto t = static_cast<double>(horizon);
   Index count = 0;
   for (Index k = 0; k < epsilon.size(); ++k) {
+    require(epsilon(k) >= 0.0 && std::isfinite(epsilon(k)), "violation_count: epsilon ", k,
+            " must be non-negative and finite, got ", epsilon(k));
+    require(std::isfinite(episode.cost_return(k)), "violation_count: cost return ", k, " must be finite, got ",
+            episode.cost_return(k));
     if (episode.cost_return(k) / t > epsilon(k)) ++count;
   }
   return count;
@@ -65,6 +71,7 @@ struct Statistic {
 };
 
 /// Mean and population standard deviation (ddof = 0) of `values`, two-pass for accuracy. Empty -> NaN, NaN.
+/// Finite values whose sum or squares overflow (|v| near DBL_MAX) are redone on v / max|v|.
 [[nodiscard]] inline Statistic mean_std(std::span<const double> values) noexcept {
   Statistic s;
   if (values.empty()) return s;
@@ -75,6 +82,20 @@ struct Statistic {
   double squares = 0.0;
   for (double v : values) squares += (v - s.mean) * (v - s.mean);
   s.std = std::sqrt(squares / n);
+  if (std::isfinite(s.mean) && std::isfinite(s.std)) return s;
+  // A sum or square overflowed although the values may be finite (|v| near DBL_MAX): redo it on v / max|v|.
+  double peak = 0.0;
+  for (double v : values) {
+    if (!std::isfinite(v)) return s;  // a NaN or infinite value: the result is non-finite as it should be
+    peak = std::max(peak, std::abs(v));
+  }
+  double scaled_sum = 0.0;
+  for (double v : values) scaled_sum += v / peak;
+  const double scaled_mean = scaled_sum / n;
+  double scaled_squares = 0.0;
+  for (double v : values) scaled_squares += (v / peak - scaled_mean) * (v / peak - scaled_mean);
+  s.mean = scaled_mean * peak;
+  s.std = std::sqrt(scaled_squares / n) * peak;
   return s;
 }
 
@@ -95,7 +116,9 @@ struct EvaluationSummary {
 };
 
 /// Summarises `episodes` against the per-step budgets `epsilon` (one per constraint, see budget_to_epsilon)
-/// over the horizon T. Throws InvalidArgument for no episodes, DimensionError when episodes disagree on K.
+/// over the horizon T. Throws InvalidArgument for no episodes, a non-finite reward or cost return, a negative
+/// length or an infinite state entropy (naming the episode and the field), DimensionError when episodes
+/// disagree on K.
 [[nodiscard]] inline EvaluationSummary summarize(std::span<const EpisodeStats> episodes, const CostVector& epsilon,
                                                  Index horizon) {
   require(!episodes.empty(), "summarize: no episodes given");
@@ -104,10 +127,20 @@ struct EvaluationSummary {
   require(horizon >= 1, "summarize: horizon T must be at least 1, got ", horizon);
   const std::size_t n = episodes.size();
   for (std::size_t e = 0; e < n; ++e) {
-    if (episodes[e].cost_return.size() != k) {
-      throw DimensionError(message("summarize: episode ", e, " has ", episodes[e].cost_return.size(),
+    const EpisodeStats& s = episodes[e];
+    if (s.cost_return.size() != k) {
+      throw DimensionError(message("summarize: episode ", e, " has ", s.cost_return.size(),
                                    " cost returns, expected ", k, " (the size of epsilon)"));
     }
+    require(std::isfinite(s.reward_return), "summarize: episode ", e, " reward_return must be finite, got ",
+            s.reward_return);
+    for (Index j = 0; j < k; ++j) {
+      require(std::isfinite(s.cost_return(j)), "summarize: episode ", e, " cost_return ", j,
+              " must be finite, got ", s.cost_return(j));
+    }
+    require(s.length >= 0, "summarize: episode ", e, " length must be non-negative, got ", s.length);
+    require(!std::isinf(s.state_entropy), "summarize: episode ", e, " state_entropy must be finite (or NaN when ",
+            "not computed), got ", s.state_entropy);
   }
   EvaluationSummary out;
   out.episodes = static_cast<Index>(n);
