@@ -680,3 +680,67 @@ TEST_CASE("the docs/constraint.md example", "[constraint]") {
   loaded.cost(nominal_rows, 0.5, reloaded);
   CHECK(reloaded == cost);
 }
+
+TEST_CASE("constraint configs reject non-finite init gains and an absurd alpha_floor", "[constraint]") {
+  BetaConstraintConfig beta = small_beta_config();
+  beta.init.output_gain = std::nan("");
+  CHECK_THROWS_WITH(beta.validate(), Contains("BetaConstraintConfig") && Contains("output_gain") && Contains("nan"));
+  beta.init.output_gain = 0.01;
+  beta.init.hidden_gain = 0.0;
+  CHECK_THROWS_WITH(beta.validate(), Contains("hidden_gain"));
+  beta.init.hidden_gain = 1.0;
+  beta.alpha_floor = 1e308;
+  CHECK_THROWS_WITH(beta.validate(), Contains("alpha_floor") && Contains("1e+308"));
+  beta.alpha_floor = BetaConstraintConfig::kMaxAlphaFloor;
+  CHECK_NOTHROW(beta.validate());
+  LogisticConstraintConfig logistic = small_logistic_config();
+  logistic.init.hidden_gain = std::numeric_limits<double>::infinity();
+  CHECK_THROWS_WITH(logistic.validate(), Contains("LogisticConstraintConfig") && Contains("hidden_gain"));
+  dial::Generator gen(1);
+  CHECK_THROWS_AS(LogisticConstraint(2, logistic, gen), dial::InvalidArgument);
+}
+
+TEST_CASE("constraint models: a non-finite learned feasibility raises NumericalError naming the model", "[constraint]") {
+  dial::Generator gen(1);
+  LogisticConstraint logistic(2, small_logistic_config(), gen);
+  logistic.parameters().setConstant(std::nan(""));
+  Vector out(3);
+  CHECK_THROWS_AS(logistic.feasibility(Matrix::Ones(3, 2), 0.5, out), dial::NumericalError);
+  CHECK_THROWS_WITH(logistic.feasibility(Matrix::Ones(3, 2), 0.5, out),
+                    Contains("LogisticConstraint::feasibility") && Contains("row 0"));
+  CHECK_THROWS_AS(logistic.cost(Matrix::Ones(3, 2), 0.5, out), dial::NumericalError);
+}
+
+TEST_CASE("constraint files: max_batch and shift_invariant_kl must be what save() writes", "[constraint]") {
+  dial::Generator gen(1);
+  BetaConstraint model(2, small_beta_config(), gen);
+  const std::string path = temp_path("settings.dialparm");
+  model.save(path);
+  const auto blocks = dial::nn::read_parameter_file(path);
+  const auto tampered = [&](std::size_t entry, double value) {
+    auto b = blocks;
+    for (auto& block : b) {
+      if (block.name == "constraint.settings") block.values[entry] = value;
+    }
+    const std::string p = temp_path("tampered.dialparm");
+    dial::nn::write_parameter_file(p, b);
+    return p;
+  };
+  for (double bad : {1e300, std::nan(""), 2.5, 0.0, -3.0}) {
+    CHECK_THROWS_AS(BetaConstraint::load(tampered(9, bad)), dial::IoError);
+    CHECK_THROWS_WITH(BetaConstraint::load(tampered(9, bad)), Contains("max_batch") && Contains("entry 9"));
+  }
+  CHECK(BetaConstraint::load(tampered(9, 64.0)).settings().max_batch == 64);
+  CHECK_THROWS_WITH(BetaConstraint::load(tampered(10, 0.37)), Contains("shift_invariant_kl") && Contains("0.37"));
+  CHECK_FALSE(BetaConstraint::load(tampered(10, 0.0)).settings().shift_invariant_kl);
+
+  LogisticConstraint logistic(2, small_logistic_config(), gen);
+  logistic.save(path);
+  auto lb = dial::nn::read_parameter_file(path);
+  for (auto& block : lb) {
+    if (block.name == "constraint.model_settings") block.values.push_back(1.0);
+  }
+  dial::nn::write_parameter_file(temp_path("extra.dialparm"), lb);
+  LogisticConstraint target(2, small_logistic_config(), gen);
+  CHECK_THROWS_WITH(target.load_into(temp_path("extra.dialparm")), Contains("2 LogisticConstraint settings"));
+}

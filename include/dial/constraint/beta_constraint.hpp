@@ -25,7 +25,9 @@ namespace dial::constraint {
 struct BetaConstraintConfig {
   /// ReLU hidden layers; the output layer is a softplus to (alpha1, alpha2), plus alpha_floor.
   std::vector<Index> hidden{256, 256};
+  /// In (0, kMaxAlphaFloor]: a floor that large already makes every Beta nearly a point mass.
   double alpha_floor = 1e-4;
+  static constexpr double kMaxAlphaFloor = 1e3;
   /// The Eq. 8 prior over the feasibility: prior_alpha is its alpha1, prior_beta its alpha2. The paper's
   /// [0.1, 0.9] is read as the prior over the unsafe probability 1 - zeta, i.e. Beta(0.9, 0.1) over the
   /// feasibility (mean 0.9, VICRL's orientation; DESIGN 4.2, docs/constraint.md).
@@ -63,7 +65,8 @@ struct BetaConstraintConfig {
     for (std::size_t i = 0; i < hidden.size(); ++i) {
       require(hidden[i] > 0, "BetaConstraintConfig hidden width ", i, " must be positive, got ", hidden[i]);
     }
-    require_positive("BetaConstraintConfig alpha_floor", alpha_floor);
+    require(alpha_floor > 0.0 && alpha_floor <= kMaxAlphaFloor, "BetaConstraintConfig alpha_floor must lie in (0, ",
+            kMaxAlphaFloor, "], got ", alpha_floor);
     require_positive("BetaConstraintConfig prior_alpha", prior_alpha);
     require_positive("BetaConstraintConfig prior_beta", prior_beta);
     if (initialize_at_prior) {
@@ -72,6 +75,7 @@ struct BetaConstraintConfig {
               alpha_floor, ", got ", prior_alpha, " and ", prior_beta);
     }
     require_non_negative("BetaConstraintConfig prior_weight", prior_weight);
+    detail::validate_initialization(init, "BetaConstraintConfig");
     detail::validate_settings(settings(), "BetaConstraintConfig");
   }
 

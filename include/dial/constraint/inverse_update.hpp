@@ -9,6 +9,7 @@
 #include <cstdint>
 #include <limits>
 #include <string>
+#include <string_view>
 #include <utility>
 #include <vector>
 
@@ -152,6 +153,15 @@ inline void validate_settings(const ModelSettings& s, std::string_view who) {
   require(s.max_batch > 0, who, " max_batch must be positive, got ", s.max_batch);
 }
 
+/// Throws InvalidArgument unless both gains of `init` are positive and finite (a NaN or infinite gain gives a
+/// network whose every output is non-finite).
+inline void validate_initialization(const nn::Initialization& init, std::string_view who) {
+  require(std::isfinite(init.hidden_gain) && init.hidden_gain > 0.0, who,
+          " init.hidden_gain must be positive and finite, got ", init.hidden_gain);
+  require(std::isfinite(init.output_gain) && init.output_gain > 0.0, who,
+          " init.output_gain must be positive and finite, got ", init.output_gain);
+}
+
 /// Grows `v` to at least n entries (allocation only when it grows); callers use head(n).
 inline void grow(Vector& v, Index n) {
   if (v.size() < n) v.resize(n);
@@ -195,7 +205,8 @@ class LearnedConstraint {
   [[nodiscard]] const ModelSettings& settings() const noexcept { return settings_; }
 
   /// Gamma^lambda(row) for every row into `out` (rows.rows() entries). Throws DimensionError on a wrong width
-  /// or output size, InvalidArgument on lambda outside (0, 1] or a non-finite row entry. Allocation-free once
+  /// or output size, InvalidArgument on lambda outside (0, 1] or a non-finite row entry, NumericalError naming
+  /// the model and the row when a feasibility comes out NaN or infinite. Allocation-free once
   /// the buffers have grown to the batch (chunks of max_batch rows). Not thread-safe (shared workspace).
   void feasibility(MatrixCRef rows, double lambda, VectorRef out) const {
     check_rows(rows, "feasibility");
@@ -206,6 +217,7 @@ class LearnedConstraint {
       net_.forward(normalization_.apply(rows.middleRows(begin, n)), ws_);
       derived().head_values(ws_.output(), lambda, out.segment(begin, n));
     });
+    check_finite_output(out, "feasibility");
   }
 
   /// The learned per-step cost 1 - Gamma^lambda(row).
@@ -542,7 +554,14 @@ class LearnedConstraint {
     settings.feasibility_floor = s[6];
     settings.forward_kl_bound = s[7];
     settings.backward_kl_bound = s[8];
+    // Checked before the cast: a double outside Index's range (1e300, NaN) is undefined behaviour to convert.
+    require<IoError>(std::isfinite(s[9]) && s[9] >= 1.0 && s[9] == std::floor(s[9]) && s[9] < 1e15,
+                     "parameter file '", path, "' holds an invalid max_batch (constraint.settings entry 9) ", s[9],
+                     ", expected a whole number >= 1");
     settings.max_batch = static_cast<Index>(s[9]);
+    require<IoError>(s.size() == 10 || s[10] == 0.0 || s[10] == 1.0, "parameter file '", path,
+                     "' holds an invalid shift_invariant_kl (constraint.settings entry 10) ", s[10],
+                     ", expected 0 or 1");
     settings.shift_invariant_kl = s.size() == 11 && s[10] != 0.0;
     model_settings = nn::detail::find_block(blocks, "constraint.model_settings", path).values;
     return blocks;
@@ -622,6 +641,16 @@ class LearnedConstraint {
         if (!std::isfinite(x)) {
           throw InvalidArgument(message(name(), "::", what, " must be finite, got ", x, " at (", i, ", ", j, ")"));
         }
+      }
+    }
+  }
+  // A non-finite learned value (overflowing parameters or normalisation) names the model and the row.
+  void check_finite_output(const VectorRef& values, std::string_view what) const {
+    if (values.allFinite()) return;
+    for (Index i = 0; i < values.size(); ++i) {
+      if (!std::isfinite(values(i))) {
+        throw NumericalError(message(name(), "::", what, " is ", values(i), " at row ", i,
+                                     " (non-finite parameters or input normalisation?)"));
       }
     }
   }

@@ -44,6 +44,7 @@ struct LogisticConstraintConfig {
       require(hidden[i] > 0, "LogisticConstraintConfig hidden width ", i, " must be positive, got ", hidden[i]);
     }
     require_non_negative("LogisticConstraintConfig regularizer_weight", regularizer_weight);
+    detail::validate_initialization(init, "LogisticConstraintConfig");
     detail::validate_settings(settings(), "LogisticConstraintConfig");
   }
 
@@ -129,6 +130,8 @@ class LogisticConstraint : public detail::LearnedConstraint<LogisticConstraint> 
     std::vector<Index> hidden;
     std::vector<double> extra;
     const auto blocks = read_blocks(path, kKind, s, input_dim, hidden, extra);
+    require<IoError>(extra.size() == 1, "parameter file '", path, "' holds ", extra.size(),
+                     " LogisticConstraint settings, expected 1");
     assign_from_blocks(blocks, path);
   }
 
