@@ -1107,3 +1107,122 @@ TEST_CASE("presets carry the paper's tables", "[algorithms]") {
   CHECK(alg::safe_il_config(alg::cart_pole_preset).safety_statistic == SafetyStatistic::normalized_discounted);
   CHECK(alg::expert_config(alg::mountain_car_preset).safety_statistic == SafetyStatistic::cost_return);
 }
+
+namespace {
+/// BasicNav claiming no cost: what rollout_demonstrations must refuse before it reads cost 0.
+struct NoCostNav : dial::envs::BasicNav {
+  using BasicNav::BasicNav;
+  [[nodiscard]] Index constraint_count() const noexcept { return 0; }
+};
+
+struct ZeroPolicy {
+  [[nodiscard]] Index observation_dim() const { return 2; }
+  [[nodiscard]] Index action_dim() const { return 2; }
+  void act(dial::VectorCRef, dial::Generator&, dial::VectorRef out) const { out.setZero(); }
+  void act_deterministic(dial::VectorCRef, dial::VectorRef out) const { out.setZero(); }
+  [[nodiscard]] double log_prob(dial::VectorCRef, dial::VectorCRef) const { return 0.0; }
+  void log_prob(dial::MatrixCRef, dial::MatrixCRef, dial::VectorRef out) const { out.setZero(); }
+};
+static_assert(dial::Policy<ZeroPolicy>);
+
+dial::constraint::BetaConstraint tiny_beta(Index input_dim) {
+  dial::constraint::BetaConstraintConfig c;
+  c.hidden = {4};
+  dial::Generator g(1);
+  return dial::constraint::BetaConstraint(input_dim, c, g);
+}
+}  // namespace
+
+TEST_CASE("quantile, safety_budget and safety_statistic reject non-finite input", "[algorithms]") {
+  Vector v(5);
+  v << 0.3, NAN, 0.1, 0.5, 0.2;
+  Vector scratch;
+  CHECK_THROWS_WITH(alg::quantile(v, 0.5, scratch), Catch::Contains("value 1") && Catch::Contains("nan"));
+  v(1) = INFINITY;
+  CHECK_THROWS_AS(alg::quantile(v, 0.0, scratch), dial::InvalidArgument);
+  for (auto stat : {alg::SafetyStatistic::cost_return, alg::SafetyStatistic::normalized_discounted}) {
+    CHECK_THROWS_WITH(alg::safety_budget(stat, -1.0, 0.99, 400), Catch::Contains("budget d") && Catch::Contains("-1"));
+    CHECK_THROWS_WITH(alg::safety_budget(stat, NAN, 0.99, 400), Catch::Contains("nan"));
+    CHECK_THROWS_WITH(alg::safety_budget(stat, 1.0, 0.99, 0), Catch::Contains("horizon") && Catch::Contains("0"));
+  }
+  dial::RolloutBuffer b(1, 1, 1, 4);
+  dial::Step<Vector> s;
+  s.observation = Vector::Zero(1);
+  s.cost = dial::CostVector::Zero(1);
+  s.truncated = true;
+  b.push(Vector::Zero(1), Vector::Zero(1), s);
+  Vector c(1);
+  c << NAN;
+  for (auto stat : {alg::SafetyStatistic::cost_return, alg::SafetyStatistic::normalized_discounted}) {
+    CHECK_THROWS_AS(alg::safety_statistic(stat, b, c, 0.99, 10), dial::NumericalError);
+    CHECK_THROWS_WITH(alg::safety_statistic(stat, b, c, 0.99, 10), Catch::Contains("row 0"));
+  }
+}
+
+TEST_CASE("RowNormalization::apply checks its own fields", "[algorithms]") {
+  Matrix r = Matrix::Ones(3, 2);
+  alg::RowNormalization n;
+  n.mean = Vector::Zero(2);  // scale left empty: was read out of bounds
+  CHECK_THROWS_AS(n.apply(r), dial::DimensionError);
+  n.identity(2);
+  n.scale(1) = 0.0;
+  CHECK_THROWS_WITH(n.apply(r), Catch::Contains("scale 1"));
+  n.scale(1) = NAN;
+  CHECK_THROWS_WITH(n.apply(r), Catch::Contains("scale 1") && Catch::Contains("nan"));
+  n.identity(2);
+  n.mean(0) = INFINITY;
+  CHECK_THROWS_WITH(n.apply(r), Catch::Contains("mean 0"));
+  n.identity(2);
+  n.clip = NAN;
+  CHECK_THROWS_WITH(n.apply(r), Catch::Contains("clip") && Catch::Contains("nan"));
+  n.clip = -1.0;
+  CHECK_THROWS_WITH(n.apply(r), Catch::Contains("clip") && Catch::Contains("-1"));
+  CHECK(r == Matrix::Ones(3, 2));  // untouched by the failed calls
+  n.clip = 10.0;
+  n.apply(r);
+  CHECK(r == Matrix::Ones(3, 2));
+}
+
+TEST_CASE("SafeTL checks its normalisation, its demonstrations and init() before policy()", "[algorithms]") {
+  const auto env = tiny_nav();
+  alg::SafeTLConfig cfg;
+  shrink(cfg);
+  cfg.total_steps = 3 * 40;
+  using TL = alg::SafeTL<dial::envs::BasicNav, dial::constraint::BetaConstraint>;
+  alg::RowNormalization half;
+  half.mean = Vector::Zero(4);  // scale empty
+  CHECK_THROWS_AS(TL(env, tiny_beta(4), half, cfg), dial::DimensionError);
+  alg::RowNormalization n;
+  n.identity(4);
+  n.clip = -1.0;
+  CHECK_THROWS_WITH(TL(env, tiny_beta(4), n, cfg), Catch::Contains("clip"));
+  n.clip = 10.0;
+  TL tl(env, tiny_beta(4), n, cfg);
+  CHECK_THROWS_WITH(tl.policy(), Catch::Contains("init(seed)"));
+  CHECK_THROWS_WITH(tl.learner(), Catch::Contains("init(seed)"));
+  // Demonstrations of another environment (observation width 5): named, not read as rows of this one.
+  dial::Trajectory t;
+  t.observations = Matrix::Constant(4, 5, 0.1);
+  t.actions = Matrix::Zero(3, 2);
+  t.rewards = Vector::Zero(3);
+  t.costs = Matrix::Zero(3, 1);
+  t.terminations.assign(3, 0);
+  t.truncations = {0, 0, 1};
+  CHECK_THROWS_AS(tl.set_demonstrations({t}), dial::DimensionError);
+  CHECK_THROWS_WITH(tl.set_demonstrations({t}), Catch::Contains("SafeTL demonstration 0 observations"));
+}
+
+TEST_CASE("TaseExpert: learner() before init and rollout_demonstrations' arguments are checked", "[algorithms]") {
+  alg::ExpertConfig cfg;
+  shrink(cfg);
+  const alg::TaseExpert<dial::envs::BasicNav> expert(tiny_nav(), cfg);
+  CHECK_THROWS_WITH(expert.learner(), Catch::Contains("init(seed)"));
+  const ZeroPolicy policy;
+  CHECK_THROWS_WITH(alg::TaseExpert<dial::envs::BasicNav>::rollout_demonstrations(tiny_nav(), policy, 0, 1, 0.5, 2),
+                    Catch::Contains("count") && Catch::Contains("0"));
+  dial::envs::BasicNavParams p;
+  p.max_episode_steps = 5;
+  const NoCostNav no_cost(p);
+  CHECK_THROWS_WITH(alg::TaseExpert<NoCostNav>::rollout_demonstrations(no_cost, policy, 1, 1, 0.5, 2),
+                    Catch::Contains("at least one cost"));
+}

@@ -593,3 +593,38 @@ TEST_CASE("timing of one paper-size IL epoch: MERL, MECL, DIAL on MountainCar (h
                                            << ", DIAL " << dial_il.history().back().constraint_updates);
   CHECK(t_merl > 0.0);
 }
+
+TEST_CASE("MERL: non-finite gains, non-finite rewards, bad normalisations and policy() before init", "[baselines]") {
+  base::RewardModelConfig cfg;
+  cfg.hidden = {4};
+  cfg.init.output_gain = std::nan("");
+  CHECK_THROWS_WITH(cfg.validate(), Catch::Contains("output_gain") && Catch::Contains("nan"));
+  cfg.init.output_gain = 0.01;
+  cfg.init.hidden_gain = std::numeric_limits<double>::infinity();
+  CHECK_THROWS_WITH(cfg.validate(), Catch::Contains("hidden_gain") && Catch::Contains("inf"));
+  cfg.init.hidden_gain = -1.0;
+  CHECK_THROWS_AS(cfg.validate(), dial::InvalidArgument);
+  cfg.init.hidden_gain = 1.0;
+  dial::Generator gen(1);
+  base::RewardModel model(4, cfg, gen);
+  model.network().parameters().setConstant(1e200);  // overflows to inf in the forward pass
+  Vector out(2);
+  CHECK_THROWS_AS(model.reward(Matrix::Ones(2, 4), out), dial::NumericalError);
+  CHECK_THROWS_WITH(model.reward(Matrix::Ones(2, 4), out), Catch::Contains("RewardModel::reward") &&
+                                                                Catch::Contains("row 0"));
+
+  const auto env = tiny_nav();
+  base::RewardModel good(4, cfg, gen);
+  using TL = base::MerlTL<dial::envs::BasicNav>;
+  alg::RowNormalization half;
+  half.mean = Vector::Zero(4);  // scale empty: was read out of bounds
+  CHECK_THROWS_AS(TL(env, {good}, half, tiny_merl_tl()), dial::DimensionError);
+  alg::RowNormalization n;
+  n.identity(4);
+  n.clip = std::nan("");
+  CHECK_THROWS_WITH(TL(env, {good}, n, tiny_merl_tl()), Catch::Contains("clip"));
+  n.clip = 10.0;
+  TL tl(env, {good}, n, tiny_merl_tl());
+  CHECK_THROWS_WITH(tl.policy(), Catch::Contains("init(seed)"));
+  CHECK_THROWS_WITH(tl.learner(), Catch::Contains("init(seed)"));
+}

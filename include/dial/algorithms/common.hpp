@@ -81,12 +81,18 @@ enum class SafetyStatistic { normalized_discounted, cost_return };
 }
 
 /// The expected cost of `costs` (one per buffer row) over the closed trajectories of `buffer`, as `statistic`.
+/// Throws NumericalError naming the row when a cost is NaN or infinite.
 [[nodiscard]] inline double safety_statistic(SafetyStatistic statistic, const RolloutBuffer& buffer,
                                              const Eigen::Ref<const Vector>& costs, double gamma, Index horizon) {
+  require_dimension("cost signal", costs.size(), buffer.size());
+  if (!costs.allFinite()) {
+    for (Index i = 0; i < costs.size(); ++i) {
+      require<NumericalError>(std::isfinite(costs(i)), "safety_statistic: cost signal row ", i, " is ", costs(i));
+    }
+  }
   if (statistic == SafetyStatistic::normalized_discounted) {
     return rl::normalized_discounted_cost(buffer, costs, gamma, horizon);
   }
-  require_dimension("cost signal", costs.size(), buffer.size());
   require(horizon > 0, "horizon T must be positive, got ", horizon);
   require(buffer.trajectory_count() > 0, "safety_statistic needs at least one closed trajectory");
   double total = 0.0;
@@ -98,7 +104,11 @@ enum class SafetyStatistic { normalized_discounted, cost_return };
 }
 
 /// The budget in the units of `statistic`: epsilon for normalized_discounted, d for cost_return.
+/// Throws InvalidArgument for d negative or non-finite or horizon < 1 (and, for normalized_discounted, gamma
+/// outside (0, 1]).
 [[nodiscard]] inline double safety_budget(SafetyStatistic statistic, double d, double gamma, Index horizon) {
+  require_non_negative("safety_budget: budget d", d);
+  require(horizon >= 1, "safety_budget: horizon T must be at least 1, got ", horizon);
   return statistic == SafetyStatistic::normalized_discounted ? rl::cost_budget_epsilon(d, gamma, horizon) : d;
 }
 
@@ -131,11 +141,15 @@ enum class LearnedBudget { absolute, expert_relative, expert_quantile };
 }
 
 /// The q-quantile (linear interpolation between order statistics) of `values`, using `scratch` (grown once)
-/// so that repeated calls do not allocate. Throws InvalidArgument on an empty input or q outside [0, 1].
+/// so that repeated calls do not allocate. Throws InvalidArgument on an empty input, a NaN or infinite value
+/// or q outside [0, 1].
 [[nodiscard]] inline double quantile(const Eigen::Ref<const Vector>& values, double q, Vector& scratch) {
   const Index n = values.size();
   require(n > 0, "quantile of an empty set");
   require(q >= 0.0 && q <= 1.0, "quantile level must lie in [0, 1], got ", q);
+  if (!values.allFinite()) {
+    for (Index i = 0; i < n; ++i) require(std::isfinite(values(i)), "quantile: value ", i, " is ", values(i));
+  }
   if (scratch.size() < n) scratch.resize(n);
   scratch.head(n) = values;
   double* b = scratch.data();
@@ -189,8 +203,20 @@ struct RowNormalization {
     scale = Vector::Ones(dim);
   }
   [[nodiscard]] Index dim() const noexcept { return mean.size(); }
-  /// Normalises `rows` in place.
+  /// Throws unless the fields describe a usable map: scale of mean's size (DimensionError), mean finite, every
+  /// scale finite and positive, clip finite and positive (InvalidArgument). Allocation-free when they do.
+  void validate() const {
+    require_dimension("RowNormalization scale", scale.size(), mean.size());
+    for (Index j = 0; j < mean.size(); ++j) {
+      require(std::isfinite(mean(j)), "RowNormalization mean ", j, " must be finite, got ", mean(j));
+      require(std::isfinite(scale(j)) && scale(j) > 0.0, "RowNormalization scale ", j,
+              " must be positive and finite, got ", scale(j));
+    }
+    require(std::isfinite(clip) && clip > 0.0, "RowNormalization clip must be positive and finite, got ", clip);
+  }
+  /// Normalises `rows` in place (validate() first).
   void apply(MatrixRef rows) const {
+    validate();
     require_dimension("RowNormalization rows", rows.cols(), mean.size());
     for (Index i = 0; i < rows.rows(); ++i) {
       for (Index j = 0; j < rows.cols(); ++j) {
@@ -309,7 +335,7 @@ struct Progress {
   std::int64_t environment_steps = 0;
   std::int64_t total_steps = 0;       ///< the budget
   bool done = false;
-  double steps_per_second = 0.0;      ///< environment steps per wall-clock second, this epoch (collect + update)
+  double steps_per_second = 0.0;      ///< environment steps per wall-clock second, this epoch (0 if no time passed)
   double reward_return = 0.0;         ///< mean true RR of the episodes finished while collecting (evaluation only)
   double cost_return = 0.0;           ///< mean true CR of those episodes (evaluation only)
   Index episodes = 0;                 ///< episodes finished while collecting
@@ -363,7 +389,7 @@ void record_epoch(Progress& p, Index epoch, std::int64_t environment_steps, std:
     p.cost_return /= static_cast<double>(episodes.size());
   }
   p.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  p.steps_per_second = static_cast<double>(rows) / p.seconds;
+  p.steps_per_second = p.seconds > 0.0 ? static_cast<double>(rows) / p.seconds : 0.0;
 }
 
 /// How a learned constraint acted on a safe-TL run (SafeTL, MECL's TL), counted over its Progress history. A

@@ -137,15 +137,26 @@ class TaseExpert {
     return rollout_demonstrations(env_, learner_->policy(), count, seed, config_.budget, max_episodes);
   }
 
-  [[nodiscard]] const Learner& learner() const { return *learner_; }
-  [[nodiscard]] Learner& learner() { return *learner_; }
+  /// The TASE learner; throws InvalidArgument before init(seed).
+  [[nodiscard]] const Learner& learner() const {
+    require(learner_.has_value(), "TaseExpert: call init(seed) first");
+    return *learner_;
+  }
+  [[nodiscard]] Learner& learner() {
+    require(learner_.has_value(), "TaseExpert: call init(seed) first");
+    return *learner_;
+  }
   [[nodiscard]] const ExpertConfig& config() const noexcept { return config_; }
   [[nodiscard]] const std::vector<Progress>& history() const noexcept { return history_; }
 
   /// Episodes of `policy` in copies of `env` with true cost-return <= budget (constraint 0), as Trajectories.
+  /// Throws InvalidArgument for count < 1 or an environment without costs.
   template <Policy P>
   static std::vector<Trajectory> rollout_demonstrations(const Env& env, const P& policy, Index count,
                                                         std::uint64_t seed, double budget, Index max_episodes) {
+    require(count > 0, "rollout_demonstrations: count must be positive, got ", count);
+    require(env.constraint_count() >= 1, "rollout_demonstrations needs an environment with at least one cost, got ",
+            env.constraint_count(), " constraints");
     const Generator root(seed);
     std::vector<Trajectory> kept;
     RolloutBuffer episode(env.observation_dim(), env.action_dim(), env.constraint_count(), env.max_episode_steps());

@@ -73,12 +73,14 @@ class SafeTL {
                       constraint_input_dim(config_.constraint_input, env_.observation_dim(), env_.action_dim(),
                                            config_.constraint_columns));
     require_dimension("SafeTL constraint normalisation", normalization_.dim(), constraint_.input_dim());
+    normalization_.validate();
   }
 
   /// The expert demonstrations (as used by safe IL): their mean learned cost 1 - Gamma^lambda at the risk level
   /// and its q-quantile are the references of the expert_relative / expert_quantile budgets.
   /// Returns the mean.
   double set_demonstrations(const std::vector<Trajectory>& demonstrations) {
+    check_demonstrations(demonstrations, env_.observation_dim(), env_.action_dim(), "SafeTL demonstration");
     const Vector costs = demonstration_learned_costs(constraint_, normalization_, demonstrations,
                                                      config_.constraint_input, config_.risk_level,
                                                      config_.constraint_columns);
@@ -171,8 +173,15 @@ class SafeTL {
     return history_;
   }
 
-  [[nodiscard]] const PolicyType& policy() const { return ppo_.value().policy(); }
-  [[nodiscard]] Ppo& learner() { return ppo_.value(); }
+  /// The policy and the learner; throw InvalidArgument before init(seed).
+  [[nodiscard]] const PolicyType& policy() const {
+    require(ppo_.has_value(), "SafeTL: call init(seed) first");
+    return ppo_->policy();
+  }
+  [[nodiscard]] Ppo& learner() {
+    require(ppo_.has_value(), "SafeTL: call init(seed) first");
+    return *ppo_;
+  }
   [[nodiscard]] const Constraint& constraint() const noexcept { return constraint_; }
   [[nodiscard]] const SafeTLConfig& config() const noexcept { return config_; }
   [[nodiscard]] const std::vector<Progress>& history() const noexcept { return history_; }

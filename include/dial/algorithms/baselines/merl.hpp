@@ -56,6 +56,10 @@ struct RewardModelConfig {
     require_non_negative("RewardModelConfig l2_weight", l2_weight);
     require_positive("RewardModelConfig weight_kl_bound", weight_kl_bound);
     require(max_batch > 0, "RewardModelConfig max_batch must be positive, got ", max_batch);
+    require(std::isfinite(init.hidden_gain) && init.hidden_gain > 0.0,
+            "RewardModelConfig init.hidden_gain must be positive and finite, got ", init.hidden_gain);
+    require(std::isfinite(init.output_gain) && init.output_gain > 0.0,
+            "RewardModelConfig init.output_gain must be positive and finite, got ", init.output_gain);
   }
 };
 
@@ -99,7 +103,7 @@ class RewardModel {
   [[nodiscard]] const nn::Mlp<double>& network() const noexcept { return net_; }
   [[nodiscard]] const Vector& gradient() const noexcept { return grad_; }
 
-  /// r_psi of every row.
+  /// r_psi of every row. Throws NumericalError naming the row when a reward comes out NaN or infinite.
   void reward(MatrixCRef rows, VectorRef out) const {
     require_dimension("RewardModel::reward output", out.size(), rows.rows());
     require_dimension("RewardModel rows", rows.cols(), input_dim());
@@ -107,6 +111,11 @@ class RewardModel {
       const Index n = std::min(config_.max_batch, rows.rows() - begin);
       net_.forward(rows.middleRows(begin, n), ws_);
       out.segment(begin, n) = ws_.output().col(0);
+    }
+    if (!out.allFinite()) {
+      for (Index i = 0; i < out.size(); ++i) {
+        require<NumericalError>(std::isfinite(out(i)), "RewardModel::reward is ", out(i), " at row ", i);
+      }
     }
   }
 
@@ -757,6 +766,7 @@ class MerlTL {
     const Index width = constraint_input_dim(config_.reward_input, env_.observation_dim(), env_.action_dim());
     for (const auto& m : models_) require_dimension("MERL TL reward model input", m.input_dim(), width);
     require_dimension("MERL TL reward normalisation", normalization_.dim(), width);
+    normalization_.validate();
   }
 
   /// Fresh networks from `seed`, then, when given, the MERL IL policy and its observation statistics.
@@ -810,8 +820,15 @@ class MerlTL {
     return history_;
   }
 
-  [[nodiscard]] const PolicyType& policy() const { return forward_.ppo.value().policy(); }
-  [[nodiscard]] Ppo& learner() { return forward_.ppo.value(); }
+  /// The policy and the learner; throw InvalidArgument before init(seed).
+  [[nodiscard]] const PolicyType& policy() const {
+    require(forward_.ppo.has_value(), "MerlTL: call init(seed) first");
+    return forward_.ppo->policy();
+  }
+  [[nodiscard]] Ppo& learner() {
+    require(forward_.ppo.has_value(), "MerlTL: call init(seed) first");
+    return *forward_.ppo;
+  }
   [[nodiscard]] const std::vector<RewardModel>& reward_models() const noexcept { return models_; }
   [[nodiscard]] const MerlTLConfig& config() const noexcept { return config_; }
   [[nodiscard]] const std::vector<Progress>& history() const noexcept { return history_; }
