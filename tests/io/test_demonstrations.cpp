@@ -5,6 +5,7 @@
 #include <hdf5.h>
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cstddef>
 #include <cstdio>
@@ -14,6 +15,7 @@
 #include <iterator>
 #include <string>
 #include <thread>
+#include <utility>
 #include <vector>
 
 #include <fcntl.h>
@@ -88,6 +90,33 @@ void replace_dataset(hid_t file, const std::string& name, const std::vector<hsiz
   REQUIRE(dataset >= 0);
   REQUIRE(H5Dwrite(dataset, type, H5S_ALL, H5S_ALL, H5P_DEFAULT, data) >= 0);
   H5Dclose(dataset);
+  H5Sclose(space);
+}
+
+/// Replaces (or creates) attribute `name` of `object` with one of shape `dims` (empty: a scalar).
+void replace_attribute(hid_t object, const char* name, const std::vector<hsize_t>& dims, hid_t type, const void* data) {
+  if (H5Aexists(object, name) > 0) REQUIRE(H5Adelete(object, name) >= 0);
+  const hid_t space = dims.empty() ? H5Screate(H5S_SCALAR)
+                                   : H5Screate_simple(static_cast<int>(dims.size()), dims.data(), nullptr);
+  const hid_t attribute = H5Acreate2(object, name, type, space, H5P_DEFAULT, H5P_DEFAULT);
+  REQUIRE(attribute >= 0);
+  REQUIRE(H5Awrite(attribute, type, data) >= 0);
+  H5Aclose(attribute);
+  H5Sclose(space);
+}
+
+/// Replaces dataset `name` with a chunked one of shape `dims` whose data are never written.
+void replace_with_unwritten(hid_t file, const std::string& name, const std::vector<hsize_t>& dims) {
+  REQUIRE(H5Ldelete(file, name.c_str(), H5P_DEFAULT) >= 0);
+  const hid_t space = H5Screate_simple(static_cast<int>(dims.size()), dims.data(), nullptr);
+  const hid_t creation = H5Pcreate(H5P_DATASET_CREATE);
+  std::vector<hsize_t> chunk(dims.size(), 1);
+  chunk[0] = std::min<hsize_t>(dims[0], 1024);
+  REQUIRE(H5Pset_chunk(creation, static_cast<int>(chunk.size()), chunk.data()) >= 0);
+  const hid_t dataset = H5Dcreate2(file, name.c_str(), H5T_IEEE_F64LE, space, H5P_DEFAULT, creation, H5P_DEFAULT);
+  REQUIRE(dataset >= 0);
+  H5Dclose(dataset);
+  H5Pclose(creation);
   H5Sclose(space);
 }
 
@@ -362,6 +391,154 @@ TEST_CASE("files of the wrong layout raise IoError naming the episode and the da
     H5Fclose(f);
   }
   CHECK_THROWS_WITH(io::load_demonstrations(file), Contains(file.str()) && Contains("no episode_<id> groups"));
+  CHECK(open_hdf5_objects() == 0);
+}
+
+TEST_CASE("attributes that are arrays or out of range raise IoError naming the attribute", "[io]") {
+  TempPath file(".hdf5");
+  io::DemonstrationInfo info;
+  info.environment = "MountainCar";
+  info.episode_seeds = {1, 2, 3};
+  auto fresh = [&] { io::save_demonstrations(file, sample_demonstrations(), info); };
+
+  fresh();  // an integer attribute holding 64 values (HDF5 would write all of them into one)
+  edit_file(file, [](hid_t f) {
+    std::vector<std::int64_t> values(64);
+    for (std::size_t i = 0; i < values.size(); ++i) values[i] = static_cast<std::int64_t>(i);
+    replace_attribute(f, "total_episodes", {64}, H5T_NATIVE_INT64, values.data());
+  });
+  CHECK_THROWS_AS(io::load_demonstrations(file), dial::IoError);
+  CHECK_THROWS_WITH(io::load_demonstrations(file), Contains("'total_episodes' has shape (64,)"));
+  fresh();  // the same for an episode's seed
+  edit_file(file, [](hid_t f) {
+    const hid_t g = H5Gopen2(f, "episode_0", H5P_DEFAULT);
+    std::vector<std::uint64_t> values(100, 7);
+    replace_attribute(g, "seed", {100}, H5T_NATIVE_UINT64, values.data());
+    H5Gclose(g);
+  });
+  CHECK_THROWS_WITH(io::load_demonstration_info(file), Contains("episode_0") && Contains("'seed' has shape (100,)"));
+
+  fresh();  // 64 variable-length strings
+  edit_file(file, [](hid_t f) {
+    const hid_t t = H5Tcopy(H5T_C_S1);
+    H5Tset_size(t, H5T_VARIABLE);
+    const std::vector<const char*> texts(64, "aaaaa");
+    replace_attribute(f, "environment", {64}, t, texts.data());
+    H5Tclose(t);
+  });
+  CHECK_THROWS_AS(io::load_demonstration_info(file), dial::IoError);
+  CHECK_THROWS_WITH(io::load_demonstration_info(file), Contains("'environment' has shape (64,)"));
+  fresh();  // 64 fixed-length strings of 8 bytes
+  edit_file(file, [](hid_t f) {
+    const hid_t t = H5Tcopy(H5T_C_S1);
+    H5Tset_size(t, 8);
+    const std::string texts(64 * 8, 'a');
+    replace_attribute(f, "environment", {64}, t, texts.data());
+    H5Tclose(t);
+  });
+  CHECK_THROWS_WITH(io::load_demonstration_info(file), Contains("'environment' has shape (64,)"));
+  fresh();  // a one-element array is a single value
+  edit_file(file, [](hid_t f) {
+    const std::int64_t three = 3;
+    replace_attribute(f, "total_episodes", {1}, H5T_NATIVE_INT64, &three);
+  });
+  CHECK(io::load_demonstrations(file).size() == 3);
+
+  fresh();  // a negative seed is not saturated to 0
+  edit_file(file, [](hid_t f) {
+    const hid_t g = H5Gopen2(f, "episode_0", H5P_DEFAULT);
+    const std::int64_t negative = -1;
+    replace_attribute(g, "seed", {}, H5T_STD_I64LE, &negative);
+    H5Gclose(g);
+  });
+  CHECK_THROWS_AS(io::load_demonstration_info(file), dial::IoError);
+  CHECK_THROWS_WITH(io::load_demonstration_info(file), Contains("'seed' = -1 is out of range"));
+  fresh();  // nor is 2^64 - 1 saturated to 2^63 - 1
+  edit_file(file, [](hid_t f) {
+    const std::uint64_t huge = 18446744073709551615ULL;
+    replace_attribute(f, "total_steps", {}, H5T_STD_U64LE, &huge);
+  });
+  CHECK_THROWS_WITH(io::load_demonstrations(file), Contains("'total_steps' = 18446744073709551615 is out of range"));
+  fresh();  // a small seed stored as a signed integer is fine
+  edit_file(file, [](hid_t f) {
+    const hid_t g = H5Gopen2(f, "episode_0", H5P_DEFAULT);
+    const std::int32_t five = 5;
+    replace_attribute(g, "seed", {}, H5T_STD_I32LE, &five);
+    H5Gclose(g);
+  });
+  CHECK(io::load_demonstration_info(file).episode_seeds == std::vector<std::uint64_t>{5, 2, 3});
+  CHECK(open_hdf5_objects() == 0);
+}
+
+TEST_CASE("datasets that were never written, and absurd shapes, raise IoError before any allocation", "[io]") {
+  TempPath file(".hdf5");
+  auto fresh = [&] { io::save_demonstrations(file, sample_demonstrations()); };
+
+  fresh();  // the right shape, but only fill values
+  edit_file(file, [](hid_t f) { replace_with_unwritten(f, "episode_0/observations", {6, 4}); });
+  CHECK_THROWS_AS(io::load_demonstrations(file), dial::IoError);
+  CHECK_THROWS_WITH(io::load_demonstrations(file),
+                    Contains("episode_0/observations: has shape (6, 4) but its data were never written"));
+  fresh();
+  edit_file(file, [](hid_t f) { replace_with_unwritten(f, "episode_1/truncations", {9}); });
+  CHECK_THROWS_WITH(io::load_demonstrations(file), Contains("episode_1/truncations") && Contains("never written"));
+
+  fresh();  // a tiny file declaring 10^11 steps
+  edit_file(file, [](hid_t f) {
+    replace_with_unwritten(f, "episode_0/actions", {100000000000ULL, 2});
+    replace_with_unwritten(f, "episode_0/observations", {100000000001ULL, 4});
+  });
+  CHECK_THROWS_WITH(io::load_demonstrations(file),
+                    Contains("episode_0/observations: has shape (100000000001, 4) but its data were never written"));
+  fresh();  // more rows than memory can address
+  edit_file(file, [](hid_t f) { replace_with_unwritten(f, "episode_0/actions", {1ULL << 61, 2}); });
+  CHECK_THROWS_WITH(io::load_demonstrations(file),
+                    Contains("episode_0/actions: has shape (2305843009213693952, 2), too large"));
+  CHECK(open_hdf5_objects() == 0);
+}
+
+TEST_CASE("odd episode names, enums and action widths raise IoError", "[io]") {
+  TempPath file(".hdf5");
+  auto fresh = [&] { io::save_demonstrations(file, sample_demonstrations()); };
+
+  fresh();  // episode_01 would be a second episode 1
+  edit_file(file, [](hid_t f) {
+    REQUIRE(H5Lcreate_hard(f, "episode_1", f, "episode_01", H5P_DEFAULT, H5P_DEFAULT) >= 0);
+  });
+  CHECK_THROWS_AS(io::load_demonstrations(file), dial::IoError);
+  CHECK_THROWS_WITH(io::load_demonstrations(file), Contains("'episode_01' is not a canonical episode name"));
+
+  fresh();  // an 8-bit enum whose FALSE is 1 and TRUE is 0: the raw values are not the flags
+  edit_file(file, [](hid_t f) {
+    const hid_t t = H5Tenum_create(H5T_NATIVE_INT8);
+    const std::int8_t one = 1, zero = 0;
+    H5Tenum_insert(t, "FALSE", &one);
+    H5Tenum_insert(t, "TRUE", &zero);
+    const std::vector<std::int8_t> flags{1, 1, 1, 1, 0};
+    replace_dataset(f, "episode_0/terminations", {5}, t, flags.data());
+    H5Tclose(t);
+  });
+  CHECK_THROWS_WITH(io::load_demonstrations(file),
+                    Contains("episode_0/terminations: is an enum other than h5py's boolean"));
+
+  fresh();  // actions of width 0
+  edit_file(file, [](hid_t f) {
+    for (const char* name : {"episode_0/actions", "episode_1/actions", "episode_2/actions"}) {
+      REQUIRE(H5Ldelete(f, name, H5P_DEFAULT) >= 0);
+    }
+    for (const auto& [name, rows] : {std::pair{"episode_0/actions", 5}, {"episode_1/actions", 9}, {"episode_2/actions", 1}}) {
+      const std::array<hsize_t, 2> dims{static_cast<hsize_t>(rows), 0};
+      const hid_t space = H5Screate_simple(2, dims.data(), nullptr);
+      const hid_t d = H5Dcreate2(f, name, H5T_IEEE_F64LE, space, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+      REQUIRE(d >= 0);
+      H5Dclose(d);
+      H5Sclose(space);
+    }
+  });
+  CHECK_THROWS_WITH(io::load_demonstrations(file), Contains("episode_0/actions: has 0 columns"));
+  auto demos = sample_demonstrations();
+  for (auto& t : demos) t.actions.resize(t.length(), 0);
+  CHECK_THROWS_AS(io::save_demonstrations(file, demos), dial::DimensionError);
   CHECK(open_hdf5_objects() == 0);
 }
 

@@ -12,6 +12,7 @@
 #include <cstdint>
 #include <filesystem>
 #include <limits>
+#include <new>
 #include <string>
 #include <string_view>
 #include <system_error>
@@ -220,6 +221,29 @@ inline std::string shape_text(const std::vector<hsize_t>& dims) {
   return s + (dims.size() == 1 ? ",)" : ")");
 }
 
+/// Throws IoError unless a dataset of shape `dims` has a number of doubles that fits in memory's address range
+/// (a corrupt or hostile file may declare (2^63, 1) for a dataset it never stores).
+inline void require_addressable(const std::string& what, const std::vector<hsize_t>& dims) {
+  constexpr hsize_t limit = static_cast<hsize_t>(std::numeric_limits<Index>::max()) / sizeof(double);
+  hsize_t elements = 1;
+  for (const hsize_t d : dims) {
+    if (d == 0) return;
+    if (d > limit / elements) throw IoError(what + ": has shape " + shape_text(dims) + ", too large to read");
+    elements *= d;
+  }
+}
+
+/// Throws IoError unless the non-empty dataset's storage is fully written: an unallocated (or partly allocated)
+/// dataset holds HDF5's fill values, not demonstrations, and its declared shape may be arbitrarily large.
+inline void require_written(hid_t dataset, const std::string& what, const std::vector<hsize_t>& dims) {
+  H5D_space_status_t status = H5D_SPACE_STATUS_ERROR;
+  check(H5Dget_space_status(dataset, &status), what + ": cannot read the storage status");
+  if (status != H5D_SPACE_STATUS_ALLOCATED) {
+    throw IoError(what + ": has shape " + shape_text(dims) + " but its data were never " +
+                  (status == H5D_SPACE_STATUS_PART_ALLOCATED ? "fully " : "") + "written");
+  }
+}
+
 inline Handle open_dataset(hid_t group, const char* name, const std::string& where) {
   const htri_t exists = H5Lexists(group, name, H5P_DEFAULT);
   if (exists <= 0) throw IoError(with_cause(where + ": missing dataset '" + name + "'"));
@@ -238,6 +262,7 @@ inline Matrix read_doubles(hid_t group, const char* name, const std::string& whe
     throw IoError(what + ": holds neither floating-point numbers nor integers");
   }
   const auto dims = shape_of(dataset.get(), what);
+  require_addressable(what, dims);
   Index c = 0;
   if (dims.size() == 2) {
     c = static_cast<Index>(dims[1]);
@@ -254,7 +279,14 @@ inline Matrix read_doubles(hid_t group, const char* name, const std::string& whe
     throw IoError(what + ": has " + std::to_string(c) + " columns, expected " + std::to_string(cols));
   }
   cols = c;
-  Matrix m(static_cast<Index>(expected_rows), c);
+  const bool empty = expected_rows == 0 || c == 0;
+  if (!empty) require_written(dataset.get(), what, dims);
+  Matrix m;
+  try {
+    m.resize(static_cast<Index>(expected_rows), c);
+  } catch (const std::bad_alloc&) {
+    throw IoError(what + ": has shape " + shape_text(dims) + ", too large to read into memory");
+  }
   if (m.size() > 0) {
     check(H5Dread(dataset.get(), H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, m.data()),
           what + ": cannot read the data");
@@ -273,13 +305,27 @@ inline std::vector<std::uint8_t> read_flags(hid_t group, const char* name, const
   if (dims[0] != rows) {
     throw IoError(what + ": has " + std::to_string(dims[0]) + " rows, expected " + std::to_string(rows));
   }
+  require_addressable(what, dims);
+  if (rows > 0) require_written(dataset.get(), what, dims);
   Handle type = check(H5Dget_type(dataset.get()), H5Tclose, what + ": cannot read the type");
-  std::vector<std::int64_t> values(rows);
+  std::vector<std::int64_t> values;
+  try {
+    values.resize(rows);
+  } catch (const std::bad_alloc&) {
+    throw IoError(what + ": has shape " + shape_text(dims) + ", too large to read into memory");
+  }
   const H5T_class_t type_class = H5Tget_class(type.get());
   if (type_class == H5T_ENUM) {
     // HDF5 does not convert enums to integers: read in the enum's own (native) representation.
     Handle native = check(H5Tget_native_type(type.get(), H5T_DIR_ASCEND), H5Tclose, what + ": unusable type");
     if (H5Tget_size(native.get()) != 1) throw IoError(what + ": is an enum but not an 8-bit boolean");
+    // The raw values are the flags only for h5py's boolean {FALSE = 0, TRUE = 1}, not for another 8-bit enum.
+    std::int8_t no = -1, yes = -1;
+    if (H5Tget_nmembers(native.get()) != 2 || H5Tenum_valueof(native.get(), "FALSE", &no) < 0 ||
+        H5Tenum_valueof(native.get(), "TRUE", &yes) < 0 || no != 0 || yes != 1) {
+      H5Eclear2(H5E_DEFAULT);
+      throw IoError(what + ": is an enum other than h5py's boolean {FALSE: 0, TRUE: 1}");
+    }
     std::vector<std::int8_t> raw(rows);
     if (rows > 0) check(H5Dread(dataset.get(), native.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, raw.data()), what + ": cannot read");
     for (std::size_t i = 0; i < rows; ++i) values[i] = raw[i];
@@ -301,26 +347,58 @@ inline std::vector<std::uint8_t> read_flags(hid_t group, const char* name, const
   return flags;
 }
 
-/// Reads an integer attribute when present. Returns false when the object has no attribute `name`.
+/// Throws IoError unless the open attribute holds exactly one value (a scalar or a one-element array): HDF5
+/// reads every element of an attribute, so an array would overrun the single value it is read into.
+inline void require_single_value(hid_t attribute, const char* name, const std::string& where) {
+  Handle space = check(H5Aget_space(attribute), H5Sclose, where + ": cannot read attribute '" + name + "'");
+  const hssize_t points = H5Sget_simple_extent_npoints(space.get());
+  if (points == 1) return;
+  const int rank = H5Sget_simple_extent_ndims(space.get());
+  std::vector<hsize_t> dims(static_cast<std::size_t>(std::max(rank, 0)));
+  if (rank > 0) H5Sget_simple_extent_dims(space.get(), dims.data(), nullptr);
+  H5Eclear2(H5E_DEFAULT);
+  throw IoError(where + ": attribute '" + name + "' has shape " + shape_text(dims) + ", expected a single value");
+}
+
+/// Reads an integer attribute when present. Returns false when the object has no attribute `name`. The value
+/// is read with the stored type's signedness and must fit `T` (no saturation).
 template <class T>
 bool read_integer_attribute(hid_t object, const char* name, T& value, const std::string& where) {
+  static_assert(std::is_integral_v<T> && sizeof(T) <= 8);
   if (H5Aexists(object, name) <= 0) return false;
   Handle attribute = check(H5Aopen(object, name, H5P_DEFAULT), H5Aclose, where + ": cannot open attribute '" + name + "'");
   Handle type = check(H5Aget_type(attribute.get()), H5Tclose, where + ": cannot read attribute '" + name + "'");
   if (H5Tget_class(type.get()) != H5T_INTEGER) throw IoError(where + ": attribute '" + name + "' is not an integer");
-  const hid_t memory = std::is_signed_v<T> ? H5T_NATIVE_INT64 : H5T_NATIVE_UINT64;
-  std::conditional_t<std::is_signed_v<T>, std::int64_t, std::uint64_t> v{};
-  check(H5Aread(attribute.get(), memory, &v), where + ": cannot read attribute '" + name + "'");
-  value = static_cast<T>(v);
+  if (H5Tget_size(type.get()) > 8) throw IoError(where + ": attribute '" + name + "' is wider than 64 bits");
+  require_single_value(attribute.get(), name, where);
+  const H5T_sign_t sign = H5Tget_sign(type.get());
+  if (sign == H5T_SGN_ERROR) throw IoError(with_cause(where + ": cannot read attribute '" + name + "'"));
+  const auto out_of_range = [&](const auto v) {
+    return IoError(where + ": attribute '" + name + "' = " + std::to_string(v) + " is out of range [" +
+                   std::to_string(std::numeric_limits<T>::min()) + ", " + std::to_string(std::numeric_limits<T>::max()) +
+                   "]");
+  };
+  if (sign == H5T_SGN_2) {
+    std::int64_t v = 0;
+    check(H5Aread(attribute.get(), H5T_NATIVE_INT64, &v), where + ": cannot read attribute '" + name + "'");
+    if (!std::in_range<T>(v)) throw out_of_range(v);
+    value = static_cast<T>(v);
+  } else {
+    std::uint64_t v = 0;
+    check(H5Aread(attribute.get(), H5T_NATIVE_UINT64, &v), where + ": cannot read attribute '" + name + "'");
+    if (!std::in_range<T>(v)) throw out_of_range(v);
+    value = static_cast<T>(v);
+  }
   return true;
 }
 
-/// Reads a string attribute (variable or fixed length) when present; "" when absent.
+/// Reads a string attribute (variable or fixed length, a single value) when present; "" when absent.
 inline std::string read_string_attribute(hid_t object, const char* name, const std::string& where) {
   if (H5Aexists(object, name) <= 0) return {};
   Handle attribute = check(H5Aopen(object, name, H5P_DEFAULT), H5Aclose, where + ": cannot open attribute '" + name + "'");
   Handle type = check(H5Aget_type(attribute.get()), H5Tclose, where + ": cannot read attribute '" + name + "'");
   if (H5Tget_class(type.get()) != H5T_STRING) throw IoError(where + ": attribute '" + name + "' is not a string");
+  require_single_value(attribute.get(), name, where);
   if (H5Tis_variable_str(type.get()) > 0) {
     Handle memory = string_type();
     char* text = nullptr;
@@ -369,6 +447,11 @@ inline std::vector<std::pair<std::uint64_t, std::string>> episode_names(hid_t fi
     const char* last = name.data() + name.size();
     const auto parsed = std::from_chars(first, last, id);
     if (parsed.ec != std::errc() || parsed.ptr != last) continue;
+    // "episode_01" would load as a second episode 1: only the canonical decimal spelling names an episode.
+    if (std::string_view(first, static_cast<std::size_t>(last - first)) != std::to_string(id)) {
+      throw IoError("demonstrations: '" + path + "': group '" + name + "' is not a canonical episode name, expected '" +
+                    std::string(prefix) + std::to_string(id) + "'");
+    }
     out.emplace_back(id, name);
   }
   std::sort(out.begin(), out.end());
@@ -401,6 +484,7 @@ inline void save_demonstrations(const std::string& path, const std::vector<Traje
       throw InvalidArgument(message("save_demonstrations: trajectory ", e, ": ", error.what()));
     }
     require(t.length() >= 1, "save_demonstrations: trajectory ", e, " has no steps");
+    require<DimensionError>(t.actions.cols() >= 1, "save_demonstrations: trajectory ", e, " has 0 action columns");
     require_dimension(message("save_demonstrations: trajectory ", e, " observations"), t.observations.cols(),
                       first.observations.cols());
     require_dimension(message("save_demonstrations: trajectory ", e, " actions"), t.actions.cols(),
@@ -500,11 +584,13 @@ inline void save_demonstrations(const std::string& path, const std::vector<Traje
     const auto action_shape = shape_of(actions.get(), where + "/actions");
     actions.reset();
     if (action_shape.empty()) throw IoError(where + "/actions: is a scalar, expected (steps, action_dim)");
+    require_addressable(where + "/actions", action_shape);
     const hsize_t n = action_shape[0];
     if (n == 0) throw IoError(where + ": has no steps");
     Trajectory t;
     t.observations = read_doubles(group.get(), "observations", where, n + 1, obs_dim, false);
     t.actions = read_doubles(group.get(), "actions", where, n, act_dim, true);
+    if (act_dim == 0) throw IoError(where + "/actions: has 0 columns, expected at least one action dimension");
     Index one = 1;
     t.rewards = read_doubles(group.get(), "rewards", where, n, one, true).col(0);
     t.costs = read_doubles(group.get(), "costs", where, n, cost_dim, true);
