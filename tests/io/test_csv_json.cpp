@@ -64,6 +64,11 @@ TEST_CASE("numbers are written in shortest round-trip form", "[io]") {
   CHECK_FALSE(io::parse_number("1e999", x));
   CHECK(io::parse_number("+2.5", x));
   CHECK(x == 2.5);
+  CHECK_FALSE(io::parse_number("+-5", x));  // a sign after the '+' is not a number
+  CHECK_FALSE(io::parse_number("+-inf", x));
+  CHECK_FALSE(io::parse_number("+", x));
+  CHECK(io::parse_number("-5", x));
+  CHECK(x == -5.0);
 }
 
 TEST_CASE("CsvWriter writes a header and rows with exact text", "[io]") {
@@ -146,6 +151,15 @@ TEST_CASE("malformed CSV files raise IoError naming the file and the problem", "
   CHECK_THROWS_WITH(io::read_csv(file), Contains("line 3") && Contains("blank line"));
   put(file, "a,b\n1,\"2\"x\n");
   CHECK_THROWS_WITH(io::read_csv(file), Contains("line 2") && Contains("malformed quoted field"));
+  put(file, "a\n+-5\n");
+  CHECK_THROWS_WITH(io::read_csv(file), Contains("line 2") && Contains("cannot read '+-5'"));
+  put(file, "a,b\r1,2\r3,4\r");  // CR-only line ends
+  CHECK_THROWS_AS(io::read_csv(file), dial::IoError);
+  CHECK_THROWS_WITH(io::read_csv(file), Contains("line 1 column 4") && Contains("carriage return without a line feed"));
+  put(file, "a,b\r\n1,2\r\n3\r4,5\r\n");  // a stray CR inside a CRLF file
+  CHECK_THROWS_WITH(io::read_csv(file), Contains("line 3 column 2") && Contains("carriage return"));
+  put(file, "a,b\r\n1,2\r");  // a last line ending in a lone CR
+  CHECK_THROWS_WITH(io::read_csv(file), Contains("line 2 column 4") && Contains("carriage return"));
   put(file, "a\n1e999\n");
   CHECK_THROWS_AS(io::read_csv(file), dial::IoError);  // out of the double range
   CHECK_THROWS_AS(io::read_csv(std::filesystem::temp_directory_path().string()), dial::IoError);  // a directory
@@ -156,6 +170,10 @@ TEST_CASE("CsvWriter rejects bad columns, wrong row sizes and unwritable paths",
   CHECK_THROWS_AS(io::CsvWriter(file, {}), dial::InvalidArgument);
   CHECK_THROWS_WITH(io::CsvWriter(file, {"a", "a"}), Contains("'a' appears twice"));
   CHECK_THROWS_WITH(io::CsvWriter(file, {"a", ""}), Contains("column 1 has an empty name"));
+  // read_csv reads one record per line: a name with a line break could not be read back.
+  CHECK_THROWS_AS(io::CsvWriter(file, {"a", "b\nc"}), dial::InvalidArgument);
+  CHECK_THROWS_WITH(io::CsvWriter(file, {"a\rb"}), Contains("column 0 name 'a\rb' contains a line break"));
+  CHECK_THROWS_AS(io::write_csv(file, io::CsvTable{{"x\r\ny"}, dial::Matrix::Zero(1, 1)}), dial::InvalidArgument);
   io::CsvWriter writer(file, {"a", "b"});
   CHECK_THROWS_AS(writer.write_row({1.0}), dial::DimensionError);
   CHECK_THROWS_WITH(writer.write_row({1.0, 2.0, 3.0}), Contains("3 values, expected 2"));
@@ -360,6 +378,15 @@ TEST_CASE("read_map_csv reads back write_map_csv exactly and rejects malformed m
   CHECK_THROWS_WITH(io::read_map_csv(file.str()), Contains("must have the columns i, j, x, y, value"));
   write("i,j,x,y,v\n0,0,0.5,0.5,1\n1,0,1.5,0.5,2\n0,1,0.7,1.5,3\n1,1,1.5,1.5,4\n");
   CHECK_THROWS_WITH(io::read_map_csv(file.str()), Contains("another centre"));
+  write("i,j,x,y,v\n0,0,0,0,1\n1,0,10,0,2\n2,0,2,0,3\n");  // centres 0, 10, 2: not evenly spaced
+  CHECK_THROWS_AS(io::read_map_csv(file.str()), dial::IoError);
+  CHECK_THROWS_WITH(io::read_map_csv(file.str()), Contains("x centre of cell 1 is 10") && Contains("put it at 1"));
+  write("i,j,x,y,v\n0,0,0,0,1\n0,1,0,1,2\n0,2,0,2.5,3\n0,3,0,3,4\n");
+  CHECK_THROWS_WITH(io::read_map_csv(file.str()), Contains("y centre of cell 2 is 2.5"));
+  write("i,j,x,y,v\n0,0,-1e308,0,1\n1,0,1e308,0,2\n");  // finite centres, infinite bounds
+  CHECK_THROWS_WITH(io::read_map_csv(file.str()), Contains("the x centres") && Contains("not a finite interval"));
+  write("i,j,x,y,v\n0,0,0,1e17,1\n");  // one bin of width 1 vanishes next to 1e17
+  CHECK_THROWS_WITH(io::read_map_csv(file.str()), Contains("the y centres") && Contains("not a finite interval"));
   write("i,j,x,y,v\n");
   CHECK_THROWS_WITH(io::read_map_csv(file.str()), Contains("no cell"));
   CHECK_THROWS_AS(io::read_map_csv(file.str() + ".missing"), dial::IoError);

@@ -50,6 +50,9 @@ inline void validate_columns(const std::vector<std::string>& columns, std::strin
   require(!columns.empty(), where, ": at least one column is needed");
   for (std::size_t i = 0; i < columns.size(); ++i) {
     require(!columns[i].empty(), where, ": column ", i, " has an empty name");
+    // read_csv reads one record per line, so a quoted line break could not be read back.
+    require(columns[i].find_first_of("\r\n") == std::string::npos, where, ": column ", i, " name '", columns[i],
+            "' contains a line break");
     for (std::size_t j = 0; j < i; ++j) {
       require(columns[i] != columns[j], where, ": column name '", columns[i], "' appears twice");
     }
@@ -65,7 +68,7 @@ inline void validate_columns(const std::vector<std::string>& columns, std::strin
 class CsvWriter {
  public:
   /// Creates (truncates) `path` and writes the header. Throws InvalidArgument for no, empty or duplicate
-  /// column names, IoError when the file cannot be created.
+  /// column names or a name with a line break (CR or LF), IoError when the file cannot be created.
   CsvWriter(std::string path, std::vector<std::string> columns, bool flush_every_row = true)
       : path_(std::move(path)), columns_(std::move(columns)), flush_(flush_every_row) {
     detail::validate_columns(columns_, "CsvWriter");
@@ -233,8 +236,8 @@ inline std::string_view trim_spaces(std::string_view s) {
 /// Reads a CSV file written by CsvWriter / write_csv (or any CSV with a header line of names and numeric
 /// fields: "nan", "inf", exponents, an optional '+', CRLF line ends and a UTF-8 byte-order mark are accepted).
 /// Throws IoError naming the file, the line and the column for a missing or empty file, an empty or
-/// duplicate column name, a row with the wrong number of fields, an unterminated quote or a field that is
-/// not a number.
+/// duplicate column name, a row with the wrong number of fields, an unterminated quote, a carriage return
+/// that is not part of a CRLF line end, or a field that is not a number.
 [[nodiscard]] inline CsvTable read_csv(const std::string& path) {
   std::error_code ec;
   if (std::filesystem::is_directory(path, ec)) throw IoError(message("read_csv: '", path, "' is a directory"));
@@ -256,13 +259,22 @@ inline std::string_view trim_spaces(std::string_view s) {
     const std::size_t end = rest.find('\n');
     line = rest.substr(0, end);
     rest = end == std::string_view::npos ? std::string_view{} : rest.substr(end + 1);
-    if (!line.empty() && line.back() == '\r') line.remove_suffix(1);
+    if (end != std::string_view::npos && !line.empty() && line.back() == '\r') line.remove_suffix(1);
     return true;
+  };
+  // A CR that does not end a CRLF pair (old Mac line ends, a stray byte) is neither a line end nor data.
+  auto require_no_cr = [&path](std::string_view line, std::size_t number) {
+    const std::size_t at = line.find('\r');
+    if (at != std::string_view::npos) {
+      throw IoError(message("read_csv: '", path, "' line ", number, " column ", at + 1,
+                            ": carriage return without a line feed (CR-only line ends are not supported)"));
+    }
   };
 
   CsvTable table;
   std::string_view line;
   next_line(line);
+  require_no_cr(line, 1);
   std::vector<std::string> fields;
   if (!detail::split_csv_record(line, fields)) {
     throw IoError(message("read_csv: '", path, "' line 1: unterminated quote in the header"));
@@ -283,6 +295,7 @@ inline std::string_view trim_spaces(std::string_view s) {
   std::size_t blank_line = 0;  // a blank line is allowed only at the very end
   while (next_line(line)) {
     ++line_number;
+    require_no_cr(line, line_number);
     if (detail::trim_spaces(line).empty()) {
       if (blank_line == 0) blank_line = line_number;
       continue;
@@ -364,8 +377,8 @@ inline void write_episodes_csv(const std::string& path, std::span<const metrics:
 
 /// Reads back a map written by write_map_csv (columns i, j, x centre, y centre, value; one line per cell).
 /// Strict: exactly those five columns with "i" and "j" first; i and j non-negative integers covering the grid
-/// 0..nx-1 x 0..ny-1, every cell exactly once; the same centre for every line of a column or row index; finite
-/// centres. The axes come back with index 0 and 1, bins nx and ny, and low / high from the centres (half a cell
+/// 0..nx-1 x 0..ny-1, every cell exactly once; the same centre for every line of a column or row index; finite,
+/// increasing, evenly spaced centres (relative tolerance 1e-6 of a cell) and finite bounds. The axes come back with index 0 and 1, bins nx and ny, and low / high from the centres (half a cell
 /// beyond the first and last centre; an axis of one bin gets centre -+ 0.5, as its width is not in the file);
 /// their names (PrimaryDimension holds a const char*) are left empty and the column names returned beside the
 /// map. Values are returned as written (NaN included). Throws IoError naming the path and the line.
@@ -430,7 +443,21 @@ struct MapCsv {
     if (!(half > 0.0)) {
       throw IoError(message("read_map_csv: '", path, "': the ", name, " centres do not increase"));
     }
-    return PrimaryDimension{index, c(0) - half, c(n - 1) + half, n, ""};
+    const double low = c(0) - half, high = c(n - 1) + half;
+    if (!std::isfinite(half) || !std::isfinite(low) || !std::isfinite(high) || !(low < high)) {
+      throw IoError(message("read_map_csv: '", path, "': the ", name, " centres ", c(0), " ... ", c(n - 1),
+                            " give the bounds [", low, ", ", high, "], not a finite interval of positive width"));
+    }
+    // The cells of an axis are equally wide, so the centres must be evenly spaced (up to rounding).
+    const double tolerance = 1e-6 * half + 16.0 * std::numeric_limits<double>::epsilon() * std::max(-low, high);
+    for (Index k = 1; k + 1 < n; ++k) {
+      const double expected = c(0) + 2.0 * half * static_cast<double>(k);
+      if (!(std::abs(c(k) - expected) <= tolerance)) {
+        throw IoError(message("read_map_csv: '", path, "': the ", name, " centre of cell ", k, " is ", c(k),
+                              ", but evenly spaced centres from ", c(0), " to ", c(n - 1), " put it at ", expected));
+      }
+    }
+    return PrimaryDimension{index, low, high, n, ""};
   };
   map.axes = {axis(0, xc, table.columns[2]), axis(1, yc, table.columns[3])};
   out.axis_names = {table.columns[2], table.columns[3]};

@@ -36,9 +36,12 @@ inline void append_number(std::string& out, double value) {
 }
 
 /// Parses the whole of `text` as a double (decimal or exponent form, "nan", "inf", "-inf", an optional leading
-/// '+'). Returns false when any character is left over or nothing parses.
+/// '+'). Returns false when any character is left over or nothing parses, or for a '+' followed by a '-'.
 [[nodiscard]] inline bool parse_number(std::string_view text, double& value) {
-  if (!text.empty() && text.front() == '+') text.remove_prefix(1);
+  if (!text.empty() && text.front() == '+') {
+    text.remove_prefix(1);
+    if (!text.empty() && text.front() == '-') return false;  // "+-5": from_chars would take the '-'
+  }
   if (text.empty()) return false;
   const auto result = std::from_chars(text.data(), text.data() + text.size(), value);
   return result.ec == std::errc() && result.ptr == text.data() + text.size();
