@@ -19,6 +19,7 @@
 #include "temp_path.hpp"
 
 namespace io = dial::io;
+using Catch::Matchers::Contains;
 using dial_test::TempPath;
 
 namespace {
@@ -103,6 +104,23 @@ TEST_CASE("logarithmic ticks are decades, thinned beyond eight", "[io]") {
   CHECK(c.lo == Approx(10.0));
   CHECK(c.hi == Approx(100.0));
 
+  // Subnormal and huge values: the decades stay in [1e-307, 1e308] (10^-328 was 0 before: log10 = -inf).
+  auto d = io::log_ticks(5e-324, 1.0);
+  CHECK(d.lo == 1e-307);
+  CHECK(d.hi == 1.0);
+  CHECK(d.step == 39.0);
+  REQUIRE_FALSE(d.ticks.empty());
+  CHECK(d.ticks.front() == Approx(1e-273));
+  for (const double t : d.ticks) CHECK((std::isnormal(t) && t >= d.lo && t <= d.hi));
+  auto e = io::log_ticks(1.0, 1.7e308);
+  CHECK(e.lo == 1.0);
+  CHECK(e.hi == 1e308);
+  for (const double t : e.ticks) CHECK((std::isnormal(t) && t >= e.lo && t <= e.hi));
+  auto f = io::log_ticks(1e308, 1.7e308);  // the top decade: one decade below it
+  CHECK(f.lo == 1e307);
+  CHECK(f.hi == 1e308);
+  CHECK(io::log_ticks(1e-320, 1e-315).lo == 1e-307);
+
   CHECK_THROWS_AS(io::log_ticks(0.0, 1.0), dial::InvalidArgument);
   CHECK_THROWS_AS(io::log_ticks(-1.0, 1.0), dial::InvalidArgument);
   CHECK_THROWS_AS(io::log_ticks(10.0, 1.0), dial::InvalidArgument);
@@ -163,6 +181,32 @@ TEST_CASE("svg_plot maps data to pixels on the documented geometry", "[io]") {
     CHECK(s.find("y1=\"143.00\" x2=\"424.00\" y2=\"143.00\" stroke=\"#d62728\"") != std::string::npos);
     CHECK(s.find(">d = 0.5<") != std::string::npos);
     CHECK(s.find(">d = 0.5<") > s.find("<polyline"));  // the label is drawn over the curves
+  }
+  SECTION("a subnormal y on a log axis is clipped, with finite coordinates") {
+    io::PlotPanel panel = line_panel({0.0, 1.0, 2.0}, {5e-324, 1.0, 1.7e308}, "tiny");
+    panel.log_y = true;
+    const std::vector<io::PlotPanel> p{panel};
+    const std::string s = io::svg_plot(p);
+    CHECK(s.find("nan") == std::string::npos);
+    CHECK(s.find("inf") == std::string::npos);
+    CHECK(s.find(">1e-231<") != std::string::npos);  // every 77th decade of [1e-307, 1e308]
+  }
+  SECTION("text that XML cannot hold is rejected, naming it") {
+    for (const std::string& bad : {std::string("bad\x01title"), std::string("bad\xfftitle"),
+                                  std::string("a\xC3"), std::string("\xC0\xAF"), std::string("\xED\xA0\x80"),
+                                  std::string("\xEF\xBF\xBF"), std::string("\xF4\x90\x80\x80")}) {
+      auto panel = line_panel({0.0, 1.0}, {0.0, 1.0}, "s");
+      panel.x_label = bad;
+      const std::vector<io::PlotPanel> p{panel};
+      CHECK_THROWS_AS(io::svg_plot(p), dial::InvalidArgument);
+    }
+    auto panel = line_panel({0.0, 1.0}, {0.0, 1.0}, "s");
+    panel.title = std::string("bad\x01title");
+    const std::vector<io::PlotPanel> p{panel};
+    CHECK_THROWS_WITH(io::svg_plot(p), Contains("text 'bad\\x01title'") && Contains("at byte 3"));
+    auto ok = line_panel({0.0, 1.0}, {0.0, 1.0}, "tab\tand \xC3\xA9 \xE6\xBC\xA2 \xF0\x9F\x98\x80");
+    const std::vector<io::PlotPanel> q{ok};
+    CHECK(io::svg_plot(q).find("\xC3\xA9 \xE6\xBC\xA2 \xF0\x9F\x98\x80") != std::string::npos);
   }
   SECTION("text is escaped") {
     auto panel = line_panel({0.0, 1.0}, {0.0, 1.0}, "a<b & \"c\"");

@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstddef>
+#include <cstdint>
 #include <cstdio>
 #include <fstream>
 #include <initializer_list>
@@ -105,20 +106,32 @@ struct AxisTicks {
   return axis;
 }
 
-/// Decade ticks covering [lo, hi] (both positive); at most about eight labelled decades.
+/// Decade ticks covering [lo, hi] (both positive); at most about eight labelled decades, all within
+/// [1e-307, 1e308] (values beyond, subnormal ones included, lie outside the axis and are clipped).
 [[nodiscard]] inline AxisTicks log_ticks(double lo, double hi) {
   require(std::isfinite(lo) && std::isfinite(hi) && lo > 0.0 && hi > 0.0,
           "log_ticks: bounds must be positive and finite, got ", lo, " and ", hi);
   require(lo <= hi, "log_ticks: lo must not exceed hi, got ", lo, " > ", hi);
-  double first = std::floor(std::log10(lo) + 1e-9);
-  double last = std::ceil(std::log10(hi) - 1e-9);
-  if (last <= first) last = first + 1.0;
+  // Decades stay within the normal doubles: 10^-308 and below round to subnormals or 0 (log10 = -inf), 10^309
+  // overflows; data beyond the clamped axis are clipped like points outside a fixed range.
+  constexpr double kMinDecade = -307.0, kMaxDecade = 308.0;
+  double first = std::max(std::floor(std::log10(lo) + 1e-9), kMinDecade);
+  double last = std::min(std::ceil(std::log10(hi) - 1e-9), kMaxDecade);
+  if (last <= first) {
+    if (first < kMaxDecade) {
+      last = first + 1.0;
+    } else {
+      first = last - 1.0;
+    }
+  }
   AxisTicks axis;
   axis.step = std::max(1.0, std::ceil((last - first) / 8.0));
   first = std::floor(first / axis.step) * axis.step;
   last = std::ceil(last / axis.step) * axis.step;
-  axis.lo = std::pow(10.0, first);
-  axis.hi = std::pow(10.0, last);
+  axis.lo = std::pow(10.0, std::max(first, kMinDecade));  // the axis ends at the clamp, the ticks within it
+  axis.hi = std::pow(10.0, std::min(last, kMaxDecade));
+  if (first < kMinDecade) first += axis.step;
+  if (last > kMaxDecade) last -= axis.step;
   for (double e = first; e <= last + 0.5; e += axis.step) axis.ticks.push_back(std::pow(10.0, e));
   return axis;
 }
@@ -157,7 +170,67 @@ struct AxisTicks {
 
 namespace detail {
 
+/// Offset of the first byte of `text` that is not valid UTF-8 or starts a character XML 1.0 forbids (C0
+/// controls other than tab, LF and CR; U+FFFE, U+FFFF); npos when the whole text may go into an XML document.
+[[nodiscard]] inline std::size_t invalid_xml_text_at(std::string_view text) noexcept {
+  std::size_t i = 0;
+  while (i < text.size()) {
+    const auto b = static_cast<unsigned char>(text[i]);
+    if (b < 0x80) {
+      if (b < 0x20 && b != '\t' && b != '\n' && b != '\r') return i;
+      ++i;
+      continue;
+    }
+    std::size_t length = 0;
+    std::uint32_t code = 0, minimum = 0;
+    if (b >= 0xC2 && b <= 0xDF) {
+      length = 2, code = b & 0x1Fu, minimum = 0x80;
+    } else if (b >= 0xE0 && b <= 0xEF) {
+      length = 3, code = b & 0x0Fu, minimum = 0x800;
+    } else if (b >= 0xF0 && b <= 0xF4) {
+      length = 4, code = b & 0x07u, minimum = 0x10000;
+    } else {
+      return i;  // a continuation byte, an overlong lead (0xC0, 0xC1) or beyond U+10FFFF
+    }
+    if (text.size() - i < length) return i;
+    for (std::size_t k = 1; k < length; ++k) {
+      const auto c = static_cast<unsigned char>(text[i + k]);
+      if ((c & 0xC0u) != 0x80u) return i;
+      code = (code << 6) | (c & 0x3Fu);
+    }
+    if (code < minimum || code > 0x10FFFF || (code >= 0xD800 && code <= 0xDFFF) || code == 0xFFFE || code == 0xFFFF) {
+      return i;
+    }
+    i += length;
+  }
+  return std::string_view::npos;
+}
+
+/// `text` with every byte outside printable ASCII written as \xNN (for error messages).
+inline std::string printable(std::string_view text) {
+  std::string out;
+  for (const char c : text) {
+    const auto b = static_cast<unsigned char>(c);
+    if (b >= 0x20 && b < 0x7F && c != '\\') {
+      out += c;
+    } else {
+      constexpr const char* kHex = "0123456789abcdef";
+      out += "\\x";
+      out += kHex[b >> 4];
+      out += kHex[b & 0x0Fu];
+    }
+  }
+  return out;
+}
+
+/// Appends `text` XML-escaped. Throws InvalidArgument naming the text when it is not valid UTF-8 or holds a
+/// character that XML 1.0 does not allow (a control character such as \x01): no escape makes it a valid SVG.
 inline void append_xml_escaped(std::string& out, std::string_view text) {
+  const std::size_t bad = invalid_xml_text_at(text);
+  if (bad != std::string_view::npos) {
+    throw InvalidArgument(message("svg_plot: text '", printable(text), "' holds invalid UTF-8 or a character XML ",
+                                  "does not allow at byte ", bad));
+  }
   for (char c : text) {
     switch (c) {
       case '&': out += "&amp;"; break;
@@ -262,7 +335,8 @@ inline void append_text(std::string& svg, double x, double y, std::string_view a
 
 /// The panels as one SVG document (panels left to right, then top to bottom). Throws InvalidArgument for no
 /// panel, a layout value out of range, a malformed colour, a non-finite reference line (non-positive on a log
-/// axis), a fixed range that is empty or reversed, or a panel without a single point or line to draw, and
+/// axis), a fixed range that is empty or reversed, a panel without a single point or line to draw, or a title
+/// or label that is not valid UTF-8 or holds a control character other than tab, LF and CR, and
 /// DimensionError when a series' x and y differ in length; each message names the panel and the series.
 [[nodiscard]] inline std::string svg_plot(std::span<const PlotPanel> panels, const PlotOptions& options = {}) {
   require(!panels.empty(), "svg_plot: at least one panel is needed");
