@@ -253,6 +253,20 @@ TEST_CASE("Json escapes strings and rejects invalid UTF-8 and non-finite numbers
   }
   io::Json twice = io::Json::object({{"run", io::Json::object({{"a", 1}, {"a", 2}})}});
   CHECK_THROWS_WITH(twice.dump(), Contains("$.run") && Contains("'a' twice"));
+  // Nesting: kMaxDepth arrays are written; deeper values raise InvalidArgument (a stack overflow before).
+  auto nested = [](int levels) {
+    io::Json j = 1;
+    for (int i = 0; i < levels; ++i) {
+      io::Json a = io::Json::Array{};
+      a.push_back(std::move(j));
+      j = std::move(a);
+    }
+    return j;
+  };
+  const std::string deepest = nested(io::Json::kMaxDepth).dump(0);
+  CHECK(deepest.size() == 2 * static_cast<std::size_t>(io::Json::kMaxDepth) + 1);
+  CHECK_THROWS_AS(nested(io::Json::kMaxDepth + 1).dump(0), dial::InvalidArgument);
+  CHECK_THROWS_WITH(nested(600).dump(2), Contains("$[0][0]") && Contains("nested deeper than 512"));
   CHECK_THROWS_AS(io::write_json("/nonexistent-dir-dial/x.json", io::Json(1)), dial::IoError);
   // A write that fails (its partial file cannot be created) leaves the previous file as it was.
   TempPath kept(".json");

@@ -70,6 +70,18 @@ TEST_CASE("render_map puts x to the right and y upwards, one scale x scale block
   // A flat map is drawn at the bottom of the colormap.
   const auto flat = io::render_map(dial::Matrix::Constant(2, 2, 5.0), options = io::PngOptions{});
   CHECK(flat.at(0, 0) == io::viridis(0.0));
+  // A range wider than the largest double (hi - lo = inf): still the colormap's ends and middle, no NaN.
+  dial::Matrix wide(3, 1);
+  wide << -1e308, 0.0, 1e308;
+  options = io::PngOptions{};
+  options.scale = 1;
+  const auto extreme = io::render_map(wide, options);
+  CHECK(extreme.at(0, 0) == io::viridis(0.0));
+  CHECK(extreme.at(1, 0) == io::viridis(0.5));
+  CHECK(extreme.at(2, 0) == io::viridis(1.0));
+  options.low = -1.7e308;
+  options.high = 1.7e308;
+  CHECK(io::render_map(wide, options).at(1, 0) == io::viridis(0.5));
 }
 
 TEST_CASE("overlays fill cells and outline a region", "[io]") {

@@ -114,8 +114,13 @@ class Json {
     return 0;
   }
 
+  /// Deepest nesting of arrays and objects dump() writes (a deeper value would overflow the stack of the
+  /// recursive writer; Python's json reader stops near 1000 levels too).
+  static constexpr int kMaxDepth = 512;
+
   /// The JSON text. indent > 0: one member or element per line, indented by `indent` spaces per level;
-  /// indent = 0: everything on one line.
+  /// indent = 0: everything on one line. Throws InvalidArgument for arrays / objects nested deeper than
+  /// kMaxDepth levels.
   [[nodiscard]] std::string dump(int indent = 2) const {
     require(indent >= 0, "Json::dump: indent must be non-negative, got ", indent);
     std::string out;
@@ -133,6 +138,12 @@ class Json {
   }
 
   void write(std::string& out, int indent, int depth, std::string& path) const {
+    if (depth >= kMaxDepth && (is_array() || is_object()) && size() > 0) {
+      constexpr std::size_t kShown = 40;
+      const std::string shown = path.size() <= kShown ? path : path.substr(0, kShown) + "...";
+      throw InvalidArgument(message("Json: the value at ", shown, " is nested deeper than ", kMaxDepth,
+                                    " arrays / objects"));
+    }
     if (std::holds_alternative<std::nullptr_t>(value_)) {
       out += "null";
     } else if (const auto* b = std::get_if<bool>(&value_)) {

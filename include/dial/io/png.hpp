@@ -162,7 +162,15 @@ struct Image {
   image.height = static_cast<int>(ny) * s;
   image.pixels.assign(static_cast<std::size_t>(image.width) * static_cast<std::size_t>(image.height) * 3, 0);
   const double range = hi - lo;
-  auto cell_color = [&](Index i, Index j) { return viridis(range > 0.0 ? (values(i, j) - lo) / range : 0.0); };
+  // hi - lo overflows for ranges wider than the largest double (-1e308 .. 1e308): then t is computed from the
+  // halves, which cannot overflow (inf / inf was NaN before).
+  const bool finite_range = std::isfinite(range);
+  const double half_range = 0.5 * hi - 0.5 * lo;
+  auto cell_color = [&](Index i, Index j) {
+    if (!(range > 0.0)) return viridis(0.0);
+    if (finite_range) return viridis((values(i, j) - lo) / range);
+    return viridis((0.5 * values(i, j) - 0.5 * lo) / half_range);
+  };
   auto blend = [](Rgb a, Rgb b, double w) {
     auto mix = [w](std::uint8_t x, std::uint8_t y) {
       return static_cast<std::uint8_t>(std::lround((1.0 - w) * x + w * y));
