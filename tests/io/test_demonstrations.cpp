@@ -526,7 +526,9 @@ TEST_CASE("odd episode names, enums and action widths raise IoError", "[io]") {
     for (const char* name : {"episode_0/actions", "episode_1/actions", "episode_2/actions"}) {
       REQUIRE(H5Ldelete(f, name, H5P_DEFAULT) >= 0);
     }
-    for (const auto& [name, rows] : {std::pair{"episode_0/actions", 5}, {"episode_1/actions", 9}, {"episode_2/actions", 1}}) {
+    const std::array<std::pair<const char*, int>, 3> widths{{{"episode_0/actions", 5}, {"episode_1/actions", 9},
+                                                            {"episode_2/actions", 1}}};
+    for (const auto& [name, rows] : widths) {
       const std::array<hsize_t, 2> dims{static_cast<hsize_t>(rows), 0};
       const hid_t space = H5Screate_simple(2, dims.data(), nullptr);
       const hid_t d = H5Dcreate2(f, name, H5T_IEEE_F64LE, space, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);

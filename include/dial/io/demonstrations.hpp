@@ -375,8 +375,8 @@ bool read_integer_attribute(hid_t object, const char* name, T& value, const std:
   if (sign == H5T_SGN_ERROR) throw IoError(with_cause(where + ": cannot read attribute '" + name + "'"));
   const auto out_of_range = [&](const auto v) {
     return IoError(where + ": attribute '" + name + "' = " + std::to_string(v) + " is out of range [" +
-                   std::to_string(std::numeric_limits<T>::min()) + ", " + std::to_string(std::numeric_limits<T>::max()) +
-                   "]");
+                   std::to_string(std::numeric_limits<T>::min()) + ", " +
+                   std::to_string(std::numeric_limits<T>::max()) + "]");
   };
   if (sign == H5T_SGN_2) {
     std::int64_t v = 0;
