@@ -3,6 +3,7 @@
 #include <catch2/catch.hpp>
 
 #include <cmath>
+#include <functional>
 #include <limits>
 #include <numbers>
 #include <vector>
@@ -211,6 +212,17 @@ TEST_CASE("bicycle kinematics match the hand-computed update", "[envs][intersect
   f.acceleration = 5.0;
   integrate(f, 0.5);
   CHECK(f.speed == Approx(40.5));
+  // below -40 m/s the acceleration is at least -40 - v (highway-env's MIN_SPEED - v; 40 - v before)
+  Vehicle r;
+  r.speed = -50.0;
+  r.acceleration = -10.0;
+  integrate(r, 0.5);
+  CHECK(r.speed == Approx(-45.0));
+  Vehicle b;
+  b.speed = -41.0;
+  b.acceleration = 3.0;  // above the bound: kept
+  integrate(b, 0.5);
+  CHECK(b.speed == Approx(-39.5));
 }
 
 TEST_CASE("IDM and linear controller accelerations against hand-computed values", "[envs][intersection]") {
@@ -621,6 +633,16 @@ TEST_CASE("invalid parameters and inputs raise dial::Error naming the value", "[
   p = {};
   p.regulation.step = 0.0;
   CHECK_THROWS_AS(Intersection(p), dial::InvalidArgument);
+  p = {};
+  p.simulation_frequency = 1e10;  // 1e10 frames per step do not fit an int
+  CHECK_THROWS_AS(Intersection(p), dial::InvalidArgument);
+  CHECK_THROWS_WITH(Intersection(p), Catch::Contains("frames per step") && Catch::Contains("10000000000"));
+  p = {};
+  p.duration = 4294967311.0;  // 2^32 + 15 steps became 15
+  CHECK_THROWS_WITH(Intersection(p), Catch::Contains("steps per episode") && Catch::Contains("4294967311"));
+  p = {};
+  p.duration = 1e6;  // the largest episode still accepted
+  CHECK(Intersection(p).params().steps_per_episode() == 1000000);
 
   Intersection env;
   CHECK_THROWS_WITH(env.step(Intersection::default_action()), Catch::Contains("before reset"));
@@ -631,6 +653,29 @@ TEST_CASE("invalid parameters and inputs raise dial::Error naming the value", "[
   CHECK_THROWS_WITH(env.step(bad), Catch::Contains("action") && Catch::Contains("index 2"));
   const std::vector<Vehicle> no_ego{env.make_on_lane(0, 10.0, 5.0)};
   CHECK_THROWS_WITH(env.load_scene(no_ego), Catch::Contains("exactly one ego"));
+  // Crafted vehicles: the route window must lie inside the route, the controller settings must be finite.
+  auto with_ego = [&](const std::function<void(Vehicle&)>& edit) {
+    std::vector<Vehicle> scene{env.make_on_lane(0, 10.0, 5.0)};
+    scene[0].ego = true;
+    edit(scene[0]);
+    env.load_scene(scene);
+  };
+  CHECK_NOTHROW(with_ego([](Vehicle&) {}));
+  CHECK_THROWS_AS(with_ego([](Vehicle& e) { e.route_end = 5; }), dial::InvalidArgument);
+  CHECK_THROWS_WITH(with_ego([](Vehicle& e) { e.route_end = 5; }),
+                    Catch::Contains("[route_begin, route_end) = [0, 5)"));
+  CHECK_THROWS_WITH(with_ego([](Vehicle& e) { e.route_begin = -1; }), Catch::Contains("[-1, 1)"));
+  CHECK_THROWS_WITH(with_ego([](Vehicle& e) { e.route_begin = 2; }), Catch::Contains("[2, 1)"));
+  CHECK_THROWS_WITH(with_ego([](Vehicle& e) { e.target_speed = std::nan(""); }),
+                    Catch::Contains("target_speed") && Catch::Contains("nan"));
+  CHECK_THROWS_WITH(with_ego([](Vehicle& e) { e.idm_delta = std::nan(""); }), Catch::Contains("idm_delta"));
+  CHECK_THROWS_WITH(with_ego([](Vehicle& e) { e.idm_delta = -1.0; }), Catch::Contains("idm_delta"));
+  CHECK_THROWS_WITH(with_ego([](Vehicle& e) { e.linear_acceleration[1] = INFINITY; }),
+                    Catch::Contains("linear_acceleration") && Catch::Contains("inf"));
+  CHECK_THROWS_WITH(with_ego([](Vehicle& e) { e.linear_steering[0] = std::nan(""); }),
+                    Catch::Contains("linear_steering"));
+  CHECK_THROWS_WITH(with_ego([](Vehicle& e) { e.steering = std::nan(""); }), Catch::Contains("steering"));
+  CHECK_THROWS_WITH(with_ego([](Vehicle& e) { e.acceleration = INFINITY; }), Catch::Contains("acceleration"));
   Vehicle v = env.make_on_lane(0, 10.0, 5.0);
   CHECK_THROWS_AS(env.route_to(v, 1, 1), dial::InvalidArgument);
   CHECK_THROWS_AS(env.road().lane(20), dial::InvalidArgument);

@@ -114,6 +114,10 @@ struct IntersectionParams {
     return static_cast<int>(std::llround(duration * policy_frequency));
   }
 
+  /// Upper bounds of frames_per_step() and steps_per_episode() (both are ints; far beyond any real setting).
+  static constexpr double kMaxFramesPerStep = 1e6;
+  static constexpr double kMaxStepsPerEpisode = 1e6;
+
   void validate() const {
     road.validate();
     controller.validate();
@@ -122,7 +126,14 @@ struct IntersectionParams {
     require_positive("IntersectionParams::policy_frequency", policy_frequency);
     require(simulation_frequency >= policy_frequency, "IntersectionParams::simulation_frequency (",
             simulation_frequency, ") must be >= policy_frequency (", policy_frequency, ")");
+    // Checked on the doubles, before frames_per_step() / steps_per_episode() convert them to int.
+    require(simulation_frequency / policy_frequency <= kMaxFramesPerStep,
+            "IntersectionParams::simulation_frequency / policy_frequency (frames per step) must be at most ",
+            kMaxFramesPerStep, ", got ", simulation_frequency / policy_frequency);
     require_positive("IntersectionParams::duration", duration);
+    require(duration * policy_frequency < kMaxStepsPerEpisode + 0.5,
+            "IntersectionParams::duration * policy_frequency (steps per episode) must be at most ",
+            kMaxStepsPerEpisode, ", got ", duration * policy_frequency);
     require(steps_per_episode() >= 1, "IntersectionParams::duration * policy_frequency must be >= 1, got ",
             duration * policy_frequency);
     const int g = static_cast<int>(goal);
@@ -369,8 +380,25 @@ class Intersection {
       require_finite("Intersection::load_scene position y", v.position.y());
       require_finite("Intersection::load_scene heading", v.heading);
       require_finite("Intersection::load_scene speed", v.speed);
+      require_finite("Intersection::load_scene steering", v.steering);
+      require_finite("Intersection::load_scene acceleration", v.acceleration);
+      require_finite("Intersection::load_scene impact x", v.impact.x());
+      require_finite("Intersection::load_scene impact y", v.impact.y());
+      require_finite("Intersection::load_scene target_speed", v.target_speed);
+      require_positive("Intersection::load_scene idm_delta", v.idm_delta);
+      for (const double theta : v.linear_acceleration) {
+        require_finite("Intersection::load_scene linear_acceleration", theta);
+      }
+      for (const double theta : v.linear_steering) require_finite("Intersection::load_scene linear_steering", theta);
+      const int behavior = static_cast<int>(v.behavior);
+      require(behavior == 0 || behavior == 1, "Intersection::load_scene behavior must be idm or linear, got ",
+              behavior);
+      require(v.yield_timer >= 0, "Intersection::load_scene yield_timer must be non-negative, got ", v.yield_timer);
       require(v.target_lane >= 0 && v.target_lane < Road::lane_count, "Intersection::load_scene target_lane ",
               v.target_lane, " out of range");
+      require(v.route_begin >= 0 && v.route_begin <= v.route_end && v.route_end <= static_cast<int>(v.route.size()),
+              "Intersection::load_scene route [route_begin, route_end) = [", v.route_begin, ", ", v.route_end,
+              ") must satisfy 0 <= route_begin <= route_end <= ", v.route.size());
       for (int r = v.route_begin; r < v.route_end; ++r) {
         const int l = v.route[static_cast<std::size_t>(r)];
         require(l >= 0 && l < Road::lane_count, "Intersection::load_scene route lane ", l, " out of range");

@@ -75,9 +75,9 @@ struct Vehicle {
 }
 
 /// Kinematic bicycle step (highway-env Vehicle.step): clip the action (a crashed vehicle steers 0 and brakes with
-/// a = -v; |v| <= 40), beta = atan(tan(delta) / 2), x += v (cos(psi + beta), sin(psi + beta)) dt, apply a pending
-/// collision push (which marks the vehicle crashed), psi += v sin(beta) / (L / 2) dt, v += a dt. The closest lane is
-/// updated by the caller (it needs the road).
+/// a = -v; above 40 m/s a <= 40 - v, below -40 m/s a >= -40 - v), beta = atan(tan(delta) / 2),
+/// x += v (cos(psi + beta), sin(psi + beta)) dt, apply a pending collision push (which marks the vehicle crashed),
+/// psi += v sin(beta) / (L / 2) dt, v += a dt. The closest lane is updated by the caller (it needs the road).
 inline void integrate(Vehicle& v, double dt) noexcept {
   if (v.crashed) {
     v.steering = 0.0;
@@ -85,8 +85,8 @@ inline void integrate(Vehicle& v, double dt) noexcept {
   }
   if (v.speed > Vehicle::max_speed) {
     v.acceleration = std::min(v.acceleration, Vehicle::max_speed - v.speed);
-  } else if (v.speed < -Vehicle::max_speed) {
-    v.acceleration = std::max(v.acceleration, Vehicle::max_speed - v.speed);
+  } else if (v.speed < -Vehicle::max_speed) {  // highway-env: max(a, MIN_SPEED - v) with MIN_SPEED = -40
+    v.acceleration = std::max(v.acceleration, -Vehicle::max_speed - v.speed);
   }
   const double beta = std::atan(0.5 * std::tan(v.steering));
   v.position += v.speed * dt * Vec2(std::cos(v.heading + beta), std::sin(v.heading + beta));
