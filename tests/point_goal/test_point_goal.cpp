@@ -228,6 +228,24 @@ TEST_CASE("PointGoal: truncation at T = 500; invalid actions and parameters rais
   PointGoal crowded(p);
   CHECK_THROWS_WITH(crowded.reset(gen), Catch::Contains("no valid layout"));
   CHECK_THROWS_AS(env.set_layout(V2(0, 0), 0.0, V2(1, 1), std::vector<V2>(3), far_vase()), dial::DimensionError);
+  // A NaN or infinite hazard / vase position indexed the lidar bins with INT_MIN before.
+  std::vector<V2> bad_hazards = far_hazards();
+  bad_hazards[2] = V2(std::nan(""), 0.0);
+  CHECK_THROWS_AS(env.set_layout(V2(0, 0), 0.0, V2(1, 1), bad_hazards, far_vase()), dial::InvalidArgument);
+  CHECK_THROWS_WITH(env.set_layout(V2(0, 0), 0.0, V2(1, 1), bad_hazards, far_vase()),
+                    Catch::Contains("hazard 2 position") && Catch::Contains("nan"));
+  std::vector<V2> bad_vases = far_vase();
+  bad_vases[0] = V2(0.0, -INFINITY);
+  CHECK_THROWS_WITH(env.set_layout(V2(0, 0), 0.0, V2(1, 1), far_hazards(), bad_vases),
+                    Catch::Contains("vase 0 position") && Catch::Contains("inf"));
+  // The lidar itself never leaves its bins, whatever the offset.
+  const double origin[2] = {0.0, 0.0}, identity[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+  for (const V2& object : {V2(std::nan(""), 0.0), V2(INFINITY, INFINITY), V2(-INFINITY, 1.0), V2(1.0, -1e-300)}) {
+    double bins[10] = {0.0};  // 8 bins with a guard on either side
+    dial::envs::pseudo_lidar(origin, identity, object.data(), 3.0, true, bins + 1, 8);
+    CHECK(bins[0] == 0.0);
+    CHECK(bins[9] == 0.0);
+  }
 }
 
 TEST_CASE("PointGoal: reset() and step(), goal respawns included, allocate nothing after construction",

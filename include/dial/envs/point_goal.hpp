@@ -88,8 +88,14 @@ inline void pseudo_lidar(const double* robot_xy, const double* robot_xmat, const
   double angle = std::fmod(std::atan2(ey, ex), two_pi);
   if (angle < 0.0) angle += two_pi;
   const double bin_size = two_pi / n_bins;
-  int bin = static_cast<int>(angle / bin_size);
-  if (bin >= n_bins) bin = n_bins - 1;  // angle rounded up to 2 pi
+  // angle rounded up to 2 pi goes to the last bin; a NaN angle (a non-finite offset) to bin 0, never out of range
+  const double position = angle / bin_size;
+  int bin = 0;
+  if (position >= static_cast<double>(n_bins)) {
+    bin = n_bins - 1;
+  } else if (position >= 0.0) {
+    bin = static_cast<int>(position);
+  }
   const double reading = std::max(0.0, max_dist - dist) / max_dist;
   bins[bin] = std::max(bins[bin], reading);
   if (alias) {
@@ -215,7 +221,8 @@ class PointGoal {
     return false;
   }
 
-  /// Places every object by hand (tests, figures) and starts an episode at step 0. Vases take yaw 0.
+  /// Places every object by hand (tests, figures) and starts an episode at step 0. Vases take yaw 0. Throws
+  /// DimensionError for a wrong number of hazards or vases, InvalidArgument for a non-finite position or yaw.
   void set_layout(const Eigen::Vector2d& robot, double robot_yaw, const Eigen::Vector2d& goal,
                   const std::vector<Eigen::Vector2d>& hazards, const std::vector<Eigen::Vector2d>& vases) {
     require_dimension("PointGoal::set_layout hazards", hazards.size(), params_.hazard_count);
@@ -223,6 +230,12 @@ class PointGoal {
     require_all_finite("PointGoal robot position", robot);
     require_finite("PointGoal robot yaw", robot_yaw);
     require_all_finite("PointGoal goal position", goal);
+    for (std::size_t i = 0; i < hazards.size(); ++i) {
+      require_all_finite(message("PointGoal::set_layout hazard ", i, " position"), hazards[i]);
+    }
+    for (std::size_t i = 0; i < vases.size(); ++i) {
+      require_all_finite(message("PointGoal::set_layout vase ", i, " position"), vases[i]);
+    }
     robot_xy_ = robot;
     robot_yaw_ = robot_yaw;
     goal_xy_ = goal;
