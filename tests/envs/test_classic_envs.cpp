@@ -452,6 +452,28 @@ TEST_CASE("environments: invalid parameters raise dial::Error naming the field",
   MountainCar::Params mc;
   mc.max_episode_steps = 0;
   CHECK_THROWS_WITH(MountainCar(mc), Catch::Contains("max_episode_steps"));
+  // Non-finite track ends, goal or goal velocity passed the order checks before.
+  const double inf = std::numeric_limits<double>::infinity();
+  mc = {};
+  mc.goal_velocity = std::numeric_limits<double>::quiet_NaN();
+  CHECK_THROWS_AS(MountainCar(mc), dial::InvalidArgument);
+  CHECK_THROWS_WITH(MountainCar(mc), Catch::Contains("goal_velocity") && Catch::Contains("nan"));
+  mc = {};
+  mc.min_position = -inf;
+  CHECK_THROWS_WITH(MountainCar(mc), Catch::Contains("min_position") && Catch::Contains("-inf"));
+  mc = {};
+  mc.max_position = inf;
+  CHECK_THROWS_WITH(MountainCar(mc), Catch::Contains("max_position") && Catch::Contains("inf"));
+  mc = {};
+  mc.max_position = inf;
+  mc.goal_position = inf;
+  CHECK_THROWS_AS(MountainCar(mc), dial::InvalidArgument);
+  mc = {};
+  mc.goal_velocity = -inf;
+  CHECK_THROWS_WITH(MountainCar(mc), Catch::Contains("goal_velocity"));
+  mc = {};
+  mc.goal_velocity = 0.01;  // finite values stay accepted
+  CHECK_NOTHROW(MountainCar(mc));
   CartPole::Params cp;
   cp.pole_mass = -0.1;
   CHECK_THROWS_WITH(CartPole(cp), Catch::Contains("pole_mass") && Catch::Contains("-0.1"));

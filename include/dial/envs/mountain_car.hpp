@@ -34,6 +34,12 @@ struct MountainCarParams {
   bool terminate_at_goal = true;
 
   void validate() const {
+    // Finite first: an infinite track end or goal passes the order checks below (-inf < 0.6, inf <= inf), and a
+    // NaN goal_velocity makes the goal unreachable (every comparison with NaN is false).
+    require_finite("MountainCar min_position", min_position);
+    require_finite("MountainCar max_position", max_position);
+    require_finite("MountainCar goal_position", goal_position);
+    require_finite("MountainCar goal_velocity", goal_velocity);
     require(min_position < max_position, "MountainCar: min_position ", min_position, " must be below max_position ",
             max_position);
     require_positive("MountainCar max_speed", max_speed);
