@@ -437,6 +437,16 @@ TEST_CASE("attributes that are arrays or out of range raise IoError naming the a
     H5Tclose(t);
   });
   CHECK_THROWS_WITH(io::load_demonstration_info(file), Contains("'environment' has shape (64,)"));
+  fresh();  // an ASCII variable-length string (h5py's string_dtype('ascii')) reads like a UTF-8 one
+  edit_file(file, [](hid_t f) {
+    const hid_t t = H5Tcopy(H5T_C_S1);
+    H5Tset_size(t, H5T_VARIABLE);
+    H5Tset_cset(t, H5T_CSET_ASCII);
+    const char* text = "asciienv";
+    replace_attribute(f, "environment", {}, t, &text);
+    H5Tclose(t);
+  });
+  CHECK(io::load_demonstration_info(file).environment == "asciienv");
   fresh();  // a one-element array is a single value
   edit_file(file, [](hid_t f) {
     const std::int64_t three = 3;

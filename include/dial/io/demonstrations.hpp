@@ -401,6 +401,9 @@ inline std::string read_string_attribute(hid_t object, const char* name, const s
   require_single_value(attribute.get(), name, where);
   if (H5Tis_variable_str(type.get()) > 0) {
     Handle memory = string_type();
+    // HDF5 converts no variable-length string between character sets: read in the stored one (h5py's ASCII too).
+    const H5T_cset_t cset = H5Tget_cset(type.get());
+    if (cset != H5T_CSET_ERROR) check(H5Tset_cset(memory.get(), cset), where + ": cannot read attribute '" + name + "'");
     char* text = nullptr;
     check(H5Aread(attribute.get(), memory.get(), &text), where + ": cannot read attribute '" + name + "'");
     std::string out = text != nullptr ? text : "";
