@@ -253,6 +253,9 @@ TEST_CASE("Json escapes strings and rejects invalid UTF-8 and non-finite numbers
   }
   io::Json twice = io::Json::object({{"run", io::Json::object({{"a", 1}, {"a", 2}})}});
   CHECK_THROWS_WITH(twice.dump(), Contains("$.run") && Contains("'a' twice"));
+  const char* no_text = nullptr;  // std::string(nullptr) threw std::logic_error before
+  CHECK_THROWS_AS(io::Json(no_text), dial::InvalidArgument);
+  CHECK(io::Json(nullptr).is_null());
   // Nesting: kMaxDepth arrays are written; deeper values raise InvalidArgument (a stack overflow before).
   auto nested = [](int levels) {
     io::Json j = 1;

@@ -55,7 +55,8 @@ class Json {
   }
   Json(double d) noexcept : value_(d) {}
   Json(float f) noexcept : value_(static_cast<double>(f)) {}
-  Json(const char* s) : value_(std::string(s)) {}
+  /// A string; a null pointer throws InvalidArgument (Json(nullptr) is the JSON null).
+  Json(const char* s) : value_(std::string(not_null(s))) {}
   Json(std::string s) noexcept : value_(std::move(s)) {}
   Json(std::string_view s) : value_(std::string(s)) {}
   Json(Array a) noexcept : value_(std::move(a)) {}
@@ -131,6 +132,11 @@ class Json {
   }
 
  private:
+  static const char* not_null(const char* s) {
+    require(s != nullptr, "Json: a null const char* is not a string (Json(nullptr) makes a JSON null)");
+    return s;
+  }
+
   static void newline(std::string& out, int indent, int depth) {
     if (indent == 0) return;
     out += '\n';
