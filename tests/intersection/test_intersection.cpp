@@ -641,6 +641,15 @@ TEST_CASE("invalid parameters and inputs raise dial::Error naming the value", "[
   p.duration = 4294967311.0;  // 2^32 + 15 steps became 15
   CHECK_THROWS_WITH(Intersection(p), Catch::Contains("steps per episode") && Catch::Contains("4294967311"));
   p = {};
+  p.warmup_seconds = 1e300;  // warm-up frames beyond an int
+  CHECK_THROWS_WITH(Intersection(p), Catch::Contains("warmup_seconds") && Catch::Contains("warm-up frames"));
+  p = {};
+  p.regulation.frequency = 1e-300;  // frames between regulation checks beyond an int
+  CHECK_THROWS_WITH(Intersection(p), Catch::Contains("regulation.frequency"));
+  p = {};
+  p.regulation.horizon = 1e300;  // prediction times beyond an int (time_count() was UB, then passed the check)
+  CHECK_THROWS_WITH(Intersection(p), Catch::Contains("prediction times") && Catch::Contains("at most 64"));
+  p = {};
   p.duration = 1e6;  // the largest episode still accepted
   CHECK(Intersection(p).params().steps_per_episode() == 1000000);
 
@@ -731,6 +740,13 @@ TEST_CASE("render: grass, asphalt and the red ego in the raster", "[envs][inters
   RenderOptions bad;
   bad.pixels_per_meter = -1.0;
   CHECK_THROWS_AS(render(env, bad), dial::InvalidArgument);
+  // A vehicle far off the view (pixel coordinates beyond an int) is simply not drawn.
+  std::vector<Vehicle> far{env.ego(), env.make_on_lane(0, 10.0, 5.0)};
+  far[1].position = Vec2(1e12, -1e12);
+  env.load_scene(far);
+  const Image far_img = render(env, o);
+  CHECK(far_img.width == 460);
+  CHECK(far_img.at(5, 5) == o.grass);
 #if defined(DIAL_HAVE_STB)
   const auto path = std::filesystem::temp_directory_path() / "dial_intersection_test.png";
   render_png(path.string(), env, o);

@@ -161,6 +161,12 @@ struct IntersectionParams {
     require_non_negative("IntersectionParams::spawn_speed_sd", spawn_speed_sd);
     require_non_negative("IntersectionParams::spawn_min_distance", spawn_min_distance);
     require_non_negative("IntersectionParams::warmup_seconds", warmup_seconds);
+    require(warmup_seconds * simulation_frequency <= kMaxFramesPerStep,
+            "IntersectionParams::warmup_seconds * simulation_frequency (warm-up frames) must be at most ",
+            kMaxFramesPerStep, ", got ", warmup_seconds * simulation_frequency);
+    require(simulation_frequency / regulation.frequency <= kMaxFramesPerStep,
+            "IntersectionParams::simulation_frequency / regulation.frequency (frames between regulation checks) must ",
+            "be at most ", kMaxFramesPerStep, ", got ", simulation_frequency / regulation.frequency);
     require_finite("IntersectionParams::challenger_s", challenger_s);
     require_non_negative("IntersectionParams::challenger_position_sd", challenger_position_sd);
     require_non_negative("IntersectionParams::removal_margin", removal_margin);

@@ -38,6 +38,9 @@ struct RegulationParams {
     require_positive("RegulationParams::step", step);
     require(horizon > step && std::isfinite(horizon), "RegulationParams::horizon must exceed step (", step, "), got ",
             horizon);
+    // On the double first: time_count() converts it to int.
+    require((horizon - step) / step <= static_cast<double>(max_times) + 1.0, "RegulationParams: horizon / step gives ",
+            (horizon - step) / step, " prediction times, at most ", max_times);
     require(time_count() <= max_times, "RegulationParams: horizon / step gives ", time_count(),
             " prediction times, at most ", max_times);
     require(yield_duration >= 0, "RegulationParams::yield_duration must be non-negative, got ", yield_duration);

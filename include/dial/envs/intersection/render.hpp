@@ -91,9 +91,12 @@ struct RenderOptions {
       img.set(px, py, colour);
     }
   }
+  // Clamped before the int conversion: a vehicle far off the view (load_scene allows any finite position) must not
+  // overflow it; every pixel outside [0, side) is skipped anyway.
   const auto to_pixel = [&](const Vec2& p, int& px, int& py) {
-    px = static_cast<int>(std::floor((p.x() - x0) * ppm));
-    py = static_cast<int>(std::floor((p.y() - y0) * ppm));
+    constexpr double limit = 1 << 20;
+    px = static_cast<int>(std::clamp(std::floor((p.x() - x0) * ppm), -limit, limit));
+    py = static_cast<int>(std::clamp(std::floor((p.y() - y0) * ppm), -limit, limit));
   };
   const auto& vehicles = env.vehicles();
   const Vehicle* ego = nullptr;
