@@ -315,3 +315,55 @@ TEST_CASE("clip_gradient_norm: torch.nn.utils.clip_grad_norm_ semantics", "[nn]"
   dial::nn::clip_gradient_norm(off, 0.0);
   CHECK(off == g);
 }
+
+TEST_CASE("mlp: bad indices, layouts, workspaces and initialisations raise dial errors", "[nn]") {
+  using dial::nn::MlpLayout;
+  using dial::nn::MlpWorkspace;
+  const MlpLayout layout({2, 3, 1}, {Activation::relu, Activation::identity});
+  CHECK_THROWS_AS((void)layout.width(99), dial::InvalidArgument);
+  CHECK_THROWS_WITH((void)layout.width(-1), Catch::Contains("-1"));
+  CHECK_THROWS_AS((void)layout.activation(0), dial::InvalidArgument);
+  CHECK_THROWS_AS((void)layout.weight_offset(-1), dial::InvalidArgument);
+  CHECK_THROWS_AS((void)layout.bias_offset(3), dial::InvalidArgument);
+  CHECK(layout.bias_offset(2) == 2 * 3 + 3 + 3);
+  CHECK_THROWS_WITH(MlpLayout({Index(1) << 32, Index(1) << 32}, {Activation::relu}), Catch::Contains("overflow"));
+  CHECK_THROWS_WITH(MlpLayout({1, 1}, {static_cast<Activation>(42)}), Catch::Contains("42"));
+
+  Generator gen(3);
+  dial::nn::Initialization bad;
+  bad.output_gain = std::nan("");
+  CHECK_THROWS_WITH(dial::nn::Mlp<double>(layout, gen, bad), Catch::Contains("output_gain"));
+  bad = {};
+  bad.scheme = static_cast<dial::nn::Initialization::Scheme>(7);
+  CHECK_THROWS_AS(dial::nn::Mlp<double>(layout, gen, bad), dial::InvalidArgument);
+
+  // Workspaces of another layout, or never configured, are refused before anything is written.
+  dial::nn::Mlp<double> deep(MlpLayout({2, 4, 4, 1}, {Activation::relu, Activation::relu, Activation::identity}), gen);
+  dial::nn::Mlp<double> wide(MlpLayout({2, 64, 1}, {Activation::relu, Activation::identity}), gen);
+  dial::nn::Mlp<double> net(layout, gen);
+  auto ws = net.make_workspace(2);
+  const MatD x = MatD::Ones(2, 2);
+  CHECK_THROWS_AS(deep.forward(x, ws), dial::DimensionError);
+  CHECK_THROWS_WITH(wide.forward(x, ws), Catch::Contains("{2 3 1}") && Catch::Contains("{2 64 1}"));
+  net.forward(x, ws);
+  VecD grad = VecD::Zero(wide.parameter_count());
+  CHECK_THROWS_AS(wide.backward(ws, MatD::Ones(2, 1), grad), dial::DimensionError);
+  MlpWorkspace<double> fresh;
+  CHECK_THROWS_AS(net.forward(MatD(0, 2), fresh), dial::DimensionError);
+  VecD g2 = VecD::Zero(net.parameter_count());
+  CHECK_THROWS_AS(net.backward(fresh, MatD(0, 1), g2), dial::DimensionError);
+  CHECK_THROWS_AS((void)fresh.output(), dial::InvalidArgument);
+  CHECK_THROWS_AS((void)fresh.input_gradient(), dial::InvalidArgument);
+  CHECK_THROWS_WITH((void)ws.layer(7), Catch::Contains("7"));
+  CHECK(ws.layer(2).cols() == 1);
+}
+
+TEST_CASE("clip_gradient_norm: NaN max_norm or NaN gradient raise dial errors", "[nn]") {
+  VecD g = VecD::Constant(3, 100.0);
+  CHECK_THROWS_AS(dial::nn::clip_gradient_norm(g, std::nan("")), dial::InvalidArgument);
+  g(1) = std::nan("");
+  CHECK_THROWS_AS(dial::nn::clip_gradient_norm(g, 0.5), dial::NumericalError);
+  VecD h = VecD::Constant(3, 100.0);
+  CHECK(dial::nn::clip_gradient_norm(h, 0.0) == Approx(std::sqrt(3.0) * 100.0));  // <= 0 still disables
+  CHECK(h(0) == 100.0);
+}

@@ -459,3 +459,89 @@ TEST_CASE("allocation guards: both detectors fire on an allocation", "[nn]") {
   CHECK(eigen_threw);
   CHECK(news >= 1);
 }
+
+TEST_CASE("gaussian policy and value function: observation width, indices, box and coefficients are checked", "[nn]") {
+  Generator gen(5);
+  const Vector low = Vector::Constant(1, -1.0), high = Vector::Constant(1, 1.0);
+  GaussianPolicy<double> policy(2, low, high, gen, small_config());
+  auto ws = policy.make_workspace(4);
+  VecD lp(3);
+  CHECK_THROWS_AS(policy.evaluate(Matrix::Zero(3, 1), Matrix::Zero(3, 1), ws, lp), dial::DimensionError);
+  Vector out(3);
+  CHECK_THROWS_WITH(policy.log_prob(Matrix::Zero(3, 5), Matrix::Zero(3, 1), out), Catch::Contains("5"));
+  CHECK_THROWS_AS((void)policy.log_prob(Vector::Zero(5), Vector::Zero(1)), dial::DimensionError);
+  // An empty batch on a fresh policy (its internal workspace never sized) is an empty result, not a crash.
+  GaussianPolicy<double> fresh(2, low, high, gen, small_config());
+  Vector none(0);
+  fresh.log_prob(Matrix(0, 2), Matrix(0, 1), none);
+  CHECK(none.size() == 0);
+
+  CHECK_THROWS_WITH((void)policy.stddev(5), Catch::Contains("5"));
+  CHECK_THROWS_AS((void)policy.stddev(-1), dial::InvalidArgument);
+  CHECK(policy.stddev(0) == policy.stddev()(0));
+
+  CHECK_THROWS_WITH(GaussianPolicy<double>(1, Vector::Constant(1, -1e308), Vector::Constant(1, 1e308), gen),
+                    Catch::Contains("too wide"));
+  CHECK_THROWS_AS(GaussianPolicy<float>(1, Vector::Constant(1, -1e39), Vector::Constant(1, 1e39), gen),
+                  dial::InvalidArgument);
+  CHECK_THROWS_AS(GaussianPolicy<float>(1, Vector::Constant(1, 0.0), Vector::Constant(1, 1e-50), gen),
+                  dial::InvalidArgument);
+
+  policy.evaluate(Matrix::Zero(2, 2), Matrix::Zero(2, 1), ws, lp.head(2));
+  VecD grad = VecD::Zero(policy.parameter_count());
+  CHECK_THROWS_AS(policy.backward(ws, VecD::Constant(2, std::nan("")), 0.0, grad), dial::InvalidArgument);
+  CHECK_THROWS_AS(policy.backward(ws, VecD::Ones(2), std::nan(""), grad), dial::InvalidArgument);
+  typename GaussianPolicy<double>::Workspace unconfigured;
+  CHECK_THROWS_AS(policy.backward(unconfigured, VecD(0), 0.0, grad), dial::DimensionError);
+
+  dial::nn::ValueFunctionConfig vc;
+  vc.hidden = {4};
+  dial::nn::ValueFunction<double> v(2, gen, vc);
+  auto vws = v.make_workspace(4);
+  CHECK_THROWS_AS(v.forward(Matrix::Ones(3, 5), vws), dial::DimensionError);
+  VecD values(3);
+  CHECK_THROWS_AS(v.predict(Matrix::Ones(3, 1), vws, values), dial::DimensionError);
+  dial::nn::MlpWorkspace<double> never;
+  CHECK_THROWS_AS(v.predict(Matrix::Ones(3, 2), never, values), dial::DimensionError);  // looped forever before
+  dial::nn::InputNormalization<double> norm;
+  norm.reset(2);
+  CHECK_THROWS_AS((void)norm.apply(Matrix::Ones(1, 3)), dial::DimensionError);
+}
+
+TEST_CASE("parameter files: empty blocks, directories, out-of-range and non-positive entries", "[nn]") {
+  const std::string path = temp_path("edge.bin");
+  dial::nn::write_parameter_file(path, {{"x", {}}, {"y", {1.0, 2.0}}});
+  const auto blocks = dial::nn::read_parameter_file(path);
+  REQUIRE(blocks.size() == 2);
+  CHECK(blocks[0].values.empty());
+  CHECK(blocks[1].values == std::vector<double>{1.0, 2.0});
+  const std::string dir = std::filesystem::temp_directory_path().string();
+  CHECK_THROWS_AS(dial::nn::read_parameter_file(dir), dial::IoError);
+
+  Generator gen(31);
+  const Vector low = Vector::Constant(1, -1.0), high = Vector::Constant(1, 1.0);
+  GaussianPolicy<float> policy(2, low, high, gen, small_config());
+  dial::nn::save_parameters(path, policy);
+  const auto saved = dial::nn::read_parameter_file(path);
+  auto with = [&](const std::string& name, std::size_t i, double value) {
+    auto b = saved;
+    for (auto& block : b)
+      if (block.name == name) block.values[i] = value;
+    dial::nn::write_parameter_file(path, b);
+  };
+  GaussianPolicy<float> target = policy;
+  const auto before = target.parameters();
+  with("policy.parameters", 0, 1e300);  // finite in double, inf in float
+  CHECK_THROWS_WITH(dial::nn::load_parameters(path, target), Catch::Contains("entry 0"));
+  with("policy.input_inv_scale", 1, 0.0);
+  CHECK_THROWS_WITH(dial::nn::load_parameters(path, target), Catch::Contains("entry 1") && Catch::Contains("positive"));
+  with("policy.input_inv_scale", 0, -1.0);
+  CHECK_THROWS_AS(dial::nn::load_parameters(path, target), dial::IoError);
+  with("policy.input_inv_scale", 0, 1e-300);  // flushes to 0 in float
+  CHECK_THROWS_AS(dial::nn::load_parameters(path, target), dial::IoError);
+  CHECK(target.parameters() == before);
+  with("policy.input_inv_scale", 0, 0.5);
+  dial::nn::load_parameters(path, target);
+  CHECK(target.input_normalization().inv_scale(0) == 0.5f);
+  std::filesystem::remove(path);
+}

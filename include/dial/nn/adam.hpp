@@ -108,11 +108,15 @@ class Adam {
 
 /// torch.nn.utils.clip_grad_norm_ on one flat gradient: total = ||g||_2; when max_norm / (total + 1e-6) < 1 the
 /// gradient is scaled by that factor. Returns the norm before clipping. max_norm <= 0 disables clipping.
+/// InvalidArgument when max_norm is NaN; NumericalError when the gradient holds a NaN (its norm is NaN).
 template <class Derived>
 double clip_gradient_norm(const Eigen::MatrixBase<Derived>& gradient_, double max_norm) {
   auto& gradient = const_cast<Eigen::MatrixBase<Derived>&>(gradient_);
   using Scalar = typename Derived::Scalar;
+  require(!std::isnan(max_norm), "clip_gradient_norm max_norm must not be NaN, got ", max_norm);
   const double total = static_cast<double>(gradient.norm());
+  require<NumericalError>(!std::isnan(total), "clip_gradient_norm: the gradient norm is ", total,
+                          " (the gradient holds a NaN)");
   if (max_norm > 0.0) {
     const double coef = max_norm / (total + 1e-6);
     if (coef < 1.0) gradient *= static_cast<Scalar>(coef);

@@ -3,7 +3,9 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <algorithm>
 #include <cmath>
+#include <limits>
 #include <numbers>
 #include <utility>
 #include <vector>
@@ -23,6 +25,7 @@ struct InputNormalization {
   Eigen::Matrix<Scalar, 1, Eigen::Dynamic> shift;
   Eigen::Matrix<Scalar, 1, Eigen::Dynamic> inv_scale;
 
+  [[nodiscard]] Index dim() const noexcept { return shift.size(); }
   void reset(Index dim) {
     shift = Eigen::Matrix<Scalar, 1, Eigen::Dynamic>::Zero(dim);
     inv_scale = Eigen::Matrix<Scalar, 1, Eigen::Dynamic>::Ones(dim);
@@ -36,9 +39,10 @@ struct InputNormalization {
     shift = mean.transpose().template cast<Scalar>();
     inv_scale = stddev.cwiseInverse().transpose().template cast<Scalar>();
   }
-  /// The normalised rows of `x` as an expression (no temporary).
+  /// The normalised rows of `x` as an expression (no temporary). DimensionError unless x has dim() columns.
   template <class In>
   [[nodiscard]] auto apply(const Eigen::MatrixBase<In>& x) const {
+    require_dimension("input normalisation input columns", x.cols(), shift.size());
     return ((x.template cast<Scalar>().rowwise() - shift).array().rowwise() * inv_scale.array()).matrix();
   }
 };
@@ -110,9 +114,18 @@ class GaussianPolicy {
     require(action_low.size() > 0, "GaussianPolicy needs at least one action dimension");
     require_all_finite("GaussianPolicy action_low", action_low);
     require_all_finite("GaussianPolicy action_high", action_high);
+    constexpr double scalar_max = static_cast<double>(std::numeric_limits<Scalar>::max());
     for (Index j = 0; j < action_low.size(); ++j) {
       require(action_low(j) < action_high(j), "GaussianPolicy action box entry ", j, " is empty: low ", action_low(j),
               " >= high ", action_high(j));
+      // The centre, the half-width and both bounds must be finite in double and in Scalar (no overflow).
+      const double mid = 0.5 * (action_low(j) + action_high(j)), half = 0.5 * (action_high(j) - action_low(j));
+      require(std::isfinite(mid) && std::isfinite(half) && std::abs(action_low(j)) <= scalar_max &&
+                  std::abs(action_high(j)) <= scalar_max && std::abs(half) <= scalar_max,
+              "GaussianPolicy action box entry ", j, " [", action_low(j), ", ", action_high(j),
+              "] is too wide: its width or bounds overflow the policy's scalar type");
+      require(static_cast<Scalar>(half) > Scalar(0), "GaussianPolicy action box entry ", j, " [", action_low(j), ", ",
+              action_high(j), "] is too narrow for the policy's scalar type (half-width rounds to 0)");
     }
     require_positive("GaussianPolicy initial_std", config.initial_std);
     require_non_negative("GaussianPolicy min_std", config.min_std);
@@ -126,6 +139,12 @@ class GaussianPolicy {
     parameters_ = VectorS::Zero(layout_.parameter_count() + action_dim());
     detail::initialize_parameters(layout_, parameters_.data(), gen, config.init);
     rho().setConstant(static_cast<Scalar>(inverse_softplus(config.initial_std - config.min_std)));
+    for (Index j = 0; j < action_dim(); ++j) {
+      const Scalar s = sigma_of(j);
+      require(std::isfinite(static_cast<double>(s)) && s > Scalar(0), "GaussianPolicy initial standard deviation of ",
+              "action entry ", j, " is ", static_cast<double>(s), " (initial_std ", config.initial_std,
+              " times the half-width ", static_cast<double>(half_(j)), " must be positive and finite)");
+    }
     normalization_.reset(observation_dim);
     single_.configure(layout_, 1);
   }
@@ -139,7 +158,7 @@ class GaussianPolicy {
     require_dimension("GaussianPolicy::act action_out", action_out.size(), action_dim());
     mean_single(obs);
     for (Index j = 0; j < action_dim(); ++j) {
-      action_out(j) = static_cast<double>(single_.mean(0, j)) + static_cast<double>(stddev(j)) * gen.normal();
+      action_out(j) = static_cast<double>(single_.mean(0, j)) + static_cast<double>(sigma_of(j)) * gen.normal();
     }
   }
 
@@ -162,7 +181,8 @@ class GaussianPolicy {
   /// log pi for each row of (observations, actions) into `out` (size = rows).
   void log_prob(MatrixCRef observations, MatrixCRef actions, VectorRef out) const {
     require_dimension("GaussianPolicy::log_prob output", out.size(), observations.rows());
-    if (batch_.mlp.max_batch() < observations.rows()) batch_.configure(layout_, observations.rows());
+    const Index rows = std::max<Index>(observations.rows(), 1);  // an empty batch still needs a workspace
+    if (batch_.mlp.max_batch() < rows) batch_.configure(layout_, rows);
     evaluate(observations, actions, batch_, batch_.log_prob.head(observations.rows()));
     out = batch_.log_prob.head(observations.rows()).template cast<double>();
   }
@@ -182,13 +202,14 @@ class GaussianPolicy {
     require_dimension("GaussianPolicy actions rows", actions.rows(), n);
     require_dimension("GaussianPolicy actions columns", actions.cols(), action_dim());
     require_dimension("GaussianPolicy log-prob output", log_prob_out.size(), n);
+    require_dimension("GaussianPolicy observations columns", observations.cols(), observation_dim());
     detail::mlp_forward(layout_, parameters_.data(), normalization_.apply(observations), ws.mlp);
     auto act = Eigen::Map<MatrixS>(ws.actions.data(), n, action_dim());
     act = actions.template cast<Scalar>();
     require_all_finite("GaussianPolicy actions", act);
     auto mean = Eigen::Map<MatrixS>(ws.mean.data(), n, action_dim());
     mean = (ws.mlp.output().array().rowwise() * half_.array()).matrix().rowwise() + mid_;
-    for (Index j = 0; j < action_dim(); ++j) ws.sigma(j) = stddev(j);
+    for (Index j = 0; j < action_dim(); ++j) ws.sigma(j) = sigma_of(j);
     const Scalar constant = log_normalizer(ws.sigma);
     log_prob_out.array() =
         Scalar(-0.5) * ((act - mean).array().rowwise() / ws.sigma.array()).square().rowwise().sum() - constant;
@@ -199,9 +220,12 @@ class GaussianPolicy {
   /// where H is the (state-independent) entropy of one action. No allocation.
   void backward(Workspace& ws, const Eigen::Ref<const VectorS>& log_prob_coef, Scalar entropy_coef,
                 Eigen::Ref<VectorS> grad) const {
+    detail::check_workspace(layout_, ws.mlp, "GaussianPolicy::backward");
     const Index n = ws.mlp.batch();
     require_dimension("GaussianPolicy::backward coefficients", log_prob_coef.size(), n);
     require_dimension("GaussianPolicy::backward gradient", grad.size(), parameter_count());
+    require_all_finite("GaussianPolicy::backward coefficients", log_prob_coef);
+    require_finite("GaussianPolicy::backward entropy_coef", static_cast<double>(entropy_coef));
     const RowS& sigma = ws.sigma;
     auto act = Eigen::Map<const MatrixS>(ws.actions.data(), n, action_dim());
     auto mean = Eigen::Map<const MatrixS>(ws.mean.data(), n, action_dim());
@@ -225,15 +249,19 @@ class GaussianPolicy {
   /// Entropy of pi(.|s) (the same for every s): sum_j (1/2 + 1/2 log(2 pi) + log sigma_j).
   [[nodiscard]] double entropy() const {
     double h = 0.5 * static_cast<double>(action_dim()) * (1.0 + std::log(2.0 * std::numbers::pi));
-    for (Index j = 0; j < action_dim(); ++j) h += std::log(static_cast<double>(stddev(j)));
+    for (Index j = 0; j < action_dim(); ++j) h += std::log(static_cast<double>(sigma_of(j)));
     return h;
   }
 
-  /// Standard deviation of action dimension j.
-  [[nodiscard]] Scalar stddev(Index j) const { return half_(j) * (softplus(rho()(j)) + min_std_); }
+  /// Standard deviation of action dimension j (InvalidArgument unless 0 <= j < action_dim()).
+  [[nodiscard]] Scalar stddev(Index j) const {
+    require(j >= 0 && j < action_dim(), "GaussianPolicy::stddev action index must lie in [0, ", action_dim() - 1,
+            "], got ", j);
+    return sigma_of(j);
+  }
   [[nodiscard]] Vector stddev() const {
     Vector out(action_dim());
-    for (Index j = 0; j < action_dim(); ++j) out(j) = static_cast<double>(stddev(j));
+    for (Index j = 0; j < action_dim(); ++j) out(j) = static_cast<double>(sigma_of(j));
     return out;
   }
 
@@ -252,6 +280,8 @@ class GaussianPolicy {
   [[nodiscard]] const InputNormalization<Scalar>& input_normalization() const noexcept { return normalization_; }
 
  private:
+  // The standard deviation of action entry j, 0 <= j < action_dim() (unchecked).
+  [[nodiscard]] Scalar sigma_of(Index j) const { return half_(j) * (softplus(rho()(j)) + min_std_); }
   // sum_j log sigma_j + (d/2) log(2 pi)
   [[nodiscard]] Scalar log_normalizer(const RowS& sigma) const {
     return sigma.array().log().sum() +

@@ -6,6 +6,8 @@
 #include <Eigen/QR>
 #include <algorithm>
 #include <cmath>
+#include <sstream>
+#include <string>
 #include <utility>
 #include <vector>
 
@@ -35,11 +37,21 @@ class MlpLayout {
     for (std::size_t i = 0; i < widths_.size(); ++i) {
       require(widths_[i] > 0, "MlpLayout width ", i, " must be positive, got ", widths_[i]);
     }
+    for (std::size_t l = 0; l < activations_.size(); ++l) {
+      const int code = static_cast<int>(activations_[l]);
+      require(code >= 0 && code <= 4, "MlpLayout activation ", l + 1, " has an unknown code ", code,
+              " (must lie in [0, 4])");
+    }
     offsets_.resize(widths_.size());
     Index offset = 0;
     for (std::size_t l = 1; l < widths_.size(); ++l) {
       offsets_[l] = offset;
-      offset += widths_[l - 1] * widths_[l] + widths_[l];
+      // offset += widths[l-1] * widths[l] + widths[l], without signed overflow.
+      Index weights = 0, with_bias = 0;
+      require(!__builtin_mul_overflow(widths_[l - 1], widths_[l], &weights) &&
+                  !__builtin_add_overflow(weights, widths_[l], &with_bias) &&
+                  !__builtin_add_overflow(offset, with_bias, &offset),
+              "MlpLayout parameter count overflows at layer ", l, " (widths ", widths_[l - 1], " x ", widths_[l], ")");
     }
     parameter_count_ = offset;
     max_width_ = *std::max_element(widths_.begin(), widths_.end());
@@ -62,12 +74,26 @@ class MlpLayout {
   [[nodiscard]] Index layer_count() const noexcept { return widths_.empty() ? 0 : Index(widths_.size()) - 1; }
   [[nodiscard]] Index parameter_count() const noexcept { return parameter_count_; }
   [[nodiscard]] Index max_width() const noexcept { return max_width_; }
-  /// Width of layer l (0 = input).
-  [[nodiscard]] Index width(Index l) const { return widths_.at(static_cast<std::size_t>(l)); }
-  /// Activation of affine layer l (1-based).
-  [[nodiscard]] Activation activation(Index l) const { return activations_.at(static_cast<std::size_t>(l - 1)); }
-  [[nodiscard]] Index weight_offset(Index l) const { return offsets_.at(static_cast<std::size_t>(l)); }
-  [[nodiscard]] Index bias_offset(Index l) const { return weight_offset(l) + width(l - 1) * width(l); }
+  /// Width of layer l (0 = input); InvalidArgument unless 0 <= l <= layer_count().
+  [[nodiscard]] Index width(Index l) const {
+    require(l >= 0 && l <= layer_count(), "MlpLayout::width layer index must lie in [0, ", layer_count(), "], got ", l);
+    return widths_[static_cast<std::size_t>(l)];
+  }
+  /// Activation of affine layer l (1-based); InvalidArgument unless 1 <= l <= layer_count().
+  [[nodiscard]] Activation activation(Index l) const {
+    check_affine("MlpLayout::activation", l);
+    return activations_[static_cast<std::size_t>(l - 1)];
+  }
+  /// Offsets of W_l and b_l in the flat parameter vector; InvalidArgument unless 1 <= l <= layer_count().
+  [[nodiscard]] Index weight_offset(Index l) const {
+    check_affine("MlpLayout::weight_offset", l);
+    return offsets_[static_cast<std::size_t>(l)];
+  }
+  [[nodiscard]] Index bias_offset(Index l) const {
+    check_affine("MlpLayout::bias_offset", l);
+    return offsets_[static_cast<std::size_t>(l)] + widths_[static_cast<std::size_t>(l - 1)] *
+                                                       widths_[static_cast<std::size_t>(l)];
+  }
   [[nodiscard]] const std::vector<Index>& widths() const noexcept { return widths_; }
   [[nodiscard]] const std::vector<Activation>& activations() const noexcept { return activations_; }
   /// Multiply-adds of one forward pass per sample (the backward pass costs about twice as many).
@@ -82,6 +108,10 @@ class MlpLayout {
   }
 
  private:
+  void check_affine(const char* what, Index l) const {
+    require(l >= 1 && l <= layer_count(), what, " layer index must lie in [1, ", layer_count(), "], got ", l);
+  }
+
   std::vector<Index> widths_;
   std::vector<Activation> activations_;
   std::vector<Index> offsets_;
@@ -116,15 +146,38 @@ class MlpWorkspace {
   /// Rows of the last forward pass.
   [[nodiscard]] Index batch() const noexcept { return batch_; }
 
+  /// Whether configure() was called (a default-constructed workspace is not).
+  [[nodiscard]] bool configured() const noexcept { return !layers_.empty(); }
+  /// Number of layer buffers (layer_count() + 1 of the layout it was configured for; 0 before configure()).
+  [[nodiscard]] Index buffer_count() const noexcept { return Index(layers_.size()); }
+  /// Whether the buffers have the shapes configure(layout, ·) gives (so forward/backward may use them).
+  [[nodiscard]] bool matches(const MlpLayout& layout) const noexcept {
+    if (layout.layer_count() == 0 || Index(layers_.size()) != layout.layer_count() + 1) return false;
+    for (std::size_t l = 0; l < layers_.size(); ++l) {
+      if (layers_[l].rows() != max_batch_ || layers_[l].cols() != layout.widths()[l]) return false;
+    }
+    for (const auto& d : delta_) {
+      if (d.rows() != max_batch_ || d.cols() < layout.max_width()) return false;
+    }
+    return true;
+  }
+
   /// Output of layer l (0 = the input) for the last forward pass, batch() rows.
   [[nodiscard]] Eigen::Map<const MatrixS> layer(Index l) const {
-    const MatrixS& m = layers_.at(static_cast<std::size_t>(l));
+    require(configured(), "MlpWorkspace::layer on a workspace that was never configured");
+    require(l >= 0 && l < Index(layers_.size()), "MlpWorkspace::layer index must lie in [0, ", Index(layers_.size()) - 1,
+            "], got ", l);
+    const MatrixS& m = layers_[static_cast<std::size_t>(l)];
     return Eigen::Map<const MatrixS>(m.data(), batch_, m.cols());
   }
   /// The network's output for the last forward pass (batch() x output_dim).
-  [[nodiscard]] Eigen::Map<const MatrixS> output() const { return layer(Index(layers_.size()) - 1); }
+  [[nodiscard]] Eigen::Map<const MatrixS> output() const {
+    require(configured(), "MlpWorkspace::output on a workspace that was never configured");
+    return layer(Index(layers_.size()) - 1);
+  }
   /// d loss / d input of the last backward pass that asked for it (batch() x input_dim).
   [[nodiscard]] Eigen::Map<const MatrixS> input_gradient() const {
+    require(configured(), "MlpWorkspace::input_gradient on a workspace that was never configured");
     return Eigen::Map<const MatrixS>(delta_[input_gradient_slot_].data(), batch_, layers_.front().cols());
   }
 
@@ -157,12 +210,21 @@ struct Initialization {
   Scheme scheme = Scheme::orthogonal;
   double hidden_gain = 1.4142135623730951;  // sqrt(2), for ReLU
   double output_gain = 1.0;
+
+  /// InvalidArgument on an unknown scheme or a non-finite gain.
+  void validate() const {
+    const int code = static_cast<int>(scheme);
+    require(code == 0 || code == 1, "Initialization scheme has an unknown code ", code, " (must be 0 or 1)");
+    require_finite("Initialization hidden_gain", hidden_gain);
+    require_finite("Initialization output_gain", output_gain);
+  }
 };
 
 namespace detail {
 
 template <class Scalar>
 void initialize_parameters(const MlpLayout& layout, Scalar* params, Generator& gen, const Initialization& init) {
+  init.validate();
   for (Index l = 1; l <= layout.layer_count(); ++l) {
     const Index fan_in = layout.width(l - 1), fan_out = layout.width(l);
     Eigen::Map<MatrixOf<Scalar>> w(params + layout.weight_offset(l), fan_in, fan_out);
@@ -194,11 +256,24 @@ void initialize_parameters(const MlpLayout& layout, Scalar* params, Generator& g
   }
 }
 
+/// DimensionError unless `ws` was configured for `layout` (a workspace of another layout would be overrun).
+template <class Scalar>
+void check_workspace(const MlpLayout& layout, const MlpWorkspace<Scalar>& ws, const char* what) {
+  if (ws.matches(layout)) return;
+  if (!ws.configured()) throw DimensionError(message(what, ": the workspace was never configured (call configure)"));
+  std::ostringstream got, expected;
+  for (Index l = 0; l < ws.buffer_count(); ++l) got << (l ? " " : "") << ws.layer(l).cols();
+  for (std::size_t l = 0; l < layout.widths().size(); ++l) expected << (l ? " " : "") << layout.widths()[l];
+  throw DimensionError(message(what, ": the workspace has layer widths {", got.str(), "}, the network {",
+                               expected.str(), "} (use a workspace made for this network)"));
+}
+
 template <class Scalar, class In>
 void mlp_forward(const MlpLayout& layout, const Scalar* params, const Eigen::MatrixBase<In>& input,
                  MlpWorkspace<Scalar>& ws) {
   const Index n = input.rows();
   require_dimension("MLP input columns", input.cols(), layout.input_dim());
+  check_workspace(layout, ws, "MLP forward");
   require<DimensionError>(n <= ws.max_batch(), "MLP batch of ", n, " rows exceeds the workspace's ", ws.max_batch());
   auto a0 = ws.layer_buffer(0, n);
   a0 = input.template cast<Scalar>();
@@ -219,6 +294,7 @@ void mlp_forward(const MlpLayout& layout, const Scalar* params, const Eigen::Mat
 template <class Scalar, class G>
 void mlp_backward(const MlpLayout& layout, const Scalar* params, MlpWorkspace<Scalar>& ws,
                   const Eigen::MatrixBase<G>& grad_output, Scalar* grad, bool input_gradient) {
+  check_workspace(layout, ws, "MLP backward");
   const Index n = ws.batch();
   require<DimensionError>(grad_output.rows() == n && grad_output.cols() == layout.output_dim(),
                           "MLP output gradient is ", grad_output.rows(), " x ", grad_output.cols(), ", expected ", n,

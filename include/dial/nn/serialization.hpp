@@ -6,9 +6,13 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <filesystem>
 #include <fstream>
+#include <ios>
 #include <iterator>
+#include <limits>
 #include <string>
+#include <system_error>
 #include <vector>
 
 #include "dial/core/atomic_file.hpp"
@@ -88,9 +92,19 @@ inline void write_parameter_file(const std::string& path, const std::vector<Para
 /// Reads every block of `path`. Throws IoError when the file is missing, truncated, of another format or
 /// version, or when its checksum does not match its contents.
 inline std::vector<ParameterBlock> read_parameter_file(const std::string& path) {
+  std::error_code ec;
+  if (std::filesystem::is_directory(path, ec)) {
+    throw IoError(message("cannot read parameter file '", path, "': it is a directory"));
+  }
   std::ifstream file(path, std::ios::binary);
   if (!file) throw IoError(message("cannot open parameter file '", path, "'"));
-  const std::string bytes((std::istreambuf_iterator<char>(file)), std::istreambuf_iterator<char>());
+  std::string bytes;
+  try {
+    bytes.assign(std::istreambuf_iterator<char>(file), std::istreambuf_iterator<char>());
+  } catch (const std::ios_base::failure& e) {  // libstdc++'s filebuf throws on a read error (EISDIR, EIO)
+    throw IoError(message("cannot read parameter file '", path, "': ", e.what()));
+  }
+  if (file.bad()) throw IoError(message("cannot read parameter file '", path, "' (read error)"));
   if (bytes.size() < 8 + 4 + 4 + 8 || bytes.compare(0, 8, "DIALPARM") != 0) {
     throw IoError(message("'", path, "' is not a dial parameter file (bad magic or too short: ", bytes.size(),
                           " bytes)"));
@@ -122,7 +136,7 @@ inline std::vector<ParameterBlock> read_parameter_file(const std::string& path) 
                             " values, more than the file holds"));
     }
     block.values.resize(static_cast<std::size_t>(n));
-    std::memcpy(block.values.data(), body.data() + r.pos, static_cast<std::size_t>(n) * 8);
+    if (n > 0) std::memcpy(block.values.data(), body.data() + r.pos, static_cast<std::size_t>(n) * 8);
     r.pos += static_cast<std::size_t>(n) * 8;
     blocks.push_back(std::move(block));
   }
@@ -153,19 +167,33 @@ inline const ParameterBlock& find_block(const std::vector<ParameterBlock>& block
   }
   throw IoError(message("parameter file '", path, "' has no block '", name, "'"));
 }
+/// Copies a block into `out`; IoError naming the entry when its size differs, an entry is not finite or does
+/// not fit the network's scalar type, or (with `positive`) an entry is not > 0 once converted.
 template <class Derived>
-void from_block(const ParameterBlock& block, const Eigen::DenseBase<Derived>& out_, const std::string& path) {
+void from_block(const ParameterBlock& block, const Eigen::DenseBase<Derived>& out_, const std::string& path,
+                bool positive = false) {
+  using Scalar = typename Derived::Scalar;
   auto& out = const_cast<Eigen::DenseBase<Derived>&>(out_).derived();
   if (static_cast<Index>(block.values.size()) != out.size()) {
     throw IoError(message("parameter file '", path, "' block '", block.name, "' has ", block.values.size(),
                           " values, the network expects ", out.size()));
   }
+  constexpr double scalar_max = static_cast<double>(std::numeric_limits<Scalar>::max());
   for (Index i = 0; i < out.size(); ++i) {
     const double v = block.values[static_cast<std::size_t>(i)];
     if (!std::isfinite(v)) {
       throw IoError(message("parameter file '", path, "' block '", block.name, "' entry ", i, " is ", v));
     }
-    out(i) = static_cast<typename Derived::Scalar>(v);
+    if (std::abs(v) > scalar_max) {
+      throw IoError(message("parameter file '", path, "' block '", block.name, "' entry ", i, " is ", v,
+                            ", outside the range of the network's scalar type (max ", scalar_max, ")"));
+    }
+    const Scalar s = static_cast<Scalar>(v);
+    if (positive && !(s > Scalar(0))) {
+      throw IoError(message("parameter file '", path, "' block '", block.name, "' entry ", i, " is ", v,
+                            ", it must be positive", v > 0.0 ? " (it rounds to 0 in the network's scalar type)" : ""));
+    }
+    out(i) = s;
   }
 }
 inline void check_block_equals(const ParameterBlock& block, const std::vector<double>& expected,
@@ -212,7 +240,7 @@ void load_parameters(const std::string& path, GaussianPolicy<Scalar>& policy) {
   detail::from_block(detail::find_block(blocks, "policy.parameters", path), copy.parameters(), path);
   detail::from_block(detail::find_block(blocks, "policy.input_shift", path), copy.input_normalization().shift, path);
   detail::from_block(detail::find_block(blocks, "policy.input_inv_scale", path), copy.input_normalization().inv_scale,
-                     path);
+                     path, true);
   policy = std::move(copy);
 }
 
@@ -235,7 +263,7 @@ void load_parameters(const std::string& path, ValueFunction<Scalar>& value) {
   detail::from_block(detail::find_block(blocks, "value.parameters", path), copy.parameters(), path);
   detail::from_block(detail::find_block(blocks, "value.input_shift", path), copy.input_normalization().shift, path);
   detail::from_block(detail::find_block(blocks, "value.input_inv_scale", path), copy.input_normalization().inv_scale,
-                     path);
+                     path, true);
   value = std::move(copy);
 }
 

@@ -53,6 +53,7 @@ class ValueFunction {
   /// Forward pass over at most ws.max_batch() rows; the values are ws.output().col(0).
   template <class Obs>
   void forward(const Eigen::MatrixBase<Obs>& observations, MlpWorkspace<Scalar>& ws) const {
+    require_dimension("ValueFunction observations columns", observations.cols(), observation_dim());
     net_.forward(normalization_.apply(observations), ws);
   }
 
@@ -67,6 +68,9 @@ class ValueFunction {
   void predict(const Eigen::MatrixBase<Obs>& observations, MlpWorkspace<Scalar>& ws, Eigen::Ref<VectorS> out) const {
     require_dimension("ValueFunction::predict output", out.size(), observations.rows());
     const Index n = observations.rows();
+    if (n == 0) return;
+    require_dimension("ValueFunction::predict observations columns", observations.cols(), observation_dim());
+    detail::check_workspace(net_.layout(), ws, "ValueFunction::predict");  // also: max_batch() > 0
     for (Index begin = 0; begin < n; begin += ws.max_batch()) {
       const Index rows = std::min(ws.max_batch(), n - begin);
       forward(observations.middleRows(begin, rows), ws);
