@@ -3,6 +3,7 @@
 #include <catch2/catch.hpp>
 
 #include <cmath>
+#include <limits>
 #include <vector>
 
 #include "dial/nn/gaussian_policy.hpp"
@@ -10,6 +11,7 @@
 #include "dial/rl/lagrange.hpp"
 #include "dial/rl/ppo_lagrangian.hpp"
 #include "dial/rl/rollout.hpp"
+#include "allocation_counter.hpp"
 #include "point_env.hpp"
 
 using dial::Generator;
@@ -277,4 +279,150 @@ TEST_CASE("evaluate_policy: metrics::evaluate with a policy and a seed; returns 
   const auto summary = dial::metrics::summarize(det, 0.0, env.horizon);
   CHECK(summary.episodes == 2);
   CHECK(summary.reward_return.mean == Approx(0.5 * (det[0].reward_return + det[1].reward_return)));
+}
+
+TEST_CASE("rl: non-finite signals, bad configurations and surrogate arguments raise dial errors", "[rl]") {
+  const double nan = std::nan(""), inf = std::numeric_limits<double>::infinity();
+  const RolloutBuffer b = three_trajectories();
+  Vector r = Vector::Zero(7), v = Vector::Zero(7), bs = Vector::Zero(3), adv(7), ret(7);
+  r(4) = nan;
+  CHECK_THROWS_WITH(dial::rl::compute_gae(b, r, v, bs, 0.99, 0.95, adv, ret),
+                    Catch::Contains("rewards entry 4") && Catch::Contains("nan"));
+  r(4) = 0.0;
+  bs(1) = inf;  // trajectory B was truncated: its bootstrap value is used
+  CHECK_THROWS_WITH(dial::rl::compute_gae(b, r, v, bs, 0.99, 0.95, adv, ret),
+                    Catch::Contains("bootstrap value of trajectory 1"));
+  bs(1) = 0.0;
+  bs(0) = nan;  // trajectory A terminated: its bootstrap value is never read
+  dial::rl::compute_gae(b, r, v, bs, 0.99, 0.95, adv, ret);
+  CHECK(adv.allFinite());
+  Vector c = Vector::Zero(7);
+  c(6) = nan;
+  CHECK_THROWS_WITH(dial::rl::normalized_discounted_cost(b, c, 0.99, 10), Catch::Contains("entry 6"));
+
+  dial::rl::SafetyWeightConfig sw;
+  sw.learning_rate = 0.0;
+  CHECK_THROWS_AS(sw.validate(), dial::InvalidArgument);
+
+  dial::rl::PpoLagrangianConfig pc;
+  pc.max_grad_norm = nan;
+  CHECK_THROWS_WITH(pc.validate(), Catch::Contains("max_grad_norm"));
+  pc = {};
+  pc.clip = 1.0;
+  CHECK_THROWS_WITH(pc.validate(), Catch::Contains("clip"));
+  pc.clip = 0.2;
+  pc.validate();
+
+  Vector ratio = Vector::Ones(4), ar = Vector::Ones(1), ac = Vector::Ones(1), coef(1);
+  Index clipped = 0;
+  CHECK_THROWS_AS(dial::rl::ppo_lagrangian_surrogate<double>(ratio, ar, ac, 0.0, 0.2, coef, clipped),
+                  dial::DimensionError);
+  ratio = Vector::Ones(1);
+  CHECK_THROWS_AS(dial::rl::ppo_lagrangian_surrogate<double>(ratio, ar, ac, 0.0, -0.5, coef, clipped),
+                  dial::InvalidArgument);
+  CHECK_THROWS_AS(dial::rl::ppo_lagrangian_surrogate<double>(ratio, ar, ac, -1.0, 0.2, coef, clipped),
+                  dial::InvalidArgument);
+
+  CHECK_THROWS_AS(dial::rl::ObservationNormalizer(-1), dial::InvalidArgument);
+  dial::rl::ObservationNormalizer norm(1);
+  dial::Matrix rows(2, 1);
+  rows << 1.0, nan;
+  CHECK_THROWS_WITH(norm.update(rows), Catch::Contains("nan"));
+  rows << 1e200, -1e200;  // the variance overflows
+  CHECK_THROWS_AS(norm.update(rows), dial::NumericalError);
+  CHECK(norm.count() == 0.0);
+  CHECK(norm.mean()(0) == 0.0);
+}
+
+TEST_CASE("ppo-lagrangian: a rejected batch leaves the learner usable; empty batches are refused", "[rl]") {
+  dial::rl::PpoLagrangianConfig cfg;
+  cfg.epochs = 2;
+  cfg.minibatch_size = 4;
+  cfg.horizon = 20;
+  dial::nn::GaussianPolicyConfig pc;
+  pc.hidden = {4};
+  dial::nn::ValueFunctionConfig vc;
+  vc.hidden = {4};
+  dial::rl::PpoLagrangian<double> ppo(1, Vector::Constant(1, -1.0), Vector::Constant(1, 1.0), cfg, 1, pc, vc);
+  dial::rl::PpoUpdateStats stats;
+  RolloutBuffer empty(1, 1, 1, 8);
+  CHECK_THROWS_AS(ppo.run_epochs(empty, 0.0, nullptr, stats), dial::InvalidArgument);
+
+  for (double bad : {std::nan(""), 1e200}) {
+    RolloutBuffer b(1, 1, 1, 8);
+    push(b, bad, 0.0, false, false);
+    push(b, -bad, 0.0, false, true);
+    const Vector z = Vector::Zero(2);
+    CHECK_THROWS_AS(ppo.update(b, z, z), dial::Error);
+    CHECK(ppo.observation_normalizer().count() == 0.0);
+  }
+  const RolloutBuffer good = three_trajectories();
+  const Vector z = Vector::Zero(7);
+  const auto st = ppo.update(good, z, z);
+  CHECK(std::isfinite(st.approx_kl));
+  CHECK(ppo.observation_normalizer().count() == 7.0);
+}
+
+namespace {
+// PointEnv with dynamic-size observation and action types (allowed by the Environment concept); counts the
+// allocations made inside reset() and step().
+long g_env_allocations = 0;
+struct DynamicPointEnv {
+  using Observation = Eigen::VectorXd;
+  using Action = Eigen::VectorXd;
+  dial_test::PointEnv inner;
+  Index observation_dim() const { return 1; }
+  Index action_dim() const { return 1; }
+  Vector action_low() const { return inner.action_low(); }
+  Vector action_high() const { return inner.action_high(); }
+  Index max_episode_steps() const { return inner.max_episode_steps(); }
+  Index constraint_count() const { return inner.constraint_count(); }
+  Observation reset(Generator& gen) {
+    const long start = dial_test::allocations();
+    Observation o = inner.reset(gen);
+    g_env_allocations += dial_test::allocations() - start;
+    return o;
+  }
+  dial::Step<Observation> step(const Action& a) {
+    const long start = dial_test::allocations();
+    const auto s = inner.step(dial_test::PointEnv::Action(a));
+    dial::Step<Observation> out;
+    out.observation = s.observation;
+    out.reward = s.reward;
+    out.cost = s.cost;
+    out.terminated = s.terminated;
+    out.truncated = s.truncated;
+    g_env_allocations += dial_test::allocations() - start;
+    return out;
+  }
+};
+}  // namespace
+
+TEST_CASE("collector: overflowing step counts are refused; a dynamic Action is not reallocated per step", "[rl]") {
+  Generator init(1);
+  dial::nn::GaussianPolicyConfig pc;
+  pc.hidden = {4};
+  dial::nn::GaussianPolicy<double> policy(1, Vector::Constant(1, -1.0), Vector::Constant(1, 1.0), init, pc);
+  dial_test::PointEnv env;
+  dial::rl::RolloutCollector<dial_test::PointEnv> collector(env, 1, 1);
+  RolloutBuffer buffer(1, 1, 1, 8);
+  CHECK_THROWS_AS(collector.collect(policy, Index(1) << 60, buffer), dial::InvalidArgument);
+  push(buffer, 0.0, 0.0, false, false);
+  CHECK_THROWS_AS(collector.collect(policy, std::numeric_limits<Index>::max(), buffer), dial::InvalidArgument);
+  CHECK(buffer.size() == 1);
+
+  // Dynamic-size types give the same rollout, and collect() allocates nothing outside the environment: the
+  // environment gets a reused Action (a fresh VectorXd per step before).
+  dial::rl::RolloutCollector<DynamicPointEnv> dynamic(DynamicPointEnv{}, 1, 7);
+  dial::rl::RolloutCollector<dial_test::PointEnv> fixed(env, 1, 7);
+  RolloutBuffer a(1, 1, 1, 128), f(1, 1, 1, 128);
+  dynamic.collect(policy, 50, a);  // sizes the episode records
+  fixed.collect(policy, 50, f);
+  CHECK(a.observations() == f.observations());
+  CHECK(a.actions() == f.actions());
+  g_env_allocations = 0;
+  const long start = dial_test::allocations();
+  dynamic.collect(policy, 50, a);
+  const long outside = dial_test::allocations() - start - g_env_allocations;
+  if (dial_test::kCountsMalloc) CHECK(outside == 0);
 }

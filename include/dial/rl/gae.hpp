@@ -3,12 +3,25 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <cmath>
 
 #include "dial/core/error.hpp"
 #include "dial/core/trajectory.hpp"
 #include "dial/core/types.hpp"
 
 namespace dial::rl {
+
+namespace detail {
+/// Cold path of compute_gae: a non-finite return at row t, named by its cause (next_value is V(s_{t+1})).
+[[noreturn]] inline void gae_failure(double reward, double value, double next_value, Index t, Index trajectory,
+                                     Index last) {
+  require(std::isfinite(reward), "GAE rewards entry ", t, " is ", reward);
+  require(std::isfinite(value), "GAE values entry ", t, " is ", value);
+  require(t != last || std::isfinite(next_value), "GAE bootstrap value of trajectory ", trajectory, " is ",
+          next_value);
+  throw NumericalError(message("GAE advantage at row ", t, " overflowed on finite inputs"));
+}
+}  // namespace detail
 
 /// For every trajectory of `buffer` (rows [begin, begin + length)), with per-row `rewards` r_t and values
 /// V(s_t), and one `bootstrap_values` entry per trajectory holding V of the trajectory's last next-observation:
@@ -41,6 +54,9 @@ inline void compute_gae(const RolloutBuffer& buffer, const Eigen::Ref<const Vect
       next_advantage = delta + gamma * lambda * next_advantage;
       advantages(t) = next_advantage;
       returns(t) = next_advantage + values(t);
+      if (!std::isfinite(returns(t))) [[unlikely]] {
+        detail::gae_failure(rewards(t), values(t), next_value, t, k, view.begin + view.length - 1);
+      }
       next_value = values(t);
     }
   }

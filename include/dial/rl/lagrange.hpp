@@ -15,12 +15,12 @@ namespace dial::rl {
 /// kappa_d = 10.
 struct SafetyWeightConfig {
   double initial = 1.0;          ///< kappa_0
-  double learning_rate = 1e-3;   ///< eta_kappa
+  double learning_rate = 1e-3;   ///< eta_kappa, > 0 (for a fixed kappa use update_safety_weight = false)
   double damping = 10.0;         ///< kappa_d, the damp scaling factor
 
   void validate() const {
     require_non_negative("safety weight initial (kappa_0)", initial);
-    require_non_negative("safety weight learning_rate (eta_kappa)", learning_rate);
+    require_positive("safety weight learning_rate (eta_kappa)", learning_rate);
     require_non_negative("safety weight damping (kappa_d)", damping);
   }
 };
@@ -57,6 +57,14 @@ struct SafetyWeightConfig {
       g *= gamma;
     }
     total += discounted / weight_sum(view.complete ? std::max(horizon, view.length) : view.length);
+  }
+  if (!std::isfinite(total)) {  // cold path: name the culprit
+    for (const auto& view : buffer.trajectories()) {
+      for (Index t = view.begin; t < view.begin + view.length; ++t) {
+        require(std::isfinite(costs(t)), "normalized_discounted_cost: cost signal entry ", t, " is ", costs(t));
+      }
+    }
+    throw NumericalError(message("normalized_discounted_cost overflowed (", total, ") on a finite cost signal"));
   }
   return total / static_cast<double>(buffer.trajectory_count());
 }

@@ -8,6 +8,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdint>
+#include <limits>
 #include <vector>
 
 #include "dial/core/error.hpp"
@@ -66,11 +67,12 @@ struct PpoLagrangianConfig {
   void validate() const {
     require_in_left_open("PPO gamma", gamma, 0.0, 1.0);
     require_in_closed("PPO gae_lambda", gae_lambda, 0.0, 1.0);
-    require_positive("PPO clip", clip);
+    require(clip > 0.0 && clip < 1.0, "PPO clip must lie in (0, 1), got ", clip);
     require(epochs > 0, "PPO epochs must be positive, got ", epochs);
     require(minibatch_size > 0, "PPO minibatch_size must be positive, got ", minibatch_size);
     policy_optimizer.validate();
     value_optimizer.validate();
+    require_finite("PPO max_grad_norm", max_grad_norm);
     require_non_negative("PPO entropy_coef", entropy_coef);
     require_non_negative("PPO target_kl", target_kl);
     require_positive("PPO reward_scale", reward_scale);
@@ -103,12 +105,18 @@ struct PpoUpdateStats {
 ///   L_i = [ min(ratio_i A_r,i, clip(ratio_i, 1 - eps, 1 + eps) A_r,i) - kappa~ ratio_i A_c,i ] / (1 + kappa~).
 /// The reward part's derivative is ratio_i A_r,i where the min picks the unclipped term and 0 where it picks the
 /// clipped constant; the cost part is never clipped. Writes the derivative into `coef`, returns sum_i L_i and
-/// adds the number of clipped rows to `clipped`.
+/// adds the number of clipped rows to `clipped`. DimensionError unless the four vectors have one size;
+/// InvalidArgument unless 0 < clip < 1 and damped_kappa is finite and >= 0.
 template <class Scalar>
 double ppo_lagrangian_surrogate(const Eigen::Ref<const VectorOf<Scalar>>& ratio,
                                 const Eigen::Ref<const VectorOf<Scalar>>& reward_advantage,
                                 const Eigen::Ref<const VectorOf<Scalar>>& cost_advantage, double damped_kappa,
                                 double clip, Eigen::Ref<VectorOf<Scalar>> coef, Index& clipped) {
+  require_dimension("ppo_lagrangian_surrogate reward_advantage", reward_advantage.size(), ratio.size());
+  require_dimension("ppo_lagrangian_surrogate cost_advantage", cost_advantage.size(), ratio.size());
+  require_dimension("ppo_lagrangian_surrogate coef", coef.size(), ratio.size());
+  require(clip > 0.0 && clip < 1.0, "ppo_lagrangian_surrogate clip must lie in (0, 1), got ", clip);
+  require_non_negative("ppo_lagrangian_surrogate damped_kappa", damped_kappa);
   const double scale = 1.0 / (1.0 + damped_kappa);
   double total = 0.0;
   for (Index i = 0; i < ratio.size(); ++i) {
@@ -129,13 +137,28 @@ double ppo_lagrangian_surrogate(const Eigen::Ref<const VectorOf<Scalar>>& ratio,
 class ObservationNormalizer {
  public:
   ObservationNormalizer() = default;
-  explicit ObservationNormalizer(Index dim) : mean_(Vector::Zero(dim)), m2_(Vector::Zero(dim)) {}
+  explicit ObservationNormalizer(Index dim) : mean_(Vector::Zero(checked_dim(dim))), m2_(Vector::Zero(dim)) {}
 
+  /// Adds the rows to the statistics. InvalidArgument naming the entry when a row is not finite, NumericalError
+  /// when the statistics would overflow (|x| ~ 1e154 and beyond); the state is unchanged on failure.
   template <class Derived>
   void update(const Eigen::MatrixBase<Derived>& rows) {
     require_dimension("ObservationNormalizer rows", rows.cols(), mean_.size());
     const double nb = static_cast<double>(rows.rows());
     if (nb == 0) return;
+    require_all_finite("ObservationNormalizer rows", rows);
+    // First pass: the same arithmetic as below, checked before anything is written.
+    for (Index j = 0; j < mean_.size(); ++j) {
+      const double batch_mean = rows.col(j).mean();
+      const double batch_m2 = (rows.col(j).array() - batch_mean).square().sum();
+      const double delta = batch_mean - mean_(j);
+      const double total = count_ + nb;
+      const double mean = mean_(j) + delta * nb / total;
+      const double m2 = m2_(j) + (batch_m2 + delta * delta * count_ * nb / total);
+      require<NumericalError>(std::isfinite(mean) && std::isfinite(m2) && std::isfinite(m2 / total),
+                              "ObservationNormalizer statistics of column ", j, " overflow (mean ", mean, ", m2 ", m2,
+                              "): the observations are too large");
+    }
     for (Index j = 0; j < mean_.size(); ++j) {
       const double batch_mean = rows.col(j).mean();
       const double batch_m2 = (rows.col(j).array() - batch_mean).square().sum();
@@ -181,6 +204,11 @@ class ObservationNormalizer {
   }
 
  private:
+  static Index checked_dim(Index dim) {
+    require(dim >= 0, "ObservationNormalizer dimension must be non-negative, got ", dim);
+    return dim;
+  }
+
   Vector mean_, m2_;
   double count_ = 0.0;
 };
@@ -274,7 +302,10 @@ class PpoLagrangian {
   }
 
   /// The checks of prepare() alone: raises dial::Error unless the batch is non-empty, of the policy's
-  /// dimensions and made of closed trajectories, and the two signals have one finite entry per row.
+  /// dimensions and made of closed trajectories, its observations, next observations and actions are finite
+  /// and within the range of Scalar, and the two signals have one finite entry per row (the reward also once
+  /// multiplied by reward_scale). prepare() runs them before it changes anything, so a batch that fails them
+  /// leaves the learner as it was.
   void check_batch(const RolloutBuffer& buffer, const Eigen::Ref<const Vector>& rewards,
                    const Eigen::Ref<const Vector>& costs) const {
     const Index n = buffer.size();
@@ -288,6 +319,15 @@ class PpoLagrangian {
     require(buffer.trajectory_count() > 0 &&
                 buffer.trajectories().back().begin + buffer.trajectories().back().length == n,
             "PPO-Lagrangian needs every buffer row inside a closed trajectory (call cut_trajectory())");
+    check_rows("buffer observations", buffer.observations(), n);
+    check_rows("buffer next observations", buffer.next_observations(), n);
+    check_rows("buffer actions", buffer.actions(), n);
+    if (config_.use_reward_advantages) {
+      for (Index i = 0; i < n; ++i) {
+        require(std::isfinite(rewards(i) * config_.reward_scale), "PPO reward signal entry ", i, " (", rewards(i),
+                ") times reward_scale ", config_.reward_scale, " overflows");
+      }
+    }
   }
 
   /// Observation statistics, values, GAE for both signals and old log-probabilities. Returns the batch's
@@ -337,14 +377,20 @@ class PpoLagrangian {
       policy_.evaluate(buffer.observations().middleRows(begin, rows), buffer.actions().middleRows(begin, rows),
                        predict_policy_ws_, predict_logp_.head(rows));
       old_logp_.segment(begin, rows) = predict_logp_.head(rows).template cast<double>();
+      for (Index i = begin; i < begin + rows; ++i) {
+        require<NumericalError>(std::isfinite(old_logp_(i)), "PPO old log-probability of buffer row ", i, " is ",
+                                old_logp_(i), " (its action is too far from the policy's mean)");
+      }
     }
     return normalized_discounted_cost(buffer, costs, config_.gamma, config_.horizon);
   }
 
   /// The PPO epochs over the batch prepared by prepare(), with the damped safety weight `damped_kappa`.
+  /// InvalidArgument on an empty buffer.
   void run_epochs(const RolloutBuffer& buffer, double damped_kappa, const Vector* extra_log_prob_coef,
                   PpoUpdateStats& stats) {
     const Index n = buffer.size();
+    require(n > 0, "PPO run_epochs needs a non-empty buffer");
     require_dimension("PPO batch (call prepare first)", adv_r_.size(), n);
     if (extra_log_prob_coef != nullptr) {
       require_dimension("PPO extra log-prob coefficients", extra_log_prob_coef->size(), n);
@@ -454,6 +500,19 @@ class PpoLagrangian {
   }
 
  private:
+  /// InvalidArgument naming the first entry of rows [0, n) that is not finite or does not fit Scalar.
+  template <class M>
+  static void check_rows(const char* name, const M& m, Index n) {
+    constexpr double scalar_max = static_cast<double>(std::numeric_limits<Scalar>::max());
+    for (Index i = 0; i < n; ++i) {
+      for (Index j = 0; j < m.cols(); ++j) {
+        const double x = m(i, j);
+        require(std::isfinite(x) && std::abs(x) <= scalar_max, "PPO-Lagrangian ", name, " row ", i, " column ", j,
+                " is ", x, std::isfinite(x) ? " (outside the range of the learner's scalar type)" : "");
+      }
+    }
+  }
+
   /// The independent steps of one minibatch (run_epochs).
   enum class StepTask { policy, reward_critic, cost_critic };
 

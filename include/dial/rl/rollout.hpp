@@ -39,6 +39,9 @@ class RolloutCollector {
  public:
   using Observation = typename Env::Observation;
   using Action = typename Env::Action;
+  /// Most bytes one collect() call may need for the buffer and the episode records (2^40 = 1 TiB): a larger
+  /// request (e.g. an overflowing step count) throws InvalidArgument instead of attempting the allocation.
+  static constexpr Index kMaxCollectBytes = Index(1) << 40;
 
   RolloutCollector(std::vector<Env> envs, std::uint64_t seed) : envs_(std::move(envs)) {
     require(!envs_.empty(), "RolloutCollector needs at least one environment copy");
@@ -47,6 +50,11 @@ class RolloutCollector {
       CopyState s;
       s.gen = root.split(i);
       s.action = Vector::Zero(envs_[i].action_dim());
+      if constexpr (Action::SizeAtCompileTime == Eigen::Dynamic) {
+        s.env_action = Action::Zero(envs_[i].action_dim());
+      } else {
+        s.env_action.setZero();
+      }
       if constexpr (Observation::SizeAtCompileTime == Eigen::Dynamic) {
         s.observation = Observation::Zero(envs_[i].observation_dim());
       } else {
@@ -72,6 +80,19 @@ class RolloutCollector {
   void collect(const P& policy, Index steps, RolloutBuffer& buffer) {
     require(steps >= 0, "RolloutCollector::collect steps must be non-negative, got ", steps);
     const Env& first = envs_.front();
+    {
+      // The buffer grows to size() + steps rows and episodes_ to `steps` records: refuse counts whose storage
+      // overflows (or exceeds kMaxCollectBytes) before anything is allocated.
+      const Index row_bytes =
+          static_cast<Index>(sizeof(double)) *
+              (2 * buffer.observation_dim() + buffer.action_dim() + buffer.cost_dim() + 1 + buffer.feature_dim()) +
+          2 + static_cast<Index>(sizeof(EpisodeRecord) + sizeof(RolloutBuffer::View));
+      Index rows = 0, bytes = 0;
+      require(!__builtin_add_overflow(buffer.size(), steps, &rows) && !__builtin_mul_overflow(rows, row_bytes, &bytes) &&
+                  bytes <= kMaxCollectBytes,
+              "RolloutCollector::collect steps ", steps, " (buffer of ", buffer.size(), " rows) needs more than ",
+              kMaxCollectBytes, " bytes of storage");
+    }
     require_dimension("RolloutBuffer observation dimension", buffer.observation_dim(), first.observation_dim());
     require_dimension("RolloutBuffer action dimension", buffer.action_dim(), first.action_dim());
     require_dimension("RolloutBuffer cost dimension", buffer.cost_dim(), first.constraint_count());
@@ -93,6 +114,7 @@ class RolloutCollector {
     Generator gen;
     Observation observation{};
     Vector action;
+    Action env_action{};  ///< the action in the environment's type, reused (no allocation per step)
     bool active = false;
     EpisodeRecord running{};
   };
@@ -114,7 +136,8 @@ class RolloutCollector {
         s.running = EpisodeRecord{};
       }
       policy.act(s.observation, s.gen, s.action);
-      auto step = env.step(Action(s.action));
+      s.env_action = s.action;
+      auto step = env.step(std::as_const(s.env_action));
       ++s.running.length;
       // The environment owns the time limit; this only guards against one that forgets it.
       if (!step.terminated && !step.truncated && s.running.length >= horizon) step.truncated = true;
