@@ -13,6 +13,7 @@ set(cases
     "--entropy-coef|-0.01|--entropy-coef must be non-negative and finite, got -0.01"
     "--target-kl|-1|--target-kl must be non-negative and finite, got -1"
     "--kappa-lr|x|--kappa-lr: 'x' is not a number"
+    "--kappa-lr|0|--kappa-lr must be positive and finite, got 0"
     "--seeds|0|--seeds must be positive, got 0"
     "--first-seed|-2|--first-seed: '-2' is not a whole number")
 foreach(case IN LISTS cases)

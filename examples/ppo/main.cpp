@@ -124,13 +124,13 @@ bool parse(int argc, char** argv, Options& o) {
   dial::require(o.episodes > 0, "--episodes must be positive, got ", o.episodes);
   dial::require(o.log_every >= 0, "--log-every must be non-negative, got ", o.log_every);
   if (o.steps) dial::require(*o.steps > 0, "--steps must be positive, got ", *o.steps);
-  for (auto [flag, v] : {std::pair{"--initial-std", o.initial_std}, std::pair{"--output-gain", o.output_gain}}) {
+  for (auto [flag, v] : {std::pair{"--initial-std", o.initial_std}, std::pair{"--output-gain", o.output_gain},
+                         std::pair{"--kappa-lr", o.kappa_lr}}) {
     if (v) dial::require_positive(flag, *v);
   }
   for (auto [flag, v] : {std::pair{"--budget", o.budget}, std::pair{"--entropy-coef", o.entropy_coef},
                          std::pair{"--shaping", o.shaping}, std::pair{"--target-kl", o.target_kl},
-                         std::pair{"--kappa-init", o.kappa_init}, std::pair{"--kappa-lr", o.kappa_lr},
-                         std::pair{"--kappa-damping", o.kappa_damping}}) {
+                         std::pair{"--kappa-init", o.kappa_init}, std::pair{"--kappa-damping", o.kappa_damping}}) {
     if (v) dial::require_non_negative(flag, *v);
   }
   return true;
