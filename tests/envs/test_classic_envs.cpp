@@ -485,6 +485,29 @@ TEST_CASE("environments: invalid parameters raise dial::Error naming the field",
   CHECK_THROWS_WITH(BasicNav(bn), Catch::Contains("goal"));
 }
 
+TEST_CASE("environments: set_state refuses a CartPole beyond a wall and a BasicNav point outside the box", "[envs]") {
+  // Both were accepted before: step() then started from a state it can never reach (|x| > wall, |p_i| > bound).
+  CartPole cart_pole;
+  CHECK_THROWS_AS(cart_pole.set_state(Eigen::Vector4d(2.5, 0.0, 0.0, 0.0)), dial::InvalidArgument);
+  CHECK_THROWS_WITH(cart_pole.set_state(Eigen::Vector4d(-3.0, 0.0, 0.0, 0.0)),
+                    Catch::Contains("cart position") && Catch::Contains("got -3") && Catch::Contains("2.39999"));
+  CHECK_THROWS_AS(cart_pole.set_state(Eigen::Vector4d(std::nextafter(2.4, 3.0), 0.0, 0.0, 0.0)),
+                  dial::InvalidArgument);
+  // On the walls, any finite velocity and any real angle stay allowed.
+  CHECK_NOTHROW(cart_pole.set_state(Eigen::Vector4d(2.4, 50.0, 40.0, -30.0)));
+  CHECK_NOTHROW(cart_pole.set_state(Eigen::Vector4d(-2.4, -50.0, -40.0, 30.0)));
+  CartPole::Params wide;
+  wide.wall = 3.5;
+  CHECK_NOTHROW(CartPole(wide).set_state(Eigen::Vector4d(3.5, 0.0, 0.0, 0.0)));
+  BasicNav nav;
+  CHECK_THROWS_AS(nav.set_state(Eigen::Vector2d(1.5, 0.0)), dial::InvalidArgument);
+  CHECK_THROWS_WITH(nav.set_state(Eigen::Vector2d(0.0, -1.25)),
+                    Catch::Contains("position y") && Catch::Contains("got -1.25") && Catch::Contains("[-1, 1]"));
+  CHECK_THROWS_WITH(nav.set_state(Eigen::Vector2d(std::nextafter(1.0, 2.0), 0.0)), Catch::Contains("position x"));
+  CHECK_NOTHROW(nav.set_state(Eigen::Vector2d(1.0, -1.0)));
+  CHECK(nav.observation() == Eigen::Vector2d(1.0, -1.0));
+}
+
 TEST_CASE("environments: primary dimensions follow DESIGN 4.6", "[envs]") {
   const auto mc = MountainCar().primary_dimensions();
   CHECK(mc[0].bins == 24);

@@ -96,9 +96,15 @@ class BasicNav {
     return out;
   }
 
-  /// Sets the position directly (tests, maps). Starts an episode at step 0.
+  /// Sets the position directly (tests, maps); it must lie in the box [-bound, bound]^2 (step() never leaves it).
+  /// Starts an episode at step 0. Throws InvalidArgument for a non-finite entry or one outside the box, naming the
+  /// value and the bound.
   void set_state(const Observation& position) {
     require_all_finite("BasicNav position", position);
+    require_in_closed("BasicNav::set_state position x (box [-bound, bound]^2)", position(0), -params_.bound,
+                      params_.bound);
+    require_in_closed("BasicNav::set_state position y (box [-bound, bound]^2)", position(1), -params_.bound,
+                      params_.bound);
     position_ = position;
     clock_.start();
   }

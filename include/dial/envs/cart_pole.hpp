@@ -131,9 +131,13 @@ class CartPole {
     return out;
   }
 
-  /// Sets the state directly (tests, maps); theta may be any real angle. Starts an episode at step 0.
+  /// Sets the state directly (tests, maps); theta may be any real angle, the velocities any finite values, and the
+  /// cart position x must lie within the walls, |x| <= wall (step() never leaves that track). Starts an episode at
+  /// step 0. Throws InvalidArgument for a non-finite entry or an x beyond a wall, naming the value and the wall.
   void set_state(const Observation& state) {
     require_all_finite("CartPole state", state);
+    require_in_closed("CartPole::set_state cart position x (state[0], walls at +-wall)", state(0), -params_.wall,
+                      params_.wall);
     state_ = state;
     clock_.start();
   }
