@@ -270,6 +270,29 @@ TEST_CASE("svg_plot rejects malformed input, naming the panel and the series", "
   io::PlotOptions no_columns;
   no_columns.columns = 0;
   CHECK_THROWS_AS(io::svg_plot(std::vector<io::PlotPanel>{line_panel({0}, {0})}, no_columns), dial::InvalidArgument);
+  // Data near +-1e308 have no finite linear axis: the error names the panel, the span and the series at each end
+  // (it was linear_ticks' or nice_step's bare "value must be positive and finite, got inf", or NaN coordinates
+  // once the widened y axis overflowed).
+  auto huge = line_panel({0.0, 1.0}, {0.0, 1.0}, "small");
+  huge.series.push_back(line_panel({0.0, 1.0}, {-1e308, 1e308}, "huge").series[0]);
+  CHECK_THROWS_AS(io::svg_plot(std::vector<io::PlotPanel>{huge}), dial::InvalidArgument);
+  CHECK_THROWS_WITH(io::svg_plot(std::vector<io::PlotPanel>{huge}),
+                    Catch::Contains("panel 'panel': the y values span [-1e+308, 1e+308] (lowest in series 1 ('huge'), "
+                                    "highest in series 1 ('huge')), too wide for a finite axis"));
+  huge.series[1].y = {0.5, 1.7e308};  // finite width, but the axis widened to round ticks overflows
+  CHECK_THROWS_WITH(io::svg_plot(std::vector<io::PlotPanel>{huge}),
+                    Catch::Contains("lowest in series 0 ('small'), highest in series 1 ('huge')"));
+  huge.series[1].y = {0.0, 1.0};
+  huge.series[1].x = {-1e308, 1e308};
+  CHECK_THROWS_WITH(io::svg_plot(std::vector<io::PlotPanel>{huge}),
+                    Catch::Contains("panel 'panel': the x values span [-1e+308, 1e+308]") &&
+                        Catch::Contains("series 1 ('huge')"));
+  auto fixed_wide = line_panel({0.0, 1.0}, {0.0, 1.0});
+  fixed_wide.y_min = -1e308;
+  fixed_wide.y_max = 1e308;
+  CHECK_THROWS_WITH(io::svg_plot(std::vector<io::PlotPanel>{fixed_wide}),
+                    Catch::Contains("(lowest in y_min, highest in y_max)"));
+  CHECK_NOTHROW(io::svg_plot(std::vector<io::PlotPanel>{line_panel({0.0, 1.0}, {0.0, 1e308})}));  // still drawable
   // A reference line alone is enough to draw.
   io::PlotPanel lines_only;
   lines_only.references.push_back({5.0, "d"});

@@ -335,8 +335,9 @@ inline void append_text(std::string& svg, double x, double y, std::string_view a
 
 /// The panels as one SVG document (panels left to right, then top to bottom). Throws InvalidArgument for no
 /// panel, a layout value out of range, a malformed colour, a non-finite reference line (non-positive on a log
-/// axis), a fixed range that is empty or reversed, a panel without a single point or line to draw, or a title
-/// or label that is not valid UTF-8 or holds a control character other than tab, LF and CR, and
+/// axis), a fixed range that is empty or reversed, a panel without a single point or line to draw, data or a
+/// range too wide for a finite linear axis (values near +-1e308; the message names the series holding the
+/// extremes), or a title or label that is not valid UTF-8 or holds a control character other than tab, LF and CR, and
 /// DimensionError when a series' x and y differ in length; each message names the panel and the series.
 [[nodiscard]] inline std::string svg_plot(std::span<const PlotPanel> panels, const PlotOptions& options = {}) {
   require(!panels.empty(), "svg_plot: at least one panel is needed");
@@ -360,6 +361,17 @@ inline void append_text(std::string& svg, double x, double y, std::string_view a
     const PlotPanel& panel = panels[p];
     const std::string name = panel.title.empty() ? "panel " + std::to_string(p) : "panel '" + panel.title + "'";
     double x_lo = std::numeric_limits<double>::infinity(), x_hi = -x_lo, y_lo = x_lo, y_hi = -x_lo;
+    // Where each extreme comes from (a series index, or one of the k* sources), for the messages below.
+    constexpr std::size_t kReference = std::numeric_limits<std::size_t>::max(), kYMin = kReference - 1,
+                          kYMax = kReference - 2;
+    std::size_t x_lo_from = 0, x_hi_from = 0, y_lo_from = 0, y_hi_from = 0;
+    const auto source = [&](std::size_t from) {
+      if (from == kReference) return std::string("a reference line");
+      if (from == kYMin) return std::string("y_min");
+      if (from == kYMax) return std::string("y_max");
+      if (from >= panel.series.size()) return std::string("no series");
+      return message("series ", from, " ('", panel.series[from].label, "')");
+    };
     std::size_t automatic = 0;
     Layout& layout = layouts[p];
     for (std::size_t s = 0; s < panel.series.size(); ++s) {
@@ -375,6 +387,10 @@ inline void append_text(std::string& svg, double x, double y, std::string_view a
       layout.colors.push_back(series.color.empty() ? std::string(palette_color(automatic++)) : series.color);
       for (std::size_t i = 0; i < series.x.size(); ++i) {
         if (!detail::usable(series.x[i], series.y[i], panel.log_y)) continue;
+        if (series.x[i] < x_lo) x_lo_from = s;
+        if (series.x[i] > x_hi) x_hi_from = s;
+        if (series.y[i] < y_lo) y_lo_from = s;
+        if (series.y[i] > y_hi) y_hi_from = s;
         x_lo = std::min(x_lo, series.x[i]);
         x_hi = std::max(x_hi, series.x[i]);
         y_lo = std::min(y_lo, series.y[i]);
@@ -387,6 +403,8 @@ inline void append_text(std::string& svg, double x, double y, std::string_view a
               line.label, "' must be at a finite", panel.log_y ? ", positive" : "", " y, got ", line.y);
       require(detail::valid_color(line.color), "svg_plot: ", name, ", reference line '", line.label, "': colour '",
               line.color, "' is not of the form #rrggbb");
+      if (line.y < y_lo) y_lo_from = kReference;
+      if (line.y > y_hi) y_hi_from = kReference;
       y_lo = std::min(y_lo, line.y);
       y_hi = std::max(y_hi, line.y);
     }
@@ -398,18 +416,37 @@ inline void append_text(std::string& svg, double x, double y, std::string_view a
       require(std::isfinite(panel.y_min) && (!panel.log_y || panel.y_min > 0.0), "svg_plot: ", name,
               ": y_min must be finite", panel.log_y ? " and positive" : "", ", got ", panel.y_min);
       y_lo = panel.y_min;
+      y_lo_from = kYMin;
     }
     if (fixed_hi) {
       require(std::isfinite(panel.y_max), "svg_plot: ", name, ": y_max must be finite, got ", panel.y_max);
       y_hi = panel.y_max;
+      y_hi_from = kYMax;
     }
     if (fixed_lo || fixed_hi) {
       require(y_lo < y_hi, "svg_plot: ", name, ": the y range [", y_lo, ", ", y_hi, "] is empty or reversed");
     }
-    layout.x = linear_ticks(x_lo, x_hi, 5, /*widen=*/false);  // x spans the data, y widens to round ticks
-    layout.y = panel.log_y ? log_ticks(y_lo, y_hi) : linear_ticks(y_lo, y_hi, 5);
+    // A linear axis needs a finite width, also once widened around a single value or to round ticks on y: data
+    // near +-1e308 have none (linear_ticks refuses an infinite width; a widened end may overflow).
+    const auto too_wide = [&](char axis, double lo, double hi, std::size_t lo_from, std::size_t hi_from) {
+      return InvalidArgument(message("svg_plot: ", name, ": the ", axis, " values span [", lo, ", ", hi,
+                                     "] (lowest in ", source(lo_from), ", highest in ", source(hi_from),
+                                     "), too wide for a finite axis"));
+    };
+    try {
+      layout.x = linear_ticks(x_lo, x_hi, 5, /*widen=*/false);  // x spans the data, y widens to round ticks
+    } catch (const InvalidArgument&) {
+      throw too_wide('x', x_lo, x_hi, x_lo_from, x_hi_from);
+    }
+    try {
+      layout.y = panel.log_y ? log_ticks(y_lo, y_hi) : linear_ticks(y_lo, y_hi, 5);
+    } catch (const InvalidArgument&) {
+      throw too_wide('y', y_lo, y_hi, y_lo_from, y_hi_from);
+    }
     if (fixed_lo) layout.y.lo = y_lo;
     if (fixed_hi) layout.y.hi = y_hi;
+    if (!std::isfinite(layout.x.hi - layout.x.lo)) throw too_wide('x', x_lo, x_hi, x_lo_from, x_hi_from);
+    if (!std::isfinite(layout.y.hi - layout.y.lo)) throw too_wide('y', y_lo, y_hi, y_lo_from, y_hi_from);
     std::erase_if(layout.y.ticks, [&](double t) {
       const double tol = 1e-9 * std::max(std::abs(layout.y.lo), std::abs(layout.y.hi));
       return t < layout.y.lo - tol || t > layout.y.hi + tol;
