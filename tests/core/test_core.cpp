@@ -6,9 +6,11 @@
 #include <filesystem>
 #include <fstream>
 #include <iterator>
+#include <limits>
 #include <set>
 #include <string>
 #include <thread>
+#include <utility>
 #include <vector>
 
 #include <unistd.h>
@@ -79,6 +81,35 @@ TEST_CASE("Generator: uniform and normal draws have the right moments", "[core]"
   CHECK(sn / n == Approx(0.0).margin(4 * 2.3e-3));
   CHECK(sn2 / n == Approx(1.0).margin(4 * 3.2e-3));
   CHECK(sn4 / n == Approx(3.0).margin(4 * 2.3e-2));
+}
+
+TEST_CASE("Generator: uniform(low, high) and normal(mean, stddev) refuse bad ranges before drawing", "[core]") {
+  const double inf = std::numeric_limits<double>::infinity(), nan = std::numeric_limits<double>::quiet_NaN();
+  // Valid draws are the stream they were (hex values from the unchecked version of 2026-12-14, Generator(99)).
+  Generator g(99);
+  CHECK(g.uniform(-1.0, 3.0) == -0x1.3897f7d568a08p-2);
+  CHECK(g.normal(2.0, 0.5) == 0x1.5b656dcce0901p+1);
+  CHECK(g.normal(2.0, 0.5) == 0x1.f922a65146055p+0);
+  // Every refusal leaves the stream where it was: the next draw is the one the unchecked stream gave.
+  for (const auto& [low, high] : std::vector<std::pair<double, double>>{
+           {nan, 1.0}, {0.0, nan}, {-inf, 0.0}, {0.0, inf}, {-inf, inf}, {1.0, 0.5}, {-1e308, 1e308}}) {
+    INFO("low=" << low << " high=" << high);
+    CHECK_THROWS_AS(g.uniform(low, high), dial::InvalidArgument);
+  }
+  CHECK_THROWS_WITH(g.uniform(1.0, 0.5), Catch::Contains("Generator::uniform") && Catch::Contains("low=1") &&
+                                             Catch::Contains("high=0.5"));
+  CHECK_THROWS_WITH(g.uniform(-1e308, 1e308), Catch::Contains("high - low finite"));
+  for (const auto& [mean, stddev] : std::vector<std::pair<double, double>>{
+           {nan, 1.0}, {inf, 1.0}, {-inf, 1.0}, {0.0, nan}, {0.0, inf}, {0.0, -1.0}}) {
+    INFO("mean=" << mean << " stddev=" << stddev);
+    CHECK_THROWS_AS(g.normal(mean, stddev), dial::InvalidArgument);
+  }
+  CHECK_THROWS_WITH(g.normal(0.0, -0.25), Catch::Contains("Generator::normal") && Catch::Contains("stddev=-0.25"));
+  CHECK(g.uniform(-0.05, 0.05) == -0x1.7651654e6af28p-5);
+  // Degenerate but valid: an empty-width range gives its bound, a zero deviation the mean.
+  CHECK(g.uniform(0.25, 0.25) == 0.25);
+  CHECK(g.normal(-3.0, 0.0) == -3.0);
+  CHECK(g.uniform(-1e307, 1e307) < 1e307);
 }
 
 TEST_CASE("Generator: uniform_index is unbiased and in range", "[core]") {

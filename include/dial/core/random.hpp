@@ -20,6 +20,16 @@ constexpr std::uint64_t splitmix64(std::uint64_t& state) noexcept {
 }
 __extension__ using uint128 = unsigned __int128;  // GCC/Clang; __extension__ keeps -Wpedantic quiet
 constexpr std::uint64_t rotl(std::uint64_t x, int k) noexcept { return (x << k) | (x >> (64 - k)); }
+
+/// The throws of Generator's checked draws, kept out of line so the draws stay a compare and a branch.
+[[noreturn, gnu::cold, gnu::noinline]] inline void bad_uniform_range(double low, double high) {
+  throw InvalidArgument(message("Generator::uniform(low, high): low and high must be finite with low <= high and ",
+                                "high - low finite, got low=", low, ", high=", high));
+}
+[[noreturn, gnu::cold, gnu::noinline]] inline void bad_normal_parameters(double mean, double stddev) {
+  throw InvalidArgument(message("Generator::normal(mean, stddev): mean must be finite and stddev finite and >= 0, ",
+                                "got mean=", mean, ", stddev=", stddev));
+}
 }  // namespace detail
 
 /// The one random engine of dial: xoshiro256++ (period 2^256 - 1), its 256-bit state filled from the
@@ -62,8 +72,16 @@ class Generator {
   /// Uniform double in [0, 1) with 53 random bits.
   double uniform() noexcept { return static_cast<double>((*this)() >> 11) * 0x1.0p-53; }
 
-  /// Uniform double in [low, high).
-  double uniform(double low, double high) noexcept { return low + (high - low) * uniform(); }
+  /// Uniform double in [low, high) (low itself when low == high). Throws InvalidArgument, naming both bounds and
+  /// before drawing (the stream does not advance), unless low and high are finite, low <= high and high - low does
+  /// not overflow; the check is one subtraction and two compares (docs/concepts.md).
+  double uniform(double low, double high) {
+    const double width = high - low;  // NaN for a NaN bound or inf - inf, +-inf for one infinite bound or overflow
+    if (!(width >= 0.0 && width <= std::numeric_limits<double>::max())) [[unlikely]] {
+      detail::bad_uniform_range(low, high);
+    }
+    return low + (high - low) * uniform();
+  }
 
   /// Uniform integer in [0, n), unbiased (Lemire's multiply-and-reject). Requires n > 0.
   std::uint64_t uniform_index(std::uint64_t n) {
@@ -98,8 +116,15 @@ class Generator {
     return u * factor;
   }
 
-  /// Normal draw with the given mean and standard deviation.
-  double normal(double mean, double stddev) noexcept { return mean + stddev * normal(); }
+  /// Normal draw with the given mean and standard deviation (mean itself when stddev == 0). Throws
+  /// InvalidArgument, naming both, before drawing unless mean is finite and stddev finite and >= 0.
+  double normal(double mean, double stddev) {
+    if (!(std::abs(mean) <= std::numeric_limits<double>::max() && stddev >= 0.0 &&
+          stddev <= std::numeric_limits<double>::max())) [[unlikely]] {
+      detail::bad_normal_parameters(mean, stddev);
+    }
+    return mean + stddev * normal();
+  }
 
   /// The generator of stream `stream` derived from this generator's seed (not from its current state):
   /// `Generator(s).split(i)` is the same for every call, and streams i != j are statistically independent.
