@@ -263,3 +263,56 @@ TEST_CASE("CVaR gradients match a long-double quadrature of the integral form ov
   CHECK(relative_points + absolute_points == 9 * 9 * 9 * 2 * 2);
   CHECK(relative_points >= 2500);
 }
+
+TEST_CASE("small a: the lower CVaR and its gradient match 80-digit references (mpmath)", "[math]") {
+  // A suspected 1/a cancellation in the gradient of the lower CVaR for a in 1e-4 .. 0.05 (tail_moments), checked
+  // against an independent multiprecision reference: tests/math/beta_small_a_reference.py (mpmath, 80 digits;
+  // value from mpmath's betainc at the 60-digit quantile, gradient by central differences of it, confirmed to
+  // 1e-25 by the fixed-q derivative of a binomial series). Run `python3 tests/math/beta_small_a_reference.py`
+  // to print these rows. d_a was accurate (<= 5e-12 relative over a grid of a in [1e-4, 0.2], b in [0.5, 1000],
+  // lambda in [1e-3, 1 - 1e-6]); d_b lost about eps b ln(b) / a to psi(a + b) - psi(b) (2.3e-10 at a = 1e-4,
+  // b = 50, 1.9e-8 at b = 1000), which past 20 bits lost (kDigammaCancellation) is now summed without
+  // cancellation: 5e-12 there. Below that threshold the gradient is unchanged (2e-11 at a = 1e-3, b = 50).
+  struct Point {
+    double a, b, lambda, value, d_a, d_b;
+  };
+  const std::vector<Point> points = {
+      {0.0001, 5, 0.999, 5.6246364803836637383e-10, 6.1899614233631303337e-5, -1.2448456350152656219e-10},
+      {0.0001, 50, 0.999, 5.1237201560719459407e-11, 5.6387104834742455682e-6, -1.0350586038379318348e-12},
+      {0.0001, 1000, 0.999999, 9.5972788413896793715e-8, 9.917972611670156572e-4, -9.5979245742624727259e-11},
+      {0.0001, 0.5, 0.999999, 1.9896021529414737415e-4, 1.9992020724516513372, -3.9984022672824146174e-4},
+      {0.001, 0.5, 0.5, 3.7232046344501667845e-304, 2.5844421735998104604e-298, -1.8342010222553644086e-303},
+      {0.001, 50, 0.9, 1.9821377485088052021e-51, 2.108208215141383658e-46, -4.0041420728912222329e-53},
+      {0.01, 5, 0.1, 1.2415747040820126363e-103, 2.8712116354602091416e-99, -2.7448654546689585344e-104},
+      {0.01, 50, 0.95, 6.7138850479630792527e-7, 4.1196236905173661339e-4, -1.3561341120151813777e-8},
+      {0.05, 50, 0.9, 7.080751831690527536e-5, 4.499667017276750083e-3, -1.4291254512128696603e-6},
+      {0.05, 1, 0.001, 4.7619047619048006588e-62, 1.3248332050669029497e-58, -7.5591117715869652702e-62},
+      {0.2, 0.5, 0.9, 2.0987642134880678481e-1, 1.106096185162002274, -4.2431278553414188281e-1},
+  };
+  double worst_value = 0.0, worst_d_a = 0.0, worst_d_b = 0.0;
+  for (const Point& p : points) {
+    const auto got = dial::math::beta_cvar_with_gradient(p.a, p.b, p.lambda);
+    INFO("a=" << p.a << " b=" << p.b << " lambda=" << p.lambda << " value=" << got.value << " d_a=" << got.d_a
+              << " d_b=" << got.d_b);
+    CHECK(relative(got.value, p.value) <= 1e-12);
+    CHECK(relative(got.d_a, p.d_a) <= 1e-11);
+    CHECK(relative(got.d_b, p.d_b) <= 1e-10);
+    // beta_upper_cvar(b, a, l) = 1 - beta_cvar(a, b, l): the mirrored kernel has the gradient with a, b swapped
+    // and the sign flipped (so small b there). Its value near 1 carries only absolute accuracy.
+    const auto mirrored = dial::math::beta_upper_cvar_with_gradient(p.b, p.a, p.lambda);
+    CHECK(std::abs(mirrored.value - (1.0 - p.value)) <= 1e-15);
+    CHECK(relative(-mirrored.d_b, p.d_a) <= 1e-11);
+    CHECK(relative(-mirrored.d_a, p.d_b) <= 1e-10);
+    worst_value = std::max(worst_value, relative(got.value, p.value));
+    worst_d_a = std::max(worst_d_a, relative(got.d_a, p.d_a));
+    worst_d_b = std::max(worst_d_b, relative(got.d_b, p.d_b));
+  }
+  WARN("small a vs mpmath: max relative error value " << worst_value << ", d_a " << worst_d_a << ", d_b "
+                                                       << worst_d_b);
+  // Where the quantile underflows (a = 1e-4, lambda <= 0.9: q < 1e-457) the CVaR, below q, and its gradient,
+  // about q |ln lambda| / a, are zero in double precision: returned exactly so, not NaN.
+  const auto underflow = dial::math::beta_cvar_with_gradient(1e-4, 1.0, 0.5);
+  CHECK(underflow.value == 0.0);
+  CHECK(underflow.d_a == 0.0);
+  CHECK(underflow.d_b == 0.0);
+}

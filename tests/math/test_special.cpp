@@ -6,6 +6,7 @@
 #include <boost/math/special_functions/digamma.hpp>
 #include <boost/math/special_functions/gamma.hpp>
 #include <boost/math/special_functions/trigamma.hpp>
+#include <array>
 #include <cmath>
 #include <utility>
 #include <vector>
@@ -201,4 +202,21 @@ TEST_CASE("ibeta_derivatives: tiny lower tails and small shapes keep their relat
   }
   // a + b must not overflow.
   CHECK_THROWS_WITH(dial::math::ibeta_derivatives(1e308, 1e308, 0.5), Catch::Contains("a + b must be finite"));
+}
+
+TEST_CASE("special: digamma_difference gives psi(x + h) - psi(x) without cancellation", "[math]") {
+  // References: mpmath 1.3, 40 digits, digamma(mpf(x) + mpf(h)) - digamma(mpf(x)) with x, h the doubles below.
+  // The subtraction of two doubles loses |psi(x)| / (h psi'(x)) (2e9 eps for x = 50, h = 1e-4).
+  const std::vector<std::array<double, 3>> cases = {{50.0, 1e-4, 2.0201312822725137184e-6},
+                                                    {0.5, 1e-6, 4.9347937861625917853e-6},
+                                                    {1000.0, 1e-4, 1.0005001166166117196e-7},
+                                                    {1e-3, 1e-9, 0.0010000006425341946898},
+                                                    {7.25, 0.03, 0.0044265828194326425847}};
+  for (const auto& [x, h, expected] : cases) {
+    INFO("x=" << x << " h=" << h);
+    CHECK(dial::math::detail::digamma_difference(x, h) == Approx(expected).epsilon(1e-15));
+  }
+  // The subtraction it replaces is off by far more at the first case (so the check above is not vacuous).
+  CHECK(std::abs(dial::math::digamma(50.0 + 1e-4) - dial::math::digamma(50.0) - 2.0201312822725137184e-6) >
+        1e-13 * 2.0201312822725137184e-6);
 }

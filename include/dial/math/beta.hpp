@@ -48,6 +48,12 @@ struct TailMoments {
 /// from its own series instead (its rounding error would otherwise exceed about 2^20 eps relative).
 inline constexpr double kTailCancellation = 0x1.0p-20;
 
+/// Below this fraction of |psi(b)|, psi(a + b) - psi(b) has lost more than 20 bits to cancellation (a << b; its
+/// rounding error, about eps |psi(b)| / (a psi'(b)) relative, then exceeds 2^20 eps ~ 2e-10) and
+/// detail::digamma_difference is used instead (likewise with a and b swapped). Above it the gradients are the
+/// subtraction's, as before, to the bit.
+inline constexpr double kDigammaCancellation = 0x1.0p-20;
+
 /// The lower tail summed directly from the series of (a, b, x): E[X | X <= x] and its derivatives.
 template <bool WithGradient>
 inline void lower_tail_direct(double a, double b, double x, double slope_a, double slope_b, TailMoments& m) {
@@ -114,8 +120,13 @@ template <bool WithGradient, bool Upper>
     const double psi_ab = boost::math::digamma(apb, BoostPolicy());
     const double log_x = x < 0.5 ? std::log(x) : std::log1p(-y);
     const double log_y = y < 0.5 ? std::log(y) : std::log1p(-x);
-    slope_a = log_x - boost::math::digamma(a, BoostPolicy()) + psi_ab;
-    slope_b = log_y - boost::math::digamma(b, BoostPolicy()) + psi_ab;
+    const double psi_a = boost::math::digamma(a, BoostPolicy()), psi_b = boost::math::digamma(b, BoostPolicy());
+    slope_a = log_x - psi_a + psi_ab;
+    slope_b = log_y - psi_b + psi_ab;
+    // For a << b, psi(a + b) - psi(b) ~ a psi'(b) cancels (eps b ln(b) / a relative: 2e-8 in d_b of the lower
+    // CVaR at a = 1e-4, b = 1000); likewise psi(a + b) - psi(a) for b << a. Past 20 bits lost it is summed directly.
+    if (std::abs(psi_ab - psi_b) < kDigammaCancellation * std::abs(psi_b)) slope_b = log_y + digamma_difference(b, a);
+    if (std::abs(psi_ab - psi_a) < kDigammaCancellation * std::abs(psi_a)) slope_a = log_x + digamma_difference(a, b);
   }
   // The requested tail summed directly where the subtraction cancels; its series may be too long (1e7 terms).
   const auto direct = [&](auto&& sum) {

@@ -150,4 +150,30 @@ inline void require_unit(std::string_view function, std::string_view name, doubl
                          [&] { return message("dial::math::trigamma(x=", x, ")"); });
 }
 
+namespace detail {
+
+/// psi(x + h) - psi(x) for x, h > 0 without the cancellation of the subtraction (which loses about
+/// |psi(x)| / (h psi'(x)) relative, e.g. 2^22 eps for x = 50, h = 1e-4): the recurrence
+/// psi(x + 1) = psi(x) + 1/x moves x to X = x + N >= 20 through N positive terms h / ((x + j)(x + h + j)), and
+/// the difference of the asymptotic series at X, ln(1 + h/X) + h / (2 X (X + h)) - sum_k B_2k / (2k) X^-2k
+/// expm1(-2k ln(1 + h/X)) (k <= 6: the first omitted term is below 1e-16 of the result), has no cancellation
+/// either. Relative error a few eps; at most 20 divisions.
+[[nodiscard]] inline double digamma_difference(double x, double h) noexcept {
+  constexpr double kShift = 20.0;
+  double sum = 0.0;
+  for (; x < kShift; x += 1.0) sum += 1.0 / (x * (x + h));
+  const double inv_x2 = 1.0 / (x * x), log_ratio = std::log1p(h / x);
+  // B_2k / (2k) for k = 1..6: 1/12, -1/120, 1/252, -1/240, 1/132, -691/32760.
+  constexpr double kCoefficients[] = {1.0 / 12.0, -1.0 / 120.0, 1.0 / 252.0, -1.0 / 240.0, 1.0 / 132.0,
+                                      -691.0 / 32760.0};
+  double series = 0.0, power = 1.0;
+  for (int k = 1; k <= 6; ++k) {
+    power *= inv_x2;
+    series -= kCoefficients[k - 1] * power * std::expm1(-2.0 * k * log_ratio);
+  }
+  return h * sum + (log_ratio + h / (2.0 * x * (x + h)) + series);
+}
+
+}  // namespace detail
+
 }  // namespace dial::math
