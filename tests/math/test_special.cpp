@@ -220,3 +220,27 @@ TEST_CASE("special: digamma_difference gives psi(x + h) - psi(x) without cancell
   CHECK(std::abs(dial::math::digamma(50.0 + 1e-4) - dial::math::digamma(50.0) - 2.0201312822725137184e-6) >
         1e-13 * 2.0201312822725137184e-6);
 }
+
+TEST_CASE("ibeta_derivatives: the b derivative keeps its accuracy for a << b (and the a one for b << a)", "[math]") {
+  // References: mpmath 1.3 at 60 digits, betainc(a, b, 0, x, regularized=True) and mp.diff of it in a and b,
+  // with a, b, x the doubles below. The subtraction psi(a + b) - psi(b) cost about 2e-10 and 7e-9 relative in d_b.
+  struct Point {
+    double a, b, x, value, d_a, d_b;
+  };
+  for (const Point& p : {Point{1e-4, 50.0, 0x1.0p-33, 0.99816221750825391522, -18.361008419839684823,
+                               2.0164187087519490765e-6},
+                         Point{1e-4, 1000.0, 0x1.0p-66, 0.99618097855753770456, -38.11727866427681919,
+                               9.9667918521806683885e-8}}) {
+    const auto r = dial::math::ibeta_derivatives(p.a, p.b, p.x);
+    INFO("a=" << p.a << " b=" << p.b << " x=" << p.x);
+    CHECK(r.value == Approx(p.value).epsilon(1e-14));
+    CHECK(r.d_a == Approx(p.d_a).epsilon(1e-13));
+    CHECK(r.d_b == Approx(p.d_b).epsilon(1e-13));
+    // The mirror, where 1 - x is exact (not 1 - 2^-66, which rounds to 1): I_{1-x}(b, a) = 1 - I_x(a, b), so its
+    // d_a is -d_b above (psi(a + b) - psi(a) for b << a, on the mirror series).
+    if (p.x < 0x1.0p-53) continue;
+    const auto m = dial::math::ibeta_derivatives(p.b, p.a, 1.0 - p.x);
+    CHECK(m.d_b == Approx(-p.d_a).epsilon(1e-12));
+    CHECK(m.d_a == Approx(-p.d_b).epsilon(1e-12));
+  }
+}

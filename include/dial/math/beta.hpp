@@ -48,12 +48,6 @@ struct TailMoments {
 /// from its own series instead (its rounding error would otherwise exceed about 2^20 eps relative).
 inline constexpr double kTailCancellation = 0x1.0p-20;
 
-/// Below this fraction of |psi(b)|, psi(a + b) - psi(b) has lost more than 20 bits to cancellation (a << b; its
-/// rounding error, about eps |psi(b)| / (a psi'(b)) relative, then exceeds 2^20 eps ~ 2e-10) and
-/// detail::digamma_difference is used instead (likewise with a and b swapped). Above it the gradients are the
-/// subtraction's, as before, to the bit.
-inline constexpr double kDigammaCancellation = 0x1.0p-20;
-
 /// The lower tail summed directly from the series of (a, b, x): E[X | X <= x] and its derivatives.
 template <bool WithGradient>
 inline void lower_tail_direct(double a, double b, double x, double slope_a, double slope_b, TailMoments& m) {

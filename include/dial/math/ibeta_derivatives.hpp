@@ -133,9 +133,17 @@ template <bool WithDerivatives>
   }
   const double y = 1.0 - x;
   const double log_x = std::log(x), log_y = std::log1p(-x);
-  const double psi_ab = digamma(a + b);
-  const double slope_a = log_x - digamma(a) + psi_ab;  // d ln prefix / da
-  const double slope_b = log_y - digamma(b) + psi_ab;  // d ln prefix / db
+  const double psi_ab = digamma(a + b), psi_a = digamma(a), psi_b = digamma(b);
+  double slope_a = log_x - psi_a + psi_ab;  // d ln prefix / da
+  double slope_b = log_y - psi_b + psi_ab;  // d ln prefix / db
+  // psi(a + b) - psi(b) cancels for a << b (7e-9 relative in d_b of I_1e-20(1e-4, 1000)), psi(a + b) - psi(a) for
+  // b << a: past 20 bits lost they are summed without cancellation (docs/math.md, "The gradient").
+  if (std::abs(psi_ab - psi_b) < detail::kDigammaCancellation * std::abs(psi_b)) {
+    slope_b = log_y + detail::digamma_difference(b, a);
+  }
+  if (std::abs(psi_ab - psi_a) < detail::kDigammaCancellation * std::abs(psi_a)) {
+    slope_a = log_x + detail::digamma_difference(a, b);
+  }
   const double log_prefix = a * log_x + b * log_y - lbeta(a, b);
   const double prefix = std::exp(log_prefix);
   const auto lower = [&] {
