@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
 """Reference values of the lower-tail CVaR E[X | X <= q], q = I^-1_lambda(a, b), and its gradient in (a, b) for
-small a (test_beta_accuracy.cpp, "small a"). Needs mpmath (pip install mpmath); run: python3 beta_small_a_reference.py
+small a (test_beta_accuracy.cpp, "small a"). Needs mpmath (Debian: apt-get install python3-mpmath); run:
+/usr/bin/python3 beta_small_a_reference.py
 
 Value: a/(a+b) I_q(a+1, b) / lambda with q solved to 60 digits (Newton in ln q; mpmath's betainc, 80 digits).
 Gradient (ii): central differences of that value, quantile included, steps a^2 1e-15 and b 1e-15 (truncation
