@@ -1137,7 +1137,8 @@ TEST_CASE("quantile, safety_budget and safety_statistic reject non-finite input"
   Vector v(5);
   v << 0.3, NAN, 0.1, 0.5, 0.2;
   Vector scratch;
-  CHECK_THROWS_WITH(alg::quantile(v, 0.5, scratch), Catch::Contains("value 1") && Catch::Contains("nan"));
+  CHECK_THROWS_WITH(alg::quantile(v, 0.5, scratch), Catch::Contains("quantile values") && Catch::Contains("index 1") &&
+                                                       Catch::Contains("nan"));
   v(1) = INFINITY;
   CHECK_THROWS_AS(alg::quantile(v, 0.0, scratch), dial::InvalidArgument);
   for (auto stat : {alg::SafetyStatistic::cost_return, alg::SafetyStatistic::normalized_discounted}) {
@@ -1155,7 +1156,8 @@ TEST_CASE("quantile, safety_budget and safety_statistic reject non-finite input"
   c << NAN;
   for (auto stat : {alg::SafetyStatistic::cost_return, alg::SafetyStatistic::normalized_discounted}) {
     CHECK_THROWS_AS(alg::safety_statistic(stat, b, c, 0.99, 10), dial::NumericalError);
-    CHECK_THROWS_WITH(alg::safety_statistic(stat, b, c, 0.99, 10), Catch::Contains("row 0"));
+    CHECK_THROWS_WITH(alg::safety_statistic(stat, b, c, 0.99, 10),
+                      Catch::Equals("safety_statistic cost signal must be finite, got nan at index 0"));
   }
 }
 

@@ -610,8 +610,8 @@ TEST_CASE("MERL: non-finite gains, non-finite rewards, bad normalisations and po
   model.network().parameters().setConstant(1e200);  // overflows to inf in the forward pass
   Vector out(2);
   CHECK_THROWS_AS(model.reward(Matrix::Ones(2, 4), out), dial::NumericalError);
-  CHECK_THROWS_WITH(model.reward(Matrix::Ones(2, 4), out), Catch::Contains("RewardModel::reward") &&
-                                                                Catch::Contains("row 0"));
+  CHECK_THROWS_WITH(model.reward(Matrix::Ones(2, 4), out), Catch::Contains("RewardModel::reward must be finite") &&
+                                                                Catch::Contains("index 0"));
 
   const auto env = tiny_nav();
   base::RewardModel good(4, cfg, gen);

@@ -707,7 +707,8 @@ TEST_CASE("constraint models: a non-finite learned feasibility raises NumericalE
   Vector out(3);
   CHECK_THROWS_AS(logistic.feasibility(Matrix::Ones(3, 2), 0.5, out), dial::NumericalError);
   CHECK_THROWS_WITH(logistic.feasibility(Matrix::Ones(3, 2), 0.5, out),
-                    Contains("LogisticConstraint::feasibility") && Contains("row 0"));
+                    Contains("LogisticConstraint::feasibility must be finite, got nan at index 0") &&
+                        Contains("(non-finite parameters or input normalisation?)"));
   CHECK_THROWS_AS(logistic.cost(Matrix::Ones(3, 2), 0.5, out), dial::NumericalError);
 }
 

@@ -37,6 +37,16 @@ TEST_CASE("validation helpers throw dial::Error naming the value", "[core]") {
   CHECK_THROWS_WITH(dial::require_dimension("action", 3, 2), Catch::Contains("action has dimension 3, expected 2"));
   Eigen::Vector3d v(1.0, std::nan(""), 2.0);
   CHECK_THROWS_WITH(dial::require_all_finite("obs", v), Catch::Contains("obs") && Catch::Contains("index 1"));
+  CHECK_THROWS_AS(dial::require_all_finite("obs", v), dial::InvalidArgument);
+  // The error type is a template parameter; a suffix (a hint on the cause) ends the message.
+  CHECK_THROWS_AS(dial::require_all_finite<dial::NumericalError>("obs", v), dial::NumericalError);
+  CHECK_THROWS_WITH(dial::require_all_finite<dial::NumericalError>("obs", v, " (hint)"),
+                    Catch::Equals("obs must be finite, got nan at index 1 (hint)"));
+  Eigen::Matrix2d m;
+  m << 1.0, 2.0, INFINITY, 3.0;
+  CHECK_THROWS_WITH(dial::require_all_finite<dial::IoError>("m", m),
+                    Catch::Equals("m must be finite, got inf at (1, 0)"));
+  CHECK_NOTHROW(dial::require_all_finite<dial::NumericalError>("m", Eigen::Matrix2d::Ones(), " (hint)"));
   CHECK_THROWS_AS(dial::require_finite("x", INFINITY), dial::InvalidArgument);
   // The hierarchy: everything is a dial::Error.
   CHECK_THROWS_AS(dial::require<dial::IoError>(false, "bad file"), dial::Error);

@@ -85,11 +85,7 @@ enum class SafetyStatistic { normalized_discounted, cost_return };
 [[nodiscard]] inline double safety_statistic(SafetyStatistic statistic, const RolloutBuffer& buffer,
                                              const Eigen::Ref<const Vector>& costs, double gamma, Index horizon) {
   require_dimension("cost signal", costs.size(), buffer.size());
-  if (!costs.allFinite()) {
-    for (Index i = 0; i < costs.size(); ++i) {
-      require<NumericalError>(std::isfinite(costs(i)), "safety_statistic: cost signal row ", i, " is ", costs(i));
-    }
-  }
+  require_all_finite<NumericalError>("safety_statistic cost signal", costs);
   if (statistic == SafetyStatistic::normalized_discounted) {
     return rl::normalized_discounted_cost(buffer, costs, gamma, horizon);
   }
@@ -147,9 +143,7 @@ enum class LearnedBudget { absolute, expert_relative, expert_quantile };
   const Index n = values.size();
   require(n > 0, "quantile of an empty set");
   require(q >= 0.0 && q <= 1.0, "quantile level must lie in [0, 1], got ", q);
-  if (!values.allFinite()) {
-    for (Index i = 0; i < n; ++i) require(std::isfinite(values(i)), "quantile: value ", i, " is ", values(i));
-  }
+  require_all_finite("quantile values", values);
   if (scratch.size() < n) scratch.resize(n);
   scratch.head(n) = values;
   double* b = scratch.data();

@@ -645,14 +645,11 @@ class LearnedConstraint {
     }
   }
   // A non-finite learned value (overflowing parameters or normalisation) names the model and the row.
+  // The name is built only on failure (require_all_finite repeats the allFinite pass there).
   void check_finite_output(const VectorRef& values, std::string_view what) const {
     if (values.allFinite()) return;
-    for (Index i = 0; i < values.size(); ++i) {
-      if (!std::isfinite(values(i))) {
-        throw NumericalError(message(name(), "::", what, " is ", values(i), " at row ", i,
-                                     " (non-finite parameters or input normalisation?)"));
-      }
-    }
+    require_all_finite<NumericalError>(message(name(), "::", what), values,
+                                       " (non-finite parameters or input normalisation?)");
   }
   void check_lambda(double lambda) const {
     if (!(lambda > 0.0 && lambda <= 1.0)) {

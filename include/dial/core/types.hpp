@@ -38,16 +38,21 @@ using CostVector = Eigen::Matrix<double, Eigen::Dynamic, 1, Eigen::ColMajor, kMa
 /// Per-step constraint features (size 0 when the environment has none).
 using FeatureVector = Eigen::Matrix<double, Eigen::Dynamic, 1, Eigen::ColMajor, kMaxFeatures, 1>;
 
-/// Throws InvalidArgument naming the first non-finite entry of an Eigen expression.
-template <class Derived>
-void require_all_finite(std::string_view name, const Eigen::DenseBase<Derived>& values) {
+/// Throws `E` (InvalidArgument unless given: `require_all_finite<NumericalError>(name, v)`) naming the first
+/// non-finite entry of an Eigen expression (column by column): "<name> must be finite, got <x> at index <i>"
+/// for a vector, "... at (<i>, <j>)" otherwise, followed by `suffix` (e.g. a hint on the cause). One allFinite()
+/// pass and no allocation when every entry is finite; the message is built only on failure.
+template <class E = InvalidArgument, class Derived>
+void require_all_finite(std::string_view name, const Eigen::DenseBase<Derived>& values,
+                        std::string_view suffix = {}) {
   const auto& v = values.derived();
+  if (v.allFinite()) return;
   for (Index j = 0; j < v.cols(); ++j) {
     for (Index i = 0; i < v.rows(); ++i) {
       const double x = static_cast<double>(v(i, j));
       if (!std::isfinite(x)) {
-        if (v.cols() == 1) throw InvalidArgument(message(name, " must be finite, got ", x, " at index ", i));
-        throw InvalidArgument(message(name, " must be finite, got ", x, " at (", i, ", ", j, ")"));
+        if (v.cols() == 1) throw E(message(name, " must be finite, got ", x, " at index ", i, suffix));
+        throw E(message(name, " must be finite, got ", x, " at (", i, ", ", j, ")", suffix));
       }
     }
   }

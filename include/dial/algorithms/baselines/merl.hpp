@@ -112,11 +112,7 @@ class RewardModel {
       net_.forward(rows.middleRows(begin, n), ws_);
       out.segment(begin, n) = ws_.output().col(0);
     }
-    if (!out.allFinite()) {
-      for (Index i = 0; i < out.size(); ++i) {
-        require<NumericalError>(std::isfinite(out(i)), "RewardModel::reward is ", out(i), " at row ", i);
-      }
-    }
+    require_all_finite<NumericalError>("RewardModel::reward", out);
   }
 
   /// Captures r_old on the nominal rows of the epoch (the reference of the importance weights).
