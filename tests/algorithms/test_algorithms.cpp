@@ -259,6 +259,10 @@ TEST_CASE("driver configurations reject bad values naming them", "[algorithms]")
                     Catch::Contains("SafeIL demonstration 1 actions"));
   CHECK_THROWS_AS(alg::check_demonstrations(demos, 2, 2, "d"), dial::DimensionError);
   CHECK_NOTHROW(alg::check_demonstrations({demos[0]}, 2, 2, "d"));
+  // An empty set was accepted (every driver rejected it first, but the function is public).
+  CHECK_THROWS_AS(alg::check_demonstrations({}, 2, 2, "SafeTL demonstration"), dial::InvalidArgument);
+  CHECK_THROWS_WITH(alg::check_demonstrations({}, 2, 2, "SafeTL demonstration"),
+                    Catch::Contains("SafeTL demonstration set is empty"));
   alg::SafeIL<dial::envs::BasicNav> not_started(env, hand_demonstrations(env, 2), tiny_il_config());
   CHECK_THROWS_WITH(not_started.step(), Catch::Contains("init"));
 }
@@ -1183,6 +1187,20 @@ TEST_CASE("RowNormalization::apply checks its own fields", "[algorithms]") {
   n.clip = 10.0;
   n.apply(r);
   CHECK(r == Matrix::Ones(3, 2));
+  // A NaN entry failed both clip compares and was written back as NaN; an infinite one was clipped silently.
+  r(1, 1) = NAN;
+  CHECK_THROWS_AS(n.apply(r), dial::InvalidArgument);
+  CHECK_THROWS_WITH(n.apply(r), Catch::Contains("row 1") && Catch::Contains("column 1") && Catch::Contains("nan"));
+  CHECK(std::isnan(r(1, 1)));
+  r(1, 1) = 1.0;
+  r(2, 0) = -INFINITY;
+  CHECK_THROWS_WITH(n.apply(r), Catch::Contains("row 2") && Catch::Contains("column 0") && Catch::Contains("-inf"));
+  r(2, 0) = 1.0;
+  CHECK(r == Matrix::Ones(3, 2));  // the failed calls changed nothing
+  Matrix one_column = Matrix::Ones(3, 1);
+  one_column(2, 0) = NAN;
+  n.identity(1);
+  CHECK_THROWS_WITH(n.apply(one_column), Catch::Contains("row 2") && Catch::Contains("column 0"));
 }
 
 TEST_CASE("SafeTL checks its normalisation, its demonstrations and init() before policy()", "[algorithms]") {

@@ -208,10 +208,20 @@ struct RowNormalization {
     }
     require(std::isfinite(clip) && clip > 0.0, "RowNormalization clip must be positive and finite, got ", clip);
   }
-  /// Normalises `rows` in place (validate() first).
+  /// Normalises `rows` in place (validate() first). Throws InvalidArgument naming the row and column of the first
+  /// NaN or infinite entry (a NaN would pass both clip compares) and then changes nothing. Allocation-free when
+  /// every entry is finite.
   void apply(MatrixRef rows) const {
     validate();
     require_dimension("RowNormalization rows", rows.cols(), mean.size());
+    if (!rows.allFinite()) {
+      for (Index i = 0; i < rows.rows(); ++i) {
+        for (Index j = 0; j < rows.cols(); ++j) {
+          require(std::isfinite(rows(i, j)), "RowNormalization::apply rows: row ", i, " column ", j,
+                  " must be finite, got ", rows(i, j));
+        }
+      }
+    }
     for (Index i = 0; i < rows.rows(); ++i) {
       for (Index j = 0; j < rows.cols(); ++j) {
         const double z = (rows(i, j) - mean(j)) / scale(j);
@@ -242,11 +252,13 @@ inline void constraint_rows(const RolloutBuffer& buffer, ConstraintInput input, 
   }
 }
 
-/// Throws unless every demonstration is consistent (Trajectory::validate), non-empty and of the environment's
-/// observation and action sizes (DimensionError); `what` names them in the message ("SafeIL demonstration" ->
-/// "SafeIL demonstration 3 is empty").
+/// Throws unless there is at least one demonstration (InvalidArgument) and every demonstration is consistent
+/// (Trajectory::validate), non-empty and of the environment's observation and action sizes (DimensionError);
+/// `what` names them in the message ("SafeIL demonstration" -> "SafeIL demonstration 3 is empty",
+/// "SafeIL demonstration set is empty").
 inline void check_demonstrations(const std::vector<Trajectory>& demonstrations, Index observation_dim,
                                  Index action_dim, const std::string& what) {
+  require(!demonstrations.empty(), what, " set is empty");
   for (std::size_t i = 0; i < demonstrations.size(); ++i) {
     const auto& d = demonstrations[i];
     d.validate();
