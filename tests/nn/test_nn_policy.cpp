@@ -163,6 +163,31 @@ TEST_CASE("gaussian policy: bad input raises dial errors naming the value", "[nn
   CHECK_THROWS_AS(GaussianPolicy<double>(2, low, high, gen, c), dial::InvalidArgument);
 }
 
+TEST_CASE("gaussian policy: min_std must be positive, also after rounding to the scalar type", "[nn]") {
+  Generator gen(4);
+  const Vector low = Vector::Constant(1, -1.0), high = Vector::Constant(1, 1.0);
+  auto c = small_config();
+  c.min_std = 0.0;  // accepted before: sigma = half * softplus(rho) underflows to 0 for rho < -745
+  CHECK_THROWS_AS(GaussianPolicy<double>(2, low, high, gen, c), dial::InvalidArgument);
+  CHECK_THROWS_WITH(GaussianPolicy<double>(2, low, high, gen, c),
+                    Catch::Contains("min_std") && Catch::Contains("got 0"));
+  c.min_std = -1e-3;
+  CHECK_THROWS_WITH(GaussianPolicy<double>(2, low, high, gen, c), Catch::Contains("-0.001"));
+  c.min_std = std::nan("");
+  CHECK_THROWS_AS(GaussianPolicy<double>(2, low, high, gen, c), dial::InvalidArgument);
+  c.min_std = 1e-50;  // positive in double, 0 in float
+  CHECK_NOTHROW(GaussianPolicy<double>(2, low, high, gen, c));
+  CHECK_THROWS_WITH(GaussianPolicy<float>(2, low, high, gen, c), Catch::Contains("min_std 1e-50"));
+  c.min_std = 1e-30;  // half * min_std = 1e-330 underflows in double
+  CHECK_THROWS_AS(GaussianPolicy<double>(2, Vector::Zero(1), Vector::Constant(1, 2e-300), gen, c),
+                  dial::InvalidArgument);
+  c.min_std = 1e-3;  // the default floor keeps sigma positive however small softplus(rho) gets
+  GaussianPolicy<double> policy(2, low, high, gen, c);
+  policy.rho().setConstant(-1000.0);
+  CHECK(policy.stddev(0) == 1e-3);
+  CHECK(std::isfinite(policy.log_prob(Vector::Zero(2), Vector::Zero(1))));
+}
+
 TEST_CASE("gaussian policy: same seed gives bit-identical parameters and samples; float matches double", "[nn]") {
   Vector low = Vector::Constant(2, -1.0), high = Vector::Constant(2, 1.0);
   Generator ga(5), gb(5);

@@ -53,7 +53,8 @@ struct GaussianPolicyConfig {
   Activation hidden_activation = Activation::relu;
   /// Initial standard deviation, as a fraction of the action box's half-width.
   double initial_std = 0.5;
-  /// Floor added after the softplus (fraction of the half-width), so log pi stays finite.
+  /// Floor added after the softplus (fraction of the half-width), so log pi stays finite: must be positive and
+  /// finite, and half-width * min_std must not round to 0 in the policy's scalar type.
   double min_std = 1e-3;
   /// Orthogonal init with a small last-layer gain (0.01): the initial mean is close to the box centre.
   Initialization init{Initialization::Scheme::orthogonal, 1.4142135623730951, 0.01};
@@ -128,7 +129,8 @@ class GaussianPolicy {
               action_high(j), "] is too narrow for the policy's scalar type (half-width rounds to 0)");
     }
     require_positive("GaussianPolicy initial_std", config.initial_std);
-    require_non_negative("GaussianPolicy min_std", config.min_std);
+    // A floor of 0 would let sigma underflow to 0 once softplus(rho) does (log pi infinite): min_std > 0.
+    require_positive("GaussianPolicy min_std", config.min_std);
     require(config.initial_std > config.min_std, "GaussianPolicy initial_std ", config.initial_std,
             " must exceed min_std ", config.min_std);
     layout_ = MlpLayout::make(observation_dim, config.hidden, action_low.size(), config.hidden_activation,
@@ -136,6 +138,12 @@ class GaussianPolicy {
     mid_ = (0.5 * (action_low + action_high)).transpose().template cast<Scalar>();
     half_ = (0.5 * (action_high - action_low)).transpose().template cast<Scalar>();
     min_std_ = static_cast<Scalar>(config.min_std);
+    // sigma_j >= half_j * min_std in Scalar (rounding is monotone), so that product must not round to 0.
+    for (Index j = 0; j < action_dim(); ++j) {
+      require(half_(j) * min_std_ > Scalar(0), "GaussianPolicy min_std ", config.min_std, " times the half-width ",
+              static_cast<double>(half_(j)), " of action entry ", j,
+              " rounds to 0 in the policy's scalar type (the standard deviation could underflow to 0)");
+    }
     parameters_ = VectorS::Zero(layout_.parameter_count() + action_dim());
     detail::initialize_parameters(layout_, parameters_.data(), gen, config.init);
     rho().setConstant(static_cast<Scalar>(inverse_softplus(config.initial_std - config.min_std)));
