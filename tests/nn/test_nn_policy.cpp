@@ -570,3 +570,69 @@ TEST_CASE("parameter files: empty blocks, directories, out-of-range and non-posi
   CHECK(target.input_normalization().inv_scale(0) == 0.5f);
   std::filesystem::remove(path);
 }
+
+TEST_CASE("parameter files: duplicate block names are refused on write and on read", "[nn]") {
+  const std::string path = temp_path("duplicate.bin");
+  std::filesystem::remove(path);
+  CHECK_THROWS_AS(dial::nn::write_parameter_file(path, {{"a", {1.0}}, {"b", {}}, {"a", {2.0}}}),
+                  dial::InvalidArgument);
+  CHECK_THROWS_WITH(dial::nn::write_parameter_file(path, {{"a", {1.0}}, {"a", {2.0}}}),
+                    Catch::Contains("duplicate.bin") && Catch::Contains("'a'"));
+  CHECK_FALSE(std::filesystem::exists(path));  // nothing written
+  // A file holding a repeated name (written by hand: same bytes write_parameter_file would produce).
+  std::string bytes("DIALPARM", 8);
+  auto put32 = [&](std::uint32_t v) { bytes.append(reinterpret_cast<const char*>(&v), 4); };
+  auto put64 = [&](std::uint64_t v) { bytes.append(reinterpret_cast<const char*>(&v), 8); };
+  put32(dial::nn::kParameterFileVersion);
+  put32(3);
+  for (const char* name : {"policy.parameters", "x", "policy.parameters"}) {
+    put32(static_cast<std::uint32_t>(std::string(name).size()));
+    bytes += name;
+    put64(1);
+    const double v = 0.25;
+    bytes.append(reinterpret_cast<const char*>(&v), 8);
+  }
+  put64(dial::nn::detail::fnv1a(bytes));
+  {
+    std::ofstream out(path, std::ios::binary | std::ios::trunc);
+    out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
+  }
+  CHECK_THROWS_AS(dial::nn::read_parameter_file(path), dial::IoError);
+  CHECK_THROWS_WITH(dial::nn::read_parameter_file(path),
+                    Catch::Contains("duplicate.bin") && Catch::Contains("'policy.parameters' twice"));
+  // Distinct names still round trip.
+  dial::nn::write_parameter_file(path, {{"a", {1.0}}, {"b", {2.0}}});
+  CHECK(dial::nn::read_parameter_file(path).size() == 2);
+  std::filesystem::remove(path);
+}
+
+TEST_CASE("parameter files: the action box is compared exactly, across float and double as saved", "[nn]") {
+  const std::string path = temp_path("box.bin");
+  Generator gen(8);
+  // Bounds that are not floats, so the float policy's box differs from the double policy's.
+  const Vector low = (Vector(2) << -0.1, -7.3).finished(), high = (Vector(2) << 0.3, 1e-3).finished();
+  const GaussianPolicy<double> d(2, low, high, gen, small_config());
+  const GaussianPolicy<float> f(2, low, high, gen, small_config());
+  REQUIRE(d.action_low() != f.action_low());
+  for (int saver = 0; saver < 2; ++saver) {  // every combination of saved and loading precision loads
+    if (saver == 0) dial::nn::save_parameters(path, d);
+    if (saver == 1) dial::nn::save_parameters(path, f);
+    GaussianPolicy<double> into_d(2, low, high, gen, small_config());
+    GaussianPolicy<float> into_f(2, low, high, gen, small_config());
+    CHECK_NOTHROW(dial::nn::load_parameters(path, into_d));
+    CHECK_NOTHROW(dial::nn::load_parameters(path, into_f));
+  }
+  // A double box 1e-9 away (relative) passed the former 1e-6 tolerance; it is another box.
+  dial::nn::save_parameters(path, d);
+  const Vector shifted = (Vector(2) << 0.3 * (1 + 1e-9), 1e-3).finished();
+  GaussianPolicy<double> other(2, low, shifted, gen, small_config());
+  const auto before = other.parameters();
+  CHECK_THROWS_AS(dial::nn::load_parameters(path, other), dial::IoError);
+  CHECK_THROWS_WITH(dial::nn::load_parameters(path, other), Catch::Contains("action box (high entry 0"));
+  CHECK(other.parameters() == before);
+  // A float policy cannot tell boxes apart below its resolution, but does refuse a box 1e-6 away.
+  const Vector shifted_f = (Vector(2) << 0.3 * (1 + 1e-6), 1e-3).finished();
+  GaussianPolicy<float> other_f(2, low, shifted_f, gen, small_config());
+  CHECK_THROWS_AS(dial::nn::load_parameters(path, other_f), dial::IoError);
+  std::filesystem::remove(path);
+}

@@ -283,6 +283,9 @@ class GaussianPolicy {
   [[nodiscard]] const GaussianPolicyConfig& config() const noexcept { return config_; }
   [[nodiscard]] Vector action_low() const { return (mid_ - half_).transpose().template cast<double>(); }
   [[nodiscard]] Vector action_high() const { return (mid_ + half_).transpose().template cast<double>(); }
+  /// The box's centre and half-width as the policy holds them (in Scalar; the box is mid -+ half).
+  [[nodiscard]] const RowS& action_mid() const noexcept { return mid_; }
+  [[nodiscard]] const RowS& action_half() const noexcept { return half_; }
 
   [[nodiscard]] InputNormalization<Scalar>& input_normalization() noexcept { return normalization_; }
   [[nodiscard]] const InputNormalization<Scalar>& input_normalization() const noexcept { return normalization_; }

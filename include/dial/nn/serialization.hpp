@@ -2,6 +2,7 @@
 // Reference: docs/learning.md "Parameter files" (layout below); checksum FNV-1a 64 (Fowler, Noll, Vo).
 #pragma once
 
+#include <algorithm>
 #include <bit>
 #include <cmath>
 #include <cstdint>
@@ -11,8 +12,11 @@
 #include <ios>
 #include <iterator>
 #include <limits>
+#include <set>
 #include <string>
+#include <string_view>
 #include <system_error>
+#include <type_traits>
 #include <vector>
 
 #include "dial/core/atomic_file.hpp"
@@ -76,6 +80,13 @@ struct Reader {
 /// Writes `blocks` to `path`, replacing it only once the whole file is written (write_file_atomically: a failed
 /// write leaves the previous file as it was). Throws IoError when the file cannot be written.
 inline void write_parameter_file(const std::string& path, const std::vector<ParameterBlock>& blocks) {
+  {
+    std::set<std::string_view> names;
+    for (const auto& b : blocks) {
+      require(names.insert(b.name).second, "write_parameter_file '", path, "': block name '", b.name,
+              "' appears more than once (a reader would see only the first)");
+    }
+  }
   std::string out("DIALPARM", 8);
   detail::put<std::uint32_t>(out, kParameterFileVersion);
   detail::put<std::uint32_t>(out, static_cast<std::uint32_t>(blocks.size()));
@@ -90,7 +101,7 @@ inline void write_parameter_file(const std::string& path, const std::vector<Para
 }
 
 /// Reads every block of `path`. Throws IoError when the file is missing, truncated, of another format or
-/// version, or when its checksum does not match its contents.
+/// version, when its checksum does not match its contents, or when two blocks share a name.
 inline std::vector<ParameterBlock> read_parameter_file(const std::string& path) {
   std::error_code ec;
   if (std::filesystem::is_directory(path, ec)) {
@@ -125,11 +136,16 @@ inline std::vector<ParameterBlock> read_parameter_file(const std::string& path) 
   }
   const auto count = r.get<std::uint32_t>("the block count");
   std::vector<ParameterBlock> blocks;
+  std::set<std::string> names;
   for (std::uint32_t b = 0; b < count; ++b) {
     const auto length = r.get<std::uint32_t>("a block name length");
     if (body.size() - r.pos < length) throw IoError(message("parameter file '", path, "' is truncated in block ", b));
     ParameterBlock block{body.substr(r.pos, length), {}};
     r.pos += length;
+    if (!names.insert(block.name).second) {
+      throw IoError(message("parameter file '", path, "' holds block '", block.name, "' twice (block ", b,
+                            " repeats an earlier name)"));
+    }
     const auto n = r.get<std::uint64_t>("a block size");
     if ((body.size() - r.pos) / 8 < n) {
       throw IoError(message("parameter file '", path, "' block '", block.name, "' claims ", n,
@@ -203,6 +219,44 @@ inline void check_block_equals(const ParameterBlock& block, const std::vector<do
   }
 }
 
+/// The action box of a file against `policy`'s. The file stores the box as the saving policy's scalar type
+/// computes it (mid -+ half in that type), and a file may be loaded into a policy of the other precision, so:
+/// - a file saved by a policy of the same scalar type and box matches exactly (compared exactly);
+/// - a double policy recomputes exactly what a float policy of its box stores (float(mid) -+ float(half) in
+///   float) and compares that exactly too;
+/// - a float policy cannot recompute a double policy's box (it only holds mid and half rounded to float), so a
+///   double file is compared with a tolerance of 2 epsilons of Scalar times max(|low|, |high|) per entry (plus
+///   2 denorm_min): rounding mid and half to float and the float sum move each bound by at most about one
+///   epsilon of that, and a box closer than that is the same box to a float policy. This replaces the former
+///   blanket 1e-6 relative tolerance, which let any double box within 1e-6 pass for another.
+template <class Scalar>
+void check_action_box(const ParameterBlock& stored, const GaussianPolicy<Scalar>& policy, const std::string& path) {
+  const Vector low = policy.action_low(), high = policy.action_high();
+  const Index d = low.size();
+  require<IoError>(static_cast<Index>(stored.values.size()) == 2 * d, "parameter file '", path,
+                   "' holds an action box of another dimension (", stored.values.size(), " values, expected ", 2 * d,
+                   ")");
+  for (Index i = 0; i < 2 * d; ++i) {
+    const Index j = i % d;
+    const bool is_low = i < d;
+    const double v = stored.values[static_cast<std::size_t>(i)], own = is_low ? low(j) : high(j);
+    bool ok = v == own;
+    if (!ok) {
+      if constexpr (std::is_same_v<Scalar, double>) {  // what a float policy of this box stores
+        const float mid = static_cast<float>(policy.action_mid()(j));
+        const float half = static_cast<float>(policy.action_half()(j));
+        ok = v == static_cast<double>(is_low ? mid - half : mid + half);
+      } else {
+        const double epsilon = static_cast<double>(std::numeric_limits<Scalar>::epsilon());
+        const double tiny = static_cast<double>(std::numeric_limits<Scalar>::denorm_min());
+        ok = std::abs(v - own) <= 2.0 * epsilon * std::max(std::abs(low(j)), std::abs(high(j))) + 2.0 * tiny;
+      }
+    }
+    require<IoError>(ok, "parameter file '", path, "' holds another action box (", is_low ? "low" : "high",
+                     " entry ", j, ": ", v, " vs ", own, ")");
+  }
+}
+
 }  // namespace detail
 
 /// Saves a Gaussian policy: blocks "policy.layout", "policy.action_box", "policy.parameters",
@@ -226,16 +280,7 @@ void load_parameters(const std::string& path, GaussianPolicy<Scalar>& policy) {
   const auto blocks = read_parameter_file(path);
   detail::check_block_equals(detail::find_block(blocks, "policy.layout", path), detail::layout_block(policy.layout()),
                              path, "policy layout");
-  std::vector<double> box = detail::to_block(policy.action_low());
-  const auto high = detail::to_block(policy.action_high());
-  box.insert(box.end(), high.begin(), high.end());
-  const auto& stored_box = detail::find_block(blocks, "policy.action_box", path);
-  require<IoError>(stored_box.values.size() == box.size(), "parameter file '", path,
-                   "' holds an action box of another dimension");
-  for (std::size_t i = 0; i < box.size(); ++i) {
-    require<IoError>(std::abs(stored_box.values[i] - box[i]) <= 1e-6 * (1.0 + std::abs(box[i])), "parameter file '",
-                     path, "' holds another action box (entry ", i, ": ", stored_box.values[i], " vs ", box[i], ")");
-  }
+  detail::check_action_box(detail::find_block(blocks, "policy.action_box", path), policy, path);
   GaussianPolicy<Scalar> copy = policy;
   detail::from_block(detail::find_block(blocks, "policy.parameters", path), copy.parameters(), path);
   detail::from_block(detail::find_block(blocks, "policy.input_shift", path), copy.input_normalization().shift, path);
