@@ -119,6 +119,39 @@ TEST_CASE("lagrange: epsilon conversion, normalised cost, kappa and damped kappa
   CHECK_THROWS_AS(w.update(std::nan("")), dial::InvalidArgument);
 }
 
+TEST_CASE("lagrange: an update that would overflow raises NumericalError and changes nothing", "[rl]") {
+  // kappa~ = kappa + 10 (x - 0.05): the largest finite input (found by bisection on the doubles) and the next.
+  const double largest = 0x1.998f1d838b952p+1020, too_large = std::nextafter(largest, HUGE_VAL);
+  dial::rl::SafetyWeight edge({1.0, 1e-3, 10.0}, 0.05);
+  CHECK(std::isfinite(edge.update(largest)));
+  CHECK(edge.damped() == std::nextafter(std::numeric_limits<double>::max(), 0.0));  // one ulp below DBL_MAX
+  dial::rl::SafetyWeight w({1.0, 1e-3, 10.0}, 0.05), twin({1.0, 1e-3, 10.0}, 0.05);
+  w.update(0.2);
+  twin.update(0.2);
+  const double kappa = w.kappa(), damped = w.damped(), violation = w.violation();
+  CHECK_THROWS_AS(w.update(too_large), dial::NumericalError);
+  CHECK_THROWS_WITH(w.update(too_large), Catch::Contains("1.7975133835239634e+307"));
+  CHECK_THROWS_AS(w.update(1e308), dial::NumericalError);  // gave kappa~ = inf before
+  CHECK(w.kappa() == kappa);
+  CHECK(w.damped() == damped);
+  CHECK(w.violation() == violation);
+  CHECK(w.update(0.1) == twin.update(0.1));  // nothing lost: the learner goes on as if the bad input never came
+  CHECK(w.kappa() == twin.kappa());
+  // kappa itself overflowing (a large kappa and rate), and J_kappa = x - epsilon overflowing.
+  dial::rl::SafetyWeight big({1e300, 1.0, 0.0}, 0.0);
+  CHECK(std::isfinite(big.update(1.7976931248623157e+308)));
+  dial::rl::SafetyWeight big2({1e300, 1.0, 0.0}, 0.0);
+  CHECK_THROWS_AS(big2.update(1.7976931248623159e+308), dial::NumericalError);
+  CHECK(big2.kappa() == 1e300);
+  dial::rl::SafetyWeight wide({1.0, 1e-3, 10.0}, 1e308);
+  CHECK_THROWS_AS(wide.update(-std::numeric_limits<double>::max()), dial::NumericalError);
+  CHECK(wide.violation() == 0.0);
+  // Far under budget: 10 (x - 0.05) = -inf floors kappa~ at 0, a finite result (as before).
+  dial::rl::SafetyWeight low({1.0, 1e-3, 10.0}, 0.05);
+  CHECK(low.update(-1e308) == 0.0);
+  CHECK(low.kappa() == 0.0);
+}
+
 TEST_CASE("ppo surrogate: derivative w.r.t. log pi matches central differences, clipping and kappa~", "[rl]") {
   Generator gen(4);
   const Index n = 40;

@@ -91,11 +91,21 @@ class SafetyWeight {
   }
 
   /// One update from the expected normalised cost of the current policy; returns kappa~.
+  /// InvalidArgument on a NaN or infinite input; NumericalError when J_kappa, kappa or kappa~ would overflow
+  /// (e.g. an expected cost above about DBL_MAX / kappa_d). Either way nothing changes.
   double update(double expected_cost) {
     require_finite("expected cost", expected_cost);
-    violation_ = expected_cost - epsilon_;
-    kappa_ = std::max(0.0, kappa_ + config_.learning_rate * violation_);
-    damped_ = std::max(0.0, kappa_ + config_.damping * violation_);
+    const double violation = expected_cost - epsilon_;
+    const double kappa = std::max(0.0, kappa_ + config_.learning_rate * violation);
+    const double damped = std::max(0.0, kappa + config_.damping * violation);
+    if (!(std::isfinite(violation) && std::isfinite(kappa) && std::isfinite(damped))) {  // cold path
+      throw NumericalError(message("SafetyWeight::update: expected cost ", expected_cost, " overflows (J_kappa ",
+                                   violation, ", kappa ", kappa, ", damped kappa ", damped,
+                                   "); the safety weight is left unchanged"));
+    }
+    violation_ = violation;
+    kappa_ = kappa;
+    damped_ = damped;
     return damped_;
   }
 
