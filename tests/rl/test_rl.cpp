@@ -396,6 +396,48 @@ TEST_CASE("ppo-lagrangian: a rejected batch leaves the learner usable; empty bat
   CHECK(ppo.observation_normalizer().count() == 7.0);
 }
 
+TEST_CASE("ppo-lagrangian: a minibatch larger than the batch is the whole batch, without allocating its size",
+          "[rl]") {
+  auto make = [](Index minibatch) {
+    dial::rl::PpoLagrangianConfig cfg;
+    cfg.epochs = 2;
+    cfg.minibatch_size = minibatch;
+    cfg.horizon = 40;
+    cfg.target_kl = 0.0;
+    dial::nn::GaussianPolicyConfig pc;
+    pc.hidden = {8};
+    dial::nn::ValueFunctionConfig vc;
+    vc.hidden = {8};
+    return dial::rl::PpoLagrangian<float>(1, Vector::Constant(1, -1.0), Vector::Constant(1, 1.0), cfg, 7, pc, vc);
+  };
+  auto reference = make(1000);
+  dial_test::PointEnv env;
+  env.unsafe_above = -0.5;  // some cost
+  dial::rl::RolloutCollector<dial_test::PointEnv> collector(env, 1, 3);
+  RolloutBuffer buffer(1, 1, 1, 200);
+  collector.collect(reference.policy(), 200, buffer);
+  REQUIRE(buffer.size() == 200);
+  const Vector costs = buffer.costs().col(0);
+  // 2^40 rows raised std::bad_alloc at construction; 5000 exceeds the rows sized at construction (4096).
+  for (const Index minibatch : {Index(1) << 40, Index(5000), std::numeric_limits<Index>::max(), Index(200)}) {
+    auto reference_copy = make(1000);
+    auto big = make(minibatch);
+    for (int update = 0; update < 2; ++update) {
+      const auto a = reference_copy.update(buffer, buffer.rewards(), costs);
+      const auto b = big.update(buffer, buffer.rewards(), costs);
+      CHECK(a.minibatches == 2);
+      CHECK(b.minibatches == a.minibatches);
+      CHECK(b.policy_objective == a.policy_objective);
+      CHECK(b.reward_value_loss == a.reward_value_loss);
+      CHECK(b.cost_value_loss == a.cost_value_loss);
+      CHECK(b.approx_kl == a.approx_kl);
+    }
+    CHECK(big.policy().parameters() == reference_copy.policy().parameters());
+    CHECK(big.reward_critic().parameters() == reference_copy.reward_critic().parameters());
+    CHECK(big.cost_critic().parameters() == reference_copy.cost_critic().parameters());
+  }
+}
+
 namespace {
 // PointEnv with dynamic-size observation and action types (allowed by the Environment concept); counts the
 // allocations made inside reset() and step().

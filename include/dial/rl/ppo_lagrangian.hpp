@@ -252,22 +252,20 @@ class PpoLagrangian {
     cost_adam_.configure(cost_critic_.parameter_count(), config.value_optimizer);
     safety_.configure(config.safety, config.cost_budget);
     normalizer_ = ObservationNormalizer(observation_dim);
-    const Index mb = config.minibatch_size;
-    policy_ws_ = policy_.make_workspace(mb);
-    reward_ws_ = reward_critic_.make_workspace(mb);
-    cost_ws_ = cost_critic_.make_workspace(mb);
+    // A minibatch never holds more rows than the batch: the minibatch buffers are sized for
+    // min(minibatch_size, kPreallocatedMinibatchRows) rows here and grow in prepare() to min(minibatch_size, rows)
+    // when a batch needs more, never to the configured size itself (2^40 rows raised std::bad_alloc before).
+    configure_minibatch_buffers(std::min(config.minibatch_size, kPreallocatedMinibatchRows));
     predict_ws_ = reward_critic_.make_workspace(config.prediction_batch);
     predict_policy_ws_ = policy_.make_workspace(config.prediction_batch);
     policy_grad_ = VectorS::Zero(policy_.parameter_count());
     reward_grad_ = VectorS::Zero(reward_critic_.parameter_count());
     cost_grad_ = VectorS::Zero(cost_critic_.parameter_count());
-    mb_obs_.resize(mb, observation_dim);
-    mb_act_.resize(mb, policy_.action_dim());
-    for (auto* v : {&mb_adv_r_, &mb_adv_c_, &mb_old_logp_, &mb_ret_r_, &mb_ret_c_, &mb_logp_, &mb_ratio_, &mb_coef_,
-                    &mb_extra_, &mb_dvalue_r_, &mb_dvalue_c_}) {
-      v->resize(mb);
-    }
   }
+
+  /// Rows the minibatch buffers are sized for at construction (at most minibatch_size); prepare() grows them
+  /// to min(minibatch_size, batch rows) when a batch needs more.
+  static constexpr Index kPreallocatedMinibatchRows = 4096;
 
   [[nodiscard]] PolicyType& policy() noexcept { return policy_; }
   [[nodiscard]] const PolicyType& policy() const noexcept { return policy_; }
@@ -397,7 +395,10 @@ class PpoLagrangian {
       require_all_finite("PPO extra log-prob coefficients", *extra_log_prob_coef);
     }
     require_non_negative("damped kappa", damped_kappa);
-    const Index mb = config_.minibatch_size;
+    // A minibatch larger than the batch is the whole batch (rows = min(mb, n - begin) is the same either way).
+    const Index mb = std::min(config_.minibatch_size, n);
+    require(minibatch_capacity_ >= mb, "PPO run_epochs: minibatch buffers hold ", minibatch_capacity_, " rows, ",
+            mb, " needed (call prepare first)");
     const auto obs = buffer.observations();
     const auto act = buffer.actions();
     double objective_sum = 0.0, value_r_sum = 0.0, value_c_sum = 0.0;
@@ -529,6 +530,22 @@ class PpoLagrangian {
       bootstrap_obs_.resize(std::max<Index>(trajectories, 1), buffer_obs_dim());
     }
     if (static_cast<Index>(permutation_.size()) != n) permutation_.resize(static_cast<std::size_t>(n));
+    const Index mb = std::min(config_.minibatch_size, n);
+    if (minibatch_capacity_ < mb) configure_minibatch_buffers(mb);
+  }
+
+  /// Sizes the workspaces and gathering buffers of run_epochs for minibatches of `rows` rows (allocates).
+  void configure_minibatch_buffers(Index rows) {
+    policy_ws_ = policy_.make_workspace(rows);
+    reward_ws_ = reward_critic_.make_workspace(rows);
+    cost_ws_ = cost_critic_.make_workspace(rows);
+    mb_obs_.resize(rows, policy_.observation_dim());
+    mb_act_.resize(rows, policy_.action_dim());
+    for (auto* v : {&mb_adv_r_, &mb_adv_c_, &mb_old_logp_, &mb_ret_r_, &mb_ret_c_, &mb_logp_, &mb_ratio_, &mb_coef_,
+                    &mb_extra_, &mb_dvalue_r_, &mb_dvalue_c_}) {
+      v->resize(rows);
+    }
+    minibatch_capacity_ = rows;
   }
   [[nodiscard]] Index buffer_obs_dim() const { return policy_.observation_dim(); }
 
@@ -591,6 +608,7 @@ class PpoLagrangian {
   VectorS predict_values_, predict_logp_;
   Vector adv_r_, adv_c_, ret_r_, ret_c_, values_r_, values_c_, bootstrap_r_, bootstrap_c_, old_logp_, scaled_rewards_;
   std::vector<Index> permutation_;
+  Index minibatch_capacity_ = 0;  ///< rows of the minibatch buffers (configure_minibatch_buffers)
 };
 
 }  // namespace dial::rl
