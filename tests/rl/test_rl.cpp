@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <limits>
+#include <string>
 #include <vector>
 
 #include "dial/nn/gaussian_policy.hpp"
@@ -500,4 +501,89 @@ TEST_CASE("collector: overflowing step counts are refused; a dynamic Action is n
   dynamic.collect(policy, 50, a);
   const long outside = dial_test::allocations() - start - g_env_allocations;
   if (dial_test::kCountsMalloc) CHECK(outside == 0);
+}
+
+namespace {
+// PointEnv that returns a non-finite value in one field of one step (or of the reset observation).
+struct FaultyPointEnv {
+  using Observation = dial_test::PointEnv::Observation;
+  using Action = dial_test::PointEnv::Action;
+  enum class Field { none, reset_observation, reward, cost, observation, features };
+  dial_test::PointEnv inner;
+  Field field = Field::none;
+  Index bad_step = 2;  // 0-based step of the episode that goes wrong
+  double bad_value = std::numeric_limits<double>::quiet_NaN();
+  Index observation_dim() const { return 1; }
+  Index action_dim() const { return 1; }
+  Vector action_low() const { return inner.action_low(); }
+  Vector action_high() const { return inner.action_high(); }
+  Index max_episode_steps() const { return inner.max_episode_steps(); }
+  Index constraint_count() const { return inner.constraint_count(); }
+  Observation reset(Generator& gen) {
+    Observation o = inner.reset(gen);
+    if (field == Field::reset_observation) o(0) = bad_value;
+    return o;
+  }
+  dial::Step<Observation> step(const Action& a) {
+    const Index t = inner.t;
+    auto s = inner.step(a);
+    s.features = dial::FeatureVector::Zero(2);
+    if (t != bad_step) return s;
+    if (field == Field::reward) s.reward = bad_value;
+    if (field == Field::cost) s.cost(0) = bad_value;
+    if (field == Field::observation) s.observation(0) = bad_value;
+    if (field == Field::features) s.features(1) = bad_value;
+    return s;
+  }
+};
+}  // namespace
+
+TEST_CASE("collector: a non-finite reward, cost, observation, feature or action is refused at the step", "[rl]") {
+  Generator init(1);
+  dial::nn::GaussianPolicyConfig pc;
+  pc.hidden = {4};
+  dial::nn::GaussianPolicy<double> policy(1, Vector::Constant(1, -1.0), Vector::Constant(1, 1.0), init, pc);
+  using Field = FaultyPointEnv::Field;
+  const double inf = std::numeric_limits<double>::infinity();
+  struct Case {
+    Field field;
+    double value;
+    const char* text;
+  };
+  for (const Case c : {Case{Field::reward, std::nan(""), "reward entry 0 = nan"},
+                       Case{Field::cost, inf, "cost entry 0 = inf"},
+                       Case{Field::observation, -inf, "next observation entry 0 = -inf"},
+                       Case{Field::features, std::nan(""), "features entry 1 = nan"},
+                       Case{Field::reset_observation, inf, "reset observation entry 0 = inf"}}) {
+    FaultyPointEnv env;
+    env.field = c.field;
+    env.bad_value = c.value;
+    dial::rl::RolloutCollector<FaultyPointEnv> collector(env, 1, 5);
+    RolloutBuffer buffer(1, 1, 1, 64, 2);
+    const std::string step = c.field == Field::reset_observation ? "episode step 0 " : "episode step 2 ";
+    CHECK_THROWS_AS(collector.collect(policy, 10, buffer), dial::NumericalError);
+    buffer.clear();
+    CHECK_THROWS_WITH(collector.collect(policy, 10, buffer), Catch::Contains(step + "produced " + c.text));
+    // Nothing non-finite was stored; the rows before the bad step form a closed trajectory.
+    CHECK(buffer.size() == (c.field == Field::reset_observation ? 0 : 2));
+    CHECK(buffer.observations().allFinite());
+    CHECK(buffer.rewards().allFinite());
+    CHECK(buffer.costs().allFinite());
+    CHECK(buffer.features().allFinite());
+    if (buffer.size() > 0) CHECK(buffer.trajectories().back().begin + buffer.trajectories().back().length == 2);
+    // Each failed call ended the copy's episode: the next call resets it (and fails again at the same step
+    // above); with the fault gone it collects normally.
+    collector.environment(0).field = Field::none;
+    buffer.clear();
+    collector.collect(policy, 10, buffer);
+    CHECK(buffer.size() == 10);
+  }
+  // An action the policy makes non-finite (NaN parameters) is refused before it reaches the environment.
+  auto broken = policy;
+  broken.parameters().setConstant(std::nan(""));
+  dial::rl::RolloutCollector<dial_test::PointEnv> collector(dial_test::PointEnv{}, 1, 5);
+  RolloutBuffer buffer(1, 1, 1, 64);
+  CHECK_THROWS_AS(collector.collect(broken, 10, buffer), dial::NumericalError);
+  CHECK_THROWS_WITH(collector.collect(broken, 10, buffer), Catch::Contains("episode step 0 produced action entry 0"));
+  CHECK(buffer.size() == 0);
 }

@@ -34,6 +34,9 @@ struct EpisodeRecord {
 /// collect(policy, steps, buffer) appends `steps` transitions in total: copy i contributes a contiguous block
 /// of steps / copies (+1 for the first steps % copies copies) rows, copy after copy. After set-up (and when the
 /// buffer's capacity suffices) a collect() call does not allocate, except inside the environment or the policy.
+/// Every reset observation, action, reward, cost, next observation and feature is checked before it is stored:
+/// a NaN or infinite one raises NumericalError naming the copy, the episode step, the field and the value; that
+/// copy's episode is then cut (the rows stored so far stay, as a closed trajectory) and restarts on the next call.
 template <Environment Env>
 class RolloutCollector {
  public:
@@ -134,10 +137,16 @@ class RolloutCollector {
         s.observation = env.reset(s.gen);
         s.active = true;
         s.running = EpisodeRecord{};
+        check_finite(i, s, buffer, "reset observation", s.observation);
       }
       policy.act(s.observation, s.gen, s.action);
+      check_finite(i, s, buffer, "action", s.action);
       s.env_action = s.action;
       auto step = env.step(std::as_const(s.env_action));
+      if (!std::isfinite(step.reward)) fail(i, s, buffer, "reward", 0, step.reward);
+      check_finite(i, s, buffer, "cost", step.cost);
+      check_finite(i, s, buffer, "next observation", step.observation);
+      check_finite(i, s, buffer, "features", step.features);
       ++s.running.length;
       // The environment owns the time limit; this only guards against one that forgets it.
       if (!step.terminated && !step.truncated && s.running.length >= horizon) step.truncated = true;
@@ -153,6 +162,27 @@ class RolloutCollector {
         s.observation = step.observation;
       }
     }
+  }
+
+  // Per-step checks of what enters the buffer: a few isfinite compares, no allocation; the message is built
+  // only on failure. Catching a NaN here names its source (the environment or the policy) and its step.
+  template <class V>
+  static void check_finite(std::size_t i, CopyState& s, RolloutBuffer& buffer, const char* field, const V& v) {
+    for (Index j = 0; j < v.size(); ++j) {
+      if (!std::isfinite(v(j))) fail(i, s, buffer, field, j, v(j));
+    }
+  }
+  // Cold path: the copy's episode ends (its environment is reset on the next call), the rows it already
+  // stored stay as a cut trajectory so the buffer remains usable, and NumericalError names the copy, the
+  // episode step (0-based index of the step being taken; 0 for a reset observation), the field, its entry and
+  // the value.
+  [[noreturn]] static void fail(std::size_t i, CopyState& s, RolloutBuffer& buffer, const char* field, Index entry,
+                                double value) {
+    const Index step = s.running.length;
+    s.active = false;
+    buffer.cut_trajectory();
+    throw NumericalError(message("RolloutCollector::collect: copy ", i, " episode step ", step, " produced ", field,
+                                 " entry ", entry, " = ", value, " (not finite)"));
   }
 
   std::vector<Env> envs_;
