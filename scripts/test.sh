@@ -20,9 +20,11 @@ echo "== Release tests"
 ctest --test-dir build/release -j "$jobs" "$@"
 
 echo "== Sanitizer build (ASan + UBSan, -O1 -g)"
+# float-cast-overflow is not part of -fsanitize=undefined: it catches float-to-int casts of NaN or out-of-range values.
+sanitizers="address,undefined,float-cast-overflow"
 cmake -S . -B build/sanitize -DCMAKE_BUILD_TYPE=Debug -DDIAL_WERROR=ON \
-  -DCMAKE_CXX_FLAGS_DEBUG="-O1 -g -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer" \
-  -DCMAKE_EXE_LINKER_FLAGS="-fsanitize=address,undefined" \
+  -DCMAKE_CXX_FLAGS_DEBUG="-O1 -g -fsanitize=$sanitizers -fno-sanitize-recover=all -fno-omit-frame-pointer" \
+  -DCMAKE_EXE_LINKER_FLAGS="-fsanitize=$sanitizers" \
   -DDIAL_BUILD_EXAMPLES=OFF -DDIAL_BUILD_BENCHMARKS=OFF -DDIAL_HEADER_CHECK=OFF -DDIAL_SKIP_HEAVY_TESTS=ON
 cmake --build build/sanitize -j "$jobs"
 echo "== Sanitizer tests"
