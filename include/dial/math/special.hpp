@@ -152,18 +152,18 @@ inline void require_unit(std::string_view function, std::string_view name, doubl
 
 namespace detail {
 
-/// psi(x + h) - psi(x) for x, h > 0 without the cancellation of the subtraction (which loses about
-/// |psi(x)| / (h psi'(x)) relative, e.g. 2^22 eps for x = 50, h = 1e-4): the recurrence
-/// psi(x + 1) = psi(x) + 1/x moves x to X = x + N >= 20 through N positive terms h / ((x + j)(x + h + j)), and
-/// the difference of the asymptotic series at X, ln(1 + h/X) + h / (2 X (X + h)) - sum_k B_2k / (2k) X^-2k
-/// expm1(-2k ln(1 + h/X)) (k <= 6: the first omitted term is below 1e-16 of the result), has no cancellation
-/// either. Relative error a few eps; at most 20 divisions.
 /// Below this fraction of |psi(b)|, psi(a + b) - psi(b) has lost more than 20 bits to cancellation (a << b; its
 /// rounding error, about eps |psi(b)| / (a psi'(b)) relative, then exceeds 2^20 eps ~ 2e-10), and the gradient
 /// kernels (tail_moments, ibeta_derivatives) take digamma_difference(b, a) instead (likewise with a and b
 /// swapped). Above it they use the subtraction, as before, to the bit.
 inline constexpr double kDigammaCancellation = 0x1.0p-20;
 
+/// psi(x + h) - psi(x) for x, h > 0 without the cancellation of the subtraction (which loses about
+/// |psi(x)| / (h psi'(x)) relative, e.g. 2^22 eps for x = 50, h = 1e-4): the recurrence
+/// psi(x + 1) = psi(x) + 1/x moves x to X = x + N >= 20 through N positive terms h / ((x + j)(x + h + j)), and
+/// the difference of the asymptotic series at X, ln(1 + h/X) + h / (2 X (X + h)) - sum_k B_2k / (2k) X^-2k
+/// expm1(-2k ln(1 + h/X)) (k <= 6: the first omitted term is below 1e-16 of the result), has no cancellation
+/// either. Relative error a few eps; at most 20 divisions.
 [[nodiscard]] inline double digamma_difference(double x, double h) noexcept {
   constexpr double kShift = 20.0;
   double sum = 0.0;
