@@ -508,6 +508,19 @@ TEST_CASE("environments: set_state refuses a CartPole beyond a wall and a BasicN
   CHECK(nav.observation() == Eigen::Vector2d(1.0, -1.0));
 }
 
+TEST_CASE("environments: MountainCar::set_state refuses a car off the track or over the speed limit", "[envs]") {
+  // Accepted before: step() then started from a state it can never reach (it clips both).
+  MountainCar env;
+  CHECK_THROWS_WITH(env.set_state(-1.3, 0.0), Catch::Contains("position") && Catch::Contains("got -1.3"));
+  CHECK_THROWS_AS(env.set_state(std::nextafter(0.6, 1.0), 0.0), dial::InvalidArgument);
+  CHECK_THROWS_WITH(env.set_state(0.0, 0.08), Catch::Contains("velocity") && Catch::Contains("got 0.08"));
+  CHECK_THROWS_AS(env.set_state(0.0, std::nextafter(-0.07, -1.0)), dial::InvalidArgument);
+  // The bounds themselves stay allowed.
+  CHECK_NOTHROW(env.set_state(-1.2, -0.07));
+  CHECK_NOTHROW(env.set_state(0.6, 0.07));
+  CHECK(env.observation() == MountainCar::Observation(0.6, 0.07));
+}
+
 TEST_CASE("environments: primary dimensions follow DESIGN 4.6", "[envs]") {
   const auto mc = MountainCar().primary_dimensions();
   CHECK(mc[0].bins == 24);

@@ -128,6 +128,11 @@ class MountainCar {
   void set_state(double position, double velocity) {
     require_finite("MountainCar position", position);
     require_finite("MountainCar velocity", velocity);
+    // step() keeps the car on the track and under the speed limit; a state outside them could never be reached.
+    require_in_closed("MountainCar::set_state position (track [min_position, max_position])", position,
+                      params_.min_position, params_.max_position);
+    require_in_closed("MountainCar::set_state velocity ([-max_speed, max_speed])", velocity, -params_.max_speed,
+                      params_.max_speed);
     position_ = position;
     velocity_ = velocity;
     at_goal_ = false;
