@@ -1190,17 +1190,17 @@ TEST_CASE("RowNormalization::apply checks its own fields", "[algorithms]") {
   // A NaN entry failed both clip compares and was written back as NaN; an infinite one was clipped silently.
   r(1, 1) = NAN;
   CHECK_THROWS_AS(n.apply(r), dial::InvalidArgument);
-  CHECK_THROWS_WITH(n.apply(r), Catch::Contains("row 1") && Catch::Contains("column 1") && Catch::Contains("nan"));
+  CHECK_THROWS_WITH(n.apply(r), Catch::Contains("apply rows") && Catch::Contains("nan at (1, 1)"));
   CHECK(std::isnan(r(1, 1)));
   r(1, 1) = 1.0;
   r(2, 0) = -INFINITY;
-  CHECK_THROWS_WITH(n.apply(r), Catch::Contains("row 2") && Catch::Contains("column 0") && Catch::Contains("-inf"));
+  CHECK_THROWS_WITH(n.apply(r), Catch::Contains("-inf at (2, 0)"));
   r(2, 0) = 1.0;
   CHECK(r == Matrix::Ones(3, 2));  // the failed calls changed nothing
   Matrix one_column = Matrix::Ones(3, 1);
   one_column(2, 0) = NAN;
   n.identity(1);
-  CHECK_THROWS_WITH(n.apply(one_column), Catch::Contains("row 2") && Catch::Contains("column 0"));
+  CHECK_THROWS_WITH(n.apply(one_column), Catch::Contains("nan at index 2"));
 }
 
 TEST_CASE("SafeTL checks its normalisation, its demonstrations and init() before policy()", "[algorithms]") {

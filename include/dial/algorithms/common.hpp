@@ -208,20 +208,13 @@ struct RowNormalization {
     }
     require(std::isfinite(clip) && clip > 0.0, "RowNormalization clip must be positive and finite, got ", clip);
   }
-  /// Normalises `rows` in place (validate() first). Throws InvalidArgument naming the row and column of the first
-  /// NaN or infinite entry (a NaN would pass both clip compares) and then changes nothing. Allocation-free when
-  /// every entry is finite.
+  /// Normalises `rows` in place (validate() first). Throws InvalidArgument naming the first NaN or infinite entry
+  /// ("at (row, column)", "at index row" for one column; a NaN would pass both clip compares) and then changes
+  /// nothing. Allocation-free when every entry is finite.
   void apply(MatrixRef rows) const {
     validate();
     require_dimension("RowNormalization rows", rows.cols(), mean.size());
-    if (!rows.allFinite()) {
-      for (Index i = 0; i < rows.rows(); ++i) {
-        for (Index j = 0; j < rows.cols(); ++j) {
-          require(std::isfinite(rows(i, j)), "RowNormalization::apply rows: row ", i, " column ", j,
-                  " must be finite, got ", rows(i, j));
-        }
-      }
-    }
+    require_all_finite("RowNormalization::apply rows", rows);
     for (Index i = 0; i < rows.rows(); ++i) {
       for (Index j = 0; j < rows.cols(); ++j) {
         const double z = (rows(i, j) - mean(j)) / scale(j);
