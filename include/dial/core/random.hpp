@@ -80,7 +80,7 @@ class Generator {
     if (!(width >= 0.0 && width <= std::numeric_limits<double>::max())) [[unlikely]] {
       detail::bad_uniform_range(low, high);
     }
-    return low + (high - low) * uniform();
+    return low + width * uniform();
   }
 
   /// Uniform integer in [0, n), unbiased (Lemire's multiply-and-reject). Requires n > 0.
