@@ -70,10 +70,10 @@ concept OutputCachingConstraint =
 /// them feasible. With rows > 0, every epoch draws candidates, each an expert row (in the normalised space of
 /// the constraint's input) with sigma * N(0, I) added to its observation columns (the action of a state_action
 /// row is kept), and keeps the first `rows` candidates farther than `radius` from every expert row in those
-/// columns (at most 50 * rows draws). Each inverse step then ascends weight * mean log(1 - Gamma) over them too
-/// (the constraint's six-argument inverse_step). Not in the paper: off by default. Each chunk of 64 candidates
-/// costs one product with the expert rows (N_E rows x the observation columns), in blocks of 4096 rows; the
-/// buffers are sized in init().
+/// columns (drawn in chunks of 64 until rows are kept or 50 * rows are reached). Each inverse step then
+/// ascends weight * mean log(1 - Gamma) over them too (the constraint's six-argument inverse_step). Not in the
+/// paper: off by default. Each chunk of 64 candidates costs one product with the expert rows (N_E rows x the
+/// observation columns), in blocks of 4096 rows; the buffers are sized in init().
 struct NegativeRowsConfig {
   Index rows = 0;        ///< negatives per epoch (0: none, Eq. 7 alone)
   double sigma = 1.0;    ///< standard deviation of the perturbation, in units of the experts' standard deviation
