@@ -343,7 +343,7 @@ struct Progress {
   double kappa = 0.0;
   double damped_kappa = 0.0;
   double entropy = 0.0;               ///< IW k-NN state entropy at the first gradient step (SafeIL / experts)
-  double kl = 0.0;                    ///< k-NN KL at the last gradient step
+  double kl = 0.0;                    ///< k-NN KL at the last gradient step (SafeIL, experts); PPO's approx_kl else
   Index policy_steps = 0;             ///< gradient steps that updated the policy (the trust region stops the rest)
   double lambda = 0.0;                ///< last risk level used
   double expert_feasibility = 0.0;    ///< mean Gamma on expert rows (SafeIL)

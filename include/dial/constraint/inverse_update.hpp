@@ -327,8 +327,9 @@ class LearnedConstraint {
 
   /// One complete inverse step (Eq. 7 + the model's regulariser), what the drivers call G times per epoch:
   ///   zero the gradient; Gamma and Gamma_old (the snapshot) on the nominal rows; per-trajectory importance
-  ///   weights in log space (importance_weights); if forward_kl > forward_kl_bound or backward_kl >
-  ///   backward_kl_bound, stop early: no step, stats.early_stopped = true; otherwise ascend
+  ///   weights in log space (importance_weights); if the early-stop estimates (forward_kl_normalized and
+  ///   backward_kl_normalized with shift_invariant_kl, ICRL's forward_kl and backward_kl without) exceed
+  ///   forward_kl_bound or backward_kl_bound, stop early: no step, stats.early_stopped = true; otherwise ascend
   ///     J = (1/N_E) sum_expert log cG - (1/N) sum_nominal w_traj(row) log cG - regulariser
   ///   with cG = clip(Gamma^lambda, floor, 1), N_E / N the expert / nominal row counts, by one Adam step.
   /// `nominal_trajectories` tile the nominal rows (e.g. RolloutBuffer::trajectories()).

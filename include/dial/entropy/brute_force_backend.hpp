@@ -15,7 +15,8 @@
 
 namespace dial::entropy {
 
-/// Tuning of the brute-force search; the defaults were measured on the benchmark machine (docs/performance.md).
+/// Tuning of the brute-force search. docs/performance.md ("entropy") times the defaults; no sweep of them is
+/// recorded there.
 struct BruteForceConfig {
   Index row_block = 128;     ///< rows of one GEMM block
   Index column_block = 1024; ///< columns of one GEMM block (row_block x column_block floats stay in L2)

@@ -22,7 +22,8 @@ namespace dial::entropy {
 struct KnnEntropyConfig {
   int k = 4;  ///< neighbours (paper appendix, unified hyperparameters: k = 4)
   KnnBackend backend = KnnBackend::automatic;
-  /// With `automatic`, dimensions >= this use the brute force, lower ones the KD-tree (docs/performance.md).
+  /// With `automatic`, dimensions >= this use the brute force, lower ones the KD-tree unless k > kKdTreeMaxK (63),
+  /// which also takes the brute force (docs/entropy.md).
   Index brute_force_min_dimension = 10;
   /// Radii below this are raised to it (repeated states would give ln 0). 0 selects 1e-10 times the largest
   /// coordinate extent of the batch (or the smallest normal double when all points coincide).

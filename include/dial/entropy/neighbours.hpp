@@ -14,7 +14,8 @@ namespace dial::entropy {
 
 /// Which neighbour search `KnnEntropy::prepare` runs.
 enum class KnnBackend {
-  automatic,    ///< KD-tree below `KnnEntropyConfig::brute_force_min_dimension`, brute force from there on
+  /// KD-tree below `KnnEntropyConfig::brute_force_min_dimension` when k <= kKdTreeMaxK (63), brute force otherwise
+  automatic,
   kd_tree,      ///< nanoflann KD-tree (exact; fast in low dimension)
   brute_force,  ///< blocked GEMM screening in float + exact double re-check (exact; fast in high dimension)
 };

@@ -34,8 +34,9 @@ using BoostPolicy = boost::math::policies::policy<
 namespace detail {
 
 /// Runs a Boost call and rethrows anything it raises as dial::Error: std::domain_error (an argument outside the
-/// function's domain) as InvalidArgument, everything else (overflow, pole, evaluation or rounding error) as
-/// NumericalError; a dial::Error passes through unchanged. `describe` builds the message (function name and
+/// function's domain; Boost raises pole and indeterminate-result errors as std::domain_error too) as
+/// InvalidArgument, everything else (overflow, evaluation or rounding error) as NumericalError; a dial::Error
+/// passes through unchanged. `describe` builds the message (function name and
 /// arguments) only on that cold path.
 template <class Call, class Describe>
 auto guarded(Call&& call, Describe&& describe) -> decltype(call()) {
@@ -117,9 +118,9 @@ inline void require_unit(std::string_view function, std::string_view name, doubl
                          [&] { return message("dial::math::lgamma(x=", x, ")"); });
 }
 
-/// ln B(a, b) = ln Gamma(a) + ln Gamma(b) - ln Gamma(a + b) for a, b > 0. Where B(a, b) is a normal double it
-/// is taken from Boost's beta (Lanczos, a few ulp); otherwise from the three log-gammas, whose absolute error
-/// then grows like eps * ln Gamma(a + b).
+/// ln B(a, b) = ln Gamma(a) + ln Gamma(b) - ln Gamma(a + b) for a, b > 0. Where a, b > 1e-300 and
+/// 1e-290 < B(a, b) < 1e290 it is taken from Boost's beta (Lanczos, a few ulp); otherwise from the three
+/// log-gammas, whose absolute error then grows like eps * ln Gamma(a + b).
 [[nodiscard]] inline double lbeta(double a, double b) {
   detail::require_shape("lbeta", "a", a);
   detail::require_shape("lbeta", "b", b);

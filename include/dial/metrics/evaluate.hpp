@@ -51,7 +51,8 @@ template <Policy P>
 /// Runs `episodes` episodes of `env`, each from env.reset(gen) until the step is terminated or truncated (or
 /// max_episode_steps() steps, counted as truncated), choosing actions with `act`. Returns one EpisodeStats per
 /// episode. The generator is used in sequence, so the same seed gives the same episodes. Apart from what the
-/// environment and the callable do themselves, the loop allocates only once per call, never per step.
+/// environment and the callable do themselves, it allocates only before the first episode (the result vector,
+/// the SE histogram, a dynamic-size action), never per episode or step.
 /// Throws NumericalError naming the episode and step for a non-finite reward or cost, DimensionError when a
 /// step's cost vector does not have constraint_count() entries.
 template <Environment Env, class F>

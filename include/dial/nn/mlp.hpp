@@ -175,7 +175,8 @@ class MlpWorkspace {
     require(configured(), "MlpWorkspace::output on a workspace that was never configured");
     return layer(Index(layers_.size()) - 1);
   }
-  /// d loss / d input of the last backward pass that asked for it (batch() x input_dim).
+  /// d loss / d input (batch() x input_dim), valid only after a backward pass that asked for it
+  /// (input_gradient = true) and before the next forward or backward pass.
   [[nodiscard]] Eigen::Map<const MatrixS> input_gradient() const {
     require(configured(), "MlpWorkspace::input_gradient on a workspace that was never configured");
     return Eigen::Map<const MatrixS>(delta_[input_gradient_slot_].data(), batch_, layers_.front().cols());

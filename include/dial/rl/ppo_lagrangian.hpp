@@ -218,14 +218,17 @@ class ObservationNormalizer {
 /// learner trains on the environment's true cost (experts, the acceptance runs) or on a learned cost
 /// 1 - Gamma (SafeIL / SafeTL), with the task reward or, for a reward-free task, use_reward_advantages = false.
 ///
-/// update() runs, in order: observation statistics; values and bootstrap values; GAE for both signals;
-/// the safety weight (from normalized_discounted_cost of the cost signal); old log-probabilities; then `epochs`
-/// passes over shuffled minibatches, each an Adam step of the policy on the PPO-Lagrangian surrogate (+ entropy
-/// bonus + an optional extra per-row coefficient on log pi) and an Adam step of each critic on 0.5 (V - R)^2.
+/// update() runs, in order: observation statistics; values and bootstrap values; GAE for both signals; old
+/// log-probabilities (these four are prepare()); the safety weight (from normalized_discounted_cost of the cost
+/// signal); then `epochs` passes over shuffled minibatches, each an Adam step of the policy on the
+/// PPO-Lagrangian surrogate (+ entropy bonus + an optional extra per-row coefficient on log pi) and an Adam step
+/// of each critic on 0.5 (V - R)^2.
 /// The pieces are public (prepare(), the advantage vectors, run_epochs()) so a driver can compose them, e.g.
 /// update kappa several times per batch or add the TASE gradient through `extra_log_prob_coef`.
-/// Allocation: the epochs (minibatch gathering, forward, backward, clipping, Adam) never allocate; prepare()
-/// allocates only when the batch grows beyond every earlier one (plus two small vectors for the statistics).
+/// Allocation: the epochs (minibatch gathering, forward, backward, clipping, Adam) never allocate. prepare()
+/// resizes its per-row vectors when the batch's row count changes and its two per-trajectory bootstrap vectors
+/// when the trajectory count does (it varies where episodes end early), grows the minibatch buffers
+/// when a batch needs larger ones than before, and allocates two small vectors for the statistics.
 /// Threads: with dial::set_threads(n > 1), the policy's and the critics' steps of each minibatch run as the tasks
 /// of one dial::parallel_for, with the same bits as on one thread. A task that throws does not stop the others;
 /// the first exception is rethrown after the minibatch (on one thread: the first in policy, critics order).
