@@ -658,7 +658,7 @@ class MerlIL {
     p.constraint_updates = r.reward_updates;
     forward_.fill(p, stats);
     p.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-    p.steps_per_second = static_cast<double>(forward_.rows_per_epoch) / p.seconds;
+    p.steps_per_second = p.seconds > 0.0 ? static_cast<double>(forward_.rows_per_epoch) / p.seconds : 0.0;
     history_.push_back(p);
     reward_history_.push_back(r);
     return p;
@@ -805,7 +805,7 @@ class MerlTL {
     p.done = done();
     forward_.fill(p, stats);
     p.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-    p.steps_per_second = static_cast<double>(forward_.rows_per_epoch) / p.seconds;
+    p.steps_per_second = p.seconds > 0.0 ? static_cast<double>(forward_.rows_per_epoch) / p.seconds : 0.0;
     history_.push_back(p);
     learned_reward_.push_back(learned_.mean());
     return p;
