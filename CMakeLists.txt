@@ -7,7 +7,7 @@ option(DIAL_BUILD_EXAMPLES "Build dial's example programs" ${PROJECT_IS_TOP_LEVE
 option(DIAL_BUILD_BENCHMARKS "Build dial's benchmarks (needs Google Benchmark)" ${PROJECT_IS_TOP_LEVEL})
 option(DIAL_HEADER_CHECK "Compile every public header on its own (part of the tests)" ON)
 option(DIAL_WERROR "Treat compiler warnings as errors in dial's own targets" OFF)
-option(DIAL_NATIVE_ARCH "Compile dial's own programs with -march=native (benchmarks, examples)" OFF)
+option(DIAL_NATIVE_ARCH "Compile dial's own targets with -march=native (tests, examples, benchmarks)" OFF)
 option(DIAL_SKIP_HEAVY_TESTS "Skip tests tagged [heavy] (used for the sanitizer build)" OFF)
 
 list(APPEND CMAKE_MODULE_PATH "${CMAKE_CURRENT_SOURCE_DIR}/cmake")
@@ -46,7 +46,7 @@ target_compile_options(dial_warnings INTERFACE -Wall -Wextra -Wpedantic $<$<BOOL
                                                # bug 105593; partial packet loads of small fixed-size vectors).
                                                # Only the -march=native build sees them; the default build keeps
                                                # every warning.
-                                               $<$<BOOL:${DIAL_NATIVE_ARCH}>:-Wno-maybe-uninitialized>
+                                               $<$<AND:$<BOOL:${DIAL_NATIVE_ARCH}>,$<CXX_COMPILER_ID:GNU>>:-Wno-maybe-uninitialized>
                                                $<$<AND:$<BOOL:${DIAL_NATIVE_ARCH}>,$<CXX_COMPILER_ID:GNU>>:-Wno-uninitialized>
                                                $<$<AND:$<BOOL:${DIAL_NATIVE_ARCH}>,$<CXX_COMPILER_ID:GNU>>:-Wno-array-bounds>)
 
