@@ -1,5 +1,6 @@
 // dial umbrella header: every public header that needs only the required dependencies (Eigen, Boost.Math, nanoflann).
-// Reference: DESIGN.md section 2. Opt-in headers (MuJoCo, HDF5, stb) are included separately.
+// Reference: DESIGN.md section 2. Opt-in headers (MuJoCo, HDF5, stb: envs/point_goal.hpp, io/demonstrations.hpp,
+// io/png.hpp, io/point_goal_render.hpp, envs/intersection/render_png.hpp) are included separately.
 #pragma once
 
 #include "dial/version.hpp"
@@ -15,6 +16,7 @@
 #include "dial/concepts.hpp"
 
 #include "dial/math/beta.hpp"
+#include "dial/math/beta_sampling.hpp"
 #include "dial/math/special.hpp"
 
 #include "dial/entropy/knn_entropy.hpp"
@@ -43,6 +45,8 @@
 #include "dial/envs/cart_pole.hpp"
 #include "dial/envs/cart_pole_features.hpp"
 #include "dial/envs/common.hpp"
+#include "dial/envs/intersection/intersection.hpp"
+#include "dial/envs/intersection/render.hpp"
 #include "dial/envs/mountain_car.hpp"
 
 #include "dial/metrics/evaluate.hpp"

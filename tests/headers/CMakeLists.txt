@@ -1,6 +1,9 @@
 # Every public header compiles on its own: one generated translation unit per header, the header included first.
 # A header that needs an optional dependency says so on a line "// dial-requires: <name>" (name in
 # mujoco, hdf5, stb); it is checked only when that dependency was found.
+add_test(NAME "headers: dial.hpp includes every header without a dial-requires line"
+         COMMAND ${CMAKE_COMMAND} -DINCLUDE_DIR=${PROJECT_SOURCE_DIR}/include
+                 -P ${CMAKE_CURRENT_SOURCE_DIR}/umbrella_test.cmake)
 if(NOT DIAL_HEADER_CHECK)
   return()
 endif()
