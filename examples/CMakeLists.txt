@@ -7,6 +7,13 @@ endfunction()
 
 dial_add_example(bring-your-own-env SOURCES bring_your_own_env.cpp)
 dial_add_example(dial-rollouts SOURCES rollouts.cpp)
+if(DIAL_BUILD_TESTS)
+  # Bad flag values are rejected naming flag and value; a two-episode run works (under a second).
+  add_test(NAME "dial-rollouts: bad flag values are rejected, a small run works"
+           COMMAND ${CMAKE_COMMAND} -DPROGRAM=$<TARGET_FILE:dial-rollouts>
+                   -P ${CMAKE_CURRENT_SOURCE_DIR}/rollouts_test.cmake)
+  set_tests_properties("dial-rollouts: bad flag values are rejected, a small run works" PROPERTIES TIMEOUT 120)
+endif()
 
 # Larger programs live in their own folders with their own CMakeLists.txt.
 file(GLOB dial_example_dirs LIST_DIRECTORIES true RELATIVE ${CMAKE_CURRENT_SOURCE_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/*)

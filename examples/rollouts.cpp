@@ -3,10 +3,12 @@
 #include <dial/dial.hpp>
 
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
-#include <cstdlib>
-#include <cstring>
+#include <exception>
 #include <string>
+
+#include "parse_number.hpp"
 
 namespace {
 
@@ -53,13 +55,6 @@ Action uniform_action(dial::Generator& gen) {
   return a;
 }
 
-int parse_int(const char* flag, const char* value) {
-  char* end = nullptr;
-  const long v = std::strtol(value, &end, 10);
-  if (end == value || *end != '\0' || v < 0) throw dial::InvalidArgument(dial::message(flag, ": expected a non-negative integer, got '", value, "'"));
-  return static_cast<int>(v);
-}
-
 }  // namespace
 
 int main(int argc, char** argv) try {
@@ -75,10 +70,10 @@ int main(int argc, char** argv) try {
     }
     if (i + 1 >= argc) throw dial::InvalidArgument(dial::message(arg, " needs a value"));
     if (arg == "--episodes") {
-      episodes = parse_int("--episodes", argv[++i]);
+      episodes = dial_examples::parse_number<int>("--episodes", argv[++i]);
       dial::require(episodes > 0, "--episodes must be positive, got ", episodes);
     } else if (arg == "--seed") {
-      seed = static_cast<std::uint64_t>(parse_int("--seed", argv[++i]));
+      seed = dial_examples::parse_number<std::uint64_t>("--seed", argv[++i]);
     } else {
       throw dial::InvalidArgument(dial::message("unknown flag '", arg, "' (see --help)"));
     }
@@ -138,6 +133,9 @@ int main(int argc, char** argv) try {
   }
   return 0;
 } catch (const dial::Error& e) {
+  std::fprintf(stderr, "dial-rollouts: %s\n", e.what());
+  return 2;
+} catch (const std::exception& e) {  // from the standard library (memory): no crash either
   std::fprintf(stderr, "dial-rollouts: %s\n", e.what());
   return 2;
 }
