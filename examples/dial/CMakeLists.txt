@@ -23,7 +23,8 @@ if(DIAL_HAVE_CLI11 AND DIAL_HAVE_HDF5)
                      -DWORK=${CMAKE_CURRENT_BINARY_DIR}/expert-batch-test
                      -P ${CMAKE_CURRENT_SOURCE_DIR}/expert_batch_test.cmake)
     set_tests_properties("dial programs: --expert-batch reaches the inverse step" PROPERTIES TIMEOUT 300)
-    # --risk-grid: candidates on the tuning seed, the choice, and the final run as --risk-level (about 40 s).
+    # --risk-grid: candidates on the tuning seed, the choice, and the final run as --risk-level; a huge
+    # --tl-snapshots (about 45 s).
     add_test(NAME "dial programs: --risk-grid chooses safe TL's lambda on the tuning seed"
              COMMAND ${CMAKE_COMMAND} -DPROGRAM=$<TARGET_FILE:dial-mountain-car>
                      -DWORK=${CMAKE_CURRENT_BINARY_DIR}/risk-grid-test

@@ -218,12 +218,15 @@ class RecordingEnv {
 };
 
 /// Whether epoch `epoch` (1-based) of `epochs` is one of `k` evenly spaced snapshot epochs ceil(i epochs / k),
-/// i = 1..k (the last epoch always; every epoch when k >= epochs).
+/// i = 1..k (the last epoch always; every epoch when k >= epochs). Constant time for every k (a huge --tl-snapshots
+/// once looped k times per epoch): epoch e is ceil(i epochs / k) for some i in 1..k exactly when
+/// floor(e k / epochs) > floor((e - 1) k / epochs), evaluated in 128 bits so that no product overflows.
 inline bool snapshot_epoch(std::int64_t epoch, std::int64_t epochs, std::int64_t k) {
-  for (std::int64_t i = 1; i <= k; ++i) {
-    if ((i * epochs + k - 1) / k == epoch) return true;
-  }
-  return false;
+  if (k < 1 || epoch < 1 || epoch > epochs) return false;
+  if (k >= epochs) return true;  // every epoch
+  using Wide = dial::detail::uint128;
+  const auto e = static_cast<Wide>(epoch), n = static_cast<Wide>(epochs), kk = static_cast<Wide>(k);
+  return e * kk / n > (e - 1) * kk / n;
 }
 
 /// One evaluation: RR, CR, CV, SE over `episodes` episodes and the visitation histogram of all of them.
@@ -982,7 +985,9 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
         std::int64_t epochs = 0;  // known after the first epoch (every epoch collects the same number of rows)
         run_driver(tl, out / "tl", "tl", false, start, [&](const alg::Progress& p) {
           if (o.tl_snapshots > 0) {
-            if (epochs == 0) epochs = (p.total_steps + p.environment_steps - 1) / p.environment_steps;
+            if (epochs == 0) {  // ceil(total / per epoch), without the overflow of total + per epoch - 1
+              epochs = p.total_steps / p.environment_steps + (p.total_steps % p.environment_steps != 0 ? 1 : 0);
+            }
             if (snapshot_epoch(p.epoch, epochs, o.tl_snapshots)) {
               write_visitation(out / "tl" / ("visitation_step" + std::to_string(p.environment_steps)),
                                recorder->histogram);

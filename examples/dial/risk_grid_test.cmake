@@ -3,6 +3,7 @@
 # each candidate's curve under tl/risk_grid/lambda<value>/ and the search into tl/metrics.json, then trains the
 # chosen lambda on --seed. The candidates touch none of the run's random streams: a one-value grid writes the
 # same tl/policy.bin as a run with --risk-level set to that value.
+# At the end: a --tl-snapshots far beyond the number of epochs snapshots every epoch, without delay.
 file(REMOVE_RECURSE "${WORK}")
 set(tiny --seed 1 --eval-episodes 1 --quiet --out "${WORK}")
 
@@ -57,3 +58,13 @@ file(SHA256 "${WORK}/tl/policy.bin" level_policy)
 if(NOT grid_policy STREQUAL level_policy)
   message(FATAL_ERROR "--risk-grid 0.7 and --risk-level 0.7 trained different tl policies")
 endif()
+
+# --tl-snapshots beyond the number of epochs means every epoch, at once for any value: the largest one (which once
+# looped 2^63 times per epoch and overflowed i * epochs) snapshots both epochs of a 16,000-step run.
+dial_expect_success(output "the tl stage with --tl-snapshots 9223372036854775807 failed"
+                    "${PROGRAM}" --stage tl --tl-steps 16000 --tl-snapshots 9223372036854775807 ${tiny})
+foreach(steps 8000 16000)
+  if(NOT EXISTS "${WORK}/tl/visitation_step${steps}.csv")
+    message(FATAL_ERROR "--tl-snapshots 9223372036854775807 wrote no snapshot after ${steps} steps")
+  endif()
+endforeach()
