@@ -46,8 +46,49 @@ reject(--seed -1 "--seed: '-1' is not a whole number in \\[0, 184467440737095516
 reject(--il-steps 99999999999999999999
        "--il-steps: '99999999999999999999' is not a whole number in \\[-9223372036854775808, 9223372036854775807")
 reject(--tuning-seed 18446744073709551616 "--tuning-seed: '18446744073709551616' is not a whole number")
-if(NOT rejected EQUAL 25)
-  message(FATAL_ERROR "${rejected} flag cases ran, not 25")
+# 20 x --expert-demos is the expert stage's episode limit: it must not overflow.
+reject(--expert-demos 9223372036854775807
+       "--expert-demos must be at most 461168601842738790, got 9223372036854775807")
+# --expert-quantile is q of --learned-budget expert_quantile only (run: the default expert_relative).
+reject(--expert-quantile 0.3
+       "--expert-quantile applies to --learned-budget expert_quantile only, got --learned-budget expert_relative")
+if(NOT rejected EQUAL 27)
+  message(FATAL_ERROR "${rejected} flag cases ran, not 27")
+endif()
+
+# An explicitly empty value once silently meant the default. An empty argument does not survive a CMake list, so
+# these call execute_process themselves; --stage eval, which trains nothing, would fail differently if accepted.
+file(MAKE_DIRECTORY "${WORK}")
+foreach(case "--out|--out '' names no folder" "--demonstrations|--demonstrations '' names no file")
+  string(REGEX MATCH "^([^|]*)[|](.*)$" _ "${case}")
+  execute_process(COMMAND "${PROGRAM}" --stage eval --seed 1 --quiet ${CMAKE_MATCH_1} "" OUTPUT_VARIABLE output
+                  ERROR_VARIABLE errors RESULT_VARIABLE rc WORKING_DIRECTORY "${WORK}")
+  message(STATUS "${PROGRAM} --stage eval --seed 1 --quiet ${CMAKE_MATCH_1} '' -> ${rc}\n${output}${errors}")
+  if(rc EQUAL 0 OR NOT "${output}${errors}" MATCHES "${CMAKE_MATCH_2}")
+    message(FATAL_ERROR "an empty ${CMAKE_MATCH_1} was not rejected (exit ${rc})")
+  endif()
+endforeach()
+dial_expect_failure("--expert-quantile applies to --learned-budget expert_quantile only, got --learned-budget absolute"
+                    "--expert-quantile with --learned-budget absolute" "${PROGRAM}" ${run} --learned-budget absolute
+                    --expert-quantile 0.3)
+
+# The flags of the learned constraint and its budget with --method merl (checked, then ignored, before).
+set(merl_cases 0)
+foreach(case "--constraint-input|state" "--constraint-columns|0" "--learned-budget|expert_relative"
+             "--expert-quantile|0.5" "--negatives|4" "--negative-sigma|2" "--negative-radius|1" "--negative-weight|2"
+             "--constraint-average|0.5" "--il-statistic|cost_return" "--tl-statistic|normalized_discounted"
+             "--risk-level|0.5")
+  string(REGEX MATCH "^([^|]*)[|](.*)$" _ "${case}")
+  dial_expect_failure("${CMAKE_MATCH_1} applies to --method dial and mecl only, got --method merl"
+                      "${CMAKE_MATCH_1} with --method merl" "${PROGRAM}" ${run} --method merl ${CMAKE_MATCH_1}
+                      ${CMAKE_MATCH_2})
+  if(EXISTS "${WORK}/expert")
+    message(FATAL_ERROR "${CMAKE_MATCH_1} with --method merl was rejected only after the expert stage had started")
+  endif()
+  math(EXPR merl_cases "${merl_cases} + 1")
+endforeach()
+if(NOT merl_cases EQUAL 12)
+  message(FATAL_ERROR "${merl_cases} --method merl cases ran, not 12")
 endif()
 
 # A dial-only flag with another method.

@@ -692,7 +692,9 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
   app.add_option("--il-steps", o.il_steps, "safe IL steps (default: the preset)")->check(whole_number<std::int64_t>());
   app.add_option("--tl-steps", o.tl_steps, "safe TL steps (default: the preset)")->check(whole_number<std::int64_t>());
   app.add_option("--risk-level", o.risk_level, "lambda of the frozen constraint in safe TL (default: the preset)");
-  app.add_option("--demos", o.demos, "demonstrations used by safe IL")
+  app.add_option("--demos", o.demos,
+                 "demonstrations (the first of the file) that il learns from and, with dial and mecl, tl takes its "
+                 "budget reference (and --risk-grid's) from; the rest are held out")
       ->check(whole_number<Index>())
       ->capture_default_str();
   app.add_option("--expert-demos", o.expert_demos, "demonstrations the expert stage writes")
@@ -709,7 +711,9 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
                  "threads of the large matrix products (dial::set_threads); the outputs are the same for every value")
       ->check(whole_number<int>())
       ->capture_default_str();
-  app.add_option("--demonstrations", o.demonstrations, "il: demonstration file (default: <out>/expert/demonstrations.h5)");
+  app.add_option("--demonstrations", o.demonstrations,
+                 "il, and tl with dial and mecl (the budget reference): demonstration file (default: "
+                 "<out>/expert/demonstrations.h5)");
   app.add_option("--constraint-lr", o.constraint_lr, "il: Adam learning rate of the constraint (default: eta_C = 1e-2)");
   app.add_option("--constraint-kl-bound", o.constraint_kl_bound,
                  "il: bound of both early-stop KL estimates of the inverse step (default: ICRL's 10)");
@@ -738,7 +742,8 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
                  "il, tl (dial, mecl): what d bounds (expert_relative | expert_quantile | absolute)")
       ->check(CLI::IsMember({"expert_relative", "expert_quantile", "absolute"}))
       ->capture_default_str();
-  app.add_option("--expert-quantile", o.expert_quantile, "il, tl: q of --learned-budget expert_quantile, in [0, 1)")
+  app.add_option("--expert-quantile", o.expert_quantile,
+                 "il, tl (dial, mecl): q of --learned-budget expert_quantile (only with it), in [0, 1)")
       ->capture_default_str();
   app.add_option("--negatives", o.negatives,
                  "il (dial, mecl): negative rows per epoch drawn away from the demonstrations (default: 0, none)")
@@ -773,11 +778,20 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
   }
 
   try {
+    // An explicitly empty value is not the default: leave the flag out for that.
+    dial::require(app.count("--out") == 0 || !o.out.empty(),
+                  "--out '' names no folder (leave --out out for dial_out/<program>/seed<seed>)");
+    dial::require(app.count("--demonstrations") == 0 || !o.demonstrations.empty(),
+                  "--demonstrations '' names no file (leave --demonstrations out for <out>/expert/demonstrations.h5)");
     dial::require(o.demos > 0, "--demos must be positive, got ", o.demos);
     dial::require(o.expert_quantile >= 0.0 && o.expert_quantile < 1.0, "--expert-quantile must lie in [0, 1), got ",
                   o.expert_quantile);
     dial::require(o.expert_demos >= o.demos, "--expert-demos (", o.expert_demos, ") must be at least --demos (", o.demos,
                   ")");
+    // The expert stage tries up to 20 episodes per demonstration: 20 --expert-demos must stay within an Index.
+    constexpr Index kMaxExpertDemos = std::numeric_limits<Index>::max() / 20;
+    dial::require(o.expert_demos <= kMaxExpertDemos, "--expert-demos must be at most ", kMaxExpertDemos, ", got ",
+                  o.expert_demos);
     dial::require(o.eval_episodes > 0, "--eval-episodes must be positive, got ", o.eval_episodes);
     dial::require(o.check_every > 0, "--check-every must be positive, got ", o.check_every);
     dial::require(o.threads >= 1, "--threads must be at least 1, got ", o.threads);
@@ -795,6 +809,19 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
                     o.method);
     }
     if (o.expert_batch) dial::require_non_negative("--expert-batch", *o.expert_batch);
+    // Flags of the learned constraint and its budget, which MERL (a learned reward, no cost term) has not: given
+    // with --method merl, they would be checked and then ignored.
+    if (o.method == "merl") {
+      for (const char* flag :
+           {"--constraint-input", "--constraint-columns", "--learned-budget", "--expert-quantile", "--negatives",
+            "--negative-sigma", "--negative-radius", "--negative-weight", "--constraint-average", "--il-statistic",
+            "--tl-statistic", "--risk-level"}) {
+        dial::require(app.count(flag) == 0, flag, " applies to --method dial and mecl only, got --method merl");
+      }
+    }
+    dial::require(app.count("--expert-quantile") == 0 || o.learned_budget == "expert_quantile",
+                  "--expert-quantile applies to --learned-budget expert_quantile only, got --learned-budget ",
+                  o.learned_budget);
     const alg::SafeILConfig il_flags = il_negative_flags(o, alg::safe_il_config(preset));  // validates the flags
     const std::vector<Index> constraint_columns = parse_constraint_columns(o.constraint_columns);
     alg::check_constraint_columns(constraint_columns, task.exploration.observation_dim(), "--constraint-columns");
