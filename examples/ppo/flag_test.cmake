@@ -15,9 +15,19 @@ set(cases
     "--kappa-lr|x|--kappa-lr: 'x' is not a number"
     "--kappa-lr|0|--kappa-lr must be positive and finite, got 0"
     "--seeds|0|--seeds must be positive, got 0"
-    "--first-seed|-2|--first-seed: '-2' is not a whole number")
+    "--first-seed|-2|--first-seed: '-2' is not a whole number"
+    "--shaping|-1|--shaping must be non-negative and finite, got -1")
 foreach(case IN LISTS cases)
   string(REGEX MATCH "^([^|]*)[|]([^|]*)[|](.*)$" _ "${case}")
   dial_expect_failure("${CMAKE_MATCH_3}" "${CMAKE_MATCH_1} ${CMAKE_MATCH_2}" "${PROGRAM}" --steps 4000
                       ${CMAKE_MATCH_1} ${CMAKE_MATCH_2})
+endforeach()
+
+# A flag of the other environment (CartPole is the default --env): once misapplied (--shaping on the cart's state,
+# printed as energy shaping) or ignored (--raw-angle with MountainCar).
+foreach(case "--shaping;1e5|--shaping applies to --env mountaincar only, got --env cartpole"
+             "--energy-gain|--energy-gain applies to --env mountaincar only, got --env cartpole"
+             "--env;mountaincar;--raw-angle|--raw-angle applies to --env cartpole only, got --env mountaincar")
+  string(REGEX MATCH "^([^|]*)[|](.*)$" _ "${case}")
+  dial_expect_failure("${CMAKE_MATCH_2}" "${CMAKE_MATCH_1}" "${PROGRAM}" --steps 4000 ${CMAKE_MATCH_1})
 endforeach()

@@ -65,16 +65,16 @@ void usage() {
       "  --initial-std s              initial policy std relative to the action half-width (default 0.5 / 0.5)\n"
       "  --entropy-coef b             action-entropy bonus (default 0 / 0.01)\n"
       "  --output-gain g              gain of the policy's last layer at init (default 0.01 / 1.0)\n"
-      "  --shaping k                  MountainCar: potential-based shaping with k x mechanical energy\n"
+      "  --shaping k                  MountainCar only: potential-based shaping with k x mechanical energy\n"
       "                               (default 1e5; 0 off)\n"
-      "  --energy-gain                MountainCar: shape with Phi(s') - Phi(s) (not policy-invariant) instead\n"
+      "  --energy-gain                MountainCar only: shape with Phi(s') - Phi(s) (not policy-invariant) instead\n"
       "                               of the potential-based gamma Phi(s') - Phi(s)\n"
       "  --kl-per-minibatch           also stop an update at the first minibatch whose KL exceeds target_kl\n"
       "  --kl-per-epoch               check the KL only after each epoch (default CartPole / MountainCar:\n"
       "                               per epoch / per minibatch)\n"
       "  --target-kl k                KL early stop of the PPO epochs (default 0.02; 0 off)\n"
       "  --kappa-init k0 / --kappa-lr eta / --kappa-damping kd   safety weight (default 1 / 1e-3 / 10, the paper's)\n"
-      "  --raw-angle                  CartPole: feed the wrapped angle itself instead of (cos, sin)\n"
+      "  --raw-angle                  CartPole only: feed the wrapped angle itself instead of (cos, sin)\n"
       "  --double                     double-precision networks (default float)\n"
       "  --save PREFIX                save each seed's policy to PREFIX<seed>.bin\n"
       "  --log-every N                print training statistics every N updates (default 10)");
@@ -132,6 +132,14 @@ bool parse(int argc, char** argv, Options& o) {
                          std::pair{"--shaping", o.shaping}, std::pair{"--target-kl", o.target_kl},
                          std::pair{"--kappa-init", o.kappa_init}, std::pair{"--kappa-damping", o.kappa_damping}}) {
     if (v) dial::require_non_negative(flag, *v);
+  }
+  // A flag of the other environment would be ignored (--raw-angle) or misapplied (--shaping on CartPole's state).
+  if (o.env != "mountaincar") {
+    dial::require(!o.shaping, "--shaping applies to --env mountaincar only, got --env ", o.env);
+    dial::require(!o.energy_gain, "--energy-gain applies to --env mountaincar only, got --env ", o.env);
+  }
+  if (o.env != "cartpole") {
+    dial::require(o.angle_features, "--raw-angle applies to --env cartpole only, got --env ", o.env);
   }
   return true;
 }
