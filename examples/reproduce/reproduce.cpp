@@ -2,10 +2,12 @@
 // (dial-mountain-car, dial-cart-pole, dial-basic-nav) as child processes: per environment and seed one expert
 // job, safe IL for every method x number of demonstrations (Table 1: SE and CR), safe TL for every method from
 // its IL with --tl-demos demonstrations (Table 2: RR and CR). Jobs run in dependency order, -j at a time, each
-// in its own folder with its log; a job whose metrics.json and "done" marker exist is not rerun; a failed job
-// blocks its dependants only. Then the tables (ours beside the paper's) and the paper's qualitative claims,
-// checked on our numbers. --figures adds, for the first seed, DIAL's safe TL at lambda 0.1 and 0.9 and
-// training-batch snapshots, and composes the paper's Fig. 9 and Fig. 12 as PNG panels from the runs' CSV maps.
+// in its own folder with its log; a job whose metrics.json and "done" marker exist is not rerun unless the
+// marker's command or program build differs or a job it needs reruns; a failed job blocks its dependants only.
+// Then the tables (ours beside the paper's, from the jobs complete in this invocation: run now or finished
+// before) and the paper's qualitative claims, checked on our numbers. --figures adds, for the first seed, DIAL's
+// safe TL at lambda 0.1 and 0.9 and training-batch snapshots, and composes the paper's Fig. 9 and Fig. 12 as PNG
+// panels from the runs' CSV maps.
 // Reference: the paper's Tables 1-2 (labels table1:safeIL_results_on_robot_control,
 // table2:safeTL_results_on_robot_control), Figs. 9 and 12, and section "Results"; docs/baselines.md
 // "Reproducing the paper's tables".
@@ -612,6 +614,10 @@ Tables aggregate(const std::vector<Job>& jobs, const Options& o, const std::vect
   double job_seconds = 0.0;
   int finished = 0;
   for (const auto& j : jobs) {
+    // Only the jobs complete now (run in this invocation, or resumed: the same command, the same build unless
+    // --keep-other-builds, every job they need resumed too): a job blocked by a failed dependency keeps its old
+    // marker and metrics.json, which must not count.
+    if (j.state != State::complete) continue;
     const auto marker = read_marker(j);
     if (!marker) continue;
     ++finished;

@@ -140,6 +140,11 @@ if(NOT rc EQUAL 0 OR results MATCHES "old section" OR NOT results MATCHES "^# Re
    OR NOT results MATCHES "<!-- dial-reproduce:end -->\n\nafter\n$")
   message(FATAL_ERROR "--write-results did not replace exactly the marker section:\n${results}")
 endif()
+if(NOT results MATCHES "\\(7 of 7 jobs finished"
+   OR NOT results MATCHES "\\| MountainCar \\| 1 \\| mecl \\|[^\n]*\\| 1/1 \\|"
+   OR NOT results MATCHES "\\| MountainCar \\(0.5\\) \\| dial \\|[^\n]*\\| 1/1 \\|")
+  message(FATAL_ERROR "--tables-only does not count the 7 finished jobs:\n${results}")
+endif()
 
 # 4. A job that fails while the others go on: the TL jobs rerun (their done markers removed), MECL's without its
 #    learned constraint (the child exits with status 1); MERL's and DIAL's finish.
@@ -153,6 +158,20 @@ if(rc EQUAL 0)
 endif()
 if(NOT output MATCHES "failed: mountain-car/seed1/mecl-d1/tl \\(exit status 1" OR NOT output MATCHES "2 ran, 4 skipped")
   message(FATAL_ERROR "the failed TL job is not named with its exit status, or the other jobs did not run")
+endif()
+
+# 4b. The expert fails on the folder of finished jobs (--bin-dir names no programs): its 6 dependants are not run
+#     and keep their old done markers and metrics.json, which the tables must not count (they once did: n 1/1).
+dial_run_capture(output rc "${REPRODUCE}" ${args} --out "${WORK}/run" --bin-dir "${WORK}/no-such-folder")
+if(rc EQUAL 0 OR NOT output MATCHES "failed: mountain-car/seed1/expert" OR NOT output MATCHES "6 not run")
+  message(FATAL_ERROR "the failed expert is not named, or its dependants ran (exit ${rc})")
+endif()
+if(NOT EXISTS "${WORK}/run/mountain-car/seed1/merl-d1/il/done")
+  message(FATAL_ERROR "the blocked MERL IL lost its old done marker: the check below tests nothing")
+endif()
+file(READ "${WORK}/run/tables.md" tables)
+if(NOT tables MATCHES "\\(0 of 7 jobs finished" OR tables MATCHES "1/1 \\|")
+  message(FATAL_ERROR "tables.md counts jobs that did not run (blocked, with old markers):\n${tables}")
 endif()
 
 # 5. A failing job (the programs are not in --bin-dir): non-zero exit, the job named, its dependants not run.
@@ -173,3 +192,4 @@ dial_expect_failure("--seeds: '' \\(in '-1'\\) is not a non-negative integer" "a
 file(WRITE "${WORK}/a-file" "")
 dial_expect_failure("cannot create the output folder '[^']*a-file/out'" "an --out under a file" "${REPRODUCE}"
                     ${args} --out "${WORK}/a-file/out")
+
