@@ -12,7 +12,7 @@ if(DIAL_HAVE_CLI11 AND DIAL_HAVE_HDF5)
     # one demonstration, the three methods at a tiny --steps-scale, -j 2; tables written, a rerun skips every job,
     # --figures runs its 3 jobs and writes the three MountainCar PNGs (checked: PNG header, width, height), a bogus
     # --bin-dir fails with the job named and a non-zero exit (on the finished folder too, whose tables then count
-    # none of the blocked jobs).
+    # none of the blocked jobs), -j 0, an empty --out and a huge --steps-scale are rejected.
     add_test(NAME "reproduce: smoke run, resume, failure"
              COMMAND ${CMAKE_COMMAND} -DREPRODUCE=$<TARGET_FILE:dial-reproduce>
                      -DWORK=${CMAKE_CURRENT_BINARY_DIR}/reproduce-smoke -P ${CMAKE_CURRENT_SOURCE_DIR}/smoke_test.cmake)

@@ -244,6 +244,10 @@ std::string build_fingerprint(const std::string& program) {
   return hex;
 }
 
+/// The most steps a --steps-scale may give a stage (far below INT64_MAX, where std::llround overflows; the
+/// message says 1e15).
+constexpr double kMaxScaledSteps = 1e15;
+
 std::int64_t scaled(std::int64_t steps, double scale) {
   return std::max<std::int64_t>(1, static_cast<std::int64_t>(std::llround(static_cast<double>(steps) * scale)));
 }
@@ -1072,7 +1076,7 @@ int main(int argc, char** argv) {
                  "multiplies every stage's step count (smoke runs; at least one epoch runs); 1: the paper's")
       ->capture_default_str();
   app.add_option("--eval-episodes", o.eval_episodes, "evaluation episodes per policy")->capture_default_str();
-  app.add_option("-j,--jobs", o.jobs, "parallel jobs (default: the hardware threads)");
+  const CLI::Option* jobs_flag = app.add_option("-j,--jobs", o.jobs, "parallel jobs (default: the hardware threads)");
   app.add_option("--out", o.out, "output folder")->capture_default_str();
   app.add_option("--bin-dir", o.bin_dir, "folder of dial-mountain-car, dial-cart-pole, dial-basic-nav "
                                          "(default: next to this program, or ../dial)");
@@ -1103,6 +1107,19 @@ int main(int argc, char** argv) {
     dial::require(std::isfinite(o.steps_scale) && o.steps_scale > 0.0, "--steps-scale must be positive, got ",
                   o.steps_scale);
     dial::require(o.eval_episodes > 0, "--eval-episodes must be positive, got ", o.eval_episodes);
+    dial::require(!o.out.empty(), "--out: the output folder must not be empty");
+    for (const auto& env : environments()) {  // a scaled step count must stay far inside std::llround's range
+      if (o.steps_scale == 1.0 || std::find(o.envs.begin(), o.envs.end(), env.name) == o.envs.end()) continue;
+      const std::pair<const char*, std::int64_t> stages[] = {{"expert", alg::expert_config(*env.preset).total_steps},
+                                                             {"il", env.preset->il_steps},
+                                                             {"tl", env.preset->tl_steps}};
+      for (const auto& [stage, steps] : stages) {
+        const double scaled_steps = static_cast<double>(steps) * o.steps_scale;
+        dial::require(scaled_steps <= kMaxScaledSteps, "--steps-scale ", o.steps_scale, " gives ", env.name, "'s ",
+                      stage, " stage ", scaled_steps, " steps, more than 1e15");
+      }
+    }
+    dial::require(jobs_flag->count() == 0 || o.jobs >= 1, "-j/--jobs must be at least 1, got ", o.jobs);
     if (o.jobs <= 0) o.jobs = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
     std::sort(o.demos.begin(), o.demos.end());
     o.demos.erase(std::unique(o.demos.begin(), o.demos.end()), o.demos.end());

@@ -193,3 +193,15 @@ file(WRITE "${WORK}/a-file" "")
 dial_expect_failure("cannot create the output folder '[^']*a-file/out'" "an --out under a file" "${REPRODUCE}"
                     ${args} --out "${WORK}/a-file/out")
 
+# 7. -j below 1 (once silently all hardware threads), an empty --out (once a file system error not naming the
+#    flag) and a --steps-scale whose step counts leave std::llround's range fail naming the flag and value.
+dial_expect_failure("-j/--jobs must be at least 1, got 0" "-j 0" "${REPRODUCE}" --envs mountain-car -j 0 --dry-run)
+dial_expect_failure("-j/--jobs must be at least 1, got -3" "--jobs -3" "${REPRODUCE}" --envs mountain-car --jobs -3
+                    --dry-run)
+dial_expect_failure("--steps-scale [0-9.]+e\\+300 gives mountain-car's expert stage [^ ]+ steps, more than 1e15"
+                    "--steps-scale 1e300" "${REPRODUCE}" --envs mountain-car --steps-scale 1e300 --dry-run)
+execute_process(COMMAND "${REPRODUCE}" --out "" --dry-run OUTPUT_VARIABLE output ERROR_VARIABLE errors
+                RESULT_VARIABLE rc)
+if(rc EQUAL 0 OR NOT "${output}${errors}" MATCHES "--out: the output folder must not be empty")
+  message(FATAL_ERROR "an empty --out was not rejected naming the flag (exit ${rc}):\n${output}${errors}")
+endif()
