@@ -131,6 +131,12 @@ Options parse(int argc, char** argv) {
       usage(argv[0], 2);
     }
   }
+  // CrossEntropyMethodConfig::validate checks this too, but only once the search starts (after the results CSV of
+  // an earlier run was truncated) and without the flags' names.
+  if (o.elites > o.samples) {
+    throw dial::InvalidArgument(dial::message("--elites (", o.elites, ") must not exceed --samples (", o.samples,
+                                              "): the elites are the best of the samples"));
+  }
   return o;
 }
 

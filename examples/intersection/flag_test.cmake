@@ -16,3 +16,14 @@ file(MAKE_DIRECTORY "${WORK}")
 file(WRITE "${WORK}/a-file" "")
 dial_expect_failure("cannot create the output folder '[^']*a-file/out'" "an --out under a file" "${PROGRAM}"
                     --experts 1 --out "${WORK}/a-file/out")
+# --elites above --samples (the default 20 elites too) fails in the parser naming both flags, before the results
+# CSV of an earlier run in --out is truncated (the library's check came only when the search started).
+dial_expect_failure("--elites \\(6\\) must not exceed --samples \\(5\\)" "--elites 6 --samples 5" "${PROGRAM}"
+                    --samples 5 --elites 6 --out "${WORK}/out")
+file(WRITE "${WORK}/out/intersection_experts.csv" "an earlier run\n")
+dial_expect_failure("--elites \\(20\\) must not exceed --samples \\(10\\)" "--samples 10 (20 elites by default)"
+                    "${PROGRAM}" --experts 1 --samples 10 --out "${WORK}/out")
+file(READ "${WORK}/out/intersection_experts.csv" kept)
+if(NOT kept STREQUAL "an earlier run\n")
+  message(FATAL_ERROR "a rejected run truncated the results CSV of an earlier run")
+endif()
