@@ -6,6 +6,7 @@
 
 #include "../parse_number.hpp"
 
+#include <cmath>
 #include <cstdio>
 #include <string>
 #include <string_view>
@@ -79,12 +80,18 @@ PanelSpec parse_panel(const std::string& spec) {
       out.panel.log_y = true;
     } else if (key == "ymin" || key == "ymax") {
       need_value();
-      (key == "ymin" ? out.panel.y_min : out.panel.y_max) = dial_examples::parse_number<double>(key, value);
+      const double bound = dial_examples::parse_number<double>(key, value);
+      // PlotPanel takes a NaN bound as "from the data": nan (or inf) must not pass as a silent "automatic".
+      dial::require(std::isfinite(bound), "--panel '", spec, "': ", key, " must be a finite number, got '", value,
+                    "'");
+      (key == "ymin" ? out.panel.y_min : out.panel.y_max) = bound;
     } else if (key == "hline") {
       need_value();
       const std::size_t colon = value.find(':');
       dial::io::ReferenceLine line;
       line.y = dial_examples::parse_number<double>("hline", value.substr(0, colon));
+      dial::require(std::isfinite(line.y), "--panel '", spec, "': hline must be a finite number, got '",
+                    value.substr(0, colon), "'");
       if (colon != std::string::npos) line.label = value.substr(colon + 1);
       out.panel.references.push_back(std::move(line));
     } else {
@@ -138,12 +145,15 @@ int main(int argc, char** argv) try {
       x_label = value;
     } else if (arg == "--title") {
       options.title = value;
-    } else if (arg == "--columns") {
+    } else if (arg == "--columns") {  // the limits of write_svg_plot (svg_plot.hpp), checked before any CSV is read
       options.columns = dial_examples::parse_number<int>(arg, value);
+      dial::require(options.columns >= 1, "--columns must be at least 1, got ", options.columns);
     } else if (arg == "--width") {
       options.panel_width = dial_examples::parse_number<int>(arg, value);
+      dial::require(options.panel_width >= 160, "--width must be at least 160 pixels, got ", options.panel_width);
     } else if (arg == "--height") {
       options.panel_height = dial_examples::parse_number<int>(arg, value);
+      dial::require(options.panel_height >= 120, "--height must be at least 120 pixels, got ", options.panel_height);
     } else {
       throw dial::InvalidArgument(dial::message("unknown flag '", arg, "' (see --help)"));
     }

@@ -55,3 +55,20 @@ dial_expect_failure("cannot open" "a missing file" "${PROGRAM}" --out "${WORK}/b
 if(EXISTS "${WORK}/bad.svg")
   message(FATAL_ERROR "a rejected run wrote bad.svg")
 endif()
+# A non-finite y bound (PlotPanel once took nan as "automatic") or reference line, and --columns / --width /
+# --height out of write_svg_plot's limits, fail in the parser naming the field or flag and the value.
+dial_expect_failure("--panel 'y=cost_return\\|ymin=nan': ymin must be a finite number, got 'nan'" "ymin=nan"
+                    "${PROGRAM}" ${base} --panel "y=cost_return|ymin=nan")
+dial_expect_failure("ymax must be a finite number, got 'inf'" "ymax=inf" "${PROGRAM}" ${base}
+                    --panel "y=cost_return|ymax=inf")
+dial_expect_failure("hline must be a finite number, got '-inf'" "hline=-inf" "${PROGRAM}" ${base}
+                    --panel "y=cost_return|hline=-inf:x")
+dial_expect_failure("--columns must be at least 1, got 0" "--columns 0" "${PROGRAM}" ${base} --columns 0
+                    --panel "y=cost_return")
+dial_expect_failure("--width must be at least 160 pixels, got 159" "--width 159" "${PROGRAM}" ${base} --width 159
+                    --panel "y=cost_return")
+dial_expect_failure("--height must be at least 120 pixels, got 0" "--height 0" "${PROGRAM}" ${base} --height 0
+                    --panel "y=cost_return")
+if(EXISTS "${WORK}/bad.svg")
+  message(FATAL_ERROR "a rejected run wrote bad.svg")
+endif()
