@@ -18,3 +18,11 @@ if(TARGET dial-point-goal AND DIAL_BUILD_TESTS)
                        PASS_REGULAR_EXPRESSION
                        "--demos INT=500 [^\n]*\n *--expert-demos INT=540 [^\n]*\n *--check-every INT=10 ")
 endif()
+if(TARGET dial-point-goal-render AND DIAL_BUILD_TESTS)
+  # --steps beyond the episode (PointGoal truncates at 500 steps): the steps actually taken are reported, and that
+  # the episode ended before --steps (the requested count was once printed as if it had run).
+  add_test(NAME "point_goal: render reports the steps taken"
+           COMMAND dial-point-goal-render --seed 1 --steps 2000 --out ${CMAKE_CURRENT_BINARY_DIR}/render-test.png)
+  set_tests_properties("point_goal: render reports the steps taken" PROPERTIES LABELS "mujoco" TIMEOUT 60
+                       PASS_REGULAR_EXPRESSION "seed 1, 500 steps \\(the episode ended there; --steps 2000 asked")
+endif()

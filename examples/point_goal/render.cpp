@@ -36,14 +36,18 @@ int main(int argc, char** argv) try {
   dial::Generator gen(seed);
   env.reset(gen);
   double cost = 0.0;
-  for (int t = 0; t < steps; ++t) {
+  int taken = 0;  // the episode may end (PointGoal truncates at max_episode_steps) before --steps
+  while (taken < steps) {
     const auto s = env.step(Eigen::Vector2d(gen.uniform(-1.0, 1.0), gen.uniform(-1.0, 1.0)));
+    ++taken;
     cost += s.cost(0);
     if (s.done()) break;
   }
   dial::io::write_point_goal_png(out, env);
-  std::printf("wrote %s (seed %llu, %d steps, cost %.0f, goal distance %.3f)\n", out.c_str(),
-              static_cast<unsigned long long>(seed), steps, cost, env.goal_distance());
+  const std::string early =
+      taken < steps ? " (the episode ended there; --steps " + std::to_string(steps) + " asked for more)" : "";
+  std::printf("wrote %s (seed %llu, %d steps%s, cost %.0f, goal distance %.3f)\n", out.c_str(),
+              static_cast<unsigned long long>(seed), taken, early.c_str(), cost, env.goal_distance());
   return 0;
 } catch (const std::exception& e) {
   std::fprintf(stderr, "dial-point-goal-render: %s\n", e.what());
