@@ -5,6 +5,7 @@
 #include <ctime>
 
 #include "dial/envs/cart_pole.hpp"
+#include "dial/nn/gemm.hpp"
 #include "dial/nn/mlp.hpp"
 #include "dial/rl/ppo_lagrangian.hpp"
 #include "dial/rl/rollout.hpp"
@@ -164,5 +165,37 @@ void BM_PlainGemm(benchmark::State& state) {
 }
 BENCHMARK_TEMPLATE(BM_PlainGemm, float);
 BENCHMARK_TEMPLATE(BM_PlainGemm, double);
+
+
+/// The cost of nn::gemm's tiling (which keeps Eigen's packing blocks on the stack, so no product allocates):
+/// the same three products as BM_PlainGemm, for `rows` rows (64: a PPO minibatch; 4096: a prediction batch),
+/// through nn::gemm (Tiled = true) and as single Eigen products (false), in the same binary and run.
+template <class Scalar, bool Tiled>
+void BM_GemmTiling(benchmark::State& state) {
+  using Mat = dial::MatrixOf<Scalar>;
+  const Index b = state.range(0), h = kHidden;
+  const Mat x = Mat::Random(b, h), w = Mat::Random(h, h), dz = Mat::Random(b, h);
+  Mat y(b, h), gw = Mat::Zero(h, h), dx(b, h);
+  for (auto _ : state) {
+    if constexpr (Tiled) {
+      dial::nn::gemm(x, w, y, false);
+      dial::nn::gemm(x.transpose(), dz, gw, true);
+      dial::nn::gemm(dz, w.transpose(), dx, false);
+    } else {
+      y.noalias() = x * w;
+      gw.noalias() += x.transpose() * dz;
+      dx.noalias() = dz * w.transpose();
+    }
+    benchmark::DoNotOptimize(y.data());
+    benchmark::DoNotOptimize(gw.data());
+    benchmark::DoNotOptimize(dx.data());
+  }
+  state.counters["GFLOPs"] = benchmark::Counter(3.0 * 2.0 * double(b) * double(h) * double(h) * 1e-9,
+                                                benchmark::Counter::kIsIterationInvariantRate);
+}
+BENCHMARK_TEMPLATE(BM_GemmTiling, float, false)->Arg(64)->Arg(4096);
+BENCHMARK_TEMPLATE(BM_GemmTiling, float, true)->Arg(64)->Arg(4096);
+BENCHMARK_TEMPLATE(BM_GemmTiling, double, false)->Arg(64)->Arg(4096);
+BENCHMARK_TEMPLATE(BM_GemmTiling, double, true)->Arg(64)->Arg(4096);
 
 }  // namespace

@@ -14,8 +14,9 @@ namespace detail {
 // Eigen packs a kc x mc block of the left factor and a kc x nc block of the right one, with kc <= depth,
 // mc <= rows and nc <= cols; each block is put on the stack only when it fits EIGEN_STACK_ALLOCATION_LIMIT
 // bytes, and is heap-allocated otherwise. Tiling the product so that depth * max(rows, cols) * sizeof(Scalar)
-// stays under that limit keeps every call allocation-free at any batch size. Measured cost of the tiling at
-// the 64 x 256 x 256 shapes of a PPO minibatch: none beyond timing noise (docs/performance.md).
+// stays under that limit keeps every call allocation-free at any batch size. Measured cost of the tiling
+// (bench-train's BM_GemmTiling, docs/performance.md "learning engine"): within timing noise at the 64-row
+// shapes of a PPO minibatch, 5-8 % at 4096 rows (large constraint batches).
 template <class Scalar>
 constexpr Eigen::Index stack_elements() {
   return static_cast<Eigen::Index>(EIGEN_STACK_ALLOCATION_LIMIT / sizeof(Scalar));
