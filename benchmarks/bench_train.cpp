@@ -144,38 +144,15 @@ void BM_MlpForwardBackward(benchmark::State& state) {
 BENCHMARK_TEMPLATE(BM_MlpForwardBackward, float)->Arg(64)->Arg(1);
 BENCHMARK_TEMPLATE(BM_MlpForwardBackward, double)->Arg(64)->Arg(1);
 
-/// The floor: Eigen's plain GEMM (one call each, no tiling, no activations) at the three 256x256 shapes of a
-/// minibatch step: forward 64x256 * 256x256, weight gradient 256x64 * 64x256, input gradient 64x256 * (256x256)^T.
-template <class Scalar>
-void BM_PlainGemm(benchmark::State& state) {
-  using Mat = dial::MatrixOf<Scalar>;
-  const Index b = 64, h = kHidden;
-  const Mat x = Mat::Random(b, h), w = Mat::Random(h, h), dz = Mat::Random(b, h);
-  Mat y(b, h), gw = Mat::Zero(h, h), dx(b, h);
-  for (auto _ : state) {
-    y.noalias() = x * w;
-    gw.noalias() += x.transpose() * dz;
-    dx.noalias() = dz * w.transpose();
-    benchmark::DoNotOptimize(y.data());
-    benchmark::DoNotOptimize(gw.data());
-    benchmark::DoNotOptimize(dx.data());
-  }
-  state.counters["GFLOPs"] = benchmark::Counter(3.0 * 2.0 * double(b) * double(h) * double(h) * 1e-9,
-                                                benchmark::Counter::kIsIterationInvariantRate);
-}
-BENCHMARK_TEMPLATE(BM_PlainGemm, float);
-BENCHMARK_TEMPLATE(BM_PlainGemm, double);
-
-
-/// The cost of nn::gemm's tiling (which keeps Eigen's packing blocks on the stack, so no product allocates):
-/// the same three products as BM_PlainGemm, for `rows` rows (64: a PPO minibatch; 4096: a prediction batch),
-/// through nn::gemm (Tiled = true) and as single Eigen products (false), in the same binary and run.
+/// The three 256x256 products of a minibatch step for `rows` rows: forward rows x 256 * 256x256, weight gradient
+/// 256 x rows * rows x 256, input gradient rows x 256 * (256x256)^T; through nn::gemm (Tiled) or as single Eigen
+/// products.
 template <class Scalar, bool Tiled>
-void BM_GemmTiling(benchmark::State& state) {
+void layer_products(benchmark::State& state, Index rows) {
   using Mat = dial::MatrixOf<Scalar>;
-  const Index b = state.range(0), h = kHidden;
-  const Mat x = Mat::Random(b, h), w = Mat::Random(h, h), dz = Mat::Random(b, h);
-  Mat y(b, h), gw = Mat::Zero(h, h), dx(b, h);
+  const Index h = kHidden;
+  const Mat x = Mat::Random(rows, h), w = Mat::Random(h, h), dz = Mat::Random(rows, h);
+  Mat y(rows, h), gw = Mat::Zero(h, h), dx(rows, h);
   for (auto _ : state) {
     if constexpr (Tiled) {
       dial::nn::gemm(x, w, y, false);
@@ -190,8 +167,25 @@ void BM_GemmTiling(benchmark::State& state) {
     benchmark::DoNotOptimize(gw.data());
     benchmark::DoNotOptimize(dx.data());
   }
-  state.counters["GFLOPs"] = benchmark::Counter(3.0 * 2.0 * double(b) * double(h) * double(h) * 1e-9,
+  state.counters["GFLOPs"] = benchmark::Counter(3.0 * 2.0 * double(rows) * double(h) * double(h) * 1e-9,
                                                 benchmark::Counter::kIsIterationInvariantRate);
+}
+
+/// The floor: Eigen's plain GEMM (one call each, no tiling, no activations) at the three 256x256 shapes of a
+/// minibatch step of 64 rows.
+template <class Scalar>
+void BM_PlainGemm(benchmark::State& state) {
+  layer_products<Scalar, false>(state, 64);
+}
+BENCHMARK_TEMPLATE(BM_PlainGemm, float);
+BENCHMARK_TEMPLATE(BM_PlainGemm, double);
+
+/// The cost of nn::gemm's tiling (which keeps Eigen's packing blocks on the stack, so no product allocates):
+/// the same three products for `rows` rows (64: a PPO minibatch; 4096: a large batch, such as the constraint
+/// network's passes over a safe-IL epoch), through nn::gemm (Tiled = true) and as single Eigen products (false).
+template <class Scalar, bool Tiled>
+void BM_GemmTiling(benchmark::State& state) {
+  layer_products<Scalar, Tiled>(state, state.range(0));
 }
 BENCHMARK_TEMPLATE(BM_GemmTiling, float, false)->Arg(64)->Arg(4096);
 BENCHMARK_TEMPLATE(BM_GemmTiling, float, true)->Arg(64)->Arg(4096);
