@@ -150,10 +150,12 @@ int main(int argc, char** argv) try {
       dial::require(options.columns >= 1, "--columns must be at least 1, got ", options.columns);
     } else if (arg == "--width") {
       options.panel_width = dial_examples::parse_number<int>(arg, value);
-      dial::require(options.panel_width >= 160, "--width must be at least 160 pixels, got ", options.panel_width);
+      dial::require(options.panel_width >= dial::io::PlotOptions::kMinPanelWidth, "--width must be at least ",
+                    dial::io::PlotOptions::kMinPanelWidth, " pixels, got ", options.panel_width);
     } else if (arg == "--height") {
       options.panel_height = dial_examples::parse_number<int>(arg, value);
-      dial::require(options.panel_height >= 120, "--height must be at least 120 pixels, got ", options.panel_height);
+      dial::require(options.panel_height >= dial::io::PlotOptions::kMinPanelHeight, "--height must be at least ",
+                    dial::io::PlotOptions::kMinPanelHeight, " pixels, got ", options.panel_height);
     } else {
       throw dial::InvalidArgument(dial::message("unknown flag '", arg, "' (see --help)"));
     }

@@ -55,10 +55,12 @@ struct PlotPanel {
 };
 
 struct PlotOptions {
+  static constexpr int kMinPanelWidth = 160;   ///< smallest panel_width svg_plot accepts
+  static constexpr int kMinPanelHeight = 120;  ///< smallest panel_height svg_plot accepts
   std::string title{};      ///< above the whole figure; empty: none
-  int columns = 2;          ///< panels per row
-  int panel_width = 440;    ///< pixels, at least 160
-  int panel_height = 300;   ///< pixels (without the legend), at least 120
+  int columns = 2;          ///< panels per row, at least 1
+  int panel_width = 440;    ///< pixels, at least kMinPanelWidth
+  int panel_height = 300;   ///< pixels (without the legend), at least kMinPanelHeight
 };
 
 /// An axis range widened to tick values: lo <= ticks.front(), ticks.back() <= hi, ticks evenly spaced by `step`
@@ -342,9 +344,10 @@ inline void append_text(std::string& svg, double x, double y, std::string_view a
 [[nodiscard]] inline std::string svg_plot(std::span<const PlotPanel> panels, const PlotOptions& options = {}) {
   require(!panels.empty(), "svg_plot: at least one panel is needed");
   require(options.columns >= 1, "svg_plot: columns must be at least 1, got ", options.columns);
-  require(options.panel_width >= 160, "svg_plot: panel_width must be at least 160 pixels, got ", options.panel_width);
-  require(options.panel_height >= 120, "svg_plot: panel_height must be at least 120 pixels, got ",
-          options.panel_height);
+  require(options.panel_width >= PlotOptions::kMinPanelWidth, "svg_plot: panel_width must be at least ",
+          PlotOptions::kMinPanelWidth, " pixels, got ", options.panel_width);
+  require(options.panel_height >= PlotOptions::kMinPanelHeight, "svg_plot: panel_height must be at least ",
+          PlotOptions::kMinPanelHeight, " pixels, got ", options.panel_height);
   constexpr double kFont = 12.0;
   constexpr double kLeft = 62.0, kRight = 16.0, kTop = 30.0, kBottom = 44.0, kLegendRow = 18.0;
   const double width = options.panel_width;
