@@ -189,6 +189,73 @@ TEST_CASE("PPO-Lagrangian epochs do not allocate", "[rl]") {
   CHECK(stats.minibatches == (300 + 63) / 64);
 }
 
+TEST_CASE("PPO-Lagrangian update() of a batch of the same size allocates nothing, whatever its trajectory count",
+          "[rl]") {
+  // The bootstrap values are per trajectory; the trajectory count of a fixed-size batch changes where episodes end
+  // early. Here the horizon goes from 40 to 7 steps, so the 300 rows hold 8, then 44 trajectories.
+  for (const bool cost_critic : {true, false}) {
+    dial_test::PointEnv env;
+    env.unsafe_above = -0.5;  // a cost on part of the start range, so the cost returns are not all zero
+    dial::rl::PpoLagrangianConfig cfg;
+    cfg.epochs = 1;
+    cfg.horizon = env.horizon;
+    cfg.use_cost_critic = cost_critic;
+    dial::rl::PpoLagrangian<float> ppo(1, env.action_low(), env.action_high(), cfg, 2);
+    dial::rl::RolloutCollector<dial_test::PointEnv> collector(env, 2, 2);
+    RolloutBuffer buffer(1, 1, 1, 500);
+    collector.collect(ppo.policy(), 300, buffer);
+    const Index first_count = buffer.trajectory_count();
+    ppo.update(buffer, buffer.rewards(), buffer.costs().col(0));  // the first batch sizes everything
+    for (Index i = 0; i < collector.copies(); ++i) collector.environment(i).horizon = 7;
+    buffer.clear();
+    collector.collect(ppo.policy(), 300, buffer);
+    REQUIRE(buffer.size() == 300);
+    REQUIRE(buffer.trajectory_count() > first_count);
+    const Vector rewards = buffer.rewards();
+    const Vector costs = buffer.costs().col(0);
+    bool threw = false;
+    long news = 0;
+    {
+      const long start = dial_test::allocations();
+      Eigen::internal::set_is_malloc_allowed(false);
+      try {
+        ppo.update(buffer, rewards, costs);
+      } catch (const std::exception&) {
+        threw = true;
+      }
+      Eigen::internal::set_is_malloc_allowed(true);
+      news = dial_test::allocations() - start;
+    }
+    CHECK_FALSE(threw);
+    CHECK(news == 0);
+    // The bootstrap values, used through their trajectory-count prefix, are the critics' values of each
+    // trajectory's last next observation: the returns equal GAE on values predicted here, row by row.
+    ppo.prepare(buffer, rewards, costs);
+    const Index n = buffer.size();
+    auto returns_of = [&](const auto& critic, const Vector& signal, double lambda, bool bootstrap) {
+      auto ws = critic.make_workspace(1);
+      dial::VectorOf<float> out(1);
+      auto value = [&](const auto& row) {
+        critic.predict(row, ws, out);
+        return static_cast<double>(out(0));
+      };
+      Vector values(n), next(buffer.trajectory_count()), adv(n), ret(n);
+      for (Index i = 0; i < n; ++i) values(i) = bootstrap ? value(buffer.observations().row(i)) : 0.0;
+      for (Index k = 0; k < buffer.trajectory_count(); ++k) {
+        const auto& view = buffer.trajectories()[static_cast<std::size_t>(k)];
+        next(k) = bootstrap ? value(buffer.next_observations().row(view.begin + view.length - 1)) : 0.0;
+      }
+      dial::rl::compute_gae(buffer, signal, values, next, cfg.gamma, lambda, adv, ret);
+      return ret;
+    };
+    const Vector reward_ret = returns_of(ppo.reward_critic(), Vector(rewards * cfg.reward_scale), cfg.gae_lambda, true);
+    const Vector cost_ret =
+        returns_of(ppo.cost_critic(), costs, cost_critic ? cfg.gae_lambda : 1.0, cost_critic);
+    CHECK((ppo.reward_returns() - reward_ret).cwiseAbs().maxCoeff() <= 1e-5 * (1.0 + reward_ret.cwiseAbs().maxCoeff()));
+    CHECK((ppo.cost_returns() - cost_ret).cwiseAbs().maxCoeff() <= 1e-5 * (1.0 + cost_ret.cwiseAbs().maxCoeff()));
+  }
+}
+
 TEST_CASE("PPO-Lagrangian use_reward_advantages = false: zero reward advantages, untouched reward critic", "[rl]") {
   dial_test::PointEnv env;
   env.horizon = 20;

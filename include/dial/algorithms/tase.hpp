@@ -108,14 +108,7 @@ class TaseLearner {
     require(buffer.trajectory_count() > 0 &&
                 buffer.trajectories().back().begin + buffer.trajectories().back().length == n,
             "TASE needs every buffer row inside a closed trajectory (call cut_trajectory())");
-    if (normalize_) {
-      auto& normalizer = ppo_.observation_normalizer();
-      normalizer.update(buffer.observations());
-      const Vector mean = normalizer.mean(), sd = normalizer.stddev();
-      ppo_.policy().input_normalization().set(mean, sd);
-      ppo_.reward_critic().input_normalization().set(mean, sd);
-      ppo_.cost_critic().input_normalization().set(mean, sd);
-    }
+    if (normalize_) ppo_.update_observation_statistics(buffer.observations());
     if (old_log_prob_.size() != n) {
       old_log_prob_.resize(n);
       log_prob_.resize(n);

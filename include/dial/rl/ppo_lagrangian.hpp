@@ -172,8 +172,18 @@ class ObservationNormalizer {
   [[nodiscard]] const Vector& mean() const noexcept { return mean_; }
   /// sqrt(variance + 1e-8): never zero.
   [[nodiscard]] Vector stddev() const {
-    if (count_ == 0) return Vector::Ones(mean_.size());
-    return (m2_ / count_).array().unaryExpr([](double v) { return std::sqrt(v + 1e-8); }).matrix();
+    Vector out(mean_.size());
+    stddev_to(out);
+    return out;
+  }
+  /// stddev() written into `out` (size = dimension), without allocating. DimensionError on another size.
+  void stddev_to(Eigen::Ref<Vector> out) const {
+    require_dimension("ObservationNormalizer stddev output", out.size(), mean_.size());
+    if (count_ == 0) {
+      out.setOnes();
+    } else {
+      out = (m2_ / count_).array().unaryExpr([](double v) { return std::sqrt(v + 1e-8); }).matrix();
+    }
   }
   [[nodiscard]] double count() const noexcept { return count_; }
   /// Sum of squared deviations from the mean per entry (variance = m2 / count): with mean() and count(), the
@@ -226,9 +236,9 @@ class ObservationNormalizer {
 /// The pieces are public (prepare(), the advantage vectors, run_epochs()) so a driver can compose them, e.g.
 /// update kappa several times per batch or add the TASE gradient through `extra_log_prob_coef`.
 /// Allocation: the epochs (minibatch gathering, forward, backward, clipping, Adam) never allocate. prepare()
-/// resizes its per-row vectors when the batch's row count changes and its two per-trajectory bootstrap vectors
-/// when the trajectory count does (it varies where episodes end early), grows the minibatch buffers
-/// when a batch needs larger ones than before, and allocates two small vectors for the statistics.
+/// resizes its per-row and per-trajectory vectors when the batch's row count changes and grows the minibatch
+/// buffers when a batch needs larger ones than before; a batch of the same row count as the last one, whatever
+/// its trajectory count (it varies where episodes end early), makes update() allocate nothing.
 /// Threads: with dial::set_threads(n > 1), the policy's and the critics' steps of each minibatch run as the tasks
 /// of one dial::parallel_for, with the same bits as on one thread. A task that throws does not stop the others;
 /// the first exception is rethrown after the minibatch (on one thread: the first in policy, critics order).
@@ -331,39 +341,49 @@ class PpoLagrangian {
     }
   }
 
+  /// Adds `observations` to the observation statistics and sets the input normalisation of the policy and both
+  /// critics from them (what prepare() does first when normalize_observations is on; TASE calls it once per
+  /// epoch). Allocates nothing once the learner has seen a batch. Errors as ObservationNormalizer::update.
+  template <class Derived>
+  void update_observation_statistics(const Eigen::MatrixBase<Derived>& observations) {
+    normalizer_.update(observations);
+    if (observation_sd_.size() != normalizer_.mean().size()) observation_sd_.resize(normalizer_.mean().size());
+    normalizer_.stddev_to(observation_sd_);
+    const Vector& mean = normalizer_.mean();
+    policy_.input_normalization().set(mean, observation_sd_);
+    reward_critic_.input_normalization().set(mean, observation_sd_);
+    cost_critic_.input_normalization().set(mean, observation_sd_);
+  }
+
   /// Observation statistics, values, GAE for both signals and old log-probabilities. Returns the batch's
   /// normalised discounted cost (the input of the safety weight).
   double prepare(const RolloutBuffer& buffer, const Eigen::Ref<const Vector>& rewards,
                  const Eigen::Ref<const Vector>& costs) {
     check_batch(buffer, rewards, costs);
     const Index n = buffer.size();
-    resize(n, buffer.trajectory_count());
+    const Index k = buffer.trajectory_count();
+    resize(n);
 
-    if (config_.normalize_observations) {
-      normalizer_.update(buffer.observations());
-      const Vector mean = normalizer_.mean(), sd = normalizer_.stddev();
-      policy_.input_normalization().set(mean, sd);
-      reward_critic_.input_normalization().set(mean, sd);
-      cost_critic_.input_normalization().set(mean, sd);
-    }
+    if (config_.normalize_observations) update_observation_statistics(buffer.observations());
 
     if (config_.use_reward_advantages) {
       scaled_rewards_ = rewards * config_.reward_scale;
-      predict_values(reward_critic_, buffer, values_r_, bootstrap_r_);
-      compute_gae(buffer, scaled_rewards_, values_r_, bootstrap_r_, config_.gamma, config_.gae_lambda, adv_r_,
-                  ret_r_);
+      predict_values(reward_critic_, buffer, values_r_, bootstrap_r_.head(k));
+      compute_gae(buffer, scaled_rewards_, values_r_, bootstrap_r_.head(k), config_.gamma, config_.gae_lambda,
+                  adv_r_, ret_r_);
     } else {
       adv_r_.setZero();
       ret_r_.setZero();
     }
     if (config_.use_cost_critic) {
-      predict_values(cost_critic_, buffer, values_c_, bootstrap_c_);
-      compute_gae(buffer, costs, values_c_, bootstrap_c_, config_.gamma, config_.gae_lambda, adv_c_, ret_c_);
+      predict_values(cost_critic_, buffer, values_c_, bootstrap_c_.head(k));
+      compute_gae(buffer, costs, values_c_, bootstrap_c_.head(k), config_.gamma, config_.gae_lambda, adv_c_,
+                  ret_c_);
     } else {
       // Monte-Carlo discounted cost-to-go (no bootstrap), used directly as the cost advantage.
       values_c_.setZero();
-      bootstrap_c_.setZero();
-      compute_gae(buffer, costs, values_c_, bootstrap_c_, config_.gamma, 1.0, adv_c_, ret_c_);
+      bootstrap_c_.head(k).setZero();
+      compute_gae(buffer, costs, values_c_, bootstrap_c_.head(k), config_.gamma, 1.0, adv_c_, ret_c_);
     }
     if (config_.use_reward_advantages && config_.normalize_reward_advantages && n > 1) {
       const double mean = adv_r_.mean();
@@ -520,17 +540,18 @@ class PpoLagrangian {
   /// The independent steps of one minibatch (run_epochs).
   enum class StepTask { policy, reward_critic, cost_critic };
 
-  void resize(Index n, Index trajectories) {
-    for (Vector* v : {&adv_r_, &adv_c_, &ret_r_, &ret_c_, &values_r_, &values_c_, &old_logp_, &scaled_rewards_}) {
+  // Sizes the per-row vectors for a batch of n rows. The per-trajectory ones (bootstrap values and their
+  // observations) hold n entries, the most trajectories n rows can have, and are used through head(count): a
+  // batch of the same size allocates nothing, however many trajectories it has.
+  void resize(Index n) {
+    for (Vector* v : {&adv_r_, &adv_c_, &ret_r_, &ret_c_, &values_r_, &values_c_, &old_logp_, &scaled_rewards_,
+                      &bootstrap_r_, &bootstrap_c_}) {
       if (v->size() != n) v->resize(n);
-    }
-    for (Vector* v : {&bootstrap_r_, &bootstrap_c_}) {
-      if (v->size() != trajectories) v->resize(trajectories);
     }
     if (predict_values_.size() != config_.prediction_batch) predict_values_.resize(config_.prediction_batch);
     if (predict_logp_.size() != config_.prediction_batch) predict_logp_.resize(config_.prediction_batch);
-    if (bootstrap_obs_.rows() < trajectories || bootstrap_obs_.cols() != buffer_obs_dim()) {
-      bootstrap_obs_.resize(std::max<Index>(trajectories, 1), buffer_obs_dim());
+    if (bootstrap_obs_.rows() != n || bootstrap_obs_.cols() != buffer_obs_dim()) {
+      bootstrap_obs_.resize(n, buffer_obs_dim());
     }
     if (static_cast<Index>(permutation_.size()) != n) permutation_.resize(static_cast<std::size_t>(n));
     const Index mb = std::min(config_.minibatch_size, n);
@@ -552,7 +573,8 @@ class PpoLagrangian {
   }
   [[nodiscard]] Index buffer_obs_dim() const { return policy_.observation_dim(); }
 
-  void predict_values(const CriticType& critic, const RolloutBuffer& buffer, Vector& values, Vector& bootstrap) {
+  void predict_values(const CriticType& critic, const RolloutBuffer& buffer, Vector& values,
+                      Eigen::Ref<Vector> bootstrap) {
     const Index n = buffer.size();
     for (Index begin = 0; begin < n; begin += config_.prediction_batch) {
       const Index rows = std::min(config_.prediction_batch, n - begin);
@@ -610,6 +632,7 @@ class PpoLagrangian {
       mb_dvalue_r_, mb_dvalue_c_;
   VectorS predict_values_, predict_logp_;
   Vector adv_r_, adv_c_, ret_r_, ret_c_, values_r_, values_c_, bootstrap_r_, bootstrap_c_, old_logp_, scaled_rewards_;
+  Vector observation_sd_;  // the normaliser's stddev, written by update_observation_statistics()
   std::vector<Index> permutation_;
   Index minibatch_capacity_ = 0;  ///< rows of the minibatch buffers (configure_minibatch_buffers)
 };
