@@ -89,6 +89,25 @@ TEMPLATE_TEST_CASE("gemm: the tiled product equals Eigen's plain product", "[nn]
   }
 }
 
+TEST_CASE("gemm: factors whose depths differ, or an output of another shape, raise DimensionError", "[nn]") {
+  // Without the check the tiles read rhs and write dst out of bounds (an eigen_assert in a debug build).
+  const MatD a = MatD::Ones(4, 3), b = MatD::Ones(2, 5);
+  MatD c(4, 5);
+  CHECK_THROWS_WITH(dial::nn::gemm(a, b, c, false),
+                    Catch::Contains("a 4 x 3 matrix times a 2 x 5 matrix into a 4 x 5 one"));
+  const MatD b3 = MatD::Ones(3, 5);
+  MatD short_c(3, 5), narrow_c(4, 4);
+  CHECK_THROWS_AS(dial::nn::gemm(a, b3, short_c, true), dial::DimensionError);
+  CHECK_THROWS_WITH(dial::nn::gemm(a, b3, narrow_c, false), Catch::Contains("must be 4 x 5"));
+  // Empty products keep their meaning: a 0-depth product zeroes (or keeps) a 4 x 5 output.
+  const MatD empty_a(4, 0), empty_b(0, 5);
+  c.setOnes();
+  dial::nn::gemm(empty_a, empty_b, c, true);
+  CHECK(c == MatD::Ones(4, 5));
+  dial::nn::gemm(empty_a, empty_b, c, false);
+  CHECK(c == MatD::Zero(4, 5));
+}
+
 TEST_CASE("mlp: layout offsets, parameter count and dimension errors", "[nn]") {
   const auto layout = dial::nn::MlpLayout::make(4, {256, 256}, 2, Activation::relu, Activation::tanh);
   CHECK(layout.parameter_count() == 4 * 256 + 256 + 256 * 256 + 256 + 256 * 2 + 2);

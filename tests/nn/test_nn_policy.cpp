@@ -636,3 +636,49 @@ TEST_CASE("parameter files: the action box is compared exactly, across float and
   CHECK_THROWS_AS(dial::nn::load_parameters(path, other_f), dial::IoError);
   std::filesystem::remove(path);
 }
+
+TEST_CASE("a parameters() vector resized by the user raises DimensionError before any pass reads it", "[nn]") {
+  // parameters() hands out the vector itself (values may change); a wrong size used to reach the passes, which
+  // map every layer's block from it: out-of-bounds reads.
+  Generator gen(12);
+  const Vector low = Vector::Constant(2, -1.0), high = Vector::Constant(2, 1.0);
+  GaussianPolicy<double> policy(3, low, high, gen, small_config());
+  const Index count = policy.parameter_count();
+  REQUIRE(count == policy.layout().parameter_count() + 2);
+  const Matrix obs = Matrix::Zero(4, 3), act = Matrix::Zero(4, 2);
+  Vector action(2), out(4);
+  policy.parameters() = dial::VectorOf<double>::Zero(10);
+  CHECK(policy.parameter_count() == count);  // the expected count, not the vector's size
+  CHECK_THROWS_WITH(policy.act(obs.row(0).transpose(), gen, action),
+                    Catch::Contains("GaussianPolicy parameters") && Catch::Contains("dimension 10, expected " +
+                                                                                   std::to_string(count)));
+  CHECK_THROWS_AS(policy.act_deterministic(obs.row(0).transpose(), action), dial::DimensionError);
+  CHECK_THROWS_AS(policy.log_prob(obs, act, out), dial::DimensionError);
+  CHECK_THROWS_AS(policy.entropy(), dial::DimensionError);
+  CHECK_THROWS_AS(policy.stddev(), dial::DimensionError);
+  auto ws = policy.make_workspace(4);
+  dial::VectorOf<double> coef = dial::VectorOf<double>::Ones(4), grad = dial::VectorOf<double>::Zero(count);
+  CHECK_THROWS_AS(policy.backward(ws, coef, 0.0, grad), dial::DimensionError);
+  policy.parameters() = dial::VectorOf<double>::Zero(count);  // the right size works again
+  CHECK_NOTHROW(policy.act_deterministic(obs.row(0).transpose(), action));
+  CHECK(action == Vector::Zero(2));  // zero weights: tanh(0) = 0, the box's centre
+
+  dial::nn::ValueFunctionConfig vc;
+  vc.hidden = {8};
+  dial::nn::ValueFunction<double> critic(3, gen, vc);
+  const Index critic_count = critic.parameter_count();
+  critic.parameters().conservativeResize(critic_count - 1);
+  auto cws = critic.make_workspace(4);
+  dial::VectorOf<double> values(4);
+  CHECK_THROWS_WITH(critic.predict(obs, cws, values),
+                    Catch::Contains("MLP parameters") &&
+                        Catch::Contains("dimension " + std::to_string(critic_count - 1)));
+  dial::nn::Mlp<double> mlp(dial::nn::MlpLayout::make(3, {8}, 1, dial::nn::Activation::relu,
+                                                      dial::nn::Activation::identity),
+                            gen);
+  mlp.parameters().resize(mlp.parameter_count() + 1);
+  CHECK_THROWS_AS(mlp.weight(1), dial::DimensionError);
+  CHECK_THROWS_AS(mlp.bias(1), dial::DimensionError);
+  auto mws = mlp.make_workspace(4);
+  CHECK_THROWS_AS(mlp.forward(obs, mws), dial::DimensionError);
+}

@@ -190,7 +190,8 @@ class LearnedConstraint {
   [[nodiscard]] Index input_dim() const noexcept { return net_.input_dim(); }
   [[nodiscard]] Index parameter_count() const noexcept { return net_.parameter_count(); }
   [[nodiscard]] const nn::Mlp<double>& network() const noexcept { return net_; }
-  /// The parameters phi (flat, nn/mlp.hpp layout). Changing them is allowed between calls.
+  /// The parameters phi (flat, nn/mlp.hpp layout). Changing their values is allowed between calls; their size
+  /// must stay parameter_count() (the network checks it before every pass: DimensionError).
   [[nodiscard]] Vector& parameters() noexcept { return net_.parameters(); }
   [[nodiscard]] const Vector& parameters() const noexcept { return net_.parameters(); }
   /// The parameters captured by the last snapshot() (Gamma_old of the importance weights).

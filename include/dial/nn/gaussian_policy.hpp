@@ -164,6 +164,7 @@ class GaussianPolicy {
   /// a ~ pi(.|obs), written into `action_out` (no allocation).
   void act(VectorCRef obs, Generator& gen, VectorRef action_out) const {
     require_dimension("GaussianPolicy::act action_out", action_out.size(), action_dim());
+    check_parameters();
     mean_single(obs);
     for (Index j = 0; j < action_dim(); ++j) {
       action_out(j) = static_cast<double>(single_.mean(0, j)) + static_cast<double>(sigma_of(j)) * gen.normal();
@@ -211,6 +212,7 @@ class GaussianPolicy {
     require_dimension("GaussianPolicy actions columns", actions.cols(), action_dim());
     require_dimension("GaussianPolicy log-prob output", log_prob_out.size(), n);
     require_dimension("GaussianPolicy observations columns", observations.cols(), observation_dim());
+    check_parameters();
     detail::mlp_forward(layout_, parameters_.data(), normalization_.apply(observations), ws.mlp);
     auto act = Eigen::Map<MatrixS>(ws.actions.data(), n, action_dim());
     act = actions.template cast<Scalar>();
@@ -231,6 +233,7 @@ class GaussianPolicy {
     detail::check_workspace(layout_, ws.mlp, "GaussianPolicy::backward");
     const Index n = ws.mlp.batch();
     require_dimension("GaussianPolicy::backward coefficients", log_prob_coef.size(), n);
+    check_parameters();
     require_dimension("GaussianPolicy::backward gradient", grad.size(), parameter_count());
     require_all_finite("GaussianPolicy::backward coefficients", log_prob_coef);
     require_finite("GaussianPolicy::backward entropy_coef", static_cast<double>(entropy_coef));
@@ -256,6 +259,7 @@ class GaussianPolicy {
 
   /// Entropy of pi(.|s) (the same for every s): sum_j (1/2 + 1/2 log(2 pi) + log sigma_j).
   [[nodiscard]] double entropy() const {
+    check_parameters();
     double h = 0.5 * static_cast<double>(action_dim()) * (1.0 + std::log(2.0 * std::numbers::pi));
     for (Index j = 0; j < action_dim(); ++j) h += std::log(static_cast<double>(sigma_of(j)));
     return h;
@@ -265,15 +269,20 @@ class GaussianPolicy {
   [[nodiscard]] Scalar stddev(Index j) const {
     require(j >= 0 && j < action_dim(), "GaussianPolicy::stddev action index must lie in [0, ", action_dim() - 1,
             "], got ", j);
+    check_parameters();
     return sigma_of(j);
   }
   [[nodiscard]] Vector stddev() const {
+    check_parameters();
     Vector out(action_dim());
     for (Index j = 0; j < action_dim(); ++j) out(j) = static_cast<double>(sigma_of(j));
     return out;
   }
 
-  [[nodiscard]] Index parameter_count() const noexcept { return parameters_.size(); }
+  /// The network's parameters and the action_dim() softplus parameters of the standard deviation.
+  [[nodiscard]] Index parameter_count() const noexcept { return layout_.parameter_count() + action_dim(); }
+  /// The flat parameters (the network's, then rho()). Their values may be changed freely; their size must stay
+  /// parameter_count(): every pass checks it (DimensionError) before reading them.
   [[nodiscard]] VectorS& parameters() noexcept { return parameters_; }
   [[nodiscard]] const VectorS& parameters() const noexcept { return parameters_; }
   /// The state-independent softplus parameters of the standard deviation (the tail of parameters()).
@@ -298,8 +307,13 @@ class GaussianPolicy {
     return sigma.array().log().sum() +
            static_cast<Scalar>(0.5 * static_cast<double>(action_dim()) * std::log(2.0 * std::numbers::pi));
   }
+  void check_parameters() const {
+    require_dimension("GaussianPolicy parameters (resized through parameters())", parameters_.size(),
+                      parameter_count());
+  }
   void mean_single(VectorCRef obs) const {
     require_dimension("GaussianPolicy observation", obs.size(), observation_dim());
+    check_parameters();
     detail::mlp_forward(layout_, parameters_.data(), normalization_.apply(obs.transpose()), single_.mlp);
     single_.mean.row(0) = (single_.mlp.output().row(0).array() * half_.array()).matrix() + mid_;
   }

@@ -6,6 +6,7 @@
 #include <Eigen/Core>
 #include <algorithm>
 
+#include "dial/core/error.hpp"
 #include "dial/core/parallel.hpp"
 
 namespace dial::nn {
@@ -29,7 +30,8 @@ constexpr Eigen::Index stack_elements() {
 inline constexpr double kParallelGemmWork = 1 << 23;
 
 /// dst (+)= lhs * rhs without heap allocation (dst must already have the product's shape and not alias
-/// lhs or rhs). `accumulate` adds to dst instead of overwriting it.
+/// lhs or rhs; DimensionError naming the three shapes when rhs.rows() != lhs.cols() or dst is not
+/// lhs.rows() x rhs.cols()). `accumulate` adds to dst instead of overwriting it.
 ///
 /// The product is computed tile by tile: each output tile of at most bm x bn entries is the sum, in depth order,
 /// of its products with depth tiles of at most 256. The tiles do not share output, and each is the same
@@ -41,6 +43,9 @@ void gemm(const Eigen::MatrixBase<Lhs>& lhs, const Eigen::MatrixBase<Rhs>& rhs, 
   using Scalar = typename Dst::Scalar;
   auto& dst = const_cast<Eigen::MatrixBase<Dst>&>(dst_);
   const Eigen::Index m = lhs.rows(), n = rhs.cols(), k = lhs.cols();
+  require<DimensionError>(rhs.rows() == k && dst.rows() == m && dst.cols() == n, "nn::gemm: a ", m, " x ", k,
+                          " matrix times a ", rhs.rows(), " x ", n, " matrix into a ", dst.rows(), " x ", dst.cols(),
+                          " one (the depths must agree and the output must be ", m, " x ", n, ")");
   if (m == 0 || n == 0) return;
   if (k == 0) {
     if (!accumulate) dst.setZero();

@@ -351,6 +351,8 @@ class Mlp {
   [[nodiscard]] Index output_dim() const noexcept { return layout_.output_dim(); }
   [[nodiscard]] Index parameter_count() const noexcept { return layout_.parameter_count(); }
 
+  /// The flat parameters (layout above). Their values may be changed freely; their size must stay
+  /// parameter_count(): every pass and view checks it (DimensionError) before reading them.
   [[nodiscard]] VectorS& parameters() noexcept { return parameters_; }
   [[nodiscard]] const VectorS& parameters() const noexcept { return parameters_; }
 
@@ -380,6 +382,7 @@ class Mlp {
   /// wrong column count or a batch larger than the workspace, InvalidArgument on a non-finite input.
   template <class In>
   void forward(const Eigen::MatrixBase<In>& input, MlpWorkspace<Scalar>& ws) const {
+    check_parameters();
     detail::mlp_forward(layout_, parameters_.data(), input, ws);
   }
 
@@ -388,12 +391,17 @@ class Mlp {
   template <class G>
   void backward(MlpWorkspace<Scalar>& ws, const Eigen::MatrixBase<G>& grad_output, Eigen::Ref<VectorS> grad,
                 bool input_gradient = false) const {
+    check_parameters();
     require_dimension("MLP gradient vector", grad.size(), parameter_count());
     detail::mlp_backward(layout_, parameters_.data(), ws, grad_output, grad.data(), input_gradient);
   }
 
  private:
+  void check_parameters() const {
+    require_dimension("MLP parameters (resized through parameters())", parameters_.size(), layout_.parameter_count());
+  }
   void check_layer(Index l) const {
+    check_parameters();
     require(l >= 1 && l <= layout_.layer_count(), "MLP layer index must lie in [1, ", layout_.layer_count(), "], got ",
             l);
   }
