@@ -81,6 +81,25 @@ TEST_CASE("special: bad arguments and Boost errors surface as dial::Error naming
   CHECK_THROWS_AS(dial::math::lgamma(1e307), dial::Error);
 }
 
+TEST_CASE("special: the quantile functions refuse an overflowing a + b and Boost's silent NaN", "[math]") {
+  using Catch::Contains;
+  // The kernels of beta.hpp had these guards; the facade passed the same Boost calls through unguarded: a = b =
+  // 1e308 reached an assertion inside Boost, a = b = 1e200 returned NaN with no error.
+  CHECK_THROWS_WITH(dial::math::ibeta_inv(1e308, 1e308, 0.3),
+                    Contains("ibeta_inv: a + b must be finite") && Contains("1e+308"));
+  CHECK_THROWS_AS(dial::math::ibetac_inv(1e308, 1e308, 0.3), dial::InvalidArgument);
+  double complement = -1.0;
+  CHECK_THROWS_WITH(dial::math::ibeta_inv(1e200, 1e200, 0.3, &complement),
+                    Contains("dial::math::ibeta_inv(a=9.9999999999999997e+199") &&
+                        Contains("could not be computed, got") && Contains("nan"));
+  CHECK_THROWS_AS(dial::math::ibeta_inv(1e200, 1e200, 0.3), dial::NumericalError);
+  // Large but ordinary shapes still work, with the complement.
+  const double x = dial::math::ibeta_inv(1e6, 1e6, 0.5, &complement);
+  CHECK(x == Approx(0.5).epsilon(1e-12));
+  CHECK(complement == Approx(0.5).epsilon(1e-12));
+  CHECK(dial::math::ibetac_inv(2.0, 1e6, 0.5) > 0.0);
+}
+
 TEST_CASE("special: the facade agrees with closed forms", "[math]") {
   // Beta(1, 1) is uniform; Beta(a, 1) has CDF x^a; psi(1) = -gamma; psi'(1) = pi^2 / 6; B(2, 3) = 1/12.
   CHECK(dial::math::ibeta(1.0, 1.0, 0.3) == Approx(0.3).epsilon(1e-15));

@@ -63,6 +63,22 @@ inline void require_unit(std::string_view function, std::string_view name, doubl
   }
 }
 
+/// a + b must be finite: Boost's incomplete-beta inverse aborts on an assertion for a = b = 1e308 (the kernels of
+/// beta.hpp check the same).
+inline void require_sum(std::string_view function, double a, double b) {
+  if (!std::isfinite(a + b)) {
+    throw InvalidArgument(message(function, ": a + b must be finite, got a=", a, ", b=", b));
+  }
+}
+
+/// A probability or quantile Boost returned without raising an error must lie in [0, 1]: for some huge shapes
+/// (a = b = 1e200) the inverse returns NaN silently. Refused as NumericalError, `describe` naming the call.
+template <class Describe>
+double require_unit_result(double x, Describe&& describe) {
+  if (!(x >= 0.0 && x <= 1.0)) throw NumericalError(message(describe(), " could not be computed, got ", x));
+  return x;
+}
+
 }  // namespace detail
 
 /// Regularized incomplete beta I_x(a, b) = P(X <= x) for X ~ Beta(a, b); a, b > 0, x in [0, 1].
@@ -84,22 +100,32 @@ inline void require_unit(std::string_view function, std::string_view name, doubl
 }
 
 /// The x in [0, 1] with I_x(a, b) = p (the p-quantile of Beta(a, b)). When `complement` is not null it receives
-/// 1 - x, computed accurately even when x is within rounding of 1.
+/// 1 - x, computed accurately even when x is within rounding of 1. InvalidArgument unless a + b is finite;
+/// NumericalError where Boost's answer is not in [0, 1] (NaN for some huge shapes, e.g. a = b = 1e200).
 [[nodiscard]] inline double ibeta_inv(double a, double b, double p, double* complement = nullptr) {
   detail::require_shape("ibeta_inv", "a", a);
   detail::require_shape("ibeta_inv", "b", b);
+  detail::require_sum("ibeta_inv", a, b);
   detail::require_unit("ibeta_inv", "p", p);
-  return detail::guarded([&] { return boost::math::ibeta_inv(a, b, p, complement, BoostPolicy()); },
-                         [&] { return message("dial::math::ibeta_inv(a=", a, ", b=", b, ", p=", p, ")"); });
+  const auto describe = [&] { return message("dial::math::ibeta_inv(a=", a, ", b=", b, ", p=", p, ")"); };
+  const double x =
+      detail::guarded([&] { return boost::math::ibeta_inv(a, b, p, complement, BoostPolicy()); }, describe);
+  if (complement != nullptr) detail::require_unit_result(*complement, describe);
+  return detail::require_unit_result(x, describe);
 }
 
-/// The x in [0, 1] with 1 - I_x(a, b) = q (the upper q-quantile); `complement` receives 1 - x.
+/// The x in [0, 1] with 1 - I_x(a, b) = q (the upper q-quantile); `complement` receives 1 - x. Errors as
+/// ibeta_inv.
 [[nodiscard]] inline double ibetac_inv(double a, double b, double q, double* complement = nullptr) {
   detail::require_shape("ibetac_inv", "a", a);
   detail::require_shape("ibetac_inv", "b", b);
+  detail::require_sum("ibetac_inv", a, b);
   detail::require_unit("ibetac_inv", "q", q);
-  return detail::guarded([&] { return boost::math::ibetac_inv(a, b, q, complement, BoostPolicy()); },
-                         [&] { return message("dial::math::ibetac_inv(a=", a, ", b=", b, ", q=", q, ")"); });
+  const auto describe = [&] { return message("dial::math::ibetac_inv(a=", a, ", b=", b, ", q=", q, ")"); };
+  const double x =
+      detail::guarded([&] { return boost::math::ibetac_inv(a, b, q, complement, BoostPolicy()); }, describe);
+  if (complement != nullptr) detail::require_unit_result(*complement, describe);
+  return detail::require_unit_result(x, describe);
 }
 
 /// Density of Beta(a, b) at x: x^(a-1) (1-x)^(b-1) / B(a, b) (Boost's ibeta_derivative).
