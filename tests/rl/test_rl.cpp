@@ -439,6 +439,38 @@ TEST_CASE("ppo-lagrangian: a minibatch larger than the batch is the whole batch,
   }
 }
 
+TEST_CASE("ppo-lagrangian: a prediction_batch larger than the batch predicts it in one chunk, without allocating "
+          "its size", "[rl]") {
+  // The prediction workspaces were sized for prediction_batch rows at construction: 2^40 raised std::bad_alloc.
+  auto make = [](Index prediction_batch) {
+    dial::rl::PpoLagrangianConfig cfg;
+    cfg.epochs = 1;
+    cfg.horizon = 40;
+    cfg.prediction_batch = prediction_batch;
+    dial::nn::GaussianPolicyConfig pc;
+    pc.hidden = {8};
+    dial::nn::ValueFunctionConfig vc;
+    vc.hidden = {8};
+    return dial::rl::PpoLagrangian<float>(1, Vector::Constant(1, -1.0), Vector::Constant(1, 1.0), cfg, 7, pc, vc);
+  };
+  auto reference = make(256);  // the default: one chunk of the 200 rows
+  dial_test::PointEnv env;
+  env.unsafe_above = -0.5;
+  dial::rl::RolloutCollector<dial_test::PointEnv> collector(env, 1, 3);
+  RolloutBuffer buffer(1, 1, 1, 200);
+  collector.collect(reference.policy(), 200, buffer);
+  const Vector costs = buffer.costs().col(0);
+  for (const Index prediction_batch : {Index(1) << 40, std::numeric_limits<Index>::max(), Index(5000)}) {
+    auto reference_copy = make(256);
+    auto big = make(prediction_batch);
+    reference_copy.prepare(buffer, buffer.rewards(), costs);
+    big.prepare(buffer, buffer.rewards(), costs);
+    CHECK(big.reward_returns() == reference_copy.reward_returns());
+    CHECK(big.cost_returns() == reference_copy.cost_returns());
+    CHECK(big.old_log_probs() == reference_copy.old_log_probs());
+  }
+}
+
 namespace {
 // PointEnv with dynamic-size observation and action types (allowed by the Environment concept); counts the
 // allocations made inside reset() and step().

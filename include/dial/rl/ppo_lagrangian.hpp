@@ -269,8 +269,9 @@ class PpoLagrangian {
     // min(minibatch_size, kPreallocatedMinibatchRows) rows here and grow in prepare() to min(minibatch_size, rows)
     // when a batch needs more, never to the configured size itself (2^40 rows raised std::bad_alloc before).
     configure_minibatch_buffers(std::min(config.minibatch_size, kPreallocatedMinibatchRows));
-    predict_ws_ = reward_critic_.make_workspace(config.prediction_batch);
-    predict_policy_ws_ = policy_.make_workspace(config.prediction_batch);
+    // Likewise the prediction chunks: sized for min(prediction_batch, kPreallocatedMinibatchRows) rows, grown in
+    // prepare() to min(prediction_batch, rows).
+    configure_prediction_buffers(std::min(config.prediction_batch, kPreallocatedMinibatchRows));
     policy_grad_ = VectorS::Zero(policy_.parameter_count());
     reward_grad_ = VectorS::Zero(reward_critic_.parameter_count());
     cost_grad_ = VectorS::Zero(cost_critic_.parameter_count());
@@ -548,8 +549,8 @@ class PpoLagrangian {
                       &bootstrap_r_, &bootstrap_c_}) {
       if (v->size() != n) v->resize(n);
     }
-    if (predict_values_.size() != config_.prediction_batch) predict_values_.resize(config_.prediction_batch);
-    if (predict_logp_.size() != config_.prediction_batch) predict_logp_.resize(config_.prediction_batch);
+    const Index chunk = std::min(config_.prediction_batch, n);
+    if (prediction_capacity_ < chunk) configure_prediction_buffers(chunk);
     if (bootstrap_obs_.rows() != n || bootstrap_obs_.cols() != buffer_obs_dim()) {
       bootstrap_obs_.resize(n, buffer_obs_dim());
     }
@@ -570,6 +571,14 @@ class PpoLagrangian {
       v->resize(rows);
     }
     minibatch_capacity_ = rows;
+  }
+  /// Sizes the workspaces and outputs of the whole-batch predictions for chunks of `rows` rows (allocates).
+  void configure_prediction_buffers(Index rows) {
+    predict_ws_ = reward_critic_.make_workspace(rows);
+    predict_policy_ws_ = policy_.make_workspace(rows);
+    predict_values_.resize(rows);
+    predict_logp_.resize(rows);
+    prediction_capacity_ = rows;
   }
   [[nodiscard]] Index buffer_obs_dim() const { return policy_.observation_dim(); }
 
@@ -634,7 +643,8 @@ class PpoLagrangian {
   Vector adv_r_, adv_c_, ret_r_, ret_c_, values_r_, values_c_, bootstrap_r_, bootstrap_c_, old_logp_, scaled_rewards_;
   Vector observation_sd_;  // the normaliser's stddev, written by update_observation_statistics()
   std::vector<Index> permutation_;
-  Index minibatch_capacity_ = 0;  ///< rows of the minibatch buffers (configure_minibatch_buffers)
+  Index minibatch_capacity_ = 0;   ///< rows of the minibatch buffers (configure_minibatch_buffers)
+  Index prediction_capacity_ = 0;  ///< rows of the prediction buffers (configure_prediction_buffers)
 };
 
 }  // namespace dial::rl
