@@ -53,10 +53,11 @@ Trajectory make_trajectory(Index steps, Index obs_dim, Index act_dim, Index cost
   return t;
 }
 
-std::vector<Trajectory> sample_demonstrations(Index features = 3) {
+std::vector<Trajectory> sample_demonstrations(Index features = 3, Index costs = 2) {
   dial::Generator gen(11);
-  return {make_trajectory(5, 4, 2, 2, features, gen, true), make_trajectory(9, 4, 2, 2, features, gen, false),
-          make_trajectory(1, 4, 2, 2, features, gen, true)};
+  return {make_trajectory(5, 4, 2, costs, features, gen, true),
+          make_trajectory(9, 4, 2, costs, features, gen, false),
+          make_trajectory(1, 4, 2, costs, features, gen, true)};
 }
 
 void require_same(const Trajectory& a, const Trajectory& b) {
@@ -159,11 +160,15 @@ TEST_CASE("demonstrations round-trip bit-exactly with their metadata", "[io]") {
   CHECK(open_hdf5_objects() == 0);
 
   // Without features and with one constraint; a second save replaces the file.
-  const auto plain = sample_demonstrations(0);
+  // (The classic environments' files: one cost column.)
+  const auto plain = sample_demonstrations(0, 1);
   io::save_demonstrations(file, plain);
   const auto plain_back = io::load_demonstrations(file);
   REQUIRE(plain_back.size() == 3);
-  for (std::size_t e = 0; e < 3; ++e) require_same(plain[e], plain_back[e]);
+  for (std::size_t e = 0; e < 3; ++e) {
+    CHECK(plain_back[e].costs.cols() == 1);
+    require_same(plain[e], plain_back[e]);
+  }
   CHECK(io::load_demonstration_info(file).episode_seeds.empty());
   CHECK(open_hdf5_objects() == 0);
 }
@@ -590,6 +595,16 @@ TEST_CASE("save_demonstrations validates its input and leaves no partial file", 
   demos = sample_demonstrations();
   demos[0].observations(0, 0) = NAN;
   CHECK_THROWS_WITH(io::save_demonstrations(file, demos), Contains("trajectory 0") && Contains("finite"));
+  // A 0 x 3 feature matrix for 5 steps passed as "no features", then reached HDF5 with a null data pointer
+  // (and RolloutBuffer::append copied from it); 5 x 0 and 0 x 0 are "no features".
+  demos = sample_demonstrations();
+  demos[0].features = Matrix(0, 3);
+  CHECK_THROWS_WITH(io::save_demonstrations(file, demos), Contains("trajectory 0") && Contains("0 x 3 features for 5"));
+  CHECK_THROWS_AS(demos[0].validate(), dial::DimensionError);
+  demos[0].features = Matrix(5, 0);
+  CHECK_NOTHROW(demos[0].validate());
+  demos[0].features = Matrix();
+  CHECK_NOTHROW(demos[0].validate());
   Trajectory no_steps;
   no_steps.observations = Matrix::Zero(1, 4);
   no_steps.actions = Matrix::Zero(0, 2);

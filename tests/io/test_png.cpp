@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <fstream>
+#include <limits>
 #include <span>
 #include <vector>
 
@@ -188,6 +189,8 @@ TEST_CASE("hstack puts panels side by side with a gap, top-aligned on the backgr
   CHECK(out.at(6, 2) == Rgb{1, 2, 3});  // below the lower panel
   CHECK_THROWS_AS(io::hstack(std::span<const io::Image>{}, 1), dial::InvalidArgument);
   CHECK_THROWS_WITH(io::hstack(panels, -1), Contains("gap"));
+  // A gap near INT_MAX overflowed the int sum (undefined behaviour, then a negative width passed the check).
+  CHECK_THROWS_WITH(io::hstack(panels, std::numeric_limits<int>::max() - 5), Contains("is too large"));
   std::vector<io::Image> broken{a};
   broken[0].pixels.pop_back();
   CHECK_THROWS_WITH(io::hstack(broken, 0), Contains("panel 0"));

@@ -33,8 +33,10 @@ struct Trajectory {
     require_dimension("trajectory cost rows", costs.rows(), n);
     require_dimension("trajectory terminations", terminations.size(), n);
     require_dimension("trajectory truncations", truncations.size(), n);
-    require<DimensionError>(features.rows() == n || features.size() == 0, "trajectory has ", features.rows(),
-                            " feature rows for ", n, " steps");
+    // No features is a 0 x 0 matrix (or n x 0); a 0 x F one for n > 0 steps is a shape error, not "no features".
+    require<DimensionError>(features.rows() == n || (features.rows() == 0 && features.cols() == 0),
+                            "trajectory has ", features.rows(), " x ", features.cols(), " features for ", n,
+                            " steps");
     require_all_finite("trajectory observations", observations);
     require_all_finite("trajectory actions", actions);
     require_all_finite("trajectory rewards", rewards);

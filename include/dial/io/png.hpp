@@ -249,7 +249,7 @@ inline void write_png(const std::string& path, const metrics::GridMap& map, cons
     require(p.width > 0 && p.height > 0 &&
                 p.pixels.size() == static_cast<std::size_t>(p.width) * static_cast<std::size_t>(p.height) * 3,
             "hstack: panel ", k, " of ", p.width, "x", p.height, " has ", p.pixels.size(), " bytes");
-    width += p.width + (k > 0 ? gap : 0);
+    width += static_cast<long>(p.width) + (k > 0 ? static_cast<long>(gap) : 0L);  // in long: no int overflow
     height = std::max(height, p.height);
   }
   require(width <= 65536, "hstack: image of ", width, " pixels width is too large");
