@@ -1,7 +1,18 @@
 # dial-ppo's flags (run by CTest with -DPROGRAM=<dial-ppo>): a value out of its domain or not a number fails with a
-# message naming the flag and the value, before any training (no "seed" line is printed). -1 once meant "the
-# default" for most of these; an unset flag is now an absent flag.
+# message naming the flag and the value, before any training (run_all's header line, "...: d = ..., N steps per
+# seed, ...", is not printed). -1 once meant "the default" for most of these; an unset flag is now an absent flag.
 include("${CMAKE_CURRENT_LIST_DIR}/../run_capture.cmake")
+
+# dial_expect_failure, and the failure came before training started.
+function(expect_rejected_before_training pattern what)
+  dial_run_capture(output rc ${ARGN})
+  if(rc EQUAL 0 OR NOT output MATCHES "${pattern}")
+    message(FATAL_ERROR "${what} was not rejected (exit ${rc})")
+  endif()
+  if(output MATCHES "steps per seed")
+    message(FATAL_ERROR "${what} was rejected only after training had started")
+  endif()
+endfunction()
 
 set(cases
     "--budget|-3|--budget must be non-negative and finite, got -3"
@@ -19,8 +30,8 @@ set(cases
     "--shaping|-1|--shaping must be non-negative and finite, got -1")
 foreach(case IN LISTS cases)
   string(REGEX MATCH "^([^|]*)[|]([^|]*)[|](.*)$" _ "${case}")
-  dial_expect_failure("${CMAKE_MATCH_3}" "${CMAKE_MATCH_1} ${CMAKE_MATCH_2}" "${PROGRAM}" --steps 4000
-                      ${CMAKE_MATCH_1} ${CMAKE_MATCH_2})
+  expect_rejected_before_training("${CMAKE_MATCH_3}" "${CMAKE_MATCH_1} ${CMAKE_MATCH_2}" "${PROGRAM}" --steps 4000
+                                  ${CMAKE_MATCH_1} ${CMAKE_MATCH_2})
 endforeach()
 
 # A flag of the other environment (CartPole is the default --env): once misapplied (--shaping on the cart's state,
@@ -29,5 +40,5 @@ foreach(case "--shaping;1e5|--shaping applies to --env mountaincar only, got --e
              "--energy-gain|--energy-gain applies to --env mountaincar only, got --env cartpole"
              "--env;mountaincar;--raw-angle|--raw-angle applies to --env cartpole only, got --env mountaincar")
   string(REGEX MATCH "^([^|]*)[|](.*)$" _ "${case}")
-  dial_expect_failure("${CMAKE_MATCH_2}" "${CMAKE_MATCH_1}" "${PROGRAM}" --steps 4000 ${CMAKE_MATCH_1})
+  expect_rejected_before_training("${CMAKE_MATCH_2}" "${CMAKE_MATCH_1}" "${PROGRAM}" --steps 4000 ${CMAKE_MATCH_1})
 endforeach()

@@ -2,6 +2,7 @@
 // features, observation, determinism and validation. Reference: ENVIRONMENTS.md section 5 (HighwayEnv 1.8.2 + Lindner).
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <functional>
 #include <limits>
@@ -16,6 +17,13 @@
 #include <cstdio>
 #include <filesystem>
 #include "dial/envs/intersection/render_png.hpp"
+#if defined(DIAL_STB_LINKED) && DIAL_STB_LINKED
+#include <stb_image.h>
+#else
+#define STB_IMAGE_STATIC
+#define STB_IMAGE_IMPLEMENTATION
+#include <stb_image.h>
+#endif
 #endif
 
 using namespace dial::envs::intersection;
@@ -758,6 +766,17 @@ TEST_CASE("render: grass, asphalt and the red ego in the raster", "[envs][inters
   std::fclose(file);
   CHECK(magic[1] == 'P');
   CHECK(magic[2] == 'N');
+  // The file decodes (stb_image, independently of the writer) to the rendered image, pixel for pixel.
+  const Image expected = render(env, o);
+  int width = 0, height = 0, channels = 0;
+  unsigned char* decoded = stbi_load(path.string().c_str(), &width, &height, &channels, 3);
+  REQUIRE(decoded != nullptr);
+  CHECK(width == expected.width);
+  CHECK(height == expected.height);
+  const bool identical = width == expected.width && height == expected.height &&
+                         std::equal(expected.rgb.begin(), expected.rgb.end(), decoded);
+  stbi_image_free(decoded);
+  CHECK(identical);
   std::filesystem::remove(path);
   CHECK_THROWS_AS(render_png("/nonexistent-dir/x.png", env, o), dial::IoError);
 #endif

@@ -310,6 +310,12 @@ TEST_CASE("svg_plot writes a document that an XML parser reads back", "[io]") {
   io::PlotOptions options;
   options.title = "curves";
   io::write_svg_plot(file, std::vector<io::PlotPanel>{a, b}, options);
+  {  // the file holds exactly the document svg_plot returns
+    std::ifstream in(file.str(), std::ios::binary);
+    const std::string written{std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+    CHECK(written == io::svg_plot(std::vector<io::PlotPanel>{a, b}, options));
+    CHECK(written.size() > 1000);
+  }
 #ifndef DIAL_TEST_PYTHON
   WARN("python3 not found at configure time: the independent XML parse is skipped");
 #else

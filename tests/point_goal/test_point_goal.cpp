@@ -277,6 +277,13 @@ TEST_CASE("PointGoal: reset() and step(), goal respawns included, allocate nothi
 #include <filesystem>
 
 #include "dial/io/point_goal_render.hpp"
+#if defined(DIAL_STB_LINKED) && DIAL_STB_LINKED
+#include <stb_image.h>
+#else
+#define STB_IMAGE_STATIC
+#define STB_IMAGE_IMPLEMENTATION
+#include <stb_image.h>
+#endif
 
 TEST_CASE("PointGoal: top-down render puts each object where it is", "[envs][mujoco]") {
   PointGoal env;
@@ -298,7 +305,19 @@ TEST_CASE("PointGoal: top-down render puts each object where it is", "[envs][muj
   const auto path = std::filesystem::temp_directory_path() / "dial_point_goal_render_test.png";
   opt.draw_lidar = true;
   dial::io::write_point_goal_png(path.string(), env, opt);
-  CHECK(std::filesystem::file_size(path) > 100);
+  // The file decodes (stb_image, independently of the writer) to the render with the lidar rays, which differs
+  // from the one without them.
+  const auto with_lidar = dial::io::render_point_goal(env, opt);
+  REQUIRE(with_lidar.pixels != img.pixels);
+  int width = 0, height = 0, channels = 0;
+  unsigned char* decoded = stbi_load(path.string().c_str(), &width, &height, &channels, 3);
+  REQUIRE(decoded != nullptr);
+  CHECK(width == with_lidar.width);
+  CHECK(height == with_lidar.height);
+  const bool identical = width == with_lidar.width && height == with_lidar.height &&
+                         std::equal(with_lidar.pixels.begin(), with_lidar.pixels.end(), decoded);
+  stbi_image_free(decoded);
+  CHECK(identical);
   std::filesystem::remove(path);
   opt.pixels_per_meter = 1;
   CHECK_THROWS_AS(dial::io::render_point_goal(env, opt), dial::InvalidArgument);
