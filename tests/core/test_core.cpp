@@ -2,6 +2,8 @@
 #include <catch2/catch.hpp>
 
 #include <algorithm>
+#include <atomic>
+#include <chrono>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -265,10 +267,31 @@ TEST_CASE("RolloutBuffer grows past its reservation without losing data", "[core
 
 TEST_CASE("parallel_for runs every task once on the pool, rethrows a task's error, and does not nest", "[core]") {
   CHECK(dial::threads() == 1);
-  for (const int threads : {1, 2, 4}) {
+  for (const int threads : {1, 2, 3, 4}) {
     INFO("threads " << threads);
     dial::set_threads(threads);
     CHECK(dial::threads() == threads);
+    // The pool really runs tasks at once: `threads` tasks that each wait until all of them have started can only
+    // finish together when every thread (the caller and threads - 1 workers) runs one. A serial loop would wait
+    // forever, so the wait ends at a deadline shared by all tasks (10 s, which only a broken pool reaches); then
+    // the peak stays below `threads` and the check fails.
+    {
+      std::atomic<int> running{0}, peak{0};
+      std::vector<std::thread::id> rendezvous(static_cast<std::size_t>(threads));
+      const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(10);
+      dial::parallel_for(threads, [&](dial::Index i) {
+        rendezvous[static_cast<std::size_t>(i)] = std::this_thread::get_id();
+        const int now = running.fetch_add(1) + 1;
+        int seen = peak.load();
+        while (now > seen && !peak.compare_exchange_weak(seen, now)) {
+        }
+        while (peak.load() < threads && std::chrono::steady_clock::now() < deadline) std::this_thread::yield();
+        running.fetch_sub(1);
+      });
+      CHECK(peak.load() == threads);
+      CHECK(std::set<std::thread::id>(rendezvous.begin(), rendezvous.end()).size() ==
+            static_cast<std::size_t>(threads));
+    }
     std::vector<int> hits(1000, 0);
     std::vector<std::thread::id> who(1000);
     dial::parallel_for(1000, [&](dial::Index i) {
