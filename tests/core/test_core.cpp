@@ -215,15 +215,62 @@ TEST_CASE("RolloutBuffer stores transitions and splits trajectories at episode e
   CHECK(traj.observations.rows() == 4);
   CHECK(traj.observations(3, 0) == 3.0);
   CHECK(traj.terminations.back() == 1);
+  // Every field of every trajectory, row by row against the values pushed (step t: observation obs_t, action
+  // 0.1 t, next observation (t + 1, -t - 1), reward 10 t, cost 1 from t = 1 on; the flags of `ends`).
+  for (Index k = 0; k < 3; ++k) {
+    const dial::Trajectory owned = buffer.to_trajectory(k);
+    const auto& view = buffer.trajectory(k);
+    INFO("trajectory " << k);
+    REQUIRE(owned.length() == view.length);
+    REQUIRE(owned.observations.rows() == view.length + 1);
+    REQUIRE(owned.terminations.size() == static_cast<std::size_t>(view.length));
+    REQUIRE(owned.truncations.size() == static_cast<std::size_t>(view.length));
+    CHECK(owned.observations.cols() == 2);
+    CHECK(owned.actions.cols() == 1);
+    CHECK(owned.costs.cols() == 1);
+    CHECK(owned.features.size() == 0);
+    // The episode starts from the reset observation (0, 0), then each row is the previous step's next observation.
+    CHECK(owned.observations.row(0) == Eigen::RowVector2d(0.0, 0.0));
+    for (Index j = 0; j < view.length; ++j) {
+      const Index t = view.begin + j;
+      INFO("step " << t);
+      const auto u = static_cast<std::size_t>(j);
+      CHECK(owned.observations.row(j + 1) == Eigen::RowVector2d(t + 1.0, -t - 1.0));
+      CHECK(owned.actions(j, 0) == 0.1 * static_cast<double>(t));
+      CHECK(owned.rewards(j) == 10.0 * static_cast<double>(t));
+      CHECK(owned.costs(j, 0) == (t >= 1 ? 1.0 : 0.0));
+      CHECK(owned.terminations[u] == (ends[t][0] ? 1 : 0));
+      CHECK(owned.truncations[u] == (ends[t][1] ? 1 : 0));
+    }
+  }
 
-  // Round trip: appending the owned trajectory reproduces the rows.
+  // Round trip: appending the owned trajectories (terminated, truncated, cut) reproduces every stored field,
+  // the boundaries and the completeness of each.
   dial::RolloutBuffer other(2, 1, 1, 0);
   other.append(traj);
   CHECK(other.size() == 3);
   CHECK(other.trajectory_count() == 1);
-  CHECK(other.observations() == buffer.observations().topRows(3));
-  CHECK(other.next_observations() == buffer.next_observations().topRows(3));
-  CHECK(other.rewards() == buffer.rewards().head(3));
+  other.append(buffer.to_trajectory(1));
+  other.append(buffer.to_trajectory(2));
+  REQUIRE(other.size() == 6);
+  REQUIRE(other.trajectory_count() == 3);
+  CHECK(other.observations() == buffer.observations());
+  CHECK(other.next_observations() == buffer.next_observations());
+  CHECK(other.actions() == buffer.actions());
+  CHECK(other.rewards() == buffer.rewards());
+  CHECK(other.costs() == buffer.costs());
+  CHECK(other.features().size() == 0);
+  for (Index t = 0; t < 6; ++t) {
+    INFO("row " << t);
+    CHECK(other.terminated(t) == buffer.terminated(t));
+    CHECK(other.truncated(t) == buffer.truncated(t));
+  }
+  for (Index k = 0; k < 3; ++k) {
+    INFO("trajectory " << k);
+    CHECK(other.trajectory(k).begin == buffer.trajectory(k).begin);
+    CHECK(other.trajectory(k).length == buffer.trajectory(k).length);
+    CHECK(other.trajectory(k).complete == buffer.trajectory(k).complete);
+  }
 
   buffer.clear();
   CHECK(buffer.size() == 0);
@@ -257,12 +304,37 @@ TEST_CASE("RolloutBuffer rejects malformed input", "[core]") {
 }
 
 TEST_CASE("RolloutBuffer grows past its reservation without losing data", "[core]") {
-  dial::RolloutBuffer buffer(2, 1, 1, 2);
-  Eigen::Matrix<double, 1, 1> act = Eigen::Matrix<double, 1, 1>::Zero();
-  for (int t = 0; t < 5; ++t) buffer.push(Eigen::Vector2d(t, t), act, make_step(t, t, false, false));
+  // With features, so that every one of the 8 stored fields has to survive the two reallocations (2 -> 4 -> 8).
+  dial::RolloutBuffer buffer(2, 1, 1, 2, 2);
+  Eigen::Matrix<double, 1, 1> act;
+  for (int t = 0; t < 5; ++t) {
+    act(0) = 0.5 * t - 1.0;
+    auto s = make_step(t, 3.0 * t + 1.0, t == 1, t == 3);
+    s.features = dial::FeatureVector::Zero(2);
+    s.features << 0.25 * t, -2.0 * t;
+    buffer.push(Eigen::Vector2d(t, 7.0 * t), act, s);
+  }
   CHECK(buffer.size() == 5);
   CHECK(buffer.capacity() >= 5);
-  for (int t = 0; t < 5; ++t) CHECK(buffer.observations()(t, 0) == t);
+  REQUIRE(buffer.trajectory_count() == 2);  // rows [0, 2) terminated and [2, 4) truncated; row 4 is still open
+  for (int t = 0; t < 5; ++t) {
+    INFO("row " << t);
+    CHECK(buffer.observations().row(t) == Eigen::RowVector2d(t, 7.0 * t));
+    CHECK(buffer.next_observations().row(t) == Eigen::RowVector2d(t, -t));
+    CHECK(buffer.actions()(t, 0) == 0.5 * t - 1.0);
+    CHECK(buffer.rewards()(t) == 3.0 * t + 1.0);
+    CHECK(buffer.costs()(t, 0) == (t > 1.5 ? 1.0 : 0.0));
+    CHECK(buffer.features().row(t) == Eigen::RowVector2d(0.25 * t, -2.0 * t));
+    CHECK(buffer.terminated(t) == (t == 1));
+    CHECK(buffer.truncated(t) == (t == 3));
+  }
+  // The features go through to_trajectory and append as well.
+  dial::RolloutBuffer other(2, 1, 1, 0, 2);
+  for (Index k = 0; k < 2; ++k) other.append(buffer.to_trajectory(k));
+  REQUIRE(other.size() == 4);
+  CHECK(other.features() == buffer.features().topRows(4));
+  CHECK(other.actions() == buffer.actions().topRows(4));
+  CHECK(other.costs() == buffer.costs().topRows(4));
 }
 
 TEST_CASE("parallel_for runs every task once on the pool, rethrows a task's error, and does not nest", "[core]") {
