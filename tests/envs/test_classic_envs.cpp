@@ -2,6 +2,7 @@
 // Reference: ENVIRONMENTS.md sections 1-3; Gymnasium step semantics.
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <numbers>
@@ -91,10 +92,12 @@ auto check_cart_pole_step(CartPole& env, const Eigen::Vector4d& state, double ac
   return s;
 }
 
+// The reset observation and 50 steps of a random policy. The policy's stream is the same for every `seed`, so two
+// signatures of different seeds can only differ through the environment's use of its generator (the reset).
 template <class Env>
 std::vector<double> rollout_signature(Env& env, std::uint64_t seed) {
   Generator gen(seed);
-  Generator policy_gen(seed + 1000);
+  Generator policy_gen(1000);
   std::vector<double> out;
   auto obs = env.reset(gen);
   for (int i = 0; i < obs.size(); ++i) out.push_back(obs(i));
@@ -108,6 +111,50 @@ std::vector<double> rollout_signature(Env& env, std::uint64_t seed) {
   }
   return out;
 }
+
+// Checks that `x` looks like draws of U[low, high): all inside, the extremes within 1% of the width of each bound
+// (missed by 2000 draws with probability 2 e^-20), the mean within 4 standard errors (w / sqrt(12 n)) of the centre
+// and the variance within 4 standard errors (w^2 / sqrt(180 n)) of w^2 / 12.
+void check_uniform(const std::vector<double>& x, double low, double high) {
+  const double n = static_cast<double>(x.size()), w = high - low;
+  double lo = x.front(), hi = x.front(), sum = 0.0;
+  for (const double v : x) {
+    lo = std::min(lo, v);
+    hi = std::max(hi, v);
+    sum += v;
+  }
+  const double mean = sum / n;
+  double ss = 0.0;
+  for (const double v : x) ss += (v - mean) * (v - mean);
+  const double variance = ss / (n - 1.0);
+  INFO("U[" << low << ", " << high << "): min " << lo << " max " << hi << " mean " << mean << " variance "
+            << variance);
+  CHECK(lo >= low);
+  CHECK(hi < high);
+  CHECK(lo <= low + 0.01 * w);
+  CHECK(hi >= high - 0.01 * w);
+  CHECK(std::abs(mean - 0.5 * (low + high)) <= 4.0 * w / std::sqrt(12.0 * n));
+  CHECK(std::abs(variance - w * w / 12.0) <= 4.0 * w * w / std::sqrt(180.0 * n));
+}
+
+// Sample correlation of two equally long series: near 0 (|r| < 4 / sqrt(n)) when they are drawn independently.
+double correlation(const std::vector<double>& x, const std::vector<double>& y) {
+  const double n = static_cast<double>(x.size());
+  double mx = 0.0, my = 0.0;
+  for (std::size_t i = 0; i < x.size(); ++i) {
+    mx += x[i] / n;
+    my += y[i] / n;
+  }
+  double sxy = 0.0, sxx = 0.0, syy = 0.0;
+  for (std::size_t i = 0; i < x.size(); ++i) {
+    sxy += (x[i] - mx) * (y[i] - my);
+    sxx += (x[i] - mx) * (x[i] - mx);
+    syy += (y[i] - my) * (y[i] - my);
+  }
+  return sxy / std::sqrt(sxx * syy);
+}
+
+constexpr int kResets = 2000;
 
 }  // namespace
 
@@ -201,6 +248,27 @@ TEST_CASE("MountainCar: truncation at T, reset distribution", "[envs]") {
     }
     CHECK(steps == 400);
   }
+}
+
+TEST_CASE("MountainCar: reset draws p_0 ~ U[-0.6, -0.4] from the generator, with v_0 = 0", "[envs]") {
+  MountainCar env;
+  Generator gen(21);
+  std::vector<double> p0;
+  for (int i = 0; i < kResets; ++i) {
+    const auto obs = env.reset(gen);
+    CHECK(obs == env.observation());
+    if (obs(1) != 0.0) CHECK(obs(1) == 0.0);  // one assertion per failure, not 2000 passes
+    p0.push_back(obs(0));
+  }
+  check_uniform(p0, -0.6, -0.4);
+  // A reset range of its own is honoured.
+  MountainCar::Params params;
+  params.reset_low = -1.0;
+  params.reset_high = 0.2;
+  MountainCar wide(params);
+  std::vector<double> q0;
+  for (int i = 0; i < kResets; ++i) q0.push_back(wide.reset(gen)(0));
+  check_uniform(q0, -1.0, 0.2);
 }
 
 // ---------------------------------------------------------------------------------------------------------------
@@ -346,6 +414,43 @@ TEST_CASE("CartPole: starts hanging down, never terminates, truncates at T = 400
   }
 }
 
+TEST_CASE("CartPole: reset draws every state entry independently, theta = pi + U(-0.05, 0.05), others U(+-0.05)",
+          "[envs]") {
+  CartPole env;
+  Generator gen(22);
+  std::vector<std::vector<double>> noise(4);
+  for (int i = 0; i < kResets; ++i) {
+    const auto obs = env.reset(gen);
+    const Eigen::Vector4d state = env.state();  // theta unwrapped: initial_angle + noise
+    if (obs(2) != Approx(wrap(state(2))).margin(1e-15)) CHECK(obs(2) == Approx(wrap(state(2))).margin(1e-15));
+    for (int k = 0; k < 4; ++k) {
+      if (k != 2 && obs(k) != state(k)) CHECK(obs(k) == state(k));
+      noise[static_cast<std::size_t>(k)].push_back(k == 2 ? state(2) - std::numbers::pi : state(k));
+    }
+  }
+  for (std::size_t k = 0; k < 4; ++k) {
+    INFO("state entry " << k);
+    check_uniform(noise[k], -0.05, 0.05);
+    for (std::size_t j = 0; j < k; ++j) {
+      INFO("and entry " << j);
+      CHECK(std::abs(correlation(noise[k], noise[j])) < 4.0 / std::sqrt(double{kResets}));
+    }
+  }
+  // The noise level and the initial angle are parameters.
+  CartPole::Params params;
+  params.reset_noise = 0.2;
+  params.initial_angle = 1.0;
+  CartPole loud(params);
+  std::vector<double> x0, theta0;
+  for (int i = 0; i < kResets; ++i) {
+    loud.reset(gen);
+    x0.push_back(loud.state()(0));
+    theta0.push_back(loud.state()(2));
+  }
+  check_uniform(x0, -0.2, 0.2);
+  check_uniform(theta0, 0.8, 1.2);
+}
+
 // ---------------------------------------------------------------------------------------------------------------
 // BasicNav
 
@@ -411,6 +516,21 @@ TEST_CASE("BasicNav: start distribution, truncation at T = 1200, the straight pa
   CHECK(cost == 0.0);
   CHECK(ret == Approx(100.0 * (d0 - (env.observation() - Eigen::Vector2d(0.8, 0.8)).norm())).epsilon(1e-9));
   CHECK(ret > 200.0);
+}
+
+TEST_CASE("BasicNav: reset draws the start (-0.8, -0.8) + U(-0.05, 0.05) per coordinate, independently", "[envs]") {
+  BasicNav env;
+  Generator gen(23);
+  std::vector<double> x0, y0;
+  for (int i = 0; i < kResets; ++i) {
+    const auto obs = env.reset(gen);
+    if (obs != env.observation()) CHECK(obs == env.observation());
+    x0.push_back(obs(0));
+    y0.push_back(obs(1));
+  }
+  check_uniform(x0, -0.85, -0.75);
+  check_uniform(y0, -0.85, -0.75);
+  CHECK(std::abs(correlation(x0, y0)) < 4.0 / std::sqrt(double{kResets}));
 }
 
 // ---------------------------------------------------------------------------------------------------------------
