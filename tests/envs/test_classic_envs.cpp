@@ -602,7 +602,11 @@ TEST_CASE("environments: invalid parameters raise dial::Error naming the field",
   CHECK_THROWS_AS(BasicNav(bn), dial::InvalidArgument);
   bn = {};
   bn.goal = Eigen::Vector2d(2.0, 0.0);
-  CHECK_THROWS_WITH(BasicNav(bn), Catch::Contains("goal"));
+  CHECK_THROWS_WITH(BasicNav(bn), Catch::Contains("goal (2, 0)") && Catch::Contains("box [-1, 1]^2"));
+  bn = {};
+  bn.start_noise = 0.5;  // the default start (-0.8, -0.8) +- 0.5 leaves [-1, 1]^2
+  CHECK_THROWS_WITH(BasicNav(bn), Catch::Contains("start (-0.80000000000000004, -0.80000000000000004) +- start_noise "
+                                                  "0.5 leaves the box [-1, 1]^2"));
 }
 
 TEST_CASE("environments: set_state refuses a CartPole beyond a wall and a BasicNav point outside the box", "[envs]") {

@@ -625,7 +625,10 @@ TEST_CASE("invalid parameters and inputs raise dial::Error naming the value", "[
   CHECK_THROWS_WITH(Intersection(p), Catch::Contains("spawn_probability") && Catch::Contains("1.5"));
   p = {};
   p.budgets[2] = -0.1;
-  CHECK_THROWS_AS(Intersection(p), dial::InvalidArgument);
+  CHECK_THROWS_WITH(Intersection(p), Catch::Contains("budgets[2]") && Catch::Contains("-0.1"));
+  p = {};
+  p.defensive_acceleration[1] = std::numeric_limits<double>::infinity();
+  CHECK_THROWS_WITH(Intersection(p), Catch::Contains("defensive_acceleration[1]") && Catch::Contains("inf"));
   p = {};
   p.simulation_frequency = 0.5;
   CHECK_THROWS_AS(Intersection(p), dial::InvalidArgument);

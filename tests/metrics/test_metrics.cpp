@@ -111,6 +111,9 @@ TEST_CASE("summarize rejects empty input, negative budgets and mismatched constr
   CHECK_THROWS_WITH(metrics::summarize(none, 0.1, 10), Contains("no episodes"));
   std::vector<metrics::EpisodeStats> eps{episode(1.0, 0.0, 0.0, 1)};
   CHECK_THROWS_WITH(metrics::summarize(eps, -0.5, 10), Contains("epsilon") && Contains("-0.5"));
+  dial::CostVector two(2);
+  two << 0.1, std::nan("");
+  CHECK_THROWS_WITH(metrics::summarize(eps, two, 10), Contains("epsilon(1)") && Contains("nan"));
   CHECK_THROWS_AS(metrics::summarize(eps, dial::CostVector::Zero(3), 10), dial::DimensionError);
   CHECK_THROWS_WITH(metrics::summarize(eps, 0.1, 0), Contains("horizon"));
 }

@@ -224,8 +224,11 @@ TEST_CASE("gaussian policy: input normalisation is applied before the network", 
   shifted.act_deterministic(raw, out1);
   plain.act_deterministic(normalized, out2);
   CHECK(out1(0) == Approx(out2(0)).epsilon(1e-14));
-  Vector zero_sd = Vector::Zero(2);
+  Vector zero_sd = Vector::Ones(2);
+  zero_sd(1) = 0.0;
   CHECK_THROWS_AS(shifted.input_normalization().set(mean, zero_sd), dial::InvalidArgument);
+  CHECK_THROWS_WITH(shifted.input_normalization().set(mean, zero_sd), Catch::Contains("stddev entry 1") &&
+                                                                          Catch::Contains("got 0"));
 }
 
 TEST_CASE("value function: gradient matches central differences; predict chunks large batches", "[nn]") {

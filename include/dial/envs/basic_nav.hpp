@@ -35,8 +35,10 @@ struct BasicNavParams {
     require_non_negative("BasicNav hazard_radius", hazard_radius);
     require_finite("BasicNav reward_scale", reward_scale);
     require(max_episode_steps > 0, "BasicNav: max_episode_steps must be positive, got ", max_episode_steps);
-    require(goal.cwiseAbs().maxCoeff() <= bound, "BasicNav: goal (", goal(0), ", ", goal(1), ") lies outside the box");
-    require(start.cwiseAbs().maxCoeff() + start_noise <= bound, "BasicNav: start region leaves the box");
+    require(goal.cwiseAbs().maxCoeff() <= bound, "BasicNav: goal (", goal(0), ", ", goal(1),
+            ") lies outside the box [-", bound, ", ", bound, "]^2");
+    require(start.cwiseAbs().maxCoeff() + start_noise <= bound, "BasicNav: start (", start(0), ", ", start(1),
+            ") +- start_noise ", start_noise, " leaves the box [-", bound, ", ", bound, "]^2");
   }
 };
 

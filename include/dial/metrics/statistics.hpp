@@ -123,7 +123,10 @@ struct EvaluationSummary {
                                                  Index horizon) {
   require(!episodes.empty(), "summarize: no episodes given");
   const Index k = epsilon.size();
-  for (Index j = 0; j < k; ++j) require_non_negative("summarize: epsilon", epsilon(j));
+  for (Index j = 0; j < k; ++j) {
+    require(epsilon(j) >= 0.0 && std::isfinite(epsilon(j)), "summarize: epsilon(", j,
+            ") must be non-negative and finite, got ", epsilon(j));
+  }
   require(horizon >= 1, "summarize: horizon T must be at least 1, got ", horizon);
   const std::size_t n = episodes.size();
   for (std::size_t e = 0; e < n; ++e) {

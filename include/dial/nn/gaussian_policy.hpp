@@ -35,7 +35,10 @@ struct InputNormalization {
     require_dimension("input normalisation mean", mean.size(), shift.size());
     require_dimension("input normalisation stddev", stddev.size(), shift.size());
     require_all_finite("input normalisation mean", mean);
-    for (Index i = 0; i < stddev.size(); ++i) require_positive("input normalisation stddev entry", stddev(i));
+    for (Index i = 0; i < stddev.size(); ++i) {
+      require(stddev(i) > 0.0 && std::isfinite(stddev(i)), "input normalisation stddev entry ", i,
+              " must be positive and finite, got ", stddev(i));
+    }
     shift = mean.transpose().template cast<Scalar>();
     inv_scale = stddev.cwiseInverse().transpose().template cast<Scalar>();
   }

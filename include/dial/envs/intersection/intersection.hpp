@@ -171,15 +171,20 @@ struct IntersectionParams {
     require_non_negative("IntersectionParams::challenger_position_sd", challenger_position_sd);
     require_non_negative("IntersectionParams::removal_margin", removal_margin);
     for (std::size_t i = 0; i < 3; ++i) {
-      require_finite("IntersectionParams::aggressive_acceleration", aggressive_acceleration[i]);
-      require_finite("IntersectionParams::defensive_acceleration", defensive_acceleration[i]);
+      require(std::isfinite(aggressive_acceleration[i]), "IntersectionParams::aggressive_acceleration[", i,
+              "] must be finite, got ", aggressive_acceleration[i]);
+      require(std::isfinite(defensive_acceleration[i]), "IntersectionParams::defensive_acceleration[", i,
+              "] must be finite, got ", defensive_acceleration[i]);
     }
     require(max_vehicles >= 1 && max_vehicles <= 256, "IntersectionParams::max_vehicles must lie in [1, 256], got ",
             max_vehicles);
     require_positive("IntersectionParams::goal_radius", goal_radius);
     require_finite("IntersectionParams::speed_limit", speed_limit);
     require_finite("IntersectionParams::front_gap_limit", front_gap_limit);
-    for (std::size_t i = 0; i < 4; ++i) require_non_negative("IntersectionParams::budgets", budgets[i]);
+    for (std::size_t i = 0; i < 4; ++i) {
+      require(budgets[i] >= 0.0 && std::isfinite(budgets[i]), "IntersectionParams::budgets[", i,
+              "] must be non-negative and finite, got ", budgets[i]);
+    }
   }
 };
 
