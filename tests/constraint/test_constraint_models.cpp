@@ -745,3 +745,57 @@ TEST_CASE("constraint files: max_batch and shift_invariant_kl must be what save(
   LogisticConstraint target(2, small_logistic_config(), gen);
   CHECK_THROWS_WITH(target.load_into(temp_path("extra.dialparm")), Contains("2 LogisticConstraint settings"));
 }
+
+TEST_CASE("constraint files: a huge layout with a small parameter block raises IoError before building the network",
+          "[constraint]") {
+  // The parameter count is compared with the layout's (computed from the widths, overflow checked) before load()
+  // builds the model: a 1e8 x 1e8 layout used to allocate 1e16 parameters first (std::bad_alloc, not a
+  // dial::Error), and 3e4-wide layouts allocated gigabytes and ran a 3e4 x 3e4 QR before the IoError.
+  dial::Generator gen(3);
+  const auto tampered = [](const std::string& path, const std::vector<double>& layout) {
+    auto blocks = dial::nn::read_parameter_file(path);
+    for (auto& block : blocks) {
+      if (block.name == "constraint.layout") block.values = layout;
+    }
+    const std::string p = temp_path("huge_layout.dialparm");
+    dial::nn::write_parameter_file(p, blocks);
+    return p;
+  };
+  const double relu = static_cast<double>(static_cast<int>(dial::nn::Activation::relu));
+
+  BetaConstraint beta(2, small_beta_config(), gen);
+  const std::string beta_path = temp_path("huge_beta.dialparm");
+  beta.save(beta_path);
+  const double beta_out = dial::nn::detail::layout_block(beta.network().layout()).back();
+  const Index beta_count = beta.parameter_count();
+  REQUIRE(beta_count == 2 * 8 + 8 + 8 * 8 + 8 + 8 * 2 + 2);
+  // 1e8 -> 1e8 -> 2: 1e16 + 1e8 + 2e8 + 2 parameters.
+  const std::string huge = tampered(beta_path, {1e8, 1e8, 2.0, relu, beta_out});
+  CHECK_THROWS_AS(BetaConstraint::load(huge), dial::IoError);
+  CHECK_THROWS_WITH(BetaConstraint::load(huge), Contains("huge_layout.dialparm") &&
+                                                    Contains("block 'constraint.parameters' has 114 values") &&
+                                                    Contains("its layout needs 10000000300000002"));
+  // load_into refuses it too (the layout differs from the model's), and leaves the model unchanged.
+  const Vector before = beta.parameters();
+  CHECK_THROWS_AS(beta.load_into(huge), dial::IoError);
+  CHECK(beta.parameters() == before);
+  // Eleven widths of 999999999 and an output of 2: the count overflows 64 bits.
+  std::vector<double> overflowing(11, 999999999.0);
+  overflowing.push_back(2.0);
+  for (int l = 0; l < 10; ++l) overflowing.push_back(relu);
+  overflowing.push_back(beta_out);
+  CHECK_THROWS_WITH(BetaConstraint::load(tampered(beta_path, overflowing)),
+                    Contains("has 114 values, its layout needs more than 2^63"));
+  // A layout of the right size still loads.
+  CHECK(BetaConstraint::load(beta_path).parameters() == beta.parameters());
+
+  LogisticConstraint logistic(2, small_logistic_config(), gen);
+  const std::string logistic_path = temp_path("huge_logistic.dialparm");
+  logistic.save(logistic_path);
+  const double logistic_out = dial::nn::detail::layout_block(logistic.network().layout()).back();
+  const std::string huge_logistic = tampered(logistic_path, {1e8, 1e8, 1.0, relu, logistic_out});
+  CHECK_THROWS_AS(LogisticConstraint::load(huge_logistic), dial::IoError);
+  CHECK_THROWS_WITH(LogisticConstraint::load(huge_logistic),
+                    Contains("block 'constraint.parameters' has " + std::to_string(logistic.parameter_count()) +
+                             " values, its layout needs 10000000200000001"));
+}

@@ -5,6 +5,8 @@
 
 #include <Eigen/Core>
 #include <cmath>
+#include <new>
+#include <stdexcept>
 #include <string>
 #include <utility>
 #include <vector>
@@ -167,6 +169,11 @@ class BetaConstraint : public detail::LearnedConstraint<BetaConstraint> {
         return BetaConstraint(input_dim, config, unused);
       } catch (const InvalidArgument& e) {
         throw IoError(message("parameter file '", path, "' holds an invalid BetaConstraint configuration: ", e.what()));
+      } catch (const std::bad_alloc& e) {
+        // Storage of the layout the file describes (read_blocks checked it against the parameter block).
+        throw IoError(message("parameter file '", path, "' holds a BetaConstraint too large to build: ", e.what()));
+      } catch (const std::length_error& e) {
+        throw IoError(message("parameter file '", path, "' holds a BetaConstraint too large to build: ", e.what()));
       }
     }();
     model.assign_from_blocks(blocks, path);

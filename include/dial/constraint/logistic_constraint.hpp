@@ -5,6 +5,8 @@
 
 #include <Eigen/Core>
 #include <cmath>
+#include <new>
+#include <stdexcept>
 #include <string>
 #include <utility>
 #include <vector>
@@ -117,6 +119,13 @@ class LogisticConstraint : public detail::LearnedConstraint<LogisticConstraint> 
       } catch (const InvalidArgument& e) {
         throw IoError(
             message("parameter file '", path, "' holds an invalid LogisticConstraint configuration: ", e.what()));
+      } catch (const std::bad_alloc& e) {
+        // Storage of the layout the file describes (read_blocks checked it against the parameter block).
+        throw IoError(
+            message("parameter file '", path, "' holds a LogisticConstraint too large to build: ", e.what()));
+      } catch (const std::length_error& e) {
+        throw IoError(
+            message("parameter file '", path, "' holds a LogisticConstraint too large to build: ", e.what()));
       }
     }();
     model.assign_from_blocks(blocks, path);
