@@ -1246,3 +1246,33 @@ TEST_CASE("TaseExpert: learner() before init and rollout_demonstrations' argumen
   CHECK_THROWS_WITH(alg::TaseExpert<NoCostNav>::rollout_demonstrations(no_cost, policy, 1, 1, 0.5, 2),
                     Catch::Contains("at least one cost"));
 }
+
+TEST_CASE("drivers refuse trajectories_per_epoch x T that overflows or needs more than 1 TiB of rollouts",
+          "[algorithms]") {
+  // N * T was an unchecked signed product (2^60 * 40 overflows: undefined behaviour, then a negative or tiny
+  // capacity) and RolloutBuffer::configure had no cap (1e12 * 40 rows: std::bad_alloc). init() now names both.
+  const auto env = tiny_nav();  // T = 40
+  const auto demos = hand_demonstrations(env, 1);
+  alg::RowNormalization identity;
+  identity.identity(4);
+  for (const Index n : {Index(1) << 60, Index(1'000'000'000'000)}) {
+    const std::string named = " trajectories_per_epoch " + std::to_string(n) + " x T 40";
+    INFO("N = " << n);
+    auto il_cfg = tiny_il_config();
+    il_cfg.trajectories_per_epoch = n;
+    alg::SafeIL<dial::envs::BasicNav> il(env, demos, il_cfg);
+    CHECK_THROWS_AS(il.init(1), dial::InvalidArgument);
+    CHECK_THROWS_WITH(il.init(1), Catch::Contains("SafeIL" + named));
+    alg::SafeTLConfig tl_cfg;
+    shrink(tl_cfg);
+    tl_cfg.learned_budget = alg::LearnedBudget::absolute;
+    tl_cfg.trajectories_per_epoch = n;
+    alg::SafeTL<dial::envs::BasicNav, dial::constraint::BetaConstraint> tl(env, tiny_beta(4), identity, tl_cfg);
+    CHECK_THROWS_WITH(tl.init(1), Catch::Contains("SafeTL" + named));
+    alg::ExpertConfig expert_cfg;
+    shrink(expert_cfg);
+    expert_cfg.trajectories_per_epoch = n;
+    alg::TaseExpert<dial::envs::BasicNav> expert(env, expert_cfg);
+    CHECK_THROWS_WITH(expert.init(1), Catch::Contains("TaseExpert" + named));
+  }
+}

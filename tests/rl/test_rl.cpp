@@ -619,3 +619,31 @@ TEST_CASE("collector: a non-finite reward, cost, observation, feature or action 
   CHECK_THROWS_WITH(collector.collect(broken, 10, buffer), Catch::Contains("episode step 0 produced action entry 0"));
   CHECK(buffer.size() == 0);
 }
+
+TEST_CASE("RolloutBuffer: a capacity needing more than kMaxStorageBytes is refused before allocating", "[rl]") {
+  // 2^44 rows of 4 + 4 + 1 + 1 + 1 doubles: about 2^50 bytes (std::bad_alloc from the first matrix before).
+  const Index huge = Index(1) << 44;
+  CHECK_THROWS_AS(RolloutBuffer(4, 1, 1, huge), dial::InvalidArgument);
+  CHECK_THROWS_WITH(RolloutBuffer(4, 1, 1, huge), Catch::Contains("RolloutBuffer capacity 17592186044416") &&
+                                                      Catch::Contains("1099511627776 bytes"));
+  CHECK_THROWS_AS(RolloutBuffer(4, 1, 1, std::numeric_limits<Index>::max()), dial::InvalidArgument);
+  CHECK_THROWS_AS(RolloutBuffer(Index(1) << 62, 1, 1, 2), dial::InvalidArgument);  // the row size overflows
+  // The cap is exact: per row 8 bytes per double, two flags and a trajectory view.
+  const Index row = static_cast<Index>(8 * (2 * 4 + 1 + 1 + 1) + 2 + sizeof(RolloutBuffer::View));
+  const Index rows = RolloutBuffer::kMaxStorageBytes / row;
+  CHECK(RolloutBuffer::storage_fits(4, 1, 1, rows));
+  CHECK_FALSE(RolloutBuffer::storage_fits(4, 1, 1, rows + 1));
+  CHECK(dial::rl::RolloutCollector<dial_test::PointEnv>::kMaxCollectBytes == RolloutBuffer::kMaxStorageBytes);
+  // configure and reserve of a used buffer refuse it and leave the buffer as it was.
+  RolloutBuffer b = three_trajectories();
+  const Index size = b.size(), capacity = b.capacity(), count = b.trajectory_count();
+  CHECK_THROWS_WITH(b.configure(4, 1, 1, huge), Catch::Contains("capacity 17592186044416"));
+  CHECK_THROWS_WITH(b.reserve(huge), Catch::Contains("capacity 17592186044416"));
+  CHECK(b.size() == size);
+  CHECK(b.capacity() == capacity);
+  CHECK(b.trajectory_count() == count);
+  CHECK(b.observation_dim() == 1);
+  push(b, 5, 6, true, false);
+  CHECK(b.size() == size + 1);
+  CHECK(b.observations()(size, 0) == 5.0);
+}

@@ -99,6 +99,26 @@ enum class SafetyStatistic { normalized_discounted, cost_return };
   return total / static_cast<double>(buffer.trajectory_count());
 }
 
+/// N * T, the rows one epoch of `trajectories_per_epoch` episodes of `env`'s horizon T collects (the drivers'
+/// rollout buffer capacity). Throws InvalidArgument naming `who`, N and T when the product overflows or its
+/// RolloutBuffer would exceed RolloutBuffer::kMaxStorageBytes, before anything is built.
+template <class Env>
+[[nodiscard]] Index checked_rows_per_epoch(std::string_view who, Index trajectories_per_epoch, Index horizon,
+                                           const Env& env) {
+  Index rows = 0;
+  if (__builtin_mul_overflow(trajectories_per_epoch, horizon, &rows)) {
+    throw InvalidArgument(message(who, " trajectories_per_epoch ", trajectories_per_epoch, " x T ", horizon,
+                                  " rows per epoch overflow a 64-bit count"));
+  }
+  if (rows >= 0 &&
+      !RolloutBuffer::storage_fits(env.observation_dim(), env.action_dim(), env.constraint_count(), rows)) {
+    throw InvalidArgument(message(who, " trajectories_per_epoch ", trajectories_per_epoch, " x T ", horizon, " = ",
+                                  rows, " rows per epoch need more than ", RolloutBuffer::kMaxStorageBytes,
+                                  " bytes of rollout storage"));
+  }
+  return rows;
+}
+
 /// The budget in the units of `statistic`: epsilon for normalized_discounted, d for cost_return.
 /// Throws InvalidArgument for d negative or non-finite or horizon < 1 (and, for normalized_discounted, gamma
 /// outside (0, 1]).

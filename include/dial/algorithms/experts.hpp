@@ -69,7 +69,7 @@ class TaseExpert {
   void init(std::uint64_t seed) {
     const Generator root(seed);
     const Index horizon = env_.max_episode_steps();
-    rows_per_epoch_ = config_.trajectories_per_epoch * horizon;
+    rows_per_epoch_ = checked_rows_per_epoch("TaseExpert", config_.trajectories_per_epoch, horizon, env_);
     auto ppo = config_.ppo;
     ppo.horizon = horizon;
     if (config_.full_batch_passes) ppo.minibatch_size = rows_per_epoch_;

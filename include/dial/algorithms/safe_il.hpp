@@ -201,7 +201,7 @@ class SafeIL {
   void init(std::uint64_t seed) {
     const Generator root(seed);
     const Index horizon = env_.max_episode_steps();
-    rows_per_epoch_ = config_.trajectories_per_epoch * horizon;
+    rows_per_epoch_ = checked_rows_per_epoch("SafeIL", config_.trajectories_per_epoch, horizon, env_);
     auto ppo = config_.ppo;
     ppo.horizon = horizon;
     ppo.cost_budget = safety_budget(config_.safety_statistic, config_.budget, ppo.gamma, horizon);

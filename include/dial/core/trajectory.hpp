@@ -57,6 +57,26 @@ class RolloutBuffer {
     bool complete = false;  ///< the last step was terminated or truncated (not cut by the rollout)
   };
 
+  /// Most bytes the storage may take (2^40 = 1 TiB; RolloutCollector::kMaxCollectBytes is the same cap): a
+  /// larger capacity (configure, reserve; e.g. an overflowing rows-per-epoch count) throws InvalidArgument
+  /// instead of attempting the allocation.
+  static constexpr Index kMaxStorageBytes = Index(1) << 40;
+
+  /// Whether `capacity` (>= 0) rows of these shapes fit in kMaxStorageBytes (overflow checked, no allocation).
+  [[nodiscard]] static bool storage_fits(Index observation_dim, Index action_dim, Index cost_dim, Index capacity,
+                                         Index feature_dim = 0) noexcept {
+    // Per row: observation and next observation, action, reward, costs, features (doubles), two flags, a view.
+    Index doubles = 0, row_bytes = 0, bytes = 0;
+    return !__builtin_mul_overflow(observation_dim, Index(2), &doubles) &&
+           !__builtin_add_overflow(doubles, action_dim, &doubles) &&
+           !__builtin_add_overflow(doubles, cost_dim, &doubles) &&
+           !__builtin_add_overflow(doubles, feature_dim, &doubles) &&
+           !__builtin_add_overflow(doubles, Index(1), &doubles) &&
+           !__builtin_mul_overflow(doubles, static_cast<Index>(sizeof(double)), &row_bytes) &&
+           !__builtin_add_overflow(row_bytes, static_cast<Index>(2 + sizeof(View)), &row_bytes) &&
+           !__builtin_mul_overflow(capacity, row_bytes, &bytes) && bytes <= kMaxStorageBytes;
+  }
+
   RolloutBuffer() = default;
   RolloutBuffer(Index observation_dim, Index action_dim, Index cost_dim, Index capacity, Index feature_dim = 0) {
     configure(observation_dim, action_dim, cost_dim, capacity, feature_dim);
@@ -71,6 +91,7 @@ class RolloutBuffer {
     require(feature_dim >= 0 && feature_dim <= kMaxFeatures, "RolloutBuffer feature_dim must lie in [0, ",
             kMaxFeatures, "], got ", feature_dim);
     require(capacity >= 0, "RolloutBuffer capacity must be non-negative, got ", capacity);
+    check_storage(observation_dim, action_dim, cost_dim, capacity, feature_dim);
     obs_dim_ = observation_dim;
     act_dim_ = action_dim;
     cost_dim_ = cost_dim;
@@ -208,7 +229,18 @@ class RolloutBuffer {
     open_begin_ = size_;
   }
 
+  // Before any storage changes (configure keeps the buffer as it was on failure).
+  static void check_storage(Index observation_dim, Index action_dim, Index cost_dim, Index capacity,
+                            Index feature_dim) {
+    if (!storage_fits(observation_dim, action_dim, cost_dim, capacity, feature_dim)) {
+      throw InvalidArgument(message("RolloutBuffer capacity ", capacity, " (rows of ", observation_dim,
+                                    " observation, ", action_dim, " action, ", cost_dim, " cost and ", feature_dim,
+                                    " feature entries) needs more than ", kMaxStorageBytes, " bytes of storage"));
+    }
+  }
+
   void grow(Index capacity) {
+    check_storage(obs_dim_, act_dim_, cost_dim_, capacity, feature_dim_);
     observations_.conservativeResize(capacity, obs_dim_);
     next_observations_.conservativeResize(capacity, obs_dim_);
     actions_.conservativeResize(capacity, act_dim_);

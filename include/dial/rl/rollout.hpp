@@ -44,7 +44,7 @@ class RolloutCollector {
   using Action = typename Env::Action;
   /// Most bytes one collect() call may need for the buffer and the episode records (2^40 = 1 TiB): a larger
   /// request (e.g. an overflowing step count) throws InvalidArgument instead of attempting the allocation.
-  static constexpr Index kMaxCollectBytes = Index(1) << 40;
+  static constexpr Index kMaxCollectBytes = RolloutBuffer::kMaxStorageBytes;
 
   RolloutCollector(std::vector<Env> envs, std::uint64_t seed) : envs_(std::move(envs)) {
     require(!envs_.empty(), "RolloutCollector needs at least one environment copy");

@@ -467,7 +467,7 @@ struct MerlForward {
   void init(const Env& env, const Generator& root, Index trajectories, Index copies, rl::PpoLagrangianConfig config,
             const nn::GaussianPolicyConfig& policy, const nn::ValueFunctionConfig& value) {
     const Index horizon = env.max_episode_steps();
-    rows_per_epoch = trajectories * horizon;
+    rows_per_epoch = algorithms::checked_rows_per_epoch("MERL", trajectories, horizon, env);
     config.horizon = horizon;
     config.use_reward_advantages = true;
     ppo.emplace(env.observation_dim(), env.action_low(), env.action_high(), config, root.split(0)(), policy, value);
