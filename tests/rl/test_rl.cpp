@@ -2,6 +2,7 @@
 // Reference: include/dial/rl/{gae,lagrange,ppo_lagrangian,rollout}.hpp; DESIGN 4.4; paper Appendix A and B.
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <string>
@@ -540,7 +541,8 @@ namespace {
 struct FaultyPointEnv {
   using Observation = dial_test::PointEnv::Observation;
   using Action = dial_test::PointEnv::Action;
-  enum class Field { none, reset_observation, reward, cost, observation, features };
+  // throws: step() raises NumericalError; wide_features: three features, which RolloutBuffer::push refuses.
+  enum class Field { none, reset_observation, reward, cost, observation, features, throws, wide_features };
   dial_test::PointEnv inner;
   Field field = Field::none;
   Index bad_step = 2;  // 0-based step of the episode that goes wrong
@@ -565,6 +567,8 @@ struct FaultyPointEnv {
     if (field == Field::cost) s.cost(0) = bad_value;
     if (field == Field::observation) s.observation(0) = bad_value;
     if (field == Field::features) s.features(1) = bad_value;
+    if (field == Field::throws) throw dial::NumericalError("FaultyPointEnv: step failed");
+    if (field == Field::wide_features) s.features = dial::FeatureVector::Zero(3);
     return s;
   }
 };
@@ -618,6 +622,81 @@ TEST_CASE("collector: a non-finite reward, cost, observation, feature or action 
   CHECK_THROWS_AS(collector.collect(broken, 10, buffer), dial::NumericalError);
   CHECK_THROWS_WITH(collector.collect(broken, 10, buffer), Catch::Contains("episode step 0 produced action entry 0"));
   CHECK(buffer.size() == 0);
+}
+
+namespace {
+/// FaultyPointEnv that declares its two features (as Intersection declares its nine).
+struct FeaturedPointEnv : FaultyPointEnv {
+  Index feature_dim() const { return 2; }
+};
+}  // namespace
+
+TEST_CASE("collector: an exception inside a step ends the copy's episode and cuts its stored rows", "[rl]") {
+  Generator init(1);
+  dial::nn::GaussianPolicyConfig pc;
+  pc.hidden = {4};
+  dial::nn::GaussianPolicy<double> policy(1, Vector::Constant(1, -1.0), Vector::Constant(1, 1.0), init, pc);
+  using Field = FaultyPointEnv::Field;
+  for (const Field field : {Field::throws, Field::wide_features}) {
+    INFO((field == Field::throws ? "env.step throws" : "RolloutBuffer::push throws"));
+    FaultyPointEnv env;
+    env.field = field;
+    dial::rl::RolloutCollector<FaultyPointEnv> collector(env, 1, 5);
+    RolloutBuffer buffer(1, 1, 1, 64, 2);
+    if (field == Field::throws) {
+      CHECK_THROWS_WITH(collector.collect(policy, 10, buffer), Catch::Contains("FaultyPointEnv: step failed"));
+    } else {
+      CHECK_THROWS_WITH(collector.collect(policy, 10, buffer),
+                        Catch::Contains("RolloutBuffer::push features have dimension 3, expected 2"));
+    }
+    // The two steps before the failing one stay, as a cut (closed) trajectory; nothing of that step is stored.
+    CHECK(buffer.size() == 2);
+    REQUIRE(buffer.trajectory_count() == 1);
+    CHECK(buffer.trajectory(0).length == 2);
+    CHECK_FALSE(buffer.trajectory(0).complete);
+    CHECK(collector.total_steps() == 2);
+    // The next call (fault gone, same buffer) restarts the copy's episode from a reset: every stored row is one
+    // step of the environment from its observation under its action, and rows chain within a trajectory.
+    collector.environment(0).field = Field::none;
+    collector.collect(policy, 10, buffer);
+    CHECK(buffer.size() == 12);
+    REQUIRE(buffer.trajectory_count() >= 2);
+    CHECK(buffer.trajectory(1).begin == 2);
+    CHECK(buffer.observations()(2, 0) >= -1.0);  // a reset observation, x ~ U(-1, 0)
+    CHECK(buffer.observations()(2, 0) <= 0.0);
+    for (Index t = 0; t < buffer.size(); ++t) {
+      const double x = buffer.observations()(t, 0), a = std::clamp(buffer.actions()(t, 0), -1.0, 1.0);
+      INFO("row " << t);
+      CHECK(std::abs(buffer.next_observations()(t, 0) - std::min(2.0, x + 0.2 * a)) <= 1e-12);
+    }
+    for (const auto& v : buffer.trajectories()) {
+      for (Index t = v.begin; t + 1 < v.begin + v.length; ++t) {
+        INFO("row " << t);
+        CHECK(buffer.next_observations()(t, 0) == buffer.observations()(t + 1, 0));
+      }
+    }
+  }
+}
+
+TEST_CASE("collector: an environment's declared feature dimension is checked before any step", "[rl]") {
+  Generator init(1);
+  dial::nn::GaussianPolicyConfig pc;
+  pc.hidden = {4};
+  dial::nn::GaussianPolicy<double> policy(1, Vector::Constant(1, -1.0), Vector::Constant(1, 1.0), init, pc);
+  // An environment that declares its features: a buffer of another feature dimension is refused before any
+  // step (the environment is neither reset nor stepped).
+  dial::rl::RolloutCollector<FeaturedPointEnv> featured(FeaturedPointEnv{}, 1, 5);
+  RolloutBuffer no_features(1, 1, 1, 64);
+  CHECK_THROWS_AS(featured.collect(policy, 10, no_features), dial::DimensionError);
+  CHECK_THROWS_WITH(featured.collect(policy, 10, no_features),
+                    Catch::Contains("RolloutBuffer feature dimension") && Catch::Contains("0") &&
+                        Catch::Contains("2"));
+  CHECK(featured.total_steps() == 0);
+  CHECK(featured.environment(0).inner.t == 0);
+  CHECK(no_features.size() == 0);
+  RolloutBuffer with_features(1, 1, 1, 64, 2);
+  featured.collect(policy, 10, with_features);
+  CHECK(with_features.size() == 10);
 }
 
 TEST_CASE("RolloutBuffer: a capacity needing more than kMaxStorageBytes is refused before allocating", "[rl]") {

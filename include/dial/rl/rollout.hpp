@@ -37,6 +37,10 @@ struct EpisodeRecord {
 /// Every reset observation, action, reward, cost, next observation and feature is checked before it is stored:
 /// a NaN or infinite one raises NumericalError naming the copy, the episode step, the field and the value; that
 /// copy's episode is then cut (the rows stored so far stay, as a closed trajectory) and restarts on the next call.
+/// Any other exception during a copy's step (from env.reset, env.step, the policy or RolloutBuffer::push) leaves
+/// the same state before it propagates: the copy's episode ends (its environment is reset on the next call, so
+/// no stored row pairs an observation with a later state than its action led to), its rows already stored stay
+/// as a cut trajectory, nothing of the failed step is stored, and the copies after it do not run in that call.
 template <Environment Env>
 class RolloutCollector {
  public:
@@ -78,7 +82,8 @@ class RolloutCollector {
   [[nodiscard]] std::int64_t total_steps() const noexcept { return total_steps_; }
 
   /// Appends `steps` transitions (see the class comment). The buffer must have the environment's observation,
-  /// action and cost dimensions.
+  /// action and cost dimensions, and its feature dimension when the environment has feature_dim() (DimensionError
+  /// before any step otherwise).
   template <Policy P>
   void collect(const P& policy, Index steps, RolloutBuffer& buffer) {
     require(steps >= 0, "RolloutCollector::collect steps must be non-negative, got ", steps);
@@ -99,6 +104,9 @@ class RolloutCollector {
     require_dimension("RolloutBuffer observation dimension", buffer.observation_dim(), first.observation_dim());
     require_dimension("RolloutBuffer action dimension", buffer.action_dim(), first.action_dim());
     require_dimension("RolloutBuffer cost dimension", buffer.cost_dim(), first.constraint_count());
+    if constexpr (requires { first.feature_dim(); }) {
+      require_dimension("RolloutBuffer feature dimension", buffer.feature_dim(), first.feature_dim());
+    }
     require_dimension("policy observation dimension", policy.observation_dim(), first.observation_dim());
     require_dimension("policy action dimension", policy.action_dim(), first.action_dim());
     buffer.reserve(buffer.size() + steps);
@@ -132,6 +140,20 @@ class RolloutCollector {
     Env& env = envs_[i];
     CopyState& s = copies_[i];
     const Index horizon = env.max_episode_steps();
+    // Whatever throws inside a step leaves the state of fail() (see the class comment); the normal path is
+    // unchanged (no cost without an exception).
+    try {
+      run_steps(i, policy, steps, buffer, env, s, horizon);
+    } catch (...) {
+      s.active = false;
+      buffer.cut_trajectory();
+      throw;
+    }
+  }
+
+  template <Policy P>
+  void run_steps(std::size_t i, const P& policy, Index steps, RolloutBuffer& buffer, Env& env, CopyState& s,
+                 Index horizon) {
     for (Index k = 0; k < steps; ++k) {
       if (!s.active) {
         s.observation = env.reset(s.gen);
