@@ -77,8 +77,13 @@ void perturb(Model& model, double scale, std::uint64_t seed) {
 }  // namespace
 
 TEST_CASE("BetaConstraint: the inverse step's gradient of Eq. 7 + Eq. 8 matches central differences", "[constraint]") {
+  // 7: several chunks per pass (the nominal backward pass re-runs the forward per chunk); 32768: one chunk.
+  const Index max_batch = GENERATE(Index(7), Index(32768));
+  CAPTURE(max_batch);
+  BetaConstraintConfig config = small_beta_config();
+  config.max_batch = max_batch;
   dial::Generator gen(11);
-  BetaConstraint model(3, small_beta_config(), gen);
+  BetaConstraint model(3, config, gen);
   const Matrix expert = uniform_rows(gen, 24, 3);
   const Matrix nominal = uniform_rows(gen, 30, 3);
   const auto views = views_of({7, 12, 4, 7});
@@ -119,6 +124,24 @@ TEST_CASE("BetaConstraint: the inverse step's gradient of Eq. 7 + Eq. 8 matches 
     if (std::abs(g) < 1e-5) continue;
     CHECK(model.parameters()(k) - before(k) == Approx(lr * (g > 0 ? 1.0 : -1.0)).epsilon(1e-3));
   }
+
+  // The chunked step equals the single-chunk step from the same state (fresh Adam, same snapshot), up to the
+  // order of the gradient's sums.
+  BetaConstraintConfig one_chunk_config = config;
+  one_chunk_config.max_batch = 32768;
+  dial::Generator gen_single(11);
+  BetaConstraint single(3, one_chunk_config, gen_single);
+  single.parameters() = model.snapshot_parameters();
+  single.snapshot();
+  single.parameters() = before;
+  const auto single_stats = single.inverse_step(expert, nominal, views, lambda);
+  CHECK(single_stats.loss == Approx(stats.loss).epsilon(1e-12));
+  CHECK(single_stats.forward_kl == Approx(stats.forward_kl).epsilon(1e-12));
+  CHECK(single_stats.backward_kl == Approx(stats.backward_kl).epsilon(1e-12));
+  CHECK(single_stats.prior_kl == Approx(stats.prior_kl).epsilon(1e-12));
+  CHECK(single_stats.gradient_norm == Approx(stats.gradient_norm).epsilon(1e-12));
+  CHECK((single.gradient() - model.gradient()).lpNorm<Eigen::Infinity>() <= 1e-12 * model.gradient().norm());
+  CHECK((single.parameters() - model.parameters()).lpNorm<Eigen::Infinity>() <= 1e-12);
 }
 
 TEST_CASE("BetaConstraint: accumulate_gradient and accumulate_prior_gradient match central differences",
@@ -226,8 +249,12 @@ TEST_CASE("BetaConstraint: a fresh model starts at Beta(ln 2, ln 2), or at the p
 }
 
 TEST_CASE("LogisticConstraint: the inverse step's gradient matches central differences", "[constraint]") {
+  const Index max_batch = GENERATE(Index(7), Index(32768));  // several chunks per pass, one chunk
+  CAPTURE(max_batch);
+  LogisticConstraintConfig config = small_logistic_config();
+  config.max_batch = max_batch;
   dial::Generator gen(17);
-  LogisticConstraint model(3, small_logistic_config(), gen);
+  LogisticConstraint model(3, config, gen);
   const Matrix expert = uniform_rows(gen, 21, 3);
   const Matrix nominal = uniform_rows(gen, 25, 3);
   const auto views = views_of({10, 5, 10});
@@ -274,6 +301,12 @@ TEST_CASE("constraint models: the inverse step with negative rows matches centra
   const Matrix negatives = uniform_rows(gen, 13, 3, 1.0, 3.0);  // away from the others
   const auto views = views_of({9, 6, 9});
   const double lambda = 0.45, weight = 1.7;
+  const Index max_batch = GENERATE(Index(7), Index(32768));  // several chunks per pass, one chunk
+  CAPTURE(max_batch);
+  auto chunked = [&](auto config) {
+    config.max_batch = max_batch;
+    return config;
+  };
 
   // One check for both models: `base(m, w_rows)` is the model's objective without the negatives.
   auto check = [&](auto model, auto base) {
@@ -309,12 +342,13 @@ TEST_CASE("constraint models: the inverse step with negative rows matches centra
     check_against_central_differences(probe, model.gradient(), objective);
   };
   SECTION("BetaConstraint") {
-    check(BetaConstraint(3, small_beta_config(), gen), [&](const BetaConstraint& m, const Vector& w_rows) {
+    check(BetaConstraint(3, chunked(small_beta_config()), gen), [&](const BetaConstraint& m, const Vector& w_rows) {
       return beta_objective(m, expert, nominal, w_rows, lambda);
     });
   }
   SECTION("LogisticConstraint") {
-    check(LogisticConstraint(3, small_logistic_config(), gen), [&](const LogisticConstraint& m, const Vector& w_rows) {
+    check(LogisticConstraint(3, chunked(small_logistic_config()), gen),
+          [&](const LogisticConstraint& m, const Vector& w_rows) {
       return logistic_objective(m, expert, nominal, w_rows);
     });
   }
