@@ -287,11 +287,22 @@ TEST_CASE("parameter files: round trip, and corrupt / truncated / foreign files 
   CHECK(loaded.parameters() != policy.parameters());
   dial::nn::load_parameters(path, loaded);
   CHECK(loaded.parameters() == policy.parameters());
+  CHECK(loaded.input_normalization().shift == policy.input_normalization().shift);
   CHECK(loaded.input_normalization().inv_scale == policy.input_normalization().inv_scale);
+  // The loaded policy acts as the saved one (so both halves of the normalisation came back).
+  for (int i = 0; i < 3; ++i) {
+    const Vector obs = Vector::Random(3) * 3.0;
+    Vector a(2), b(2);
+    policy.act_deterministic(obs, a);
+    loaded.act_deterministic(obs, b);
+    CHECK(a == b);
+  }
   // A float file loads into a double policy of the same architecture.
   GaussianPolicy<double> as_double(3, low, high, other, small_config());
   dial::nn::load_parameters(path, as_double);
   CHECK(as_double.parameters().cast<float>() == policy.parameters());
+  CHECK(as_double.input_normalization().shift.cast<float>() == policy.input_normalization().shift);
+  CHECK(as_double.input_normalization().inv_scale.cast<float>() == policy.input_normalization().inv_scale);
 
   std::string bytes;
   {
@@ -335,10 +346,21 @@ TEST_CASE("parameter files: round trip, and corrupt / truncated / foreign files 
 
   // Value functions, and a version this build does not read.
   dial::nn::ValueFunction<double> value(3, gen);
+  value.input_normalization().set(mean, sd);  // not the identity, so both blocks must come back
   dial::nn::save_parameters(path, value);
   dial::nn::ValueFunction<double> value2(3, other);
   dial::nn::load_parameters(path, value2);
   CHECK(value2.parameters() == value.parameters());
+  CHECK(value2.input_normalization().shift == value.input_normalization().shift);
+  CHECK(value2.input_normalization().inv_scale == value.input_normalization().inv_scale);
+  {
+    const Matrix obs = Matrix::Random(4, 3) * 3.0;
+    auto ws = value.make_workspace(4);
+    VecD v1(4), v2(4);
+    value.predict(obs, ws, v1);
+    value2.predict(obs, ws, v2);
+    CHECK(v1 == v2);
+  }
   CHECK_THROWS_WITH(dial::nn::load_parameters(path, loaded), Catch::Contains("no block"));
   std::vector<dial::nn::ParameterBlock> blocks{{"x", {1.0, 2.0}}};
   dial::nn::write_parameter_file(path, blocks);
