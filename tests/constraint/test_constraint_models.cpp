@@ -570,8 +570,19 @@ void train_a_little(Model& model, dial::Generator& gen) {
 TEST_CASE("constraint models: save/load round trip is bit-exact, corrupt files raise IoError", "[constraint]") {
   dial::Generator gen(31);
   BetaConstraintConfig config = small_beta_config();
+  // Every saved field distinct from its default and from the others, so a dropped or swapped field shows.
+  config.hidden = {8, 6};
+  config.alpha_floor = 2e-4;
+  config.prior_alpha = 0.8;
+  config.prior_beta = 0.15;
   config.prior_weight = 0.05;
-  config.optimizer.learning_rate = 3e-3;
+  config.optimizer = {3e-3, 0.85, 0.995, 2e-8, 1e-3};
+  config.max_grad_norm = 7.5;
+  config.feasibility_floor = 2e-5;
+  config.forward_kl_bound = 1e9;
+  config.backward_kl_bound = 2e9;
+  config.shift_invariant_kl = false;
+  config.max_batch = 4096;
   BetaConstraint model(3, config, gen);
   dial::Vector mean(3), sd(3);
   mean << 0.1, -0.2, 0.3;
@@ -590,9 +601,23 @@ TEST_CASE("constraint models: save/load round trip is bit-exact, corrupt files r
   CHECK(loaded.snapshot_parameters() == model.parameters());
   CHECK(loaded.input_normalization().shift == model.input_normalization().shift);
   CHECK(loaded.input_normalization().inv_scale == model.input_normalization().inv_scale);
-  CHECK(loaded.config().hidden == config.hidden);
-  CHECK(loaded.config().prior_weight == 0.05);
-  CHECK(loaded.config().optimizer.learning_rate == 3e-3);
+  const BetaConstraintConfig& lc = loaded.config();
+  CHECK(lc.hidden == config.hidden);
+  CHECK(lc.alpha_floor == config.alpha_floor);
+  CHECK(lc.prior_alpha == config.prior_alpha);
+  CHECK(lc.prior_beta == config.prior_beta);
+  CHECK(lc.prior_weight == config.prior_weight);
+  CHECK(lc.optimizer.learning_rate == config.optimizer.learning_rate);
+  CHECK(lc.optimizer.beta1 == config.optimizer.beta1);
+  CHECK(lc.optimizer.beta2 == config.optimizer.beta2);
+  CHECK(lc.optimizer.epsilon == config.optimizer.epsilon);
+  CHECK(lc.optimizer.weight_decay == config.optimizer.weight_decay);
+  CHECK(lc.max_grad_norm == config.max_grad_norm);
+  CHECK(lc.feasibility_floor == config.feasibility_floor);
+  CHECK(lc.forward_kl_bound == config.forward_kl_bound);
+  CHECK(lc.backward_kl_bound == config.backward_kl_bound);
+  CHECK(lc.shift_invariant_kl == config.shift_invariant_kl);
+  CHECK(lc.max_batch == config.max_batch);
   loaded.feasibility(rows, 0.3, got);
   CHECK(got == expected);
 
@@ -602,6 +627,22 @@ TEST_CASE("constraint models: save/load round trip is bit-exact, corrupt files r
   CHECK(target.parameters() == model.parameters());
   target.feasibility(rows, 0.3, got);
   CHECK(got == expected);
+
+  // The loaded model trains as one built with the saved configuration and given the file (fresh Adam state in
+  // both): two steps, so that Adam's betas matter too.
+  {
+    BetaConstraint a = loaded, b = target;
+    const Matrix expert = uniform_rows(gen, 20, 3), nominal = uniform_rows(gen, 30, 3);
+    const auto views = views_of({10, 20});
+    for (int step = 0; step < 2; ++step) {
+      const auto sa = a.inverse_step(expert, nominal, views, 0.4);
+      const auto sb = b.inverse_step(expert, nominal, views, 0.4);
+      CHECK(sa.loss == sb.loss);
+      CHECK(sa.prior_kl == sb.prior_kl);
+      CHECK(sa.gradient_norm == sb.gradient_norm);
+      CHECK(a.parameters() == b.parameters());
+    }
+  }
 
   // Corruptions: a flipped byte, a truncated file, a missing file, another model kind, another layout.
   std::string bytes;
@@ -637,6 +678,9 @@ TEST_CASE("constraint models: save/load round trip is bit-exact, corrupt files r
   const LogisticConstraint logistic_loaded = LogisticConstraint::load(temp_path("logistic.dialparm"));
   CHECK(logistic_loaded.parameters() == logistic.parameters());
   CHECK(logistic_loaded.config().regularizer_weight == logistic.config().regularizer_weight);
+  CHECK(logistic_loaded.config().hidden == logistic.config().hidden);
+  CHECK(logistic_loaded.config().max_grad_norm == logistic.config().max_grad_norm);
+  CHECK(logistic_loaded.config().feasibility_floor == logistic.config().feasibility_floor);
   CHECK_THROWS_AS(BetaConstraint::load(temp_path("logistic.dialparm")), dial::IoError);
 }
 
