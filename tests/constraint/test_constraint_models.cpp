@@ -661,9 +661,15 @@ TEST_CASE("constraint models: save/load round trip is bit-exact, corrupt files r
   CHECK_THROWS_WITH(BetaConstraint::load(temp_path("flipped.dialparm")), Contains("corrupt"));
   write(temp_path("truncated.dialparm"), bytes.substr(0, bytes.size() - 100));
   CHECK_THROWS_AS(BetaConstraint::load(temp_path("truncated.dialparm")), dial::IoError);
+  CHECK_THROWS_WITH(BetaConstraint::load(temp_path("truncated.dialparm")),
+                    Contains(temp_path("truncated.dialparm")) && Contains("corrupt"));
   write(temp_path("empty.dialparm"), "");
   CHECK_THROWS_AS(BetaConstraint::load(temp_path("empty.dialparm")), dial::IoError);
+  CHECK_THROWS_WITH(BetaConstraint::load(temp_path("empty.dialparm")),
+                    Contains(temp_path("empty.dialparm")) && Contains("too short"));
   CHECK_THROWS_AS(BetaConstraint::load(temp_path("does-not-exist.dialparm")), dial::IoError);
+  CHECK_THROWS_WITH(BetaConstraint::load(temp_path("does-not-exist.dialparm")),
+                    Contains(temp_path("does-not-exist.dialparm")) && Contains("cannot open"));
   CHECK_THROWS_WITH(LogisticConstraint::load(path), Contains("another kind"));
   BetaConstraintConfig wider = config;
   wider.hidden = {8, 9};

@@ -316,12 +316,37 @@ TEST_CASE("parameter files: round trip, and corrupt / truncated / foreign files 
   std::string flipped = bytes;
   flipped[bytes.size() / 2] = static_cast<char>(flipped[bytes.size() / 2] ^ 0x10);
   write(flipped);
-  CHECK_THROWS_WITH(dial::nn::load_parameters(path, loaded), Catch::Contains("checksum"));
+  CHECK_THROWS_WITH(dial::nn::load_parameters(path, loaded), Catch::Contains("checksum") && Catch::Contains(path));
   write(bytes.substr(0, bytes.size() - 20));
   CHECK_THROWS_AS(dial::nn::load_parameters(path, loaded), dial::IoError);
+  CHECK_THROWS_WITH(dial::nn::load_parameters(path, loaded), Catch::Contains(path));
   write("not a parameter file at all");
-  CHECK_THROWS_WITH(dial::nn::load_parameters(path, loaded), Catch::Contains("magic"));
+  CHECK_THROWS_WITH(dial::nn::load_parameters(path, loaded), Catch::Contains("magic") && Catch::Contains(path));
   CHECK_THROWS_AS(dial::nn::load_parameters(temp_path("missing.bin"), loaded), dial::IoError);
+  CHECK_THROWS_WITH(dial::nn::load_parameters(temp_path("missing.bin"), loaded),
+                    Catch::Contains(temp_path("missing.bin")) && Catch::Contains("cannot open"));
+  {
+    // Valid checksums over truncated bodies (written by hand): the header ends before the first block, and a
+    // block name runs past the end.
+    auto with_checksum = [](std::string b) {
+      const std::uint64_t sum = dial::nn::detail::fnv1a(b);
+      b.append(reinterpret_cast<const char*>(&sum), 8);
+      return b;
+    };
+    auto put32 = [](std::string& b, std::uint32_t v) { b.append(reinterpret_cast<const char*>(&v), 4); };
+    std::string header("DIALPARM", 8);
+    put32(header, dial::nn::kParameterFileVersion);
+    put32(header, 1);  // one block
+    write(with_checksum(header));
+    CHECK_THROWS_WITH(dial::nn::load_parameters(path, loaded),
+                      Catch::Contains(path) && Catch::Contains("truncated while reading a block name length"));
+    std::string long_name = header;
+    put32(long_name, 100);
+    long_name += "policy";
+    write(with_checksum(long_name));
+    CHECK_THROWS_WITH(dial::nn::load_parameters(path, loaded),
+                      Catch::Contains(path) && Catch::Contains("truncated in block 0"));
+  }
 
   // A save that fails (here: its partial file cannot be created) leaves the previous file loadable.
   write(bytes);
