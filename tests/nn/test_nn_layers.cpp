@@ -281,8 +281,7 @@ TEST_CASE("adam: matches a hand-computed sequence of steps", "[nn]") {
     CHECK(x(0) == Approx(-0.1).epsilon(1e-7));
     gr << -2.0;
     a2.step(x, gr);
-    const double step2 = 0.1 * (-0.11 / 0.19) / std::sqrt(0.004999 / 0.001999);
-    CHECK(step2 == Approx(-0.0366104).epsilon(1e-5));
+    const double step2 = 0.1 * (-0.11 / 0.19) / std::sqrt(0.004999 / 0.001999);  // -0.0366104...
     CHECK(x(0) == Approx(-0.1 - step2).epsilon(1e-7));
   }
   CHECK(adam.steps() == 3);
@@ -298,6 +297,29 @@ TEST_CASE("adam: weight decay, float scalar, errors", "[nn]") {
   g << 0.0;
   adam.step(p, g);  // effective gradient 0.5 * 2 = 1, so the first step is -0.01
   CHECK(p(0) == Approx(2.0 - 0.01).epsilon(1e-9));
+  {
+    // A first step is lr * sign(g_eff) whatever wd's size: three steps of the textbook loop with the L2 term
+    // g_eff = g + wd * q (torch's weight_decay, not AdamW's decoupled decay) in both moments.
+    const double wd = 0.5;
+    dial::nn::Adam<double> decayed(2, {0.1, 0.9, 0.999, 1e-8, wd});
+    VecD x(2), grad(2);
+    x << 1.0, -1.5;
+    const double gs[3][2] = {{1.0, -3.0}, {-2.0, 0.5}, {0.5, 0.0}};
+    double m[2] = {0, 0}, v[2] = {0, 0}, q[2] = {1.0, -1.5};
+    for (int t = 1; t <= 3; ++t) {
+      for (int i = 0; i < 2; ++i) {
+        const double g_eff = gs[t - 1][i] + wd * q[i];
+        m[i] = 0.9 * m[i] + 0.1 * g_eff;
+        v[i] = 0.999 * v[i] + 0.001 * g_eff * g_eff;
+        const double m_hat = m[i] / (1 - std::pow(0.9, t)), v_hat = v[i] / (1 - std::pow(0.999, t));
+        q[i] -= 0.1 * m_hat / (std::sqrt(v_hat) + 1e-8);
+      }
+      grad << gs[t - 1][0], gs[t - 1][1];
+      decayed.step(x, grad);
+      CHECK(x(0) == Approx(q[0]).epsilon(1e-13));
+      CHECK(x(1) == Approx(q[1]).epsilon(1e-13));
+    }
+  }
 
   dial::nn::Adam<float> adam_f(3, {0.05});
   dial::nn::Adam<double> adam_d(3, {0.05});
