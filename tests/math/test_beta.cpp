@@ -529,6 +529,12 @@ TEST_CASE("sample_beta terminates for shapes whose Gamma draws always underflow"
   }
   CHECK(low > 140);
   CHECK(low < 260);
+  // Asymmetric shapes, also drawn in logarithms: as a, b -> 0, Beta(a, b) puts mass b / (a + b) = 3/4 next to 0
+  // (P(ln G_b > ln G_a) = P(E_a / a > E_b / b) = b / (a + b)). Expected 300 +- 8.7 of 400; swapped shapes give 100.
+  low = 0;
+  for (int i = 0; i < 400; ++i) low += dial::math::sample_beta(g, 1e-20, 3e-20) < 0.5;
+  CHECK(low > 255);
+  CHECK(low < 345);
   // Beta(1e-20, 1): almost all mass at 0.
   for (int i = 0; i < 20; ++i) CHECK(dial::math::sample_beta(g, 1e-20, 1.0) < 1e-300);
   std::vector<double> workspace(50);
