@@ -350,6 +350,24 @@ TEST_CASE("the same points give bit-identical estimates", "[entropy]") {
   REQUIRE(first.neighbours().indices == second.neighbours().indices);
   first.prepare(x);  // a second prepare on warm buffers changes nothing
   REQUIRE(first.entropy(w) == second.entropy(w));
+  // Warm buffers left by another batch of the same size (re-preparing the same x would hide stale state):
+  // brute force (d = 36) and KD-tree (d = 2).
+  KnnEntropy warm;
+  warm.prepare(uniform_points(3000, 36, 99));
+  warm.prepare(x);
+  REQUIRE(warm.neighbours().indices == second.neighbours().indices);
+  REQUIRE(warm.neighbours().squared_distances == second.neighbours().squared_distances);
+  REQUIRE(warm.exact_fallback_rows() == second.exact_fallback_rows());
+  REQUIRE(warm.entropy(w) == second.entropy(w));
+  const Matrix y = uniform_points(3000, 2, 33);
+  KnnEntropy fresh_tree, warm_tree;
+  fresh_tree.prepare(y);
+  warm_tree.prepare(uniform_points(3000, 2, 98));
+  warm_tree.prepare(y);
+  REQUIRE(warm_tree.backend_used() == KnnBackend::kd_tree);
+  REQUIRE(warm_tree.neighbours().indices == fresh_tree.neighbours().indices);
+  REQUIRE(warm_tree.neighbours().squared_distances == fresh_tree.neighbours().squared_distances);
+  REQUIRE(warm_tree.entropy(w) == fresh_tree.entropy(w));
 }
 
 TEST_CASE("the automatic backend follows the dimension and the override wins", "[entropy]") {
