@@ -720,6 +720,30 @@ TEST_CASE("constraint models: the same seed gives bit-identical parameters after
     return Vector(model.parameters());
   };
   CHECK(run_logistic(5) == run_logistic(5));
+
+  // Parallelism on or off: 400 expert and 640 nominal rows take the batched Beta kernels' parallel path
+  // (more than kParallelRows = 256 rows) with set_threads(3); the parameters must be the bits of one thread.
+  const auto run_threads = [](int threads) {
+    struct RestoreThreads {
+      ~RestoreThreads() { dial::set_threads(1); }
+    } restore;
+    dial::set_threads(threads);
+    dial::Generator gen(42);
+    BetaConstraintConfig config;
+    config.hidden = {16, 16};
+    BetaConstraint model(3, config, gen);
+    dial::Generator data(8);
+    const Matrix expert = uniform_rows(data, 400, 3);
+    const Matrix nominal = uniform_rows(data, 640, 3);
+    const auto views = views_of({160, 160, 160, 160});
+    for (int epoch = 0; epoch < 2; ++epoch) {
+      model.snapshot();
+      for (int g = 0; g < 2; ++g) (void)model.inverse_step(expert, nominal, views, data.uniform(0.01, 1.0));
+    }
+    return Vector(model.parameters());
+  };
+  const Vector one_thread = run_threads(1);
+  CHECK(run_threads(3) == one_thread);
 }
 
 TEST_CASE("the docs/constraint.md example", "[constraint]") {
