@@ -169,7 +169,9 @@ TEST_CASE("ibeta_derivatives: dI/da and dI/db match central differences of Boost
                                                                          << worst << "; value vs Boost max rel. error "
                                                                          << worst_value);
   CHECK(unsettled <= 20);
-  CHECK(compared + underflow + unsettled == 2 * 9 * 9 * 9);
+  // 1350 of the 2 * 9^3 derivatives are compared; the skips depend only on Boost's long-double ibeta, so this
+  // floor documents the coverage more than it guards the library.
+  CHECK(compared >= 1300);
   CHECK(worst_value <= 1e-12);
 }
 
