@@ -276,6 +276,7 @@ TEST_CASE("LogisticConstraint: the inverse step's gradient matches central diffe
   CHECK(stats.prior_kl == 0.0);
   CHECK(stats.regularizer > 0.0);
   CHECK(stats.forward_kl == Approx(w.forward_kl).epsilon(1e-9));
+  CHECK(stats.backward_kl == Approx(w.backward_kl).epsilon(1e-9));
 
   LogisticConstraint probe = model;
   probe.parameters() = before;
