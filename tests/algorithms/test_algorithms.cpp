@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <limits>
 #include <string>
 #include <tuple>
 #include <utility>
@@ -56,6 +57,20 @@ std::vector<dial::Trajectory> hand_demonstrations(const dial::envs::BasicNav& pr
   }
   return out;
 }
+
+/// A noisy policy that heads for the goal straight through the hazard: its episodes' cost-returns vary.
+struct ThroughHazardPolicy {
+  [[nodiscard]] Index observation_dim() const { return 2; }
+  [[nodiscard]] Index action_dim() const { return 2; }
+  void act(dial::VectorCRef, dial::Generator& gen, dial::VectorRef out) const {
+    out(0) = 1.0 + 0.8 * gen.normal();
+    out(1) = 1.0 + 0.8 * gen.normal();
+  }
+  void act_deterministic(dial::VectorCRef, dial::VectorRef out) const { out.setOnes(); }
+  [[nodiscard]] double log_prob(dial::VectorCRef, dial::VectorCRef) const { return 0.0; }
+  void log_prob(dial::MatrixCRef, dial::MatrixCRef, dial::VectorRef out) const { out.setZero(); }
+};
+static_assert(dial::Policy<ThroughHazardPolicy>);
 
 /// Small networks: the schedule and the determinism are what is tested, not the learning.
 template <class Config>
@@ -211,22 +226,49 @@ TEST_CASE("constraint_activity counts inactive, below-expert and saturated epoch
 }
 
 TEST_CASE("select_risk_level: best reward within the budget, else the lowest cost", "[algorithms]") {
-  const std::vector<double> grid{0.1, 0.5, 0.9};
-  auto table = [](double rr1, double cr1, double rr5, double cr5, double rr9, double cr9) {
-    return [=](double l) -> std::pair<double, double> {
-      if (l == 0.1) return {rr1, cr1};
-      if (l == 0.5) return {rr5, cr5};
-      return {rr9, cr9};
+  // RR and CR are not monotone along the grid, so the rule differs from "the last (or first) feasible one", "the
+  // highest RR" and "the first one": the best RR within the budget (0.3) lies exactly at the budget, the highest
+  // RR (0.5) is over it, and the last feasible candidate (0.9) is worse.
+  const std::vector<double> grid{0.1, 0.3, 0.5, 0.9};
+  auto table = [&grid](std::array<double, 4> rr, std::array<double, 4> cr) {
+    return [&grid, rr, cr](double l) -> std::pair<double, double> {
+      const auto k = static_cast<std::size_t>(std::find(grid.begin(), grid.end(), l) - grid.begin());
+      REQUIRE(k < grid.size());
+      return {rr[k], cr[k]};
     };
   };
-  auto [best, all] = alg::select_risk_level(grid, 1.0, table(10, 0.2, 50, 0.9, 80, 3.0));
-  CHECK(best.risk_level == 0.5);
-  CHECK(all.size() == 3);
-  auto [fallback, all2] = alg::select_risk_level(grid, 0.1, table(10, 0.2, 50, 0.9, 80, 3.0));
-  CHECK(fallback.risk_level == 0.1);
-  CHECK_THROWS_AS(alg::select_risk_level(std::vector<double>{}, 1.0, table(0, 0, 0, 0, 0, 0)), dial::Error);
-  CHECK_THROWS_AS(alg::select_risk_level(std::vector<double>{0.0}, 1.0, table(0, 0, 0, 0, 0, 0)), dial::Error);
-  CHECK_THROWS_AS(alg::select_risk_level(grid, -1.0, table(0, 0, 0, 0, 0, 0)), dial::Error);
+  const std::array<double, 4> rr{10, 50, 90, 30};
+  const std::array<double, 4> cr{0.5, 1.0, 1.5, 0.8};
+  std::vector<double> asked;
+  auto [best, all] = alg::select_risk_level(grid, 1.0, [&](double l) {
+    asked.push_back(l);
+    return table(rr, cr)(l);
+  });
+  CHECK(asked == grid);  // each candidate once, in grid order
+  CHECK(best.risk_level == 0.3);
+  CHECK(best.reward_return == 50);
+  CHECK(best.cost_return == 1.0);
+  REQUIRE(all.size() == 4);
+  for (std::size_t k = 0; k < 4; ++k) {
+    CHECK(all[k].risk_level == grid[k]);
+    CHECK(all[k].reward_return == rr[k]);
+    CHECK(all[k].cost_return == cr[k]);
+  }
+  // No candidate within the budget: the lowest CR (0.3), neither the first, the last nor the highest RR.
+  const std::array<double, 4> cr_over{3.0, 0.5, 2.0, 0.7};
+  auto [fallback, all2] = alg::select_risk_level(grid, 0.1, table(rr, cr_over));
+  CHECK(fallback.risk_level == 0.3);
+  CHECK(fallback.cost_return == 0.5);
+  REQUIRE(all2.size() == 4);
+  for (std::size_t k = 0; k < 4; ++k) {
+    CHECK(all2[k].risk_level == grid[k]);
+    CHECK(all2[k].reward_return == rr[k]);
+    CHECK(all2[k].cost_return == cr_over[k]);
+  }
+  const std::array<double, 4> zero{0, 0, 0, 0};
+  CHECK_THROWS_AS(alg::select_risk_level(std::vector<double>{}, 1.0, table(zero, zero)), dial::Error);
+  CHECK_THROWS_AS(alg::select_risk_level(std::vector<double>{0.0}, 1.0, table(zero, zero)), dial::Error);
+  CHECK_THROWS_AS(alg::select_risk_level(grid, -1.0, table(zero, zero)), dial::Error);
 }
 
 TEST_CASE("driver configurations reject bad values naming them", "[algorithms]") {
@@ -238,7 +280,7 @@ TEST_CASE("driver configurations reject bad values naming them", "[algorithms]")
   CHECK_THROWS_WITH(il.validate(), Catch::Contains("gradient_steps"));
   il = tiny_il_config();
   il.total_steps = 0;
-  CHECK_THROWS_AS(il.validate(), dial::Error);
+  CHECK_THROWS_WITH(il.validate(), Catch::Contains("total_steps") && Catch::Contains("got 0"));
   il = tiny_il_config();
   il.tase.trust_region = 0.0;
   CHECK_THROWS_WITH(il.validate(), Catch::Contains("delta"));
@@ -247,9 +289,9 @@ TEST_CASE("driver configurations reject bad values naming them", "[algorithms]")
   tl.risk_level = 0.0;
   CHECK_THROWS_WITH(tl.validate(), Catch::Contains("lambda"));
   tl.risk_level = 1.5;
-  CHECK_THROWS_AS(tl.validate(), dial::Error);
+  CHECK_THROWS_WITH(tl.validate(), Catch::Contains("risk_level (lambda)") && Catch::Contains("got 1.5"));
   tl.risk_level = std::nan("");
-  CHECK_THROWS_AS(tl.validate(), dial::Error);
+  CHECK_THROWS_WITH(tl.validate(), Catch::Contains("risk_level (lambda)") && Catch::Contains("got nan"));
 
   const auto env = tiny_nav();
   CHECK_THROWS_AS(alg::SafeIL<dial::envs::BasicNav>(env, {}, tiny_il_config()), dial::Error);
@@ -1072,6 +1114,45 @@ TEST_CASE("SafeIL, SafeTL and the TASE expert: seeded runs are bit-identical", "
     CHECK(parameters_of(f1.learner()) == parameters_of(f2.learner()));
     CHECK(parameters_of(f1.learner()) != parameters_of(e1.learner()));
     CHECK(e1.learner().ppo().config().minibatch_size == ecfg.ppo.minibatch_size);
+  }
+  // The budget filter, with a budget that binds: the candidates are the episodes of an unbounded budget (episode e
+  // uses Generator(seed).split(e)); a budget equal to one candidate's cost-return (their median, above 1 so that
+  // a per-step instead of a per-episode test would keep them all) keeps exactly those at or below it, in order.
+  {
+    using Expert = alg::TaseExpert<dial::envs::BasicNav>;
+    const ThroughHazardPolicy through;
+    constexpr Index n = 9;
+    const double unbounded = std::numeric_limits<double>::infinity();
+    const auto candidates = Expert::rollout_demonstrations(env, through, n, 21, unbounded, n);
+    REQUIRE(static_cast<Index>(candidates.size()) == n);
+    std::vector<double> cost(n, 0.0);
+    for (Index e = 0; e < n; ++e) {
+      const auto& c = candidates[static_cast<std::size_t>(e)].costs;
+      for (Index t = 0; t < c.rows(); ++t) cost[static_cast<std::size_t>(e)] += c(t, 0);  // in step order
+    }
+    auto sorted = cost;
+    std::sort(sorted.begin(), sorted.end());
+    const double budget = sorted[n / 2];
+    std::vector<std::size_t> within;
+    for (std::size_t e = 0; e < cost.size(); ++e) {
+      if (cost[e] <= budget) within.push_back(e);
+    }
+    INFO("candidate cost-returns " << Catch::Detail::stringify(cost) << ", budget " << budget);
+    REQUIRE(budget >= 1.0);
+    REQUIRE(within.size() < cost.size());     // the budget binds
+    REQUIRE(within.back() >= within.size());  // and a rejected candidate comes before a kept one
+    const auto kept = Expert::rollout_demonstrations(env, through, static_cast<Index>(within.size()), 21, budget, n);
+    REQUIRE(kept.size() == within.size());
+    for (std::size_t k = 0; k < kept.size(); ++k) {
+      const auto& want = candidates[within[k]];
+      CHECK(kept[k].observations == want.observations);
+      CHECK(kept[k].actions == want.actions);
+      CHECK(kept[k].costs == want.costs);
+    }
+    // One more needs a candidate beyond the n tried.
+    CHECK_THROWS_WITH(
+        Expert::rollout_demonstrations(env, through, static_cast<Index>(within.size()) + 1, 21, budget, n),
+        Catch::Contains("only " + std::to_string(within.size()) + " of") && Catch::Contains("within the budget"));
   }
   // A budget no episode can meet: a clear error, not fewer demonstrations.
   CHECK_THROWS_WITH(alg::TaseExpert<dial::envs::BasicNav>::rollout_demonstrations(env, e1.learner().policy(), 2, 1,
