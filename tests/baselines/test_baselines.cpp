@@ -298,6 +298,48 @@ TEST_CASE("MERL TL adds the average inferred reward to the target reward", "[bas
   while (!three.done()) (void)three.step();
   CHECK(three.policy().parameters() != one.policy().parameters());
 
+  // The shaped reward itself: a replay of MerlTL's epochs on its own parts (the same forward pass, seed and
+  // frozen models), with PPO's reward set by hand to the target reward plus w times the models' average reward
+  // on the normalised batch rows, ends with the same bits as MerlTL. Two different models (the average, not the
+  // first one) and w = 0.5; w = 0 is plain PPO on the target reward.
+  const std::vector<base::RewardModel> pair{il.reward_models()[0], perturbed[0]};
+  auto replay = [&](double w) {
+    auto c = tiny_merl_tl();
+    base::detail::MerlForward<dial::envs::BasicNav> f;
+    f.init(env, dial::Generator(4), c.trajectories_per_epoch, c.collector_copies, c.ppo, c.policy, c.value);
+    Matrix rows;
+    Vector learned, scratch;
+    for (std::int64_t steps = 0; steps < c.total_steps; steps += f.rows_per_epoch) {
+      f.collect();
+      alg::constraint_rows(f.buffer, c.reward_input, rows);
+      il.reward_normalization().apply(rows);
+      learned.resize(rows.rows());
+      base::average_reward(pair, rows, learned, scratch);
+      if (w == 0.0) {
+        f.rewards = f.buffer.rewards();
+      } else {
+        f.rewards = f.buffer.rewards() + w * learned;
+      }
+      (void)f.update();
+    }
+    return flat(f.ppo->policy().parameters());
+  };
+  for (const double w : {0.5, 0.0}) {
+    auto c = tiny_merl_tl();
+    c.reward_weight = w;
+    base::MerlTL<dial::envs::BasicNav> shaped(env, pair, il.reward_normalization(), c);
+    shaped.init(4);
+    Index epochs = 0;
+    while (!shaped.done()) {
+      (void)shaped.step();
+      ++epochs;
+    }
+    CHECK(epochs == 2);
+    INFO("reward_weight " << w);
+    CHECK(flat(shaped.policy().parameters()) == replay(w));
+  }
+  CHECK(replay(0.5) != replay(0.0));
+
   // average_reward is the mean of the models' rewards.
   Matrix rows = Matrix::Random(5, 4);
   Vector avg(5), r0(5), r1(5), scratch;
@@ -502,7 +544,7 @@ TEST_CASE("baseline configurations: presets and bad values raising dial::Error",
   CHECK_THROWS_WITH(r.validate(), Catch::Contains("l2_weight"));
   r = {};
   r.hidden = {};
-  CHECK_THROWS_AS(r.validate(), dial::Error);
+  CHECK_THROWS_WITH(r.validate(), Catch::Contains("hidden must have at least one layer"));
   r = {};
   r.weight_kl_bound = 0.0;
   CHECK_THROWS_WITH(r.validate(), Catch::Contains("weight_kl_bound"));
@@ -514,7 +556,7 @@ TEST_CASE("baseline configurations: presets and bad values raising dial::Error",
   CHECK_THROWS_WITH(mi.validate(), Catch::Contains("total_steps"));
   mi = tiny_merl_il();
   mi.ppo.clip = -0.1;
-  CHECK_THROWS_AS(mi.validate(), dial::Error);
+  CHECK_THROWS_WITH(mi.validate(), Catch::Contains("clip") && Catch::Contains("got -0.1"));
   auto mt = tiny_merl_tl();
   mt.reward_weight = std::nan("");
   CHECK_THROWS_WITH(mt.validate(), Catch::Contains("reward_weight"));
