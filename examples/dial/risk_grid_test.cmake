@@ -1,8 +1,10 @@
 # --risk-grid (run by CTest with -DPROGRAM=<dial-mountain-car> -DWORK=<scratch folder>): the tl stage trains one
-# candidate per grid value on the tuning seed, writes tl/risk_grid.csv (one row per value, exactly one chosen),
-# each candidate's curve under tl/risk_grid/lambda<value>/ and the search into tl/metrics.json, then trains the
-# chosen lambda on --seed. The candidates touch none of the run's random streams: a one-value grid writes the
-# same tl/policy.bin as a run with --risk-level set to that value.
+# candidate per grid value on the tuning seed, writes tl/risk_grid.csv (one row per value in grid order, exactly
+# one chosen), each candidate's curve under tl/risk_grid/lambda<value>/ and the search into tl/metrics.json, then
+# trains the chosen lambda on --seed. The candidates touch none of the run's random streams: the final
+# tl/policy.bin is the one of a run with --risk-level set to the chosen value (whatever the choice). The grid is
+# not sorted so that the choice (0.3 on these data: the highest RR, every CR within the budget) is neither its
+# first nor its last value: a final run on either of those would write another policy.
 # At the end: a --tl-snapshots far beyond the number of epochs snapshots every epoch, without delay.
 file(REMOVE_RECURSE "${WORK}")
 set(tiny --seed 1 --eval-episodes 1 --quiet --out "${WORK}")
@@ -13,30 +15,44 @@ dial_expect_success(output "the expert stage failed"
                     "${PROGRAM}" --stage expert --expert-steps 2000 --expert-demos 12 ${tiny})
 dial_expect_success(output "the il stage failed" "${PROGRAM}" --stage il --il-steps 2000 ${tiny})
 
-dial_expect_success(output "the tl stage with --risk-grid failed"
-                    "${PROGRAM}" --stage tl --tl-steps 1600 --risk-grid 0.3,0.7 --tuning-seed 5 ${tiny})
-if(NOT output MATCHES "risk grid: lambda = (0.3|0.7) chosen")
+set(grid 0.5 0.3 0.7)
+string(REPLACE ";" "," grid_flag "${grid}")
+dial_expect_success(output "the tl stage with --risk-grid ${grid_flag} failed"
+                    "${PROGRAM}" --stage tl --tl-steps 1600 --risk-grid ${grid_flag} --tuning-seed 5 ${tiny})
+if(NOT output MATCHES "risk grid: lambda = (0\\.[357]) chosen")
   message(FATAL_ERROR "the tl stage did not report its choice:\n${output}")
 endif()
+set(chosen_lambda "${CMAKE_MATCH_1}")
+file(SHA256 "${WORK}/tl/policy.bin" grid_policy)
 file(STRINGS "${WORK}/tl/risk_grid.csv" rows)
 list(LENGTH rows n)
-if(NOT n EQUAL 3)
-  message(FATAL_ERROR "tl/risk_grid.csv has ${n} lines, expected a header and 2 rows")
+if(NOT n EQUAL 4)
+  message(FATAL_ERROR "tl/risk_grid.csv has ${n} lines, expected a header and 3 rows")
 endif()
-list(GET rows 0 header)
+list(POP_FRONT rows header)
 if(NOT header STREQUAL "risk_level,reward_return,cost_return,chosen")
   message(FATAL_ERROR "tl/risk_grid.csv header: ${header}")
 endif()
 set(chosen 0)
-foreach(row IN LISTS rows)
+set(k 0)
+foreach(l row IN ZIP_LISTS grid rows)
+  string(FIND "${row}" "${l}," at)
+  if(NOT at EQUAL 0)
+    message(FATAL_ERROR "tl/risk_grid.csv: the row of lambda = ${l} is '${row}' (rows in grid order)")
+  endif()
   if(row MATCHES ",1$")
     math(EXPR chosen "${chosen} + 1")
+    set(chosen_index ${k})
+    if(NOT l STREQUAL chosen_lambda)
+      message(FATAL_ERROR "tl/risk_grid.csv marks lambda = ${l} as chosen, the output ${chosen_lambda}")
+    endif()
   endif()
+  math(EXPR k "${k} + 1")
 endforeach()
 if(NOT chosen EQUAL 1)
   message(FATAL_ERROR "tl/risk_grid.csv marks ${chosen} rows as chosen, expected 1")
 endif()
-foreach(l 0.3 0.7)
+foreach(l IN LISTS grid)
   if(NOT EXISTS "${WORK}/tl/risk_grid/lambda${l}/curve.csv")
     message(FATAL_ERROR "no learning curve of the lambda = ${l} candidate")
   endif()
@@ -44,19 +60,22 @@ endforeach()
 file(READ "${WORK}/tl/metrics.json" metrics)
 string(JSON tuning GET "${metrics}" risk_grid tuning_seed)
 string(JSON candidates LENGTH "${metrics}" risk_grid candidates)
-if(NOT tuning EQUAL 5 OR NOT candidates EQUAL 2)
-  message(FATAL_ERROR "tl/metrics.json risk_grid: tuning seed ${tuning}, ${candidates} candidates")
+# JSON numbers read back at full precision (0.3 as 0.29999999999999999): "chosen" is compared with the lambda of
+# the candidate the CSV marks.
+string(JSON json_chosen GET "${metrics}" risk_grid chosen)
+string(JSON json_marked GET "${metrics}" risk_grid candidates ${chosen_index} lambda)
+if(NOT tuning EQUAL 5 OR NOT candidates EQUAL 3 OR NOT json_chosen STREQUAL json_marked)
+  message(FATAL_ERROR "tl/metrics.json risk_grid: tuning seed ${tuning}, ${candidates} candidates, chosen "
+                      "${json_chosen}, candidate ${chosen_index} (the CSV's choice, ${chosen_lambda}) ${json_marked}")
 endif()
 
-# A one-value grid trains the final policy exactly as --risk-level does.
-dial_expect_success(output "the tl stage with --risk-grid 0.7 failed"
-                    "${PROGRAM}" --stage tl --tl-steps 1600 --risk-grid 0.7 ${tiny})
-file(SHA256 "${WORK}/tl/policy.bin" grid_policy)
-dial_expect_success(output "the tl stage with --risk-level 0.7 failed"
-                    "${PROGRAM}" --stage tl --tl-steps 1600 --risk-level 0.7 ${tiny})
+# The final policy is the one --risk-level trains for the chosen value.
+dial_expect_success(output "the tl stage with --risk-level ${chosen_lambda} failed"
+                    "${PROGRAM}" --stage tl --tl-steps 1600 --risk-level ${chosen_lambda} ${tiny})
 file(SHA256 "${WORK}/tl/policy.bin" level_policy)
 if(NOT grid_policy STREQUAL level_policy)
-  message(FATAL_ERROR "--risk-grid 0.7 and --risk-level 0.7 trained different tl policies")
+  message(FATAL_ERROR "--risk-grid ${grid_flag} (lambda = ${chosen_lambda} chosen) and --risk-level "
+                      "${chosen_lambda} trained different tl policies")
 endif()
 
 # --tl-snapshots beyond the number of epochs means every epoch, at once for any value: the largest one (which once
