@@ -10,7 +10,9 @@ function(dial_add_test name)
   target_compile_definitions(${name} PRIVATE DIAL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
   set(spec "")
   if(DIAL_SKIP_HEAVY_TESTS)
-    set(spec "~[heavy]")
+    # ~[.] too: a test spec replaces Catch2's default one, so "~[heavy]" alone also listed the hidden [.] test
+    # cases (the [timing] runs, 240 s of the sanitizer tree).
+    set(spec "~[heavy]~[.]")
   endif()
   catch_discover_tests(${name} TEST_SPEC ${spec} TEST_PREFIX "${name}: " PROPERTIES LABELS "${name}")
 endfunction()
