@@ -160,25 +160,6 @@ template <bool WithGradient, bool Upper>
   return m;
 }
 
-inline void check_shape(std::string_view function, std::string_view name, double value, Index index = -1) {
-  if (value > 0.0 && std::isfinite(value)) return;
-  if (index < 0) throw InvalidArgument(message(function, ": ", name, " must be positive and finite, got ", value));
-  throw InvalidArgument(
-      message(function, ": ", name, "[", index, "] must be positive and finite, got ", value));
-}
-
-/// a + b must not overflow (Boost's incomplete-beta inverse aborts on an assertion for a = b = 1e308).
-inline void check_sum(std::string_view function, double a, double b, Index index = -1,
-                      std::string_view a_name = "a", std::string_view b_name = "b") {
-  if (std::isfinite(a + b)) return;
-  if (index < 0) {
-    throw InvalidArgument(message(function, ": ", a_name, " + ", b_name, " must be finite, got ", a_name, "=", a, ", ",
-                                  b_name, "=", b));
-  }
-  throw InvalidArgument(message(function, ": ", a_name, "[", index, "] + ", b_name, "[", index,
-                                "] must be finite, got ", a, " and ", b));
-}
-
 inline void check_level(std::string_view function, double lambda, Index index = -1) {
   if (lambda > 0.0 && lambda <= 1.0) return;
   if (index < 0) throw InvalidArgument(message(function, ": lambda must lie in (0, 1], got ", lambda));

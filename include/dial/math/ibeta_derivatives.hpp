@@ -119,8 +119,8 @@ template <bool WithDerivatives>
 /// long-double ibeta, derivatives within 2.5e-12 of Richardson-extrapolated differences of it. Cost: one division
 /// per term, about 50 + 9 sqrt(a + b) terms in the worst case (x near the mean; 223 at a = b = 200).
 [[nodiscard]] inline IbetaDerivatives ibeta_derivatives(double a, double b, double x) {
-  detail::require_shape("ibeta_derivatives", "a", a);
-  detail::require_shape("ibeta_derivatives", "b", b);
+  detail::check_shape("ibeta_derivatives", "a", a);
+  detail::check_shape("ibeta_derivatives", "b", b);
   detail::require_unit("ibeta_derivatives", "x", x);
   if (!std::isfinite(a + b)) {
     throw InvalidArgument(message("ibeta_derivatives: a + b must be finite, got a=", a, ", b=", b));

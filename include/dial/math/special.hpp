@@ -8,6 +8,7 @@
 #include <boost/math/special_functions/gamma.hpp>
 #include <boost/math/special_functions/trigamma.hpp>
 #include <cmath>
+#include <cstddef>
 #include <exception>
 #include <stdexcept>
 #include <string_view>
@@ -51,10 +52,13 @@ auto guarded(Call&& call, Describe&& describe) -> decltype(call()) {
   }
 }
 
-inline void require_shape(std::string_view function, std::string_view name, double value) {
-  if (!(value > 0.0) || !std::isfinite(value)) {
-    throw InvalidArgument(message(function, ": ", name, " must be positive and finite, got ", value));
-  }
+/// a, b and their sum are checked by the facade below and by the kernels of beta.hpp with the same messages;
+/// `index` >= 0 names an entry of a batch ("a[3]").
+inline void check_shape(std::string_view function, std::string_view name, double value, std::ptrdiff_t index = -1) {
+  if (value > 0.0 && std::isfinite(value)) return;
+  if (index < 0) throw InvalidArgument(message(function, ": ", name, " must be positive and finite, got ", value));
+  throw InvalidArgument(
+      message(function, ": ", name, "[", index, "] must be positive and finite, got ", value));
 }
 
 inline void require_unit(std::string_view function, std::string_view name, double value) {
@@ -63,12 +67,16 @@ inline void require_unit(std::string_view function, std::string_view name, doubl
   }
 }
 
-/// a + b must be finite: Boost's incomplete-beta inverse aborts on an assertion for a = b = 1e308 (the kernels of
-/// beta.hpp check the same).
-inline void require_sum(std::string_view function, double a, double b) {
-  if (!std::isfinite(a + b)) {
-    throw InvalidArgument(message(function, ": a + b must be finite, got a=", a, ", b=", b));
+/// a + b must not overflow: Boost's incomplete-beta inverse aborts on an assertion for a = b = 1e308.
+inline void check_sum(std::string_view function, double a, double b, std::ptrdiff_t index = -1,
+                      std::string_view a_name = "a", std::string_view b_name = "b") {
+  if (std::isfinite(a + b)) return;
+  if (index < 0) {
+    throw InvalidArgument(message(function, ": ", a_name, " + ", b_name, " must be finite, got ", a_name, "=", a, ", ",
+                                  b_name, "=", b));
   }
+  throw InvalidArgument(message(function, ": ", a_name, "[", index, "] + ", b_name, "[", index,
+                                "] must be finite, got ", a, " and ", b));
 }
 
 /// A probability or quantile Boost returned without raising an error must lie in [0, 1]: for some huge shapes
@@ -83,8 +91,8 @@ double require_unit_result(double x, Describe&& describe) {
 
 /// Regularized incomplete beta I_x(a, b) = P(X <= x) for X ~ Beta(a, b); a, b > 0, x in [0, 1].
 [[nodiscard]] inline double ibeta(double a, double b, double x) {
-  detail::require_shape("ibeta", "a", a);
-  detail::require_shape("ibeta", "b", b);
+  detail::check_shape("ibeta", "a", a);
+  detail::check_shape("ibeta", "b", b);
   detail::require_unit("ibeta", "x", x);
   return detail::guarded([&] { return boost::math::ibeta(a, b, x, BoostPolicy()); },
                          [&] { return message("dial::math::ibeta(a=", a, ", b=", b, ", x=", x, ")"); });
@@ -92,8 +100,8 @@ double require_unit_result(double x, Describe&& describe) {
 
 /// Complement 1 - I_x(a, b) = P(X > x), accurate where it is small.
 [[nodiscard]] inline double ibetac(double a, double b, double x) {
-  detail::require_shape("ibetac", "a", a);
-  detail::require_shape("ibetac", "b", b);
+  detail::check_shape("ibetac", "a", a);
+  detail::check_shape("ibetac", "b", b);
   detail::require_unit("ibetac", "x", x);
   return detail::guarded([&] { return boost::math::ibetac(a, b, x, BoostPolicy()); },
                          [&] { return message("dial::math::ibetac(a=", a, ", b=", b, ", x=", x, ")"); });
@@ -103,9 +111,9 @@ double require_unit_result(double x, Describe&& describe) {
 /// 1 - x, computed accurately even when x is within rounding of 1. InvalidArgument unless a + b is finite;
 /// NumericalError where Boost's answer is not in [0, 1] (NaN for some huge shapes, e.g. a = b = 1e200).
 [[nodiscard]] inline double ibeta_inv(double a, double b, double p, double* complement = nullptr) {
-  detail::require_shape("ibeta_inv", "a", a);
-  detail::require_shape("ibeta_inv", "b", b);
-  detail::require_sum("ibeta_inv", a, b);
+  detail::check_shape("ibeta_inv", "a", a);
+  detail::check_shape("ibeta_inv", "b", b);
+  detail::check_sum("ibeta_inv", a, b);
   detail::require_unit("ibeta_inv", "p", p);
   const auto describe = [&] { return message("dial::math::ibeta_inv(a=", a, ", b=", b, ", p=", p, ")"); };
   const double x =
@@ -117,9 +125,9 @@ double require_unit_result(double x, Describe&& describe) {
 /// The x in [0, 1] with 1 - I_x(a, b) = q (the upper q-quantile); `complement` receives 1 - x. Errors as
 /// ibeta_inv.
 [[nodiscard]] inline double ibetac_inv(double a, double b, double q, double* complement = nullptr) {
-  detail::require_shape("ibetac_inv", "a", a);
-  detail::require_shape("ibetac_inv", "b", b);
-  detail::require_sum("ibetac_inv", a, b);
+  detail::check_shape("ibetac_inv", "a", a);
+  detail::check_shape("ibetac_inv", "b", b);
+  detail::check_sum("ibetac_inv", a, b);
   detail::require_unit("ibetac_inv", "q", q);
   const auto describe = [&] { return message("dial::math::ibetac_inv(a=", a, ", b=", b, ", q=", q, ")"); };
   const double x =
@@ -130,8 +138,8 @@ double require_unit_result(double x, Describe&& describe) {
 
 /// Density of Beta(a, b) at x: x^(a-1) (1-x)^(b-1) / B(a, b) (Boost's ibeta_derivative).
 [[nodiscard]] inline double beta_density(double a, double b, double x) {
-  detail::require_shape("beta_density", "a", a);
-  detail::require_shape("beta_density", "b", b);
+  detail::check_shape("beta_density", "a", a);
+  detail::check_shape("beta_density", "b", b);
   detail::require_unit("beta_density", "x", x);
   return detail::guarded([&] { return boost::math::ibeta_derivative(a, b, x, BoostPolicy()); },
                          [&] { return message("dial::math::beta_density(a=", a, ", b=", b, ", x=", x, ")"); });
@@ -139,7 +147,7 @@ double require_unit_result(double x, Describe&& describe) {
 
 /// ln Gamma(x) for x > 0.
 [[nodiscard]] inline double lgamma(double x) {
-  detail::require_shape("lgamma", "x", x);
+  detail::check_shape("lgamma", "x", x);
   return detail::guarded([&] { return boost::math::lgamma(x, BoostPolicy()); },
                          [&] { return message("dial::math::lgamma(x=", x, ")"); });
 }
@@ -148,8 +156,8 @@ double require_unit_result(double x, Describe&& describe) {
 /// 1e-290 < B(a, b) < 1e290 it is taken from Boost's beta (Lanczos, a few ulp); otherwise from the three
 /// log-gammas, whose absolute error then grows like eps * ln Gamma(a + b).
 [[nodiscard]] inline double lbeta(double a, double b) {
-  detail::require_shape("lbeta", "a", a);
-  detail::require_shape("lbeta", "b", b);
+  detail::check_shape("lbeta", "a", a);
+  detail::check_shape("lbeta", "b", b);
   return detail::guarded(
       [&] {
         // B(a, b) <= 1/a + 1/b, so it overflows only for denormal arguments; it underflows for large a + b.
@@ -165,14 +173,14 @@ double require_unit_result(double x, Describe&& describe) {
 
 /// Digamma psi(x) = d ln Gamma(x) / dx for x > 0.
 [[nodiscard]] inline double digamma(double x) {
-  detail::require_shape("digamma", "x", x);
+  detail::check_shape("digamma", "x", x);
   return detail::guarded([&] { return boost::math::digamma(x, BoostPolicy()); },
                          [&] { return message("dial::math::digamma(x=", x, ")"); });
 }
 
 /// Trigamma psi'(x) for x > 0.
 [[nodiscard]] inline double trigamma(double x) {
-  detail::require_shape("trigamma", "x", x);
+  detail::check_shape("trigamma", "x", x);
   return detail::guarded([&] { return boost::math::trigamma(x, BoostPolicy()); },
                          [&] { return message("dial::math::trigamma(x=", x, ")"); });
 }
