@@ -167,8 +167,7 @@ class GaussianPolicy {
   /// a ~ pi(.|obs), written into `action_out` (no allocation).
   void act(VectorCRef obs, Generator& gen, VectorRef action_out) const {
     require_dimension("GaussianPolicy::act action_out", action_out.size(), action_dim());
-    check_parameters();
-    mean_single(obs);
+    mean_single(obs);  // checks the observation and the parameter vector's size (sigma_of reads it too)
     for (Index j = 0; j < action_dim(); ++j) {
       action_out(j) = static_cast<double>(single_.mean(0, j)) + static_cast<double>(sigma_of(j)) * gen.normal();
     }
