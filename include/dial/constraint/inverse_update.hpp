@@ -550,10 +550,8 @@ class LearnedConstraint {
     Index expected = 0;
     bool overflow = false;
     for (std::size_t l = 1; l < widths && !overflow; ++l) {
-      Index weights = 0;
-      overflow = __builtin_mul_overflow(static_cast<Index>(layout[l - 1]), static_cast<Index>(layout[l]), &weights) ||
-                 __builtin_add_overflow(expected, weights, &expected) ||
-                 __builtin_add_overflow(expected, static_cast<Index>(layout[l]), &expected);
+      overflow = !nn::MlpLayout::add_layer_parameters(expected, static_cast<Index>(layout[l - 1]),
+                                                      static_cast<Index>(layout[l]));
     }
     if (overflow || static_cast<Index>(params.size()) != expected) {
       throw IoError(message("parameter file '", path, "' block 'constraint.parameters' has ", params.size(),

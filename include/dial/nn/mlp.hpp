@@ -46,15 +46,20 @@ class MlpLayout {
     Index offset = 0;
     for (std::size_t l = 1; l < widths_.size(); ++l) {
       offsets_[l] = offset;
-      // offset += widths[l-1] * widths[l] + widths[l], without signed overflow.
-      Index weights = 0, with_bias = 0;
-      require(!__builtin_mul_overflow(widths_[l - 1], widths_[l], &weights) &&
-                  !__builtin_add_overflow(weights, widths_[l], &with_bias) &&
-                  !__builtin_add_overflow(offset, with_bias, &offset),
-              "MlpLayout parameter count overflows at layer ", l, " (widths ", widths_[l - 1], " x ", widths_[l], ")");
+      require(add_layer_parameters(offset, widths_[l - 1], widths_[l]), "MlpLayout parameter count overflows at layer ",
+              l, " (widths ", widths_[l - 1], " x ", widths_[l], ")");
     }
     parameter_count_ = offset;
     max_width_ = *std::max_element(widths_.begin(), widths_.end());
+  }
+
+  /// count += in * out + out, the weights and bias of a layer from width `in` to width `out`; false (count then
+  /// unspecified) where that overflows Index. The constructor counts with it, and so do file loaders that check a
+  /// parameter block against a stored layout before building the network.
+  [[nodiscard]] static bool add_layer_parameters(Index& count, Index in, Index out) noexcept {
+    Index weights = 0, with_bias = 0;
+    return !__builtin_mul_overflow(in, out, &weights) && !__builtin_add_overflow(weights, out, &with_bias) &&
+           !__builtin_add_overflow(count, with_bias, &count);
   }
 
   /// input -> hidden... -> output, the same activation on every hidden layer.
