@@ -146,6 +146,11 @@ TEST_CASE("digamma of integers and unit-ball volumes match Boost and closed form
   for (int n = 2; n <= 18; ++n) log_factorial += std::log(static_cast<double>(n));
   REQUIRE(dial::entropy::log_unit_ball_volume(36) ==
           Approx(18.0 * std::log(std::numbers::pi) - log_factorial).epsilon(1e-13));
+  // The reentrant lgamma_r (glibc) must give std::lgamma's bits, so estimates did not change with it.
+  for (Index d = 1; d <= 400; ++d) {
+    const double half = 0.5 * static_cast<double>(d);
+    REQUIRE(dial::entropy::log_unit_ball_volume(d) == half * std::log(std::numbers::pi) - std::lgamma(half + 1.0));
+  }
 }
 
 TEST_CASE("Eq. 9 is within 0.05 nats of the entropy of uniform distributions on [0,1] and [0,1]^2", "[entropy]") {

@@ -46,7 +46,14 @@ struct KnnEntropyConfig {
 [[nodiscard]] inline double log_unit_ball_volume(Index d) {
   require(d >= 1, "log_unit_ball_volume: dimension must be positive, got ", d);
   const double half = 0.5 * static_cast<double>(d);
+#if defined(__GLIBC__)
+  // std::lgamma writes the global signgam, a data race when two threads prepare estimators at once; glibc's
+  // lgamma_r is the same computation with the sign returned instead (same bits).
+  int sign = 0;
+  return half * std::log(std::numbers::pi) - ::lgamma_r(half + 1.0, &sign);
+#else
   return half * std::log(std::numbers::pi) - std::lgamma(half + 1.0);
+#endif
 }
 
 /// The k-NN entropy estimator of DIAL's task-agnostic exploration; satisfies dial::EntropyEstimator.
