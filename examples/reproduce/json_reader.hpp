@@ -8,6 +8,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <fstream>
+#include <initializer_list>
 #include <iterator>
 #include <string>
 #include <string_view>
@@ -19,6 +20,8 @@
 
 namespace dial_reproduce {
 
+struct JsonMember;
+
 struct JsonValue {
   enum class Kind { null, boolean, number, string, array, object };
   Kind kind = Kind::null;
@@ -26,36 +29,49 @@ struct JsonValue {
   double number = 0.0;
   std::string string;
   std::vector<JsonValue> array;
-  std::vector<std::pair<std::string, JsonValue>> object;
+  /// Members in file order. A struct of its own, not std::pair<std::string, JsonValue>: instantiating that pair
+  /// inside JsonValue's definition needs JsonValue complete, which clang enforces.
+  std::vector<JsonMember> object;
 
   [[nodiscard]] bool is_number() const noexcept { return kind == Kind::number; }
   /// The member `key` of an object, or nullptr (also when this is not an object).
-  [[nodiscard]] const JsonValue* find(std::string_view key) const noexcept {
-    if (kind != Kind::object) return nullptr;
-    for (const auto& [k, v] : object) {
-      if (k == key) return &v;
-    }
-    return nullptr;
-  }
+  [[nodiscard]] const JsonValue* find(std::string_view key) const noexcept;
   /// The number at the path keys[0].keys[1]..., or nullptr when a member is missing or not a number.
-  [[nodiscard]] const double* number_at(std::initializer_list<std::string_view> keys) const noexcept {
-    const JsonValue* v = this;
-    for (auto k : keys) {
-      v = v->find(k);
-      if (v == nullptr) return nullptr;
-    }
-    return v->is_number() ? &v->number : nullptr;
-  }
+  [[nodiscard]] const double* number_at(std::initializer_list<std::string_view> keys) const noexcept;
   /// The string at the path, or nullptr.
-  [[nodiscard]] const std::string* string_at(std::initializer_list<std::string_view> keys) const noexcept {
-    const JsonValue* v = this;
-    for (auto k : keys) {
-      v = v->find(k);
-      if (v == nullptr) return nullptr;
-    }
-    return v->kind == Kind::string ? &v->string : nullptr;
-  }
+  [[nodiscard]] const std::string* string_at(std::initializer_list<std::string_view> keys) const noexcept;
 };
+
+struct JsonMember {
+  std::string first;  // the key
+  JsonValue second;   // the value
+};
+
+inline const JsonValue* JsonValue::find(std::string_view key) const noexcept {
+  if (kind != Kind::object) return nullptr;
+  for (const auto& [k, v] : object) {
+    if (k == key) return &v;
+  }
+  return nullptr;
+}
+
+inline const double* JsonValue::number_at(std::initializer_list<std::string_view> keys) const noexcept {
+  const JsonValue* v = this;
+  for (auto k : keys) {
+    v = v->find(k);
+    if (v == nullptr) return nullptr;
+  }
+  return v->is_number() ? &v->number : nullptr;
+}
+
+inline const std::string* JsonValue::string_at(std::initializer_list<std::string_view> keys) const noexcept {
+  const JsonValue* v = this;
+  for (auto k : keys) {
+    v = v->find(k);
+    if (v == nullptr) return nullptr;
+  }
+  return v->kind == Kind::string ? &v->string : nullptr;
+}
 
 namespace detail {
 
@@ -114,7 +130,7 @@ class JsonParser {
           expect(':');
           skip_space();
           JsonValue member = value(depth + 1);
-          v.object.emplace_back(std::move(key), std::move(member));
+          v.object.push_back(JsonMember{std::move(key), std::move(member)});
           skip_space();
           if (peek() == ',') {
             ++pos_;

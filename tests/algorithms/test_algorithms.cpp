@@ -832,7 +832,10 @@ TEST_CASE("SafeIL, SafeTL and the TASE expert: seeded runs are bit-identical", "
     il.finish();
     return std::make_pair(std::move(il), std::move(curve));
   };
-  auto [a, curve_a] = run_il(5);
+  // References, not a structured binding: run_tl below captures `a`, which clang accepts only from 16 on.
+  auto run_a = run_il(5);
+  auto& a = run_a.first;
+  auto& curve_a = run_a.second;
   auto [b, curve_b] = run_il(5);
   auto [c, curve_c] = run_il(6);
   REQUIRE(curve_a.size() == 2);

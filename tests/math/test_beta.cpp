@@ -215,7 +215,8 @@ TEST_CASE("beta_kl: zero at equal parameters, matches quadrature, gradient match
   double worst_value = 0.0, worst_gradient = 0.0;
   for (const double a : shapes) {
     for (const double b : shapes) {
-      for (const auto& [a0, b0] : {std::pair{0.9, 0.1}, std::pair{2.0, 7.0}}) {
+      for (const auto& prior : {std::pair{0.9, 0.1}, std::pair{2.0, 7.0}}) {
+        const double a0 = prior.first, b0 = prior.second;  // not a structured binding: f captures them (clang < 16)
         if (a == a0 && b == b0) continue;
         const auto g = dial::math::beta_kl_with_gradient(a, b, a0, b0);
         const long double reference = kl_quadrature(a, b, a0, b0);

@@ -373,7 +373,9 @@ class LearnedConstraint {
     const Index n_traj = check_views(nominal_trajectories, n_n, name(), "::inverse_step");
     reserve(std::max(n_e, n_n), n_traj);
     zero_gradient();
-    const auto [reg_w_e, reg_w_n] = derived().regularizer_row_weights(n_e, n_n);
+    // Named doubles, not a structured binding: the lambdas below capture them, which clang accepts only from 16 on.
+    const std::pair<double, double> reg_weights = derived().regularizer_row_weights(n_e, n_n);
+    const double reg_w_e = reg_weights.first, reg_w_n = reg_weights.second;
     InverseStepStats stats;
 
     // Pass 1 over the nominal rows: Gamma_old (snapshot) and Gamma with its gradient, kept per row.
