@@ -9,6 +9,7 @@ option(DIAL_HEADER_CHECK "Compile every public header on its own (part of the te
 option(DIAL_WERROR "Treat compiler warnings as errors in dial's own targets" OFF)
 option(DIAL_NATIVE_ARCH "Compile dial's own targets with -march=native (tests, examples, benchmarks)" OFF)
 option(DIAL_SKIP_HEAVY_TESTS "Skip tests tagged [heavy] (used for the sanitizer build)" OFF)
+option(DIAL_CLANG_CHECK "With tests and examples: also compile a few of them with clang++ -fsyntax-only (a test)" ON)
 
 list(APPEND CMAKE_MODULE_PATH "${CMAKE_CURRENT_SOURCE_DIR}/cmake")
 
@@ -67,6 +68,14 @@ write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/dialConfigVersion.c
                                  COMPATIBILITY SameMinorVersion ARCH_INDEPENDENT)
 install(FILES ${CMAKE_CURRENT_BINARY_DIR}/dialConfig.cmake ${CMAKE_CURRENT_BINARY_DIR}/dialConfigVersion.cmake
         DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/dial)
+
+# The clang test (tests/clang) reads the build's compile commands; clang++ is looked for, never required.
+if(DIAL_CLANG_CHECK AND DIAL_BUILD_TESTS AND DIAL_BUILD_EXAMPLES)
+  find_program(DIAL_CLANGXX NAMES clang++ clang++-19 clang++-18 clang++-17 clang++-16 clang++-15 clang++-14)
+  if(DIAL_CLANGXX)
+    set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+  endif()
+endif()
 
 if(DIAL_BUILD_TESTS)
   include(CTest)
