@@ -726,3 +726,33 @@ TEST_CASE("RolloutBuffer: a capacity needing more than kMaxStorageBytes is refus
   CHECK(b.size() == size + 1);
   CHECK(b.observations()(size, 0) == 5.0);
 }
+
+TEST_CASE("RolloutBuffer: push grows up to kMaxStorageBytes, not past it", "[rl]") {
+  // Doubling while it fits; then the largest capacity that fits, so no row below the cap is refused (doubling
+  // alone stopped at up to half the cap); capacity + 1 once the cap is reached (grow then throws).
+  const Index row = static_cast<Index>(8 * (2 * 4 + 1 + 1 + 1) + 2 + sizeof(RolloutBuffer::View));
+  const Index rows = RolloutBuffer::kMaxStorageBytes / row;  // the most that fit
+  CHECK(RolloutBuffer::grown_capacity(4, 1, 1, 0) == 1024);
+  CHECK(RolloutBuffer::grown_capacity(4, 1, 1, 1024) == 2048);
+  CHECK(RolloutBuffer::grown_capacity(4, 1, 1, rows / 2) == 2 * (rows / 2));
+  CHECK(RolloutBuffer::grown_capacity(4, 1, 1, rows / 2 + 1) == rows);
+  CHECK(RolloutBuffer::grown_capacity(4, 1, 1, rows - 1) == rows);
+  CHECK(RolloutBuffer::grown_capacity(4, 1, 1, rows) == rows + 1);
+  CHECK_FALSE(RolloutBuffer::storage_fits(4, 1, 1, rows + 1));
+  // Rows of 2^39 bytes and more: one fits, 1024 do not.
+  const Index wide = Index(1) << 35;
+  CHECK(RolloutBuffer::storage_fits(wide, 1, 1, 1));
+  CHECK_FALSE(RolloutBuffer::storage_fits(wide, 1, 1, 2));
+  CHECK(RolloutBuffer::grown_capacity(wide, 1, 1, 0) == 1);
+  CHECK(RolloutBuffer::grown_capacity(wide, 1, 1, 1) == 2);
+  // Out-of-range arguments: no overflow.
+  const Index max = std::numeric_limits<Index>::max();
+  CHECK(RolloutBuffer::grown_capacity(4, 1, 1, max) == max);
+  CHECK(RolloutBuffer::grown_capacity(4, 1, 1, max / 2 + 1) == max / 2 + 2);
+  CHECK(RolloutBuffer::grown_capacity(4, 1, 1, -5) == 1024);
+  // The usual case is unchanged: a default buffer pushed past 1024 rows holds 2048.
+  RolloutBuffer b(1, 1, 1, 0);
+  for (int t = 0; t < 1025; ++t) push(b, t, 0.0, false, false);
+  CHECK(b.capacity() == 2048);
+  CHECK(b.size() == 1025);
+}

@@ -2,7 +2,9 @@
 // Reference: DESIGN.md sections 3 and 4.5 (Minari episode layout: N+1 observations, N actions/rewards/costs).
 #pragma once
 
+#include <algorithm>
 #include <cstdint>
+#include <limits>
 #include <vector>
 
 #include "dial/core/error.hpp"
@@ -47,7 +49,8 @@ struct Trajectory {
 
 /// Flat storage of transitions from many episodes, one row per step, with the trajectory boundaries.
 /// Row t holds (observation_t, action_t, reward_t, cost_t, terminated_t, truncated_t, next_observation_t).
-/// Capacity is fixed by `reserve`; pushing past it grows the storage (an allocation), so reserve at set-up.
+/// Capacity is fixed by `reserve`; pushing past it grows the storage (an allocation; see grown_capacity), so
+/// reserve at set-up.
 class RolloutBuffer {
  public:
   /// A trajectory inside the buffer: rows [begin, begin + length).
@@ -75,6 +78,30 @@ class RolloutBuffer {
            !__builtin_mul_overflow(doubles, static_cast<Index>(sizeof(double)), &row_bytes) &&
            !__builtin_add_overflow(row_bytes, static_cast<Index>(2 + sizeof(View)), &row_bytes) &&
            !__builtin_mul_overflow(capacity, row_bytes, &bytes) && bytes <= kMaxStorageBytes;
+  }
+
+  /// The capacity push() grows a full buffer of `capacity` rows to: twice as many (1024 for an empty buffer), or,
+  /// where that would not fit in kMaxStorageBytes, the largest capacity above `capacity` that does, so that the
+  /// rows up to the cap can still be pushed; capacity + 1 where not even that fits (push then throws). No
+  /// allocation; a negative capacity counts as 0.
+  [[nodiscard]] static Index grown_capacity(Index observation_dim, Index action_dim, Index cost_dim, Index capacity,
+                                            Index feature_dim = 0) noexcept {
+    constexpr Index kMax = std::numeric_limits<Index>::max();
+    capacity = std::max<Index>(capacity, 0);
+    Index hi = capacity == 0 ? 1024 : (capacity > kMax / 2 ? kMax : 2 * capacity);
+    if (storage_fits(observation_dim, action_dim, cost_dim, hi, feature_dim)) return hi;
+    Index lo = capacity == kMax ? kMax : capacity + 1;
+    if (!storage_fits(observation_dim, action_dim, cost_dim, lo, feature_dim)) return lo;
+    // storage_fits is monotone in the capacity: bisect for the largest fitting one in [lo, hi).
+    while (hi - lo > 1) {
+      const Index mid = lo + (hi - lo) / 2;
+      if (storage_fits(observation_dim, action_dim, cost_dim, mid, feature_dim)) {
+        lo = mid;
+      } else {
+        hi = mid;
+      }
+    }
+    return lo;
   }
 
   RolloutBuffer() = default;
@@ -122,7 +149,7 @@ class RolloutBuffer {
     require_dimension("RolloutBuffer::push cost", step.cost.size(), cost_dim_);
     require<DimensionError>(step.features.size() == feature_dim_, "RolloutBuffer::push features have dimension ",
                             step.features.size(), ", expected ", feature_dim_);
-    if (size_ == capacity_) grow(capacity_ == 0 ? 1024 : 2 * capacity_);
+    if (size_ == capacity_) grow(grown_capacity(obs_dim_, act_dim_, cost_dim_, capacity_, feature_dim_));
     const Index t = size_;
     observations_.row(t) = observation.transpose();
     actions_.row(t) = action.transpose();
