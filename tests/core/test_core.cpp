@@ -366,10 +366,12 @@ TEST_CASE("parallel_for runs every task once on the pool, rethrows a task's erro
     }
     std::vector<int> hits(1000, 0);
     std::vector<std::thread::id> who(1000);
+    const std::uint64_t loops = dial::pool_loops();
     dial::parallel_for(1000, [&](dial::Index i) {
       ++hits[static_cast<std::size_t>(i)];
       who[static_cast<std::size_t>(i)] = std::this_thread::get_id();
     });
+    CHECK(dial::pool_loops() == loops + (threads > 1 ? 1 : 0));  // one loop on the pool; none without workers
     CHECK(std::all_of(hits.begin(), hits.end(), [](int h) { return h == 1; }));
     const std::set<std::thread::id> distinct(who.begin(), who.end());
     CHECK(static_cast<int>(distinct.size()) <= threads);
@@ -384,6 +386,7 @@ TEST_CASE("parallel_for runs every task once on the pool, rethrows a task's erro
     });
     CHECK(std::all_of(inner.begin(), inner.end(), [](int h) { return h == 1; }));
     CHECK(std::all_of(same.begin(), same.end(), [](int h) { return h == 1; }));
+    CHECK(dial::pool_loops() == loops + (threads > 1 ? 2 : 0));  // the inner loops ran on their task's thread
     // The first error is rethrown after every task has run; the pool stays usable.
     std::vector<int> ran(50, 0);
     CHECK_THROWS_WITH(dial::parallel_for(50,
@@ -394,12 +397,15 @@ TEST_CASE("parallel_for runs every task once on the pool, rethrows a task's erro
                       Catch::Contains("task 17 failed"));
     CHECK(std::all_of(ran.begin(), ran.end(), [](int h) { return h == 1; }));
     int after = 0;
+    const std::uint64_t before_small = dial::pool_loops();
     dial::parallel_for(1, [&](dial::Index) { ++after; });
     dial::parallel_for(0, [&](dial::Index) { ++after; });
     CHECK(after == 1);
+    CHECK(dial::pool_loops() == before_small);  // one task or none: run on the caller
   }
   dial::set_threads(1);
   CHECK(dial::threads() == 1);
+  CHECK(dial::pool_loops() == 0);
   CHECK_THROWS_AS(dial::set_threads(0), dial::InvalidArgument);
   CHECK_THROWS_WITH(dial::set_threads(-3), Catch::Contains("-3"));
 }

@@ -473,6 +473,7 @@ TEST_CASE("set_threads: forward, backward and the products give the same bits wi
     dial::MatrixOf<float> out_f;
     VecD grad_d;
     dial::VectorOf<float> grad_f;
+    std::uint64_t pool_loops = 0;  // loops the passes and the product handed to the pool's workers
   };
   auto compute = [&](int threads) {
     dial::set_threads(threads);
@@ -485,6 +486,7 @@ TEST_CASE("set_threads: forward, backward and the products give the same bits wi
     r.grad_f = dial::VectorOf<float>::Zero(net_f.parameter_count());
     long news = 0;
     bool threw = false;
+    const std::uint64_t loops_before = dial::pool_loops();
     {
       AllocationGuard guard;
       try {
@@ -500,12 +502,17 @@ TEST_CASE("set_threads: forward, backward and the products give the same bits wi
     }
     CHECK_FALSE(threw);
     CHECK(news == 0);
+    r.pool_loops = dial::pool_loops() - loops_before;
     r.out_d = ws_d.output();
     r.out_f = ws_f.output();
     return r;
   };
   const Result one = compute(1), two = compute(2), three = compute(3);
   dial::set_threads(1);
+  // The comparisons below mean something only if the threaded runs did split their products.
+  CHECK(one.pool_loops == 0);
+  CHECK(two.pool_loops > 0);
+  CHECK(three.pool_loops == two.pool_loops);
   for (const Result* r : {&two, &three}) {
     CHECK(r->out_d == one.out_d);
     CHECK(r->out_f == one.out_f);
@@ -514,6 +521,37 @@ TEST_CASE("set_threads: forward, backward and the products give the same bits wi
     CHECK(r->product == one.product);
   }
   CHECK((one.product - a * b).cwiseAbs().maxCoeff() < 1e-10);  // and the product is the product
+}
+
+TEST_CASE("nn::gemm splits a product over the pool exactly when it has two tiles and kParallelGemmWork", "[nn]") {
+  Generator gen(43);
+  const Matrix a = random_rows(700, 600, gen), b = random_rows(600, 300, gen);  // 1.26e8 multiply-adds
+  const Matrix s = random_rows(64, 256, gen), w = random_rows(256, 256, gen);   // 4.2e6: below the gate
+  const Matrix t = random_rows(1, 8400, gen), u = random_rows(8400, 1000, gen);  // 8.4e6, one row
+  const Matrix p = random_rows(64, 4096, gen), q = random_rows(4096, 64, gen);   // 1.7e7, but one output tile
+  Matrix ab(700, 300), sw(64, 256), tu(1, 1000), pq(64, 64);
+  REQUIRE(dial::nn::detail::stack_elements<double>() / 256 >= 64);  // 64 x 64 outputs fit one tile
+  REQUIRE(700.0 * 600.0 * 300.0 >= dial::nn::kParallelGemmWork);
+  REQUIRE(64.0 * 256.0 * 256.0 < dial::nn::kParallelGemmWork);
+  REQUIRE(8400.0 * 1000.0 >= dial::nn::kParallelGemmWork);
+  for (const int threads : {1, 2}) {
+    INFO("threads " << threads);
+    dial::set_threads(threads);
+    const std::uint64_t start = dial::pool_loops();
+    dial::nn::gemm(a, b, ab, false);
+    CHECK(dial::pool_loops() == start + (threads > 1 ? 1 : 0));
+    dial::nn::gemm(s, w, sw, false);  // too small to pay for a wake of the pool
+    CHECK(dial::pool_loops() == start + (threads > 1 ? 1 : 0));
+    dial::nn::gemm(t, u, tu, false);  // large, and split by columns when one row is all it has
+    CHECK(dial::pool_loops() == start + (threads > 1 ? 2 : 0));
+    dial::nn::gemm(p, q, pq, false);  // one tile: nothing to split
+    CHECK(dial::pool_loops() == start + (threads > 1 ? 2 : 0));
+    CHECK((ab - a * b).cwiseAbs().maxCoeff() < 1e-10);
+    CHECK((pq - p * q).cwiseAbs().maxCoeff() < 1e-8);
+    CHECK((sw - s * w).cwiseAbs().maxCoeff() < 1e-10);
+    CHECK((tu - t * u).cwiseAbs().maxCoeff() < 1e-8);
+  }
+  dial::set_threads(1);
 }
 
 TEST_CASE("allocation guards: both detectors fire on an allocation", "[nn]") {

@@ -57,6 +57,11 @@ class ThreadPool {
   ~ThreadPool() { stop(); }
 
   [[nodiscard]] int threads() const noexcept { return static_cast<int>(workers_.size()) + 1; }
+  /// Loops handed to the workers so far.
+  [[nodiscard]] std::uint64_t loops() {
+    const std::lock_guard<std::mutex> lock(mutex_);
+    return generation_;
+  }
 
   /// Runs task(i) for every i in [0, count) on the pool and the caller; returns when all have finished. The
   /// first exception thrown by a task is rethrown here (the remaining tasks still run).
@@ -173,6 +178,14 @@ inline void set_threads(int threads) {
 [[nodiscard]] inline int threads() noexcept {
   const auto& pool = detail::pool_slot();
   return pool ? pool->threads() : 1;
+}
+
+/// How many parallel_for loops the pool has handed to its workers since set_threads started it: 0 with one thread,
+/// and loops of one task or called from inside a task (which run on the calling thread) do not count. A
+/// diagnostic, to check that a kernel is split: nn::gemm counts one loop per product above kParallelGemmWork.
+[[nodiscard]] inline std::uint64_t pool_loops() {
+  const auto& pool = detail::pool_slot();
+  return pool ? pool->loops() : 0;
 }
 
 /// Calls task(i) for i in [0, count), in any order and on any of threads() threads, and returns when all are
