@@ -5,7 +5,8 @@
 # Required (the script fails without them): a C++20 toolchain, CMake, Eigen 3.4, Boost.Math, nanoflann, Catch2 v2.
 # Optional (examples, tools, opt-in headers; a package the system does not have is reported and skipped, and the
 # build then leaves out what needs it): Google Benchmark, CLI11, HDF5 (+ h5py), stb, MuJoCo (+ the qhull and
-# OpenGL headers its CMake config needs), ccache.
+# OpenGL headers its CMake config needs), ccache. With --tests (scripts/test.sh) also clang, for the test that
+# compiles the umbrella header and two programs with clang++ (tests/clang).
 set -euo pipefail
 
 required=(
@@ -17,6 +18,12 @@ optional=(
   libmujoco-dev libqhull-dev libgl-dev
   ccache
 )
+if [ "${1:-}" = "--tests" ]; then
+  optional+=(clang)
+elif [ $# -gt 0 ]; then
+  echo "usage: $0 [--tests]" >&2
+  exit 2
+fi
 
 missing_of() {  # prints the packages among "$@" that are not installed
   for p in "$@"; do

@@ -1,12 +1,13 @@
 #!/usr/bin/env bash
 # Installs dependencies, then builds and runs the whole test suite twice:
-#   1. Release (-O3), with examples, benchmarks, the header check and the downstream package test;
+#   1. Release (-O3), with examples, benchmarks, the header check, the clang check (tests/clang) and the
+#      downstream package test;
 #   2. ASan + UBSan at -O1 -g (halting on the first report), tests only; tests tagged [heavy] run in 1 only.
 # Warnings are errors. Build folders: build/release and build/sanitize. Usage: scripts/test.sh [ctest args...]
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
-"$root/scripts/deps.sh"
+"$root/scripts/deps.sh" --tests
 
 jobs="${DIAL_JOBS:-$(nproc)}"
 export CCACHE_BASEDIR="$root"

@@ -1,6 +1,23 @@
 # cmake -DCLANGXX=<clang++> -DCOMMANDS=<compile_commands.json> -DFILES=<a|b|...> -P clang_check.cmake
 # For each file, takes its command from the compilation database, swaps the compiler for clang++, drops the
 # output and adds -fsyntax-only; every warning flag (and -Werror where the build has it) stays.
+# cmake -DCOMMANDS=<compile_commands.json> -DLIST=ON -P clang_check.cmake prints every file of the database, one
+# per line (scripts/clang-sweep.sh checks them all).
+cmake_policy(VERSION 3.21)  # script mode starts with old policies (IN_LIST below)
+if(LIST)
+  file(READ "${COMMANDS}" database)
+  string(JSON count LENGTH "${database}")
+  math(EXPR last "${count} - 1")
+  set(seen "")
+  foreach(i RANGE ${last})
+    string(JSON entry_file GET "${database}" ${i} file)
+    if(NOT entry_file IN_LIST seen)
+      list(APPEND seen "${entry_file}")
+      execute_process(COMMAND ${CMAKE_COMMAND} -E echo "${entry_file}")
+    endif()
+  endforeach()
+  return()
+endif()
 foreach(var CLANGXX COMMANDS FILES)
   if(NOT DEFINED ${var} OR "${${var}}" STREQUAL "")
     message(FATAL_ERROR "clang_check.cmake: ${var} is not set")
