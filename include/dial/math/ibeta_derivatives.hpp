@@ -122,9 +122,7 @@ template <bool WithDerivatives>
   detail::check_shape("ibeta_derivatives", "a", a);
   detail::check_shape("ibeta_derivatives", "b", b);
   detail::require_unit("ibeta_derivatives", "x", x);
-  if (!std::isfinite(a + b)) {
-    throw InvalidArgument(message("ibeta_derivatives: a + b must be finite, got a=", a, ", b=", b));
-  }
+  detail::check_sum("ibeta_derivatives", a, b);
   IbetaDerivatives out;
   if (x == 0.0) return out;
   if (x == 1.0) {
