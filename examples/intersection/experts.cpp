@@ -132,8 +132,9 @@ Options parse(int argc, char** argv) {
     }
   }
   // CrossEntropyMethodConfig::validate checks this too, but only once the search starts (after the results CSV of
-  // an earlier run was truncated) and without the flags' names.
-  if (o.elites > o.samples) {
+  // an earlier run was truncated) and without the flags' names. --benchmark, --grid and --crashes run no search.
+  const bool searches = o.benchmark_frames == 0 && !o.grid && !o.crashes;
+  if (searches && o.elites > o.samples) {
     throw dial::InvalidArgument(dial::message("--elites (", o.elites, ") must not exceed --samples (", o.samples,
                                               "): the elites are the best of the samples"));
   }

@@ -27,3 +27,6 @@ file(READ "${WORK}/out/intersection_experts.csv" kept)
 if(NOT kept STREQUAL "an earlier run\n")
   message(FATAL_ERROR "a rejected run truncated the results CSV of an earlier run")
 endif()
+# The modes that run no search (--benchmark, --grid, --crashes) do not check the elites against the samples.
+dial_expect_success(bench_output "--benchmark 200 with --samples 5 (no search)" "${PROGRAM}" --samples 5
+                    --benchmark 200 --out "${WORK}/bench")
