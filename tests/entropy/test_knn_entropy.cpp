@@ -420,6 +420,31 @@ TEST_CASE("re-evaluating entropy, KL and gradient with new weights does not allo
   delete control;
 }
 
+TEST_CASE("the brute-force neighbour search of a batch of the last one's size does not allocate", "[entropy]") {
+  // Once per safe-IL / safe-TL epoch: BruteForceWorkspace keeps every buffer, the column means included.
+  for (const Index d : {2, 12, 36}) {
+    INFO("d = " << d);
+    const auto seed = static_cast<std::uint64_t>(d);
+    const Matrix first = uniform_points(700, d, 50 + seed), second = uniform_points(700, d, 60 + seed);
+    dial::entropy::KnnEntropyConfig config;
+    config.backend = KnnBackend::brute_force;
+    KnnEntropy estimator(config);
+    estimator.prepare(first);
+    dial::entropy::NeighbourTable table;
+    dial::entropy::BruteForceWorkspace workspace;
+    (void)dial::entropy::brute_force_neighbours(first, 4, table, workspace);
+    Eigen::internal::set_is_malloc_allowed(false);
+    const long allocations = dial_test::allocations_during([&] {
+      estimator.prepare(second);
+      (void)dial::entropy::brute_force_neighbours(second, 4, table, workspace);
+    });
+    Eigen::internal::set_is_malloc_allowed(true);
+    CHECK(allocations == 0);
+    CHECK(estimator.backend_used() == KnnBackend::brute_force);
+    CHECK(std::isfinite(estimator.entropy()));
+  }
+}
+
 TEST_CASE("points of huge or tiny magnitude raise NumericalError instead of an infinite or floored entropy",
           "[entropy]") {
   for (const KnnBackend backend : {KnnBackend::kd_tree, KnnBackend::brute_force}) {

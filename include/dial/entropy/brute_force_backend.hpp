@@ -34,6 +34,7 @@ struct BruteForceWorkspace {
   MatrixOf<float> rhs;    ///< [-2 x, 1, |x|^2] per point
   MatrixOf<float> block;  ///< row_block x column_block approximate squared distances
   Vector norms;           ///< |x|^2 of the scaled, centred points in double
+  Eigen::RowVectorXd mean;  ///< the points' column means (the centre)
   std::vector<float> candidate_distance;
   std::vector<NeighbourIndex> candidate_index;
   std::vector<int> candidate_count;
@@ -119,7 +120,8 @@ inline BruteForceStats brute_force_neighbours(MatrixCRef points, int k, Neighbou
 
   // Centre (less cancellation in |x|^2 + |y|^2 - 2 x.y) and scale by a power of two to [-1, 1] (no float
   // overflow or underflow trouble; power-of-two scaling is exact in both precisions).
-  const Eigen::RowVectorXd mean = points.colwise().mean();
+  ws.mean = points.colwise().mean();
+  const Eigen::RowVectorXd& mean = ws.mean;
   for (Index c = 0; c < d; ++c) {
     if (!std::isfinite(mean(c))) {
       throw NumericalError(message("brute_force_neighbours: the mean of column ", c, " overflows (got ", mean(c),
