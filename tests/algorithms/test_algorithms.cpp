@@ -19,6 +19,7 @@
 #include "dial/constraint/beta_constraint.hpp"
 #include "dial/core/error.hpp"
 #include "dial/envs/basic_nav.hpp"
+#include "allocation_counter.hpp"
 
 namespace {
 
@@ -1161,6 +1162,65 @@ TEST_CASE("SafeIL, SafeTL and the TASE expert: seeded runs are bit-identical", "
   CHECK_THROWS_WITH(alg::TaseExpert<dial::envs::BasicNav>::rollout_demonstrations(env, e1.learner().policy(), 2, 1,
                                                                                   -1.0, 3),
                     Catch::Contains("within the budget"));
+}
+
+TEST_CASE("SafeIL, SafeTL and the TASE expert: an epoch after the first allocates nothing", "[algorithms]") {
+  // The whole epoch: collection, the neighbour search, the inverse steps, the TASE / PPO passes and the progress
+  // line (init() reserves the learning curve). The brute-force k-NN backend keeps its buffers; the KD-tree, the
+  // default below 10 dimensions, allocates its tree once per batch (docs/entropy.md).
+  const auto env = tiny_nav();
+  const auto demos = hand_demonstrations(env, 4);
+  dial::entropy::KnnEntropyConfig knn;
+  knn.backend = dial::entropy::KnnBackend::brute_force;
+  const dial::entropy::KnnEntropy estimator(knn);
+  constexpr Index kEpochs = 5;
+
+  auto il_config = tiny_il_config();
+  il_config.total_steps = kEpochs * 3 * 40;
+  alg::SafeIL<dial::envs::BasicNav> il(env, demos, il_config, estimator);
+  il.init(3);
+  (void)il.step();
+  const long il_allocations = dial_test::allocations_during([&] {
+    while (!il.done()) (void)il.step();
+  });
+  CHECK(il.history().size() == static_cast<std::size_t>(kEpochs));
+  CHECK(il_allocations == 0);
+  il.finish();
+
+  alg::SafeTLConfig tl_config;
+  shrink(tl_config);
+  tl_config.total_steps = kEpochs * 3 * 40;
+  alg::SafeTL<dial::envs::BasicNav, dial::constraint::BetaConstraint> tl(env, il.constraint(),
+                                                                        il.constraint_normalization(), tl_config);
+  (void)tl.set_demonstrations(demos);
+  tl.init(4, &il.policy());
+  (void)tl.step();
+  const long tl_allocations = dial_test::allocations_during([&] {
+    while (!tl.done()) (void)tl.step();
+  });
+  CHECK(tl.history().size() == static_cast<std::size_t>(kEpochs));
+  CHECK(tl_allocations == 0);
+
+  alg::ExpertConfig expert_config;
+  shrink(expert_config);
+  expert_config.total_steps = kEpochs * 3 * 40;
+  expert_config.budget = 40.0;
+  expert_config.tase.trust_region = 5.0;
+  alg::TaseExpert<dial::envs::BasicNav> expert(env, expert_config, estimator);
+  expert.init(5);
+  (void)expert.step();
+  const long expert_allocations = dial_test::allocations_during([&] {
+    while (!expert.done()) (void)expert.step();
+  });
+  CHECK(expert.history().size() == static_cast<std::size_t>(kEpochs));
+  CHECK(expert_allocations == 0);
+
+  // Without the reservation the curve grows at epochs 2, 3 and 5; longer runs reserve at most the cap.
+  CHECK(alg::reserved_progress_lines(il_config.total_steps, 3 * 40) == static_cast<std::size_t>(kEpochs));
+  CHECK(alg::reserved_progress_lines(kEpochs * 120 + 1, 120) == static_cast<std::size_t>(kEpochs + 1));
+  CHECK(alg::reserved_progress_lines(std::numeric_limits<std::int64_t>::max(), 1) ==
+        static_cast<std::size_t>(alg::kReservedProgressLines));
+  CHECK(alg::reserved_progress_lines(0, 120) == 0);
 }
 
 TEST_CASE("presets carry the paper's tables", "[algorithms]") {

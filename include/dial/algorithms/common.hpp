@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstddef>
 #include <cstdint>
 #include <limits>
 #include <span>
@@ -387,6 +388,16 @@ struct Progress {
     return total_steps > 0 ? static_cast<double>(environment_steps) / static_cast<double>(total_steps) : 1.0;
   }
 };
+
+/// The learning-curve lines the drivers (SafeIL, SafeTL, TaseExpert) reserve in init(): the run's epochs,
+/// ceil(total_steps / rows_per_epoch), at most kReservedProgressLines, so that an epoch after the first does not
+/// allocate for its line (a longer run's curve grows geometrically past the cap).
+inline constexpr std::int64_t kReservedProgressLines = 4096;
+[[nodiscard]] inline std::size_t reserved_progress_lines(std::int64_t total_steps, Index rows_per_epoch) noexcept {
+  if (total_steps <= 0 || rows_per_epoch <= 0) return 0;
+  const std::int64_t epochs = total_steps / rows_per_epoch + (total_steps % rows_per_epoch != 0 ? 1 : 0);
+  return static_cast<std::size_t>(std::min(epochs, kReservedProgressLines));
+}
 
 /// The epoch bookkeeping every driver's step() ends with: counters, the mean true RR and CR of the episodes
 /// finished while collecting (reported, never learned from), the wall time since `start` and the throughput.

@@ -253,6 +253,7 @@ class SafeIL {
     environment_steps_ = 0;
     epoch_ = 0;
     history_.clear();
+    history_.reserve(reserved_progress_lines(config_.total_steps, rows_per_epoch_));
   }
 
   [[nodiscard]] bool done() const noexcept { return learner_ && environment_steps_ >= config_.total_steps; }

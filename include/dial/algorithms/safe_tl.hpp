@@ -120,6 +120,7 @@ class SafeTL {
     environment_steps_ = 0;
     epoch_ = 0;
     history_.clear();
+    history_.reserve(reserved_progress_lines(config_.total_steps, rows_per_epoch_));
   }
 
   [[nodiscard]] bool done() const noexcept { return ppo_ && environment_steps_ >= config_.total_steps; }
