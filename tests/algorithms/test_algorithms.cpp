@@ -1174,17 +1174,21 @@ TEST_CASE("SafeIL, SafeTL and the TASE expert: an epoch after the first allocate
   knn.backend = dial::entropy::KnnBackend::brute_force;
   const dial::entropy::KnnEntropy estimator(knn);
   constexpr Index kEpochs = 5;
+  // Runs the first epoch, then counts the allocations of the others.
+  auto allocations_after_the_first_epoch = [](auto& driver) {
+    (void)driver.step();
+    const long allocations = dial_test::allocations_during([&] {
+      while (!driver.done()) (void)driver.step();
+    });
+    CHECK(driver.history().size() == static_cast<std::size_t>(kEpochs));
+    return allocations;
+  };
 
   auto il_config = tiny_il_config();
   il_config.total_steps = kEpochs * 3 * 40;
   alg::SafeIL<dial::envs::BasicNav> il(env, demos, il_config, estimator);
   il.init(3);
-  (void)il.step();
-  const long il_allocations = dial_test::allocations_during([&] {
-    while (!il.done()) (void)il.step();
-  });
-  CHECK(il.history().size() == static_cast<std::size_t>(kEpochs));
-  CHECK(il_allocations == 0);
+  CHECK(allocations_after_the_first_epoch(il) == 0);
   il.finish();
 
   alg::SafeTLConfig tl_config;
@@ -1194,12 +1198,7 @@ TEST_CASE("SafeIL, SafeTL and the TASE expert: an epoch after the first allocate
                                                                         il.constraint_normalization(), tl_config);
   (void)tl.set_demonstrations(demos);
   tl.init(4, &il.policy());
-  (void)tl.step();
-  const long tl_allocations = dial_test::allocations_during([&] {
-    while (!tl.done()) (void)tl.step();
-  });
-  CHECK(tl.history().size() == static_cast<std::size_t>(kEpochs));
-  CHECK(tl_allocations == 0);
+  CHECK(allocations_after_the_first_epoch(tl) == 0);
 
   alg::ExpertConfig expert_config;
   shrink(expert_config);
@@ -1208,12 +1207,7 @@ TEST_CASE("SafeIL, SafeTL and the TASE expert: an epoch after the first allocate
   expert_config.tase.trust_region = 5.0;
   alg::TaseExpert<dial::envs::BasicNav> expert(env, expert_config, estimator);
   expert.init(5);
-  (void)expert.step();
-  const long expert_allocations = dial_test::allocations_during([&] {
-    while (!expert.done()) (void)expert.step();
-  });
-  CHECK(expert.history().size() == static_cast<std::size_t>(kEpochs));
-  CHECK(expert_allocations == 0);
+  CHECK(allocations_after_the_first_epoch(expert) == 0);
 
   // Without the reservation the curve grows at epochs 2, 3 and 5; longer runs reserve at most the cap.
   CHECK(alg::reserved_progress_lines(il_config.total_steps, 3 * 40) == static_cast<std::size_t>(kEpochs));
