@@ -1169,7 +1169,16 @@ TEST_CASE("SafeIL, SafeTL and the TASE expert: an epoch after the first allocate
   // line (init() reserves the learning curve). The brute-force k-NN backend keeps its buffers; the KD-tree, the
   // default below 10 dimensions, allocates its tree once per batch (docs/entropy.md).
   const auto env = tiny_nav();
-  const auto demos = hand_demonstrations(env, 4);
+  // Demonstrations of four lengths, so the inverse steps' expert draws change their row count.
+  std::vector<dial::Trajectory> demos;
+  for (const int steps : {40, 33, 27, 22}) {
+    dial::envs::BasicNavParams p;
+    p.max_episode_steps = steps;
+    p.step_size = 0.05;
+    demos.push_back(hand_demonstrations(dial::envs::BasicNav(p), 1).front());
+  }
+  REQUIRE(demos[1].length() == 33);
+  REQUIRE(demos[3].length() == 22);
   dial::entropy::KnnEntropyConfig knn;
   knn.backend = dial::entropy::KnnBackend::brute_force;
   const dial::entropy::KnnEntropy estimator(knn);

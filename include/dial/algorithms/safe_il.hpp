@@ -225,10 +225,26 @@ class SafeIL {
       training_costs_.resize(expert_rows_all_.rows());
     }
     expert_begin_.clear();
-    Index row = 0;
+    Index row = 0, longest = 0;
     for (const auto& d : demonstrations_) {
       expert_begin_.push_back(row);
       row += d.length();
+      longest = std::max(longest, d.length());
+    }
+    // The draws of sample_expert_rows() vary in length with the demonstrations drawn: size the expert rows, their
+    // costs and cached outputs once for the longest possible draw, so that no gradient step allocates.
+    const Index m = config_.expert_trajectories_per_step;
+    const Index most_expert_rows = m == 0 ? row : m * longest;
+    expert_row_count_ = m == 0 ? row : 0;
+    if (m > 0) expert_rows_.resize(most_expert_rows, expert_rows_all_.cols());
+    expert_costs_.resize(most_expert_rows);
+    if constexpr (OutputCachingConstraint<Constraint>) {
+      expert_outputs_.resize(most_expert_rows, Constraint::output_count());
+      nominal_outputs_.resize(rows_per_epoch_, Constraint::output_count());
+    }
+    // A batch holds at most one trajectory per row.
+    if constexpr (requires(const Constraint& c, Index n) { c.reserve(n, n); }) {
+      constraint_->reserve(std::max(most_expert_rows, rows_per_epoch_), rows_per_epoch_);
     }
     collector_.emplace(env_, config_.collector_copies, root.split(2)());
     buffer_.configure(env_.observation_dim(), env_.action_dim(), env_.constraint_count(), rows_per_epoch_);
@@ -309,11 +325,11 @@ class SafeIL {
       learned_cost(nominal_rows_, nominal_outputs_, nominal_current, lambda, costs_);
       p.learned_cost = costs_.mean();
       if (config_.learned_budget != LearnedBudget::absolute) {
-        if (expert_costs_.size() != expert_rows_.rows()) expert_costs_.resize(expert_rows_.rows());
-        learned_cost(expert_rows_, expert_outputs_, expert_current, lambda, expert_costs_);
-        const double mean = expert_costs_.mean();
+        auto expert_costs = expert_costs_.head(expert_row_count_);
+        learned_cost(expert_rows(), expert_outputs_, expert_current, lambda, expert_costs);
+        const double mean = expert_costs.mean();
         const double q = config_.learned_budget == LearnedBudget::expert_quantile
-                             ? quantile(expert_costs_, config_.expert_quantile, quantile_scratch_)
+                             ? quantile(expert_costs, config_.expert_quantile, quantile_scratch_)
                              : mean;
         p.expert_cost = q;
         apply_learned_budget(config_.learned_budget, mean, q, costs_);
@@ -399,7 +415,7 @@ class SafeIL {
 
   // 1 - Gamma^lambda on `rows` into `out`; with an OutputCachingConstraint through the first rows.rows() rows of
   // `outputs` (grown, never shrunk), recomputed only when `current` is false (then set).
-  void learned_cost(const Matrix& rows, Matrix& outputs, bool& current, double lambda, Vector& out) {
+  void learned_cost(MatrixCRef rows, Matrix& outputs, bool& current, double lambda, VectorRef out) {
     if constexpr (OutputCachingConstraint<Constraint>) {
       const Index n = rows.rows();
       if (!current) {
@@ -416,11 +432,17 @@ class SafeIL {
   auto inverse_step(double lambda) {
     if constexpr (NegativeRowConstraint<Constraint>) {
       if (negative_count_ > 0) {
-        return constraint_->inverse_step(expert_rows_, nominal_rows_, buffer_.trajectories(), lambda,
+        return constraint_->inverse_step(expert_rows(), nominal_rows_, buffer_.trajectories(), lambda,
                                          negatives_.topRows(negative_count_), config_.negatives.weight);
       }
     }
-    return constraint_->inverse_step(expert_rows_, nominal_rows_, buffer_.trajectories(), lambda);
+    return constraint_->inverse_step(expert_rows(), nominal_rows_, buffer_.trajectories(), lambda);
+  }
+
+  // The expert rows of the current inverse step: every demonstration, or the draw of sample_expert_rows().
+  [[nodiscard]] MatrixCRef expert_rows() const {
+    if (config_.expert_trajectories_per_step == 0) return expert_rows_all_;
+    return expert_rows_.topRows(expert_row_count_);
   }
 
   // NegativeRowsConfig: candidates in chunks of kNegativeChunk; the distances to the expert rows come from
@@ -461,19 +483,14 @@ class SafeIL {
   void sample_expert_rows() {
     const Index m = config_.expert_trajectories_per_step;
     const auto count = static_cast<Index>(demonstrations_.size());
-    if (m == 0) {
-      expert_rows_ = expert_rows_all_;
-      return;
-    }
+    if (m == 0) return;  // expert_rows() is every demonstration
     picks_.resize(static_cast<std::size_t>(m));
     Index rows = 0;
     for (auto& pick : picks_) {
       pick = static_cast<Index>(sample_gen_.uniform_index(static_cast<std::uint64_t>(count)));
       rows += demonstrations_[static_cast<std::size_t>(pick)].length();
     }
-    if (expert_rows_.rows() != rows || expert_rows_.cols() != expert_rows_all_.cols()) {
-      expert_rows_.resize(rows, expert_rows_all_.cols());
-    }
+    expert_row_count_ = rows;  // at most m times the longest demonstration, the rows init() sized
     Index row = 0;
     for (Index pick : picks_) {
       const Index len = demonstrations_[static_cast<std::size_t>(pick)].length();
@@ -494,6 +511,7 @@ class SafeIL {
   Matrix expert_rows_all_, expert_rows_, nominal_rows_, held_out_rows_, nominal_outputs_, expert_outputs_;
   std::vector<Index> expert_begin_, picks_;
   Vector rewards_, costs_, expert_costs_, quantile_scratch_, training_costs_, held_out_costs_;
+  Index expert_row_count_ = 0;
   double check_risk_level_ = 0.5;
   Index check_every_ = 1;
   Generator sample_gen_{0}, lambda_gen_{0}, negative_gen_{0};
