@@ -1,6 +1,7 @@
 // Tests of include/dial/algorithms/baselines: the MERL reward loss against central differences and an
 // independent evaluation, a synthetic expert region, the MERL and MECL drivers on a tiny BasicNav (seeded,
-// bit-identical across two runs, different for another seed), configuration errors.
+// bit-identical across two runs, different for another seed; no allocation after the first epoch),
+// configuration errors.
 #include <catch2/catch.hpp>
 
 #include <cmath>
@@ -10,8 +11,11 @@
 #include "dial/algorithms/baselines/mecl.hpp"
 #include "dial/algorithms/baselines/merl.hpp"
 #include "dial/core/error.hpp"
+#include "dial/entropy/knn_entropy.hpp"
 #include "dial/envs/basic_nav.hpp"
 #include "dial/envs/mountain_car.hpp"
+
+#include "allocation_counter.hpp"
 
 namespace {
 
@@ -525,6 +529,62 @@ TEST_CASE("MECL: SafeIL / SafeTL with the logistic constraint, seeded and bit-id
   (void)tl.set_demonstrations(demos);
   tl.init(1, &a.policy());
   CHECK(std::isfinite(tl.step().learned_cost));
+}
+
+TEST_CASE("MERL and MECL: an epoch after the first allocates nothing", "[baselines]") {
+  // Demonstrations of four lengths, so the expert draws of the reward / constraint updates change their row
+  // count; the MECL runs use the brute-force k-NN backend (the KD-tree builds its tree once per batch).
+  const auto env = tiny_nav();
+  std::vector<dial::Trajectory> demos;
+  for (const int steps : {40, 33, 27, 22}) {
+    dial::envs::BasicNavParams p;
+    p.max_episode_steps = steps;
+    p.step_size = 0.05;
+    demos.push_back(hand_demonstrations(dial::envs::BasicNav(p), 1).front());
+  }
+  REQUIRE(demos[1].length() == 33);
+  REQUIRE(demos[3].length() == 22);
+  constexpr Index kEpochs = 5;
+  auto allocations_after_the_first_epoch = [](auto& driver) {
+    (void)driver.step();
+    const long allocations = dial_test::allocations_during([&] {
+      while (!driver.done()) (void)driver.step();
+    });
+    CHECK(driver.history().size() == static_cast<std::size_t>(kEpochs));
+    return allocations;
+  };
+
+  auto merl_il_config = tiny_merl_il();
+  merl_il_config.total_steps = kEpochs * 3 * 40;
+  std::vector<std::vector<dial::Trajectory>> tasks{{demos[0], demos[3]}, {demos[1], demos[2]}};
+  base::MerlIL<dial::envs::BasicNav> merl_il(env, tasks, merl_il_config);
+  merl_il.init(3);
+  CHECK(allocations_after_the_first_epoch(merl_il) == 0);
+  merl_il.finish();
+  auto merl_tl_config = tiny_merl_tl();
+  merl_tl_config.total_steps = kEpochs * 3 * 40;
+  base::MerlTL<dial::envs::BasicNav> merl_tl(env, merl_il.reward_models(), merl_il.reward_normalization(),
+                                             merl_tl_config);
+  merl_tl.init(4, &merl_il.policy());
+  CHECK(allocations_after_the_first_epoch(merl_tl) == 0);
+
+  dial::entropy::KnnEntropyConfig knn;
+  knn.backend = dial::entropy::KnnBackend::brute_force;
+  const dial::entropy::KnnEntropy estimator(knn);
+  auto mecl_il_config = tiny_mecl_il();
+  mecl_il_config.total_steps = kEpochs * 3 * 40;
+  base::MeclIL<dial::envs::BasicNav> mecl_il(env, demos, mecl_il_config, estimator);
+  mecl_il.init(5);
+  CHECK(allocations_after_the_first_epoch(mecl_il) == 0);
+  auto mecl_tl_config = base::mecl_tl_config(alg::basic_nav_preset);
+  shrink(mecl_tl_config);
+  mecl_tl_config.total_steps = kEpochs * 3 * 40;
+  mecl_tl_config.budget = 1.0;
+  base::MeclTL<dial::envs::BasicNav> mecl_tl(env, mecl_il.constraint(), mecl_il.constraint_normalization(),
+                                             mecl_tl_config);
+  (void)mecl_tl.set_demonstrations(demos);
+  mecl_tl.init(6, &mecl_il.policy());
+  CHECK(allocations_after_the_first_epoch(mecl_tl) == 0);
 }
 
 TEST_CASE("baseline configurations: presets and bad values raising dial::Error", "[baselines]") {

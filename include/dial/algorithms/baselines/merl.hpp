@@ -82,8 +82,8 @@ struct RewardUpdateStats {
 /// regulariser), w_j = exp(Delta_j) / sum_k exp(Delta_k): the MaxEnt gradient E_E[grad r] - E_pi[w grad r] with
 /// the self-normalised importance weights of the trajectories under the updated reward; at psi = psi_old the
 /// weights are uniform and the nominal term is the plain row mean. Per-step scale: with equal lengths the
-/// two terms are row means. Not thread-safe (one internal workspace); allocation-free after the first batch
-/// of each size.
+/// two terms are row means. Not thread-safe (one internal workspace). Its per-row and per-trajectory buffers
+/// only grow, so updates allocate nothing once they hold the largest batch (reserve() sizes them up front).
 class RewardModel {
  public:
   RewardModel(Index input_dim, const RewardModelConfig& config, Generator& init_gen) : config_(config) {
@@ -102,6 +102,15 @@ class RewardModel {
   [[nodiscard]] nn::Mlp<double>& network() noexcept { return net_; }
   [[nodiscard]] const nn::Mlp<double>& network() const noexcept { return net_; }
   [[nodiscard]] const Vector& gradient() const noexcept { return grad_; }
+
+  /// Sizes the update's buffers for up to `expert_rows` expert rows, `nominal_rows` nominal rows and
+  /// `trajectories` nominal trajectories, so that later updates within those sizes allocate nothing.
+  void reserve(Index expert_rows, Index nominal_rows, Index trajectories) {
+    require(expert_rows >= 0 && nominal_rows >= 0 && trajectories >= 0,
+            "RewardModel::reserve arguments must be non-negative, got ", expert_rows, ", ", nominal_rows, ", ",
+            trajectories);
+    resize(expert_rows, nominal_rows, trajectories);
+  }
 
   /// r_psi of every row. Throws NumericalError naming the row when a reward comes out NaN or infinite.
   void reward(MatrixCRef rows, VectorRef out) const {
@@ -230,27 +239,31 @@ class RewardModel {
     }
     require<DimensionError>(next == n, "RewardModel: trajectories cover ", next, " rows, the batch has ", n);
     resize(ne, n, count);
-    reward(expert_rows, r_expert_);
-    reward(nominal_rows, r_nominal_);
+    auto r_expert = r_expert_.head(ne);
+    auto r_nominal = r_nominal_.head(n);
+    auto delta = delta_.head(count);
+    auto weights = weights_.head(count);
+    reward(expert_rows, r_expert);
+    reward(nominal_rows, r_nominal);
     Index j = 0;
     double peak = -std::numeric_limits<double>::infinity();
     for (const auto& view : views) {
-      delta_(j) = (r_nominal_.segment(view.begin, view.length) - old_.segment(view.begin, view.length)).sum();
-      peak = std::max(peak, delta_(j));
+      delta(j) = (r_nominal.segment(view.begin, view.length) - old_.segment(view.begin, view.length)).sum();
+      peak = std::max(peak, delta(j));
       ++j;
     }
     require<NumericalError>(std::isfinite(peak), "RewardModel: trajectory log weight is ", peak);
-    weights_ = (delta_.array() - peak).exp().matrix();
-    const double sum = weights_.sum();
-    weights_ /= sum;
+    weights = (delta.array() - peak).exp().matrix();
+    const double sum = weights.sum();
+    weights /= sum;
     const double jj = static_cast<double>(count);
     const double log_mean_exp = peak + std::log(sum) - std::log(jj);
     mean_length_ = static_cast<double>(n) / jj;
-    stats.expert_reward = r_expert_.mean();
-    stats.nominal_reward = r_nominal_.mean();
+    stats.expert_reward = r_expert.mean();
+    stats.nominal_reward = r_nominal.mean();
     stats.loss = -stats.expert_reward + log_mean_exp / mean_length_ +
-                 config_.l2_weight * (r_expert_.squaredNorm() / static_cast<double>(ne) +
-                                      r_nominal_.squaredNorm() / static_cast<double>(n));
+                 config_.l2_weight * (r_expert.squaredNorm() / static_cast<double>(ne) +
+                                      r_nominal.squaredNorm() / static_cast<double>(n));
     double forward = 0.0, backward = 0.0;
     for (Index k = 0; k < count; ++k) {
       const double w = weights_(k);
@@ -269,16 +282,17 @@ class RewardModel {
     }
   }
 
+  // Grows only: the update reads the leading entries (heads) of each buffer.
   void resize(Index ne, Index n, Index trajectories) {
-    if (r_expert_.size() != ne) {
+    if (r_expert_.size() < ne) {
       r_expert_.resize(ne);
       d_expert_.resize(ne);
     }
-    if (r_nominal_.size() != n) {
+    if (r_nominal_.size() < n) {
       r_nominal_.resize(n);
       d_nominal_.resize(n);
     }
-    if (delta_.size() != trajectories) {
+    if (delta_.size() < trajectories) {
       delta_.resize(trajectories);
       weights_.resize(trajectories);
     }
@@ -580,6 +594,20 @@ class MerlIL {
       }
       task_begin_.push_back(std::move(begin));
     }
+    // The draws of sample_expert_rows() vary in length with the demonstrations drawn: size the expert rows and
+    // the models' buffers once for the longest possible draw (and one trajectory per batch row at most), so that
+    // no reward update allocates.
+    const Index m = config_.expert_trajectories_per_step;
+    Index most_expert_rows = 0;
+    for (std::size_t k = 0; k < tasks_.size(); ++k) {
+      Index longest = 0;
+      for (const auto& d : tasks_[k]) longest = std::max(longest, d.length());
+      const Index most = m == 0 ? task_rows_[k].rows() : m * longest;
+      models_[k].reserve(most, forward_.rows_per_epoch, forward_.rows_per_epoch);
+      most_expert_rows = std::max(most_expert_rows, most);
+    }
+    if (m > 0) expert_rows_.resize(most_expert_rows, width);
+    expert_row_count_ = 0;
     if (!held_out_.empty()) {
       held_out_rows_ = constraint_rows(held_out_, config_.reward_input);
       normalization_.apply(held_out_rows_);
@@ -599,6 +627,10 @@ class MerlIL {
     epoch_ = 0;
     history_.clear();
     reward_history_.clear();
+    const std::size_t lines = reserved_progress_lines(config_.total_steps, forward_.rows_per_epoch);
+    history_.reserve(lines);
+    reward_history_.reserve(lines);
+    stopped_.reserve(models_.size());
   }
 
   [[nodiscard]] bool done() const noexcept { return forward_.ppo && environment_steps_ >= config_.total_steps; }
@@ -619,8 +651,7 @@ class MerlIL {
     for (Index g = 0; g < config_.reward_steps; ++g) {
       for (std::size_t k = 0; k < models_.size(); ++k) {
         if (stopped[k]) continue;
-        sample_expert_rows(k);
-        const auto stats = models_[k].update(expert_rows_, nominal_rows_, buffer.trajectories());
+        const auto stats = models_[k].update(sample_expert_rows(k), nominal_rows_, buffer.trajectories());
         if (stats.early_stopped) {
           stopped[k] = 1;
         } else {
@@ -698,28 +729,26 @@ class MerlIL {
     }
   }
 
-  void sample_expert_rows(std::size_t k) {
+  // The expert rows of task k's next update: all of its demonstrations, or a draw of m of them (with
+  // replacement) copied into expert_rows_, which init() sized for the longest draw.
+  MatrixCRef sample_expert_rows(std::size_t k) {
     const auto& demos = tasks_[k];
     const Index m = config_.expert_trajectories_per_step;
-    if (m == 0) {
-      expert_rows_ = task_rows_[k];
-      return;
-    }
+    if (m == 0) return task_rows_[k];
     picks_.resize(static_cast<std::size_t>(m));
     Index rows = 0;
     for (auto& pick : picks_) {
       pick = static_cast<Index>(sample_gen_.uniform_index(static_cast<std::uint64_t>(demos.size())));
       rows += demos[static_cast<std::size_t>(pick)].length();
     }
-    if (expert_rows_.rows() != rows || expert_rows_.cols() != task_rows_[k].cols()) {
-      expert_rows_.resize(rows, task_rows_[k].cols());
-    }
+    expert_row_count_ = rows;
     Index row = 0;
     for (Index pick : picks_) {
       const Index len = demos[static_cast<std::size_t>(pick)].length();
       expert_rows_.middleRows(row, len) = task_rows_[k].middleRows(task_begin_[k][static_cast<std::size_t>(pick)], len);
       row += len;
     }
+    return expert_rows_.topRows(expert_row_count_);
   }
 
   Env env_;
@@ -732,6 +761,7 @@ class MerlIL {
   std::vector<std::vector<Index>> task_begin_;
   RowNormalization normalization_;
   Matrix nominal_rows_, expert_rows_, held_out_rows_;
+  Index expert_row_count_ = 0;
   Vector scratch_, training_values_, held_out_values_;
   Vector training_episode_means_, held_out_episode_means_;
   std::vector<Index> training_lengths_, held_out_lengths_;
@@ -781,6 +811,9 @@ class MerlTL {
     epoch_ = 0;
     history_.clear();
     learned_reward_.clear();
+    const std::size_t lines = reserved_progress_lines(config_.total_steps, forward_.rows_per_epoch);
+    history_.reserve(lines);
+    learned_reward_.reserve(lines);
   }
 
   [[nodiscard]] bool done() const noexcept { return forward_.ppo && environment_steps_ >= config_.total_steps; }
