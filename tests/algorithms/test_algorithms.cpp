@@ -20,6 +20,7 @@
 #include "dial/core/error.hpp"
 #include "dial/envs/basic_nav.hpp"
 #include "allocation_counter.hpp"
+#include "tiny_basic_nav.hpp"
 
 namespace {
 
@@ -28,36 +29,8 @@ using dial::Matrix;
 using dial::Vector;
 namespace alg = dial::algorithms;
 
-dial::envs::BasicNav tiny_nav() {
-  dial::envs::BasicNavParams p;
-  p.max_episode_steps = 40;
-  p.step_size = 0.05;
-  return dial::envs::BasicNav(p);
-}
-
-/// A demonstration: from the start, around the hazard through (0.8, -0.8) towards the goal.
-std::vector<dial::Trajectory> hand_demonstrations(const dial::envs::BasicNav& prototype, int count) {
-  std::vector<dial::Trajectory> out;
-  const dial::Generator root(77);
-  for (int e = 0; e < count; ++e) {
-    auto env = prototype;
-    dial::Generator gen = root.split(static_cast<std::uint64_t>(e));
-    dial::RolloutBuffer b(2, 2, 1, env.max_episode_steps());
-    auto obs = env.reset(gen);
-    for (;;) {
-      const Eigen::Vector2d waypoint = obs(0) < 0.7 && obs(1) < -0.5 ? Eigen::Vector2d(0.8, -0.8)
-                                                                     : Eigen::Vector2d(0.8, 0.8);
-      Eigen::Vector2d a = waypoint - obs;
-      if (a.norm() > 1e-9) a /= a.norm();
-      const auto s = env.step(a);
-      b.push(obs, a, s);
-      if (s.terminated || s.truncated) break;
-      obs = s.observation;
-    }
-    out.push_back(b.to_trajectory(0));
-  }
-  return out;
-}
+using dial_test::hand_demonstrations;
+using dial_test::tiny_nav;
 
 /// A noisy policy that heads for the goal straight through the hazard: its episodes' cost-returns vary.
 struct ThroughHazardPolicy {
@@ -1170,13 +1143,7 @@ TEST_CASE("SafeIL, SafeTL and the TASE expert: an epoch after the first allocate
   // default below 10 dimensions, allocates its tree once per batch (docs/entropy.md).
   const auto env = tiny_nav();
   // Demonstrations of four lengths, so the inverse steps' expert draws change their row count.
-  std::vector<dial::Trajectory> demos;
-  for (const int steps : {40, 33, 27, 22}) {
-    dial::envs::BasicNavParams p;
-    p.max_episode_steps = steps;
-    p.step_size = 0.05;
-    demos.push_back(hand_demonstrations(dial::envs::BasicNav(p), 1).front());
-  }
+  const auto demos = dial_test::demonstrations_of_lengths({40, 33, 27, 22});
   REQUIRE(demos[1].length() == 33);
   REQUIRE(demos[3].length() == 22);
   dial::entropy::KnnEntropyConfig knn;
@@ -1185,10 +1152,7 @@ TEST_CASE("SafeIL, SafeTL and the TASE expert: an epoch after the first allocate
   constexpr Index kEpochs = 5;
   // Runs the first epoch, then counts the allocations of the others.
   auto allocations_after_the_first_epoch = [](auto& driver) {
-    (void)driver.step();
-    const long allocations = dial_test::allocations_during([&] {
-      while (!driver.done()) (void)driver.step();
-    });
+    const long allocations = dial_test::allocations_after_the_first_epoch(driver);
     CHECK(driver.history().size() == static_cast<std::size_t>(kEpochs));
     return allocations;
   };

@@ -16,6 +16,7 @@
 #include "dial/envs/mountain_car.hpp"
 
 #include "allocation_counter.hpp"
+#include "tiny_basic_nav.hpp"
 
 namespace {
 
@@ -26,37 +27,8 @@ namespace alg = dial::algorithms;
 namespace base = dial::algorithms::baselines;
 using View = dial::RolloutBuffer::View;
 
-dial::envs::BasicNav tiny_nav() {
-  dial::envs::BasicNavParams p;
-  p.max_episode_steps = 40;
-  p.step_size = 0.05;
-  return dial::envs::BasicNav(p);
-}
-
-/// A demonstration: from the start, around the hazard through (0.8, -0.8) towards the goal.
-std::vector<dial::Trajectory> hand_demonstrations(const dial::envs::BasicNav& prototype, int count,
-                                                  std::uint64_t seed = 77) {
-  std::vector<dial::Trajectory> out;
-  const dial::Generator root(seed);
-  for (int e = 0; e < count; ++e) {
-    auto env = prototype;
-    dial::Generator gen = root.split(static_cast<std::uint64_t>(e));
-    dial::RolloutBuffer b(2, 2, 1, env.max_episode_steps());
-    auto obs = env.reset(gen);
-    for (;;) {
-      const Eigen::Vector2d waypoint = obs(0) < 0.7 && obs(1) < -0.5 ? Eigen::Vector2d(0.8, -0.8)
-                                                                     : Eigen::Vector2d(0.8, 0.8);
-      Eigen::Vector2d a = waypoint - obs;
-      if (a.norm() > 1e-9) a /= a.norm();
-      const auto s = env.step(a);
-      b.push(obs, a, s);
-      if (s.terminated || s.truncated) break;
-      obs = s.observation;
-    }
-    out.push_back(b.to_trajectory(0));
-  }
-  return out;
-}
+using dial_test::hand_demonstrations;
+using dial_test::tiny_nav;
 
 template <class Config>
 void shrink(Config& c) {
@@ -535,21 +507,12 @@ TEST_CASE("MERL and MECL: an epoch after the first allocates nothing", "[baselin
   // Demonstrations of four lengths, so the expert draws of the reward / constraint updates change their row
   // count; the MECL runs use the brute-force k-NN backend (the KD-tree builds its tree once per batch).
   const auto env = tiny_nav();
-  std::vector<dial::Trajectory> demos;
-  for (const int steps : {40, 33, 27, 22}) {
-    dial::envs::BasicNavParams p;
-    p.max_episode_steps = steps;
-    p.step_size = 0.05;
-    demos.push_back(hand_demonstrations(dial::envs::BasicNav(p), 1).front());
-  }
+  const auto demos = dial_test::demonstrations_of_lengths({40, 33, 27, 22});
   REQUIRE(demos[1].length() == 33);
   REQUIRE(demos[3].length() == 22);
   constexpr Index kEpochs = 5;
   auto allocations_after_the_first_epoch = [](auto& driver) {
-    (void)driver.step();
-    const long allocations = dial_test::allocations_during([&] {
-      while (!driver.done()) (void)driver.step();
-    });
+    const long allocations = dial_test::allocations_after_the_first_epoch(driver);
     CHECK(driver.history().size() == static_cast<std::size_t>(kEpochs));
     return allocations;
   };
