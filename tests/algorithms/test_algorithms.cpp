@@ -1164,6 +1164,22 @@ TEST_CASE("SafeIL, SafeTL and the TASE expert: an epoch after the first allocate
   CHECK(allocations_after_the_first_epoch(il) == 0);
   il.finish();
 
+  // The programs' held-out check, and the options that the CartPole configuration of docs/results.md uses:
+  // negative rows, the averaged constraint and the quantile budget.
+  auto options = il_config;
+  options.negatives.rows = 50;
+  options.negatives.radius = 0.3;
+  options.constraint_average = 0.5;
+  options.learned_budget = alg::LearnedBudget::expert_quantile;
+  options.expert_quantile = 0.9;
+  alg::SafeIL<dial::envs::BasicNav> il_options(env, demos, options, estimator);
+  il_options.set_held_out_demonstrations(dial_test::demonstrations_of_lengths({36, 25}), 0.5);
+  il_options.init(3);
+  CHECK(allocations_after_the_first_epoch(il_options) == 0);
+  CHECK(std::isfinite(il_options.history().back().held_out_demo_cost));
+  CHECK(il_options.history().back().negative_feasibility >= 0.0);
+  il_options.finish();
+
   alg::SafeTLConfig tl_config;
   shrink(tl_config);
   tl_config.total_steps = kEpochs * 3 * 40;
@@ -1172,6 +1188,14 @@ TEST_CASE("SafeIL, SafeTL and the TASE expert: an epoch after the first allocate
   (void)tl.set_demonstrations(demos);
   tl.init(4, &il.policy());
   CHECK(allocations_after_the_first_epoch(tl) == 0);
+  auto tl_options = tl_config;
+  tl_options.learned_budget = alg::LearnedBudget::expert_quantile;
+  tl_options.expert_quantile = 0.9;
+  alg::SafeTL<dial::envs::BasicNav, dial::constraint::BetaConstraint> tl_quantile(
+      env, il_options.constraint(), il_options.constraint_normalization(), tl_options);
+  (void)tl_quantile.set_demonstrations(demos);
+  tl_quantile.init(4, &il_options.policy());
+  CHECK(allocations_after_the_first_epoch(tl_quantile) == 0);
 
   alg::ExpertConfig expert_config;
   shrink(expert_config);

@@ -238,6 +238,7 @@ class SafeIL {
     expert_row_count_ = m == 0 ? row : 0;
     if (m > 0) expert_rows_.resize(most_expert_rows, expert_rows_all_.cols());
     expert_costs_.resize(most_expert_rows);
+    if (config_.learned_budget == LearnedBudget::expert_quantile) quantile_scratch_.resize(most_expert_rows);
     if constexpr (OutputCachingConstraint<Constraint>) {
       expert_outputs_.resize(most_expert_rows, Constraint::output_count());
       nominal_outputs_.resize(rows_per_epoch_, Constraint::output_count());
