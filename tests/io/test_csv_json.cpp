@@ -235,6 +235,57 @@ TEST_CASE("Json dumps nested values compactly and indented", "[io]") {
   CHECK(io::Json(1e21).dump(0) == "1e+21");
 }
 
+TEST_CASE("Json copies are deep; values nested a million levels are copied and destroyed without recursion",
+          "[io]") {
+  io::Json original = io::Json::object({{"a", io::Json::array({1, io::Json::object({{"b", "text"}})})},
+                                        {"c", 2.5}, {"d", io::Json::array()}});
+  const std::string text = original.dump(0);
+  io::Json copy = original;
+  CHECK(copy.dump(0) == text);
+  original["a"].push_back(3);  // the copy does not share the original's arrays
+  CHECK(copy.dump(0) == text);
+  io::Json assigned = 7;
+  assigned = copy;
+  CHECK(assigned.dump(0) == text);
+  assigned = assigned;  // self-assignment keeps the value
+  CHECK(assigned.dump(0) == text);
+  assigned = assigned["a"];  // a value inside the target is copied before the target is replaced
+  CHECK(assigned.dump(0) == R"([1,{"b":"text"}])");
+  CHECK(assigned.at(1).dump(0) == R"({"b":"text"})");
+  CHECK_THROWS_WITH(assigned.at(2), Contains("at(2)") && Contains("2 elements"));
+  CHECK_THROWS_WITH(io::Json(1).at(0), Contains("not an array"));
+
+  // A million nested arrays with a string at the bottom. Destroying or copying them recursed one call per
+  // level and overflowed the 8 MiB stack (a segmentation fault near 1e6 levels in a Release build).
+  constexpr int kLevels = 1'000'000;
+  io::Json deep = "bottom";
+  for (int i = 0; i < kLevels; ++i) {
+    io::Json parent = io::Json::Array{};
+    parent.push_back(std::move(deep));
+    deep = std::move(parent);
+  }
+  io::Json deep_copy = deep;
+  CHECK_THROWS_WITH(deep_copy.dump(0), Contains("nested deeper than 512"));
+  // Walk down both values: the copy has the same shape and its own arrays.
+  const io::Json* a = &deep;
+  const io::Json* b = &deep_copy;
+  int levels = 0;
+  bool same_shape = true;
+  while (same_shape && a->is_array()) {
+    same_shape = b->is_array() && a->size() == 1 && b->size() == 1 && a != b;
+    if (same_shape) {
+      a = &a->at(0);
+      b = &b->at(0);
+      ++levels;
+    }
+  }
+  CHECK(same_shape);
+  CHECK(levels == kLevels);
+  CHECK(b->dump(0) == "\"bottom\"");
+  deep = nullptr;  // the million levels are destroyed here and, for deep_copy, at the end of the scope
+  CHECK(deep.is_null());
+}
+
 TEST_CASE("Json escapes strings and rejects invalid UTF-8 and non-finite numbers naming the path", "[io]") {
   io::Json s = std::string("q\"b\\s/n\nt\tr\rf\fb\b\x01\x1f\x7f \xC3\xA9 \xE6\xBC\xA2 \xF0\x9F\x98\x80");
   CHECK(s.dump(0) == "\"q\\\"b\\\\s/n\\nt\\tr\\rf\\fb\\b\\u0001\\u001f\x7f \xC3\xA9 \xE6\xBC\xA2 \xF0\x9F\x98\x80\"");

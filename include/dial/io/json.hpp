@@ -62,6 +62,20 @@ class Json {
   Json(Array a) noexcept : value_(std::move(a)) {}
   Json(Object o) noexcept : value_(std::move(o)) {}
 
+  // Copying and destroying walk the tree with a heap stack instead of recursing, so that a value nested
+  // arbitrarily deep (built in code: dump() and the parsers stop at kMaxDepth) cannot overflow the call stack.
+  Json(const Json& other) { copy_from(other); }
+  Json(Json&&) noexcept = default;
+  Json& operator=(const Json& other) {
+    if (this != &other) {
+      Json copy(other);  // a copy of a value inside this one stays valid while this one is replaced
+      *this = std::move(copy);
+    }
+    return *this;
+  }
+  Json& operator=(Json&&) noexcept = default;
+  ~Json() { dismantle(); }
+
   /// An array of the given values: Json::array({1, "two", 3.0}).
   [[nodiscard]] static Json array(std::initializer_list<Json> values = {}) { return Json(Array(values)); }
   /// An array of numbers.
@@ -108,6 +122,16 @@ class Json {
     return array->back();
   }
 
+  /// The element `index` of an array. Throws InvalidArgument when this value is not an array or the index is
+  /// out of range.
+  [[nodiscard]] const Json& at(std::size_t index) const {
+    const auto* array = std::get_if<Array>(&value_);
+    require(array != nullptr, "Json::at(", index, ") on a value that is not an array");
+    require(index < array->size(), "Json::at(", index, "): the array has ", array->size(), " elements");
+    return (*array)[index];
+  }
+  [[nodiscard]] Json& at(std::size_t index) { return const_cast<Json&>(std::as_const(*this).at(index)); }
+
   /// Number of members (object) or elements (array); 0 for other values.
   [[nodiscard]] std::size_t size() const noexcept {
     if (const auto* o = std::get_if<Object>(&value_)) return o->size();
@@ -135,6 +159,77 @@ class Json {
   static const char* not_null(const char* s) {
     require(s != nullptr, "Json: a null const char* is not a string (Json(nullptr) makes a JSON null)");
     return s;
+  }
+
+  /// Makes this value (null) a deep copy of `source`, one array / object at a time.
+  void copy_from(const Json& source) {
+    if (!source.has_nested_values()) {
+      value_ = source.value_;  // at most one level: the elements copied are scalars or empty
+      return;
+    }
+    std::vector<std::pair<const Json*, Json*>> pending{{&source, this}};
+    while (!pending.empty()) {
+      const auto [from, to] = pending.back();
+      pending.pop_back();
+      if (const auto* a = std::get_if<Array>(&from->value_)) {
+        auto& copy = to->value_.emplace<Array>(a->size());  // sized first: the pointers below stay valid
+        for (std::size_t k = 0; k < a->size(); ++k) pending.emplace_back(&(*a)[k], &copy[k]);
+      } else if (const auto* o = std::get_if<Object>(&from->value_)) {
+        auto& copy = to->value_.emplace<Object>();
+        copy.reserve(o->size());
+        for (const auto& member : *o) copy.emplace_back(member.first, Json());
+        for (std::size_t k = 0; k < o->size(); ++k) pending.emplace_back(&(*o)[k].second, &copy[k].second);
+      } else {
+        to->value_ = from->value_;  // a scalar or a string: nothing below it
+      }
+    }
+  }
+
+  /// True when an element or member of this value is a non-empty array or object.
+  [[nodiscard]] bool has_nested_values() const noexcept {
+    const auto nested = [](const Json& j) { return j.size() > 0; };
+    if (const auto* a = std::get_if<Array>(&value_)) {
+      for (const auto& element : *a) {
+        if (nested(element)) return true;
+      }
+    } else if (const auto* o = std::get_if<Object>(&value_)) {
+      for (const auto& member : *o) {
+        if (nested(member.second)) return true;
+      }
+    }
+    return false;
+  }
+
+  /// Moves the non-empty arrays and objects below this value into `pending` and empties this value.
+  void move_children_into(std::vector<Json>& pending) {
+    if (auto* a = std::get_if<Array>(&value_)) {
+      for (auto& element : *a) {
+        if (element.size() > 0) pending.push_back(std::move(element));
+      }
+      a->clear();
+    } else if (auto* o = std::get_if<Object>(&value_)) {
+      for (auto& member : *o) {
+        if (member.second.size() > 0) pending.push_back(std::move(member.second));
+      }
+      o->clear();
+    }
+  }
+
+  /// Destroys the tree below this value without recursion: each array or object is emptied of its nested
+  /// values before it is destroyed. A value whose elements / members are all scalars or empty allocates nothing.
+  void dismantle() noexcept {
+    if (!has_nested_values()) return;
+    try {
+      std::vector<Json> pending;
+      move_children_into(pending);
+      while (!pending.empty()) {
+        Json node = std::move(pending.back());
+        pending.pop_back();
+        node.move_children_into(pending);
+      }
+    } catch (...) {
+      // Out of memory for the heap stack: what is left is destroyed recursively.
+    }
   }
 
   static void newline(std::string& out, int indent, int depth) {
