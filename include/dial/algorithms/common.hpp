@@ -389,9 +389,9 @@ struct Progress {
   }
 };
 
-/// The learning-curve lines the drivers (SafeIL, SafeTL, TaseExpert) reserve in init(): the run's epochs,
-/// ceil(total_steps / rows_per_epoch), at most kReservedProgressLines, so that an epoch after the first does not
-/// allocate for its line (a longer run's curve grows geometrically past the cap).
+/// The learning-curve lines the drivers (SafeIL, SafeTL, TaseExpert, MerlIL, MerlTL) reserve in init(): the
+/// run's epochs, ceil(total_steps / rows_per_epoch), at most kReservedProgressLines, so that an epoch after the
+/// first does not allocate for its line (a longer run's curve grows geometrically past the cap).
 inline constexpr std::int64_t kReservedProgressLines = 4096;
 [[nodiscard]] inline std::size_t reserved_progress_lines(std::int64_t total_steps, Index rows_per_epoch) noexcept {
   if (total_steps <= 0 || rows_per_epoch <= 0) return 0;
