@@ -22,9 +22,14 @@ ctest --test-dir build/release -j "$jobs" "$@"
 
 echo "== Sanitizer build (ASan + UBSan, -O1 -g)"
 # float-cast-overflow is not part of -fsanitize=undefined: it catches float-to-int casts of NaN or out-of-range values.
+# -fno-var-tracking-assignments: full -g debug information (functions, inlined frames, line tables: the reports'
+# stack traces are unchanged) without GCC's precise tracking of local variables, which took about a quarter of this
+# build's compile time; the generated code is the same.
 sanitizers="address,undefined,float-cast-overflow"
+flags="-O1 -g -fno-var-tracking-assignments"
+flags+=" -fsanitize=$sanitizers -fno-sanitize-recover=all -fno-omit-frame-pointer"
 cmake -S . -B build/sanitize -DCMAKE_BUILD_TYPE=Debug -DDIAL_WERROR=ON \
-  -DCMAKE_CXX_FLAGS_DEBUG="-O1 -g -fsanitize=$sanitizers -fno-sanitize-recover=all -fno-omit-frame-pointer" \
+  -DCMAKE_CXX_FLAGS_DEBUG="$flags" \
   -DCMAKE_EXE_LINKER_FLAGS="-fsanitize=$sanitizers" \
   -DDIAL_BUILD_EXAMPLES=OFF -DDIAL_BUILD_BENCHMARKS=OFF -DDIAL_HEADER_CHECK=OFF -DDIAL_SKIP_HEAVY_TESTS=ON
 cmake --build build/sanitize -j "$jobs"
