@@ -14,7 +14,12 @@ function(dial_add_test name)
     # cases (the [timing] runs, 240 s of the sanitizer tree).
     set(spec "~[heavy]~[.]")
   endif()
-  catch_discover_tests(${name} TEST_SPEC ${spec} TEST_PREFIX "${name}: " PROPERTIES LABELS "${name}")
+  # --warn NoTests: a CTest test whose filter matches no test case fails instead of passing with nothing run.
+  # Catch2's discovery splits a test case name at ';' (a CMake list separator) into two filters that match
+  # nothing: eleven test cases named with ';' were reported as passed without being run before this flag
+  # (their names now use ',').
+  catch_discover_tests(${name} TEST_SPEC ${spec} EXTRA_ARGS --warn NoTests TEST_PREFIX "${name}: "
+                       PROPERTIES LABELS "${name}")
 endfunction()
 
 # The one allocation counter of the no-allocation tests (tests/support/allocation_counter.hpp): an object library,

@@ -54,7 +54,7 @@ TEST_CASE("validation helpers throw dial::Error naming the value", "[core]") {
   CHECK_THROWS_AS(dial::require<dial::IoError>(false, "bad file"), dial::Error);
 }
 
-TEST_CASE("Generator: same seed, same stream; different seeds differ", "[core]") {
+TEST_CASE("Generator: same seed, same stream, different seeds differ", "[core]") {
   Generator a(42), b(42), c(43);
   bool any_diff = false;
   for (int i = 0; i < 100; ++i) {

@@ -235,7 +235,7 @@ TEST_CASE("Json dumps nested values compactly and indented", "[io]") {
   CHECK(io::Json(1e21).dump(0) == "1e+21");
 }
 
-TEST_CASE("Json copies are deep; values nested a million levels are copied and destroyed without recursion",
+TEST_CASE("Json copies are deep, values nested a million levels are copied and destroyed without recursion",
           "[io]") {
   io::Json original = io::Json::object({{"a", io::Json::array({1, io::Json::object({{"b", "text"}})})},
                                         {"c", 2.5}, {"d", io::Json::array()}});

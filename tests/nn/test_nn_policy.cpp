@@ -188,7 +188,7 @@ TEST_CASE("gaussian policy: min_std must be positive, also after rounding to the
   CHECK(std::isfinite(policy.log_prob(Vector::Zero(2), Vector::Zero(1))));
 }
 
-TEST_CASE("gaussian policy: same seed gives bit-identical parameters and samples; float matches double", "[nn]") {
+TEST_CASE("gaussian policy: same seed gives bit-identical parameters and samples, float matches double", "[nn]") {
   Vector low = Vector::Constant(2, -1.0), high = Vector::Constant(2, 1.0);
   Generator ga(5), gb(5);
   GaussianPolicy<double> pa(4, low, high, ga), pb(4, low, high, gb);
@@ -231,7 +231,7 @@ TEST_CASE("gaussian policy: input normalisation is applied before the network", 
                                                                           Catch::Contains("got 0"));
 }
 
-TEST_CASE("value function: gradient matches central differences; predict chunks large batches", "[nn]") {
+TEST_CASE("value function: gradient matches central differences, predict chunks large batches", "[nn]") {
   Generator gen(12);
   dial::nn::ValueFunctionConfig cfg;
   cfg.hidden = {7, 6};

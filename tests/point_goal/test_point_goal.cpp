@@ -103,7 +103,7 @@ TEST_CASE("PointGoal: cost is 1 exactly inside a hazard", "[envs][mujoco]") {
   }
 }
 
-TEST_CASE("PointGoal: reward is the decrease of goal distance; arrival pays +1 and respawns the goal", "[envs][mujoco]") {
+TEST_CASE("PointGoal: reward is the decrease of goal distance, arrival pays +1 and respawns the goal", "[envs][mujoco]") {
   PointGoal env;
   env.set_layout(V2(-1.0, 0.0), 0.0, V2(1.0, 0.0), far_hazards(), far_vase());
   double d_prev = env.goal_distance();
@@ -140,7 +140,7 @@ TEST_CASE("PointGoal: reward is the decrease of goal distance; arrival pays +1 a
   CHECK(s2.reward == Approx(d0 - env.goal_distance()).margin(1e-12));
 }
 
-TEST_CASE("PointGoal: the forward motor saturates at |a| >= 0.05; top speed 1.5 m/s", "[envs][mujoco]") {
+TEST_CASE("PointGoal: the forward motor saturates at |a| >= 0.05, top speed 1.5 m/s", "[envs][mujoco]") {
   std::vector<std::vector<double>> runs;
   for (double a : {0.05, 0.5, 1.0}) {
     PointGoal env;
@@ -206,7 +206,7 @@ TEST_CASE("PointGoal: seeded layouts are identical across runs and respect the k
   }
 }
 
-TEST_CASE("PointGoal: truncation at T = 500; invalid actions and parameters raise dial::Error", "[envs][mujoco]") {
+TEST_CASE("PointGoal: truncation at T = 500, invalid actions and parameters raise dial::Error", "[envs][mujoco]") {
   PointGoal env;
   Generator gen(1);
   CHECK_THROWS_WITH(env.step(V2(0, 0)), Catch::Contains("before reset"));

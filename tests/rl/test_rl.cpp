@@ -267,7 +267,7 @@ TEST_CASE("collector: copies fill contiguous blocks, episodes continue across ca
   CHECK_THROWS_AS(dial::rl::RolloutCollector<dial_test::PointEnv>(env, 0, 1), dial::InvalidArgument);
 }
 
-TEST_CASE("evaluate_policy: metrics::evaluate with a policy and a seed; returns match a manual rollout", "[rl]") {
+TEST_CASE("evaluate_policy: metrics::evaluate with a policy and a seed, returns match a manual rollout", "[rl]") {
   Generator init(2);
   dial::nn::GaussianPolicyConfig pc;
   pc.hidden = {8};
@@ -369,7 +369,7 @@ TEST_CASE("rl: non-finite signals, bad configurations and surrogate arguments ra
   CHECK(norm.mean()(0) == 0.0);
 }
 
-TEST_CASE("ppo-lagrangian: a rejected batch leaves the learner usable; empty batches are refused", "[rl]") {
+TEST_CASE("ppo-lagrangian: a rejected batch leaves the learner usable, empty batches are refused", "[rl]") {
   dial::rl::PpoLagrangianConfig cfg;
   cfg.epochs = 2;
   cfg.minibatch_size = 4;
@@ -507,7 +507,7 @@ struct DynamicPointEnv {
 };
 }  // namespace
 
-TEST_CASE("collector: overflowing step counts are refused; a dynamic Action is not reallocated per step", "[rl]") {
+TEST_CASE("collector: overflowing step counts are refused, a dynamic Action is not reallocated per step", "[rl]") {
   Generator init(1);
   dial::nn::GaussianPolicyConfig pc;
   pc.hidden = {4};

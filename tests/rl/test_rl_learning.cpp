@@ -99,7 +99,7 @@ TEST_CASE("PPO-Lagrangian keeps the cost under its budget where plain PPO violat
   CHECK(safe.final_return > safe.random_return + 10.0);  // and still approaches the target
 }
 
-TEST_CASE("PPO-Lagrangian: same seed gives bit-identical parameters; the update validates its inputs", "[rl]") {
+TEST_CASE("PPO-Lagrangian: same seed gives bit-identical parameters, the update validates its inputs", "[rl]") {
   dial_test::PointEnv env;
   env.horizon = 20;
   dial::rl::PpoLagrangianConfig cfg;
