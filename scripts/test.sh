@@ -23,7 +23,7 @@ ctest --test-dir build/release -j "$jobs" "$@"
 echo "== Sanitizer build (ASan + UBSan, -O1 -g)"
 # float-cast-overflow is not part of -fsanitize=undefined: it catches float-to-int casts of NaN or out-of-range values.
 # -fno-var-tracking-assignments: full -g debug information (functions, inlined frames, line tables: the reports'
-# stack traces are unchanged) without GCC's precise tracking of local variables, which took about a quarter of this
+# stack traces are unchanged) without GCC's precise tracking of local variables, a fifth to a quarter of this
 # build's compile time; the generated code is the same.
 sanitizers="address,undefined,float-cast-overflow"
 flags="-O1 -g -fno-var-tracking-assignments"
