@@ -247,7 +247,8 @@ TEST_CASE("Json copies are deep, values nested a million levels are copied and d
   io::Json assigned = 7;
   assigned = copy;
   CHECK(assigned.dump(0) == text);
-  assigned = assigned;  // self-assignment keeps the value
+  const io::Json& same = assigned;  // through a reference: clang warns on a spelled-out self-assignment
+  assigned = same;                   // self-assignment keeps the value
   CHECK(assigned.dump(0) == text);
   assigned = assigned["a"];  // a value inside the target is copied before the target is replaced
   CHECK(assigned.dump(0) == R"([1,{"b":"text"}])");
@@ -256,7 +257,7 @@ TEST_CASE("Json copies are deep, values nested a million levels are copied and d
   CHECK_THROWS_WITH(io::Json(1).at(0), Contains("not an array"));
 
   // A million nested arrays with a string at the bottom. Destroying or copying them recursed one call per
-  // level and overflowed the 8 MiB stack (a segmentation fault near 1e6 levels in a Release build).
+  // level and overflowed the 8 MiB stack (a segmentation fault at 1e6 levels in a -O2 build).
   constexpr int kLevels = 1'000'000;
   io::Json deep = "bottom";
   for (int i = 0; i < kLevels; ++i) {
