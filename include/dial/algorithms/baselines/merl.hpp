@@ -607,7 +607,6 @@ class MerlIL {
       most_expert_rows = std::max(most_expert_rows, most);
     }
     if (m > 0) expert_rows_.resize(most_expert_rows, width);
-    expert_row_count_ = 0;
     if (!held_out_.empty()) {
       held_out_rows_ = constraint_rows(held_out_, config_.reward_input);
       normalization_.apply(held_out_rows_);
@@ -741,14 +740,13 @@ class MerlIL {
       pick = static_cast<Index>(sample_gen_.uniform_index(static_cast<std::uint64_t>(demos.size())));
       rows += demos[static_cast<std::size_t>(pick)].length();
     }
-    expert_row_count_ = rows;
     Index row = 0;
     for (Index pick : picks_) {
       const Index len = demos[static_cast<std::size_t>(pick)].length();
       expert_rows_.middleRows(row, len) = task_rows_[k].middleRows(task_begin_[k][static_cast<std::size_t>(pick)], len);
       row += len;
     }
-    return expert_rows_.topRows(expert_row_count_);
+    return expert_rows_.topRows(rows);
   }
 
   Env env_;
@@ -761,7 +759,6 @@ class MerlIL {
   std::vector<std::vector<Index>> task_begin_;
   RowNormalization normalization_;
   Matrix nominal_rows_, expert_rows_, held_out_rows_;
-  Index expert_row_count_ = 0;
   Vector scratch_, training_values_, held_out_values_;
   Vector training_episode_means_, held_out_episode_means_;
   std::vector<Index> training_lengths_, held_out_lengths_;
