@@ -121,6 +121,33 @@ void replace_with_unwritten(hid_t file, const std::string& name, const std::vect
   H5Sclose(space);
 }
 
+/// Replaces dataset `name` with a chunked copy of `data` (chunks of `chunk_rows` rows, gzip level 4 when `gzip`), as
+/// h5py writes with `chunks=` or `compression="gzip"`; only the first `written_rows` rows are written (all: -1).
+void replace_with_chunked(hid_t file, const std::string& name, const Matrix& data, hsize_t chunk_rows, bool gzip,
+                          Index written_rows = -1) {
+  REQUIRE(H5Ldelete(file, name.c_str(), H5P_DEFAULT) >= 0);
+  const std::array<hsize_t, 2> dims{static_cast<hsize_t>(data.rows()), static_cast<hsize_t>(data.cols())};
+  const std::array<hsize_t, 2> chunk{chunk_rows, dims[1]};
+  const hid_t space = H5Screate_simple(2, dims.data(), nullptr);
+  const hid_t creation = H5Pcreate(H5P_DATASET_CREATE);
+  REQUIRE(H5Pset_chunk(creation, 2, chunk.data()) >= 0);
+  if (gzip) REQUIRE(H5Pset_deflate(creation, 4) >= 0);
+  const hid_t dataset = H5Dcreate2(file, name.c_str(), H5T_IEEE_F64LE, space, H5P_DEFAULT, creation, H5P_DEFAULT);
+  REQUIRE(dataset >= 0);
+  if (written_rows < 0) {
+    REQUIRE(H5Dwrite(dataset, H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, data.data()) >= 0);
+  } else {
+    const std::array<hsize_t, 2> start{0, 0}, count{static_cast<hsize_t>(written_rows), dims[1]};
+    const hid_t memory = H5Screate_simple(2, count.data(), nullptr);
+    REQUIRE(H5Sselect_hyperslab(space, H5S_SELECT_SET, start.data(), nullptr, count.data(), nullptr) >= 0);
+    REQUIRE(H5Dwrite(dataset, H5T_NATIVE_DOUBLE, memory, space, H5P_DEFAULT, data.data()) >= 0);
+    H5Sclose(memory);
+  }
+  H5Dclose(dataset);
+  H5Pclose(creation);
+  H5Sclose(space);
+}
+
 std::string bytes_of(const std::string& path) {
   std::ifstream in(path, std::ios::binary);
   return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
@@ -509,6 +536,30 @@ TEST_CASE("datasets that were never written, and absurd shapes, raise IoError be
   edit_file(file, [](hid_t f) { replace_with_unwritten(f, "episode_0/actions", {1ULL << 61, 2}); });
   CHECK_THROWS_WITH(io::load_demonstrations(file),
                     Contains("episode_0/actions: has shape (2305843009213693952, 2), too large"));
+  CHECK(open_hdf5_objects() == 0);
+}
+
+TEST_CASE("chunked and gzip-compressed datasets load bit-exactly, partly written ones raise IoError", "[io]") {
+  // h5py writes chunked datasets when asked for chunks or compression. H5Dget_space_status calls a fully written
+  // one "partly allocated" when its last chunk runs past the data or a filter changed its size, so the reader
+  // counts chunks instead (it rejected such files as "never fully written" before 2026-12-15).
+  TempPath file(".hdf5");
+  const std::vector<Trajectory> demos = sample_demonstrations();
+  const Matrix& observations = demos[1].observations;  // 10 rows: chunks of 4 leave a partial last chunk
+  REQUIRE(observations.rows() == 10);
+  for (const bool gzip : {false, true}) {
+    INFO((gzip ? "gzip" : "no filter"));
+    io::save_demonstrations(file, demos);
+    edit_file(file, [&](hid_t f) { replace_with_chunked(f, "episode_1/observations", observations, 4, gzip); });
+    const auto back = io::load_demonstrations(file);
+    REQUIRE(back.size() == demos.size());
+    for (std::size_t e = 0; e < demos.size(); ++e) require_same(back[e], demos[e]);
+
+    io::save_demonstrations(file, demos);  // two of the three chunks written
+    edit_file(file, [&](hid_t f) { replace_with_chunked(f, "episode_1/observations", observations, 4, gzip, 8); });
+    CHECK_THROWS_WITH(io::load_demonstrations(file),
+                      Contains("episode_1/observations: has shape (10, 4) but its data were never fully written"));
+  }
   CHECK(open_hdf5_objects() == 0);
 }
 

@@ -234,19 +234,61 @@ inline void require_addressable(const std::string& what, const std::vector<hsize
 }
 
 /// Throws IoError unless the non-empty dataset's storage is fully written: an unallocated (or partly allocated)
-/// dataset holds HDF5's fill values, not demonstrations, and its declared shape may be arbitrarily large.
+/// dataset holds HDF5's fill values, not demonstrations, and its declared shape may be arbitrarily large. A chunked
+/// dataset must have all its chunks: H5Dget_space_status cannot tell, since it compares the stored bytes with the
+/// unfiltered size (libhdf5 1.10.8 reports a fully written dataset with Fletcher-32 chunks as partly allocated).
 inline void require_written(hid_t dataset, const std::string& what, const std::vector<hsize_t>& dims) {
-  H5D_space_status_t status = H5D_SPACE_STATUS_ERROR;
-  check(H5Dget_space_status(dataset, &status), what + ": cannot read the storage status");
-  if (status != H5D_SPACE_STATUS_ALLOCATED) {
-    throw IoError(what + ": has shape " + shape_text(dims) + " but its data were never " +
-                  (status == H5D_SPACE_STATUS_PART_ALLOCATED ? "fully " : "") + "written");
+  const Handle creation = check(H5Dget_create_plist(dataset), H5Pclose, what + ": cannot read the creation properties");
+  const H5D_layout_t layout = H5Pget_layout(creation.get());
+  if (layout < 0) throw IoError(with_cause(what + ": cannot read the storage layout"));
+  bool written = false, partly = false;
+  if (layout == H5D_CHUNKED) {
+    std::vector<hsize_t> chunk(dims.size(), 0);
+    const int rank = H5Pget_chunk(creation.get(), static_cast<int>(chunk.size()), chunk.data());
+    if (rank != static_cast<int>(dims.size())) throw IoError(with_cause(what + ": cannot read the chunk shape"));
+    hsize_t expected = 1;
+    for (std::size_t i = 0; i < dims.size(); ++i) {
+      if (chunk[i] == 0) throw IoError(what + ": has a chunk of 0 " + (i == 0 ? "rows" : "columns"));
+      const hsize_t along = dims[i] / chunk[i] + (dims[i] % chunk[i] != 0 ? 1 : 0);
+      if (along != 0 && expected > std::numeric_limits<hsize_t>::max() / along) {
+        throw IoError(what + ": has shape " + shape_text(dims) + ", too many chunks to read");
+      }
+      expected *= along;
+    }
+    Handle space = check(H5Dget_space(dataset), H5Sclose, what + ": cannot read the dataspace");
+    hsize_t allocated = 0;
+    check(H5Dget_num_chunks(dataset, space.get(), &allocated), what + ": cannot count the stored chunks");
+    written = allocated == expected;
+    partly = allocated > 0;
+  } else {
+    H5D_space_status_t status = H5D_SPACE_STATUS_ERROR;
+    check(H5Dget_space_status(dataset, &status), what + ": cannot read the storage status");
+    written = status == H5D_SPACE_STATUS_ALLOCATED;
+    partly = status == H5D_SPACE_STATUS_PART_ALLOCATED;
+  }
+  if (!written) {
+    throw IoError(what + ": has shape " + shape_text(dims) + " but its data were never " + (partly ? "fully " : "") +
+                  "written");
   }
 }
 
-inline Handle open_dataset(hid_t group, const char* name, const std::string& where) {
+/// Whether `object` has attribute `name`; IoError (with HDF5's reason) when HDF5 cannot tell, e.g. when the
+/// object header fails its checksum: such an error must not read as "absent".
+inline bool has_attribute(hid_t object, const char* name, const std::string& where) {
+  const htri_t exists = H5Aexists(object, name);
+  if (exists < 0) throw IoError(with_cause(where + ": cannot look up attribute '" + name + "'"));
+  return exists > 0;
+}
+
+/// Whether `group` has a link `name`; IoError (with HDF5's reason) when HDF5 cannot tell.
+inline bool has_link(hid_t group, const char* name, const std::string& where) {
   const htri_t exists = H5Lexists(group, name, H5P_DEFAULT);
-  if (exists <= 0) throw IoError(with_cause(where + ": missing dataset '" + name + "'"));
+  if (exists < 0) throw IoError(with_cause(where + ": cannot look up '" + name + "'"));
+  return exists > 0;
+}
+
+inline Handle open_dataset(hid_t group, const char* name, const std::string& where) {
+  if (!has_link(group, name, where)) throw IoError(where + ": missing dataset '" + name + "'");
   return check(H5Dopen2(group, name, H5P_DEFAULT), H5Dclose, where + ": cannot open dataset '" + name + "'");
 }
 
@@ -365,7 +407,7 @@ inline void require_single_value(hid_t attribute, const char* name, const std::s
 template <class T>
 bool read_integer_attribute(hid_t object, const char* name, T& value, const std::string& where) {
   static_assert(std::is_integral_v<T> && sizeof(T) <= 8);
-  if (H5Aexists(object, name) <= 0) return false;
+  if (!has_attribute(object, name, where)) return false;
   Handle attribute = check(H5Aopen(object, name, H5P_DEFAULT), H5Aclose, where + ": cannot open attribute '" + name + "'");
   Handle type = check(H5Aget_type(attribute.get()), H5Tclose, where + ": cannot read attribute '" + name + "'");
   if (H5Tget_class(type.get()) != H5T_INTEGER) throw IoError(where + ": attribute '" + name + "' is not an integer");
@@ -394,7 +436,7 @@ bool read_integer_attribute(hid_t object, const char* name, T& value, const std:
 
 /// Reads a string attribute (variable or fixed length, a single value) when present; "" when absent.
 inline std::string read_string_attribute(hid_t object, const char* name, const std::string& where) {
-  if (H5Aexists(object, name) <= 0) return {};
+  if (!has_attribute(object, name, where)) return {};
   Handle attribute = check(H5Aopen(object, name, H5P_DEFAULT), H5Aclose, where + ": cannot open attribute '" + name + "'");
   Handle type = check(H5Aget_type(attribute.get()), H5Tclose, where + ": cannot read attribute '" + name + "'");
   if (H5Tget_class(type.get()) != H5T_STRING) throw IoError(where + ": attribute '" + name + "' is not a string");
@@ -503,7 +545,16 @@ inline void save_demonstrations(const std::string& path, const std::vector<Traje
   try {
     const Handle file_creation = untimed(H5P_FILE_CREATE, "save_demonstrations: '" + temporary + "'");
     const Handle group_creation = untimed(H5P_GROUP_CREATE, "save_demonstrations: '" + temporary + "'");
-    Handle file = check(H5Fcreate(temporary.c_str(), H5F_ACC_TRUNC, file_creation.get(), H5P_DEFAULT), H5Fclose,
+    // The HDF5 1.10 file format (superblock version 3, version-2 object headers) stores checksums with its
+    // metadata (all but the global heap, which holds the text attributes' characters), so HDF5 rejects a corrupt
+    // header ("incorrect metadata checksum") instead of following its sizes and addresses: with the 1.8 default
+    // format, single corrupt bytes crashed or hung libhdf5 1.10.8. The upper bound is pinned too, so that a newer
+    // HDF5 does not write object versions that HDF5 1.10 cannot read.
+    const Handle file_access = check(H5Pcreate(H5P_FILE_ACCESS), H5Pclose,
+                                     "save_demonstrations: '" + temporary + "': cannot create a property list");
+    check(H5Pset_libver_bounds(file_access.get(), H5F_LIBVER_V110, H5F_LIBVER_V110),
+          "save_demonstrations: '" + temporary + "': cannot select the HDF5 1.10 file format");
+    Handle file = check(H5Fcreate(temporary.c_str(), H5F_ACC_TRUNC, file_creation.get(), file_access.get()), H5Fclose,
                         "save_demonstrations: cannot create '" + temporary + "'");
     const hid_t root = file.get();
     write_int_attribute(root, "total_episodes", static_cast<std::int64_t>(trajectories.size()), path);
@@ -600,7 +651,7 @@ inline void save_demonstrations(const std::string& path, const std::vector<Traje
     t.terminations = read_flags(group.get(), "terminations", where, n);
     t.truncations = read_flags(group.get(), "truncations", where, n);
     // Features are optional, but then for every episode or for none.
-    const bool has_features = H5Lexists(group.get(), "features", H5P_DEFAULT) > 0;
+    const bool has_features = has_link(group.get(), "features", where);
     if (first_episode) feature_dim = has_features ? -1 : 0;
     first_episode = false;
     if (feature_dim == 0) {
