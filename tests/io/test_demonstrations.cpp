@@ -8,6 +8,7 @@
 #include <array>
 #include <chrono>
 #include <cstddef>
+#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -31,6 +32,21 @@ using dial::Matrix;
 using dial::Trajectory;
 using dial_test::TempPath;
 namespace io = dial::io;
+
+#if defined(__SANITIZE_ADDRESS__)
+#define DIAL_TEST_ASAN 1
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+#define DIAL_TEST_ASAN 1
+#endif
+#endif
+
+#ifdef DIAL_TEST_ASAN
+// libhdf5 1.10.8 does not free everything it allocated on its way out of some corrupt files (the single-byte
+// corruption test below): LeakSanitizer reports those as leaks of the process. Only stacks through libhdf5 are
+// suppressed; a leak of dial's own allocations still fails the test.
+extern "C" const char* __lsan_default_suppressions() { return "leak:libhdf5\n"; }
+#endif
 
 namespace {
 
@@ -341,6 +357,90 @@ TEST_CASE("missing, empty, corrupt and truncated files raise IoError naming the 
   for (std::size_t i = 8; i < 200; ++i) corrupt[i] = static_cast<char>(0xA5);
   write_bytes(copy, corrupt);
   CHECK_THROWS_AS(io::load_demonstrations(copy), dial::IoError);
+  CHECK(open_hdf5_objects() == 0);
+}
+
+TEST_CASE("every single corrupt byte of a file save_demonstrations wrote raises IoError", "[io]") {
+  // save_demonstrations writes the HDF5 1.10 file format, whose metadata carry checksums, and a Fletcher-32
+  // checksum on every dataset's chunks. Without them (the 1.8 default format), single corrupt bytes of such a file
+  // made libhdf5 1.10.8 crash (SIGSEGV), hang, or return other numbers than were written. Here each byte in turn
+  // is XOR-ed with 0x5A: load_demonstrations must raise IoError or return exactly what was saved (a byte no reader
+  // looks at may change nothing), never other data. load_demonstration_info likewise, except for the bytes of the
+  // global heap collection ("GCOL"), which holds the characters of the text attributes: HDF5 has no checksum for
+  // it in any format version, and a corrupt byte there can still hang libhdf5 (docs/io.md, "Corrupt files").
+  dial::Generator gen(5);
+  const std::vector<Trajectory> demos{make_trajectory(3, 2, 1, 1, 1, gen, true),
+                                      make_trajectory(2, 2, 1, 1, 1, gen, false)};
+  io::DemonstrationInfo info;
+  info.environment = "Flip";
+  info.seed = 77;
+  info.episode_seeds = {3, 4};
+  TempPath file(".hdf5"), copy(".hdf5");
+  io::save_demonstrations(file, demos, info);
+  const std::string bytes = bytes_of(file);
+  REQUIRE(bytes.size() > 4000);
+  // The global heap collection: signature, version and 3 reserved bytes, then its size (8 bytes, little-endian).
+  const std::size_t heap = bytes.find("GCOL");
+  REQUIRE(heap != std::string::npos);
+  REQUIRE(bytes.find("GCOL", heap + 1) == std::string::npos);
+  REQUIRE(heap + 16 <= bytes.size());
+  std::uint64_t heap_size = 0;
+  for (int b = 7; b >= 0; --b) {
+    heap_size = heap_size << 8 | static_cast<unsigned char>(bytes[heap + 8 + static_cast<std::size_t>(b)]);
+  }
+  REQUIRE(heap_size >= 16);
+  REQUIRE(heap_size <= bytes.size() - heap);
+  const auto in_heap = [&](std::size_t i) { return i >= heap && i - heap < heap_size; };
+
+  const auto same_trajectories = [&](const std::vector<Trajectory>& back) {
+    if (back.size() != demos.size()) return false;
+    for (std::size_t e = 0; e < demos.size(); ++e) {
+      const Trajectory &a = back[e], &b = demos[e];
+      if (a.observations != b.observations || a.actions != b.actions || a.rewards != b.rewards ||
+          a.costs != b.costs || a.features != b.features || a.terminations != b.terminations ||
+          a.truncations != b.truncations) {
+        return false;
+      }
+    }
+    return true;
+  };
+#ifdef DIAL_TEST_ASAN
+  const std::size_t stride = 7;  // every 7th byte: the whole file takes 97 s under ASan, 6 s in Release
+#else
+  const std::size_t stride = 1;
+#endif
+  std::size_t rejected = 0, unchanged = 0, wrong = 0, first_wrong = bytes.size();
+  for (std::size_t i = 0; i < bytes.size(); i += stride) {
+    std::string corrupt = bytes;
+    corrupt[i] = static_cast<char>(corrupt[i] ^ 0x5A);
+    write_bytes(copy, corrupt);
+    bool same = true, failed = false;
+    try {
+      same = same_trajectories(io::load_demonstrations(copy));
+    } catch (const dial::IoError&) {
+      failed = true;
+    }
+    if (!in_heap(i)) {
+      try {
+        const io::DemonstrationInfo back = io::load_demonstration_info(copy);
+        same = same && back.environment == info.environment && back.seed == info.seed &&
+               back.episode_seeds == info.episode_seeds && back.dataset_name == info.dataset_name;
+      } catch (const dial::IoError&) {
+        failed = true;
+      }
+    }
+    if (!same) {
+      ++wrong;
+      first_wrong = std::min(first_wrong, i);
+    } else {
+      ++(failed ? rejected : unchanged);
+    }
+  }
+  INFO(bytes.size() << " bytes (global heap: " << heap_size << " at " << heap << "): " << rejected
+                    << " raise IoError, " << unchanged << " change nothing, " << wrong
+                    << " read back other values (the first at byte " << first_wrong << ")");
+  CHECK(wrong == 0);
+  CHECK(rejected > (bytes.size() - heap_size) / 2 / stride);
   CHECK(open_hdf5_objects() == 0);
 }
 

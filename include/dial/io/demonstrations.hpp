@@ -143,6 +143,27 @@ inline Handle untimed(hid_t cls, const std::string& where) {
   return list;
 }
 
+/// The creation property list of a dataset: untimed and, when the dataset holds values, chunked (at most 1 MiB a
+/// chunk, whole rows) with HDF5's Fletcher-32 checksum, so that a corrupt byte of its data makes the read fail
+/// instead of returning a wrong value (HDF5 verifies the checksum of every chunk it reads).
+inline Handle checked_creation(int rank, const hsize_t* dims, hsize_t element_size, const std::string& where) {
+  Handle list = untimed(H5P_DATASET_CREATE, where);
+  std::array<hsize_t, 2> chunk{1, 1};
+  hsize_t row_bytes = element_size;
+  for (int i = 0; i < rank; ++i) {
+    if (dims[i] == 0) return list;  // no values: nothing to check, and HDF5 refuses an empty chunk
+    if (i > 0) {
+      chunk[static_cast<std::size_t>(i)] = dims[i];
+      row_bytes *= dims[i];
+    }
+  }
+  constexpr hsize_t kChunkBytes = hsize_t{1} << 20;
+  chunk[0] = std::clamp<hsize_t>(kChunkBytes / row_bytes, 1, dims[0]);
+  check(H5Pset_chunk(list.get(), rank, chunk.data()), where + ": cannot set the chunk shape");
+  check(H5Pset_fletcher32(list.get()), where + ": cannot set the Fletcher-32 checksum");
+  return list;
+}
+
 inline void write_attribute(hid_t object, const char* name, hid_t file_type, hid_t memory_type, const void* value,
                             const std::string& file) {
   Handle space = check(H5Screate(H5S_SCALAR), H5Sclose, "'" + file + "': cannot create a dataspace");
@@ -181,7 +202,7 @@ inline void write_doubles(hid_t group, const char* name, const double* data, Ind
   const std::array<hsize_t, 2> dims{static_cast<hsize_t>(rows), static_cast<hsize_t>(cols)};
   Handle space = check(H5Screate_simple(rank, dims.data(), nullptr), H5Sclose,
                        where + ": cannot create the dataspace of '" + name + "'");
-  const Handle creation = untimed(H5P_DATASET_CREATE, where);
+  const Handle creation = checked_creation(rank, dims.data(), sizeof(double), where);
   Handle dataset = check(H5Dcreate2(group, name, H5T_IEEE_F64LE, space.get(), H5P_DEFAULT, creation.get(), H5P_DEFAULT),
                          H5Dclose, where + ": cannot create dataset '" + name + "'");
   if (rows > 0 && (rank == 1 || cols > 0)) {
@@ -194,7 +215,7 @@ inline void write_flags(hid_t group, const char* name, const std::vector<std::ui
   const hsize_t n = flags.size();
   Handle space = check(H5Screate_simple(1, &n, nullptr), H5Sclose, where + ": cannot create a dataspace");
   const Handle t = bool_type();
-  const Handle creation = untimed(H5P_DATASET_CREATE, where);
+  const Handle creation = checked_creation(1, &n, 1, where);
   Handle dataset = check(H5Dcreate2(group, name, t.get(), space.get(), H5P_DEFAULT, creation.get(), H5P_DEFAULT),
                          H5Dclose, where + ": cannot create dataset '" + name + "'");
   std::vector<std::int8_t> values(flags.size());
