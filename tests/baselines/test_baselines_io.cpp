@@ -107,6 +107,15 @@ TEST_CASE("MERL RewardModel: save/load round trip is bit-exact, corrupt files ra
   }
   dial::nn::write_parameter_file(temp_path("reward-two-outputs.dialparm"), blocks);
   CHECK_THROWS_WITH(base::RewardModel::load(temp_path("reward-two-outputs.dialparm")), Contains("outputs"));
+  // A layout far larger than its parameter block is refused before the model (and its workspace of max_batch
+  // rows) is built: found by fuzzing (tests/fuzz), where a 332-byte file made load() allocate 2.95 GB first.
+  blocks = dial::nn::read_parameter_file(path);
+  for (auto& b : blocks) {
+    if (b.name == "reward_model.layout") b.values[0] = 90112.0;  // widths 90112, 8, 6, 1: 720,965 parameters
+  }
+  dial::nn::write_parameter_file(temp_path("reward-huge-layout.dialparm"), blocks);
+  CHECK_THROWS_WITH(base::RewardModel::load(temp_path("reward-huge-layout.dialparm")),
+                    Contains("reward_model.parameters") && Contains("its layout needs 720965"));
 }
 
 TEST_CASE("MERL observation statistics: save/load restores mean, m2 and count exactly", "[baselines]") {

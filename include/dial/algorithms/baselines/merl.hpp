@@ -9,7 +9,9 @@
 #include <cmath>
 #include <cstdint>
 #include <limits>
+#include <new>
 #include <optional>
+#include <stdexcept>
 #include <string>
 #include <utility>
 #include <vector>
@@ -209,12 +211,30 @@ class RewardModel {
     config.l2_weight = settings[6];
     config.weight_kl_bound = settings[7];
     config.max_batch = whole(settings[8], "max_batch");
+    const Index input_width = whole(layout[0], "input width");
+    // The parameter block must hold the layout's parameter count (computed without allocating, overflow checked)
+    // before the model is built: a huge layout with a small block would otherwise allocate gigabytes first.
+    Index expected = 0;
+    bool overflow = false;
+    for (std::size_t l = 1; l <= layers && !overflow; ++l) {
+      overflow = !nn::MlpLayout::add_layer_parameters(expected, static_cast<Index>(layout[l - 1]),
+                                                      static_cast<Index>(layout[l]));
+    }
+    if (overflow || static_cast<Index>(parameters.values.size()) != expected) {
+      throw IoError(message("parameter file '", path, "' block 'reward_model.parameters' has ",
+                            parameters.values.size(), " values, its layout needs ",
+                            overflow ? std::string("more than 2^63") : std::to_string(expected)));
+    }
     Generator unused(0);
     auto model = [&] {
       try {
-        return RewardModel(whole(layout[0], "input width"), config, unused);
+        return RewardModel(input_width, config, unused);
       } catch (const InvalidArgument& e) {
         throw IoError(message("parameter file '", path, "' holds an invalid reward-model configuration: ", e.what()));
+      } catch (const std::bad_alloc& e) {  // the workspace of max_batch rows the file asks for
+        throw IoError(message("parameter file '", path, "' holds a reward model too large to build: ", e.what()));
+      } catch (const std::length_error& e) {
+        throw IoError(message("parameter file '", path, "' holds a reward model too large to build: ", e.what()));
       }
     }();
     nn::detail::check_block_equals(nn::detail::find_block(blocks, "reward_model.layout", path),
