@@ -13,7 +13,7 @@
 extern "C" const char* __lsan_default_suppressions() { return "leak:libhdf5\n"; }
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
-  const std::string& path = dial_fuzz::input_path("demonstrations");
+  static const std::string path = dial_fuzz::input_path("demonstrations");
   dial_fuzz::write_file(path, dial_fuzz::as_text(data, size));
   try {
     (void)dial::io::load_demonstrations(path);

@@ -14,11 +14,9 @@
 namespace dial_fuzz {
 
 /// A file in the temporary folder named after `tag` and this process (libFuzzer's -jobs / -fork run several).
-inline const std::string& input_path(const char* tag) {
-  static const std::string path =
-      (std::filesystem::temp_directory_path() / ("dial-fuzz-" + std::string(tag) + "-" + std::to_string(getpid())))
-          .string();
-  return path;
+inline std::string input_path(const char* tag) {
+  return (std::filesystem::temp_directory_path() / ("dial-fuzz-" + std::string(tag) + "-" + std::to_string(getpid())))
+      .string();
 }
 
 inline void write_file(const std::string& path, std::string_view bytes) {

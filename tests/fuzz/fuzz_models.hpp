@@ -17,7 +17,7 @@ enum class Loader : unsigned char {
   mecl_constraint,
   observation_normalizer
 };
-inline constexpr unsigned kLoaders = 7;
+inline constexpr unsigned kLoaders = static_cast<unsigned>(Loader::observation_normalizer) + 1;
 
 /// A policy of 3 observations and a 2-D action box with hidden layers 6 and 5 (files are loaded into it).
 template <class Scalar>

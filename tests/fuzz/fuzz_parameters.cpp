@@ -19,7 +19,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   const std::string body(dial_fuzz::as_text(data + 1, size - 1));
   std::string bytes = body;
   dial::nn::detail::put<std::uint64_t>(bytes, dial::nn::detail::fnv1a(body));
-  const std::string& path = dial_fuzz::input_path("parameters");
+  static const std::string path = dial_fuzz::input_path("parameters");
   dial_fuzz::write_file(path, bytes);
   namespace base = dial::algorithms::baselines;
   try {

@@ -13,7 +13,7 @@
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   if (size == 0) return 0;
   const std::string_view text = dial_fuzz::as_text(data + 1, size - 1);
-  const std::string& path = dial_fuzz::input_path("text");
+  static const std::string path = dial_fuzz::input_path("text");
   try {
     switch (data[0] % 4) {
       case 0:
