@@ -8,6 +8,8 @@ function(dial_add_test name)
   add_executable(${name} ${ARG_SOURCES})
   target_link_libraries(${name} PRIVATE dial::dial dial_warnings Catch2::Catch2WithMain ${ARG_LIBRARIES})
   target_compile_definitions(${name} PRIVATE DIAL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+  # tests/support: the temporary files of every module (temp_path.hpp) and the allocation counter.
+  target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR}/tests/support)
   set(spec "")
   if(DIAL_SKIP_HEAVY_TESTS)
     # ~[.] too: a test spec replaces Catch2's default one, so "~[heavy]" alone also listed the hidden [.] test

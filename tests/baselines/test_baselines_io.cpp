@@ -4,7 +4,6 @@
 #include <catch2/catch.hpp>
 
 #include <algorithm>
-#include <filesystem>
 #include <fstream>
 #include <iterator>
 #include <limits>
@@ -15,6 +14,7 @@
 #include "dial/core/error.hpp"
 #include "dial/core/random.hpp"
 #include "dial/nn/serialization.hpp"
+#include "temp_path.hpp"
 
 namespace {
 
@@ -24,10 +24,10 @@ using dial::Matrix;
 using dial::Vector;
 namespace base = dial::algorithms::baselines;
 
+// A file in this process's own temporary folder, removed with the folder when the test process exits.
 std::string temp_path(const std::string& name) {
-  const auto dir = std::filesystem::temp_directory_path() / "dial-test-baselines-io";
-  std::filesystem::create_directories(dir);
-  return (dir / name).string();
+  static const dial_test::TempDir dir("baselines-io");
+  return dir.file(name);
 }
 
 Matrix uniform_rows(dial::Generator& gen, Index n, Index d) {

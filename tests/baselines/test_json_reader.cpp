@@ -4,13 +4,13 @@
 #include <catch2/catch.hpp>
 
 #include <cmath>
-#include <filesystem>
 #include <limits>
 #include <string>
 
 #include "../../examples/reproduce/json_reader.hpp"
 #include "dial/core/error.hpp"
 #include "dial/io/json.hpp"
+#include "temp_path.hpp"
 
 using Catch::Matchers::Contains;
 using dial_reproduce::JsonValue;
@@ -22,7 +22,7 @@ TEST_CASE("reproduce JSON reader: round trip of write_json output", "[baselines]
                                          {"SE", dial::io::Json::object({{"mean", nullptr}, {"std", nullptr}})},
                                          {"episodes", 20}});
   j["list"] = dial::io::Json::array({1, -2.5, "x\"y\\z\n", true, false, nullptr});
-  const auto path = (std::filesystem::temp_directory_path() / "dial-test-json-reader.json").string();
+  const dial_test::TempPath path(".json", "json-reader");
   dial::io::write_json(path, j);
   const JsonValue v = dial_reproduce::read_json_file(path);
   REQUIRE(v.kind == JsonValue::Kind::object);

@@ -5,7 +5,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <filesystem>
 #include <fstream>
 #include <limits>
 #include <string>
@@ -16,6 +15,7 @@
 #include "dial/constraint/beta_constraint.hpp"
 #include "dial/constraint/logistic_constraint.hpp"
 #include "dial/core/random.hpp"
+#include "temp_path.hpp"
 
 using namespace constraint_test;
 using dial::constraint::BetaConstraint;
@@ -552,10 +552,10 @@ TEST_CASE("constraint models: bad input raises dial::Error naming the value", "[
 
 namespace {
 
+// A file in this process's own temporary folder, removed with the folder when the test process exits.
 std::string temp_path(const std::string& name) {
-  const auto dir = std::filesystem::temp_directory_path() / "dial-test-constraint";
-  std::filesystem::create_directories(dir);
-  return (dir / name).string();
+  static const dial_test::TempDir dir("constraint");
+  return dir.file(name);
 }
 
 template <class Model>
@@ -757,7 +757,7 @@ TEST_CASE("the docs/constraint.md example", "[constraint]") {
     nominal_rows.row(i) << (inside ? data.uniform(0.5, 1.0) : data.uniform(-1.0, 0.3)), data.uniform(-1.0, 1.0);
   }
   const auto views = views_of(std::vector<Index>(8, 25));
-  const std::string path = (std::filesystem::temp_directory_path() / "dial-docs-constraint.dialparm").string();
+  const std::string path = temp_path("docs.dialparm");
 
   // --- docs/constraint.md, verbatim ---
   dial::Generator gen(7);

@@ -15,14 +15,13 @@
 #include <utility>
 #include <vector>
 
-#include <unistd.h>
-
 #include "dial/core/atomic_file.hpp"
 #include "dial/core/error.hpp"
 #include "dial/core/parallel.hpp"
 #include "dial/core/random.hpp"
 #include "dial/core/trajectory.hpp"
 #include "dial/core/types.hpp"
+#include "temp_path.hpp"
 
 using dial::Generator;
 using dial::Index;
@@ -419,9 +418,8 @@ std::string contents(const std::filesystem::path& path) {
 
 TEST_CASE("write_file_atomically replaces a file whole, and a failed write leaves the previous one", "[core]") {
   namespace fs = std::filesystem;
-  const fs::path dir = fs::temp_directory_path() / ("dial-core-atomic-" + std::to_string(::getpid()));
-  fs::remove_all(dir);
-  fs::create_directories(dir);
+  const dial_test::TempDir temp("core-atomic");
+  const fs::path& dir = temp.path();
   const std::string path = (dir / "checkpoint.bin").string();
 
   dial::write_file_atomically(path, "first", "checkpoint");
@@ -451,7 +449,6 @@ TEST_CASE("write_file_atomically replaces a file whole, and a failed write leave
   // A missing parent folder.
   CHECK_THROWS_AS(dial::write_file_atomically((dir / "no" / "such" / "file").string(), "x", "metrics"),
                   dial::IoError);
-  fs::remove_all(dir);
 }
 
 TEST_CASE("RolloutBuffer::terminated / truncated check the row index", "[core]") {

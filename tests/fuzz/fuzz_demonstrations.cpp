@@ -13,8 +13,8 @@
 extern "C" const char* __lsan_default_suppressions() { return "leak:libhdf5\n"; }
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
-  static const std::string path = dial_fuzz::input_path("demonstrations");
-  dial_fuzz::write_file(path, dial_fuzz::as_text(data, size));
+  static const dial_fuzz::InputFile file("demonstrations");
+  const std::string& path = file.write(dial_fuzz::as_text(data, size));
   try {
     (void)dial::io::load_demonstrations(path);
   } catch (const dial::Error&) {

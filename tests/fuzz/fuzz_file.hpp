@@ -8,6 +8,7 @@
 #include <fstream>
 #include <string>
 #include <string_view>
+#include <system_error>
 
 #include <unistd.h>
 
@@ -23,6 +24,28 @@ inline void write_file(const std::string& path, std::string_view bytes) {
   std::ofstream out(path, std::ios::binary | std::ios::trunc);
   out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
 }
+
+/// The input file of one fuzzing process, at input_path(tag). It is removed when the process exits normally
+/// (libFuzzer returns after -runs or -max_total_time); after a crash it stays, beside libFuzzer's crash-* copy.
+class InputFile {
+ public:
+  explicit InputFile(const char* tag) : path_(input_path(tag)) {}
+  InputFile(const InputFile&) = delete;
+  InputFile& operator=(const InputFile&) = delete;
+  ~InputFile() {
+    std::error_code ec;
+    std::filesystem::remove(path_, ec);
+  }
+  /// Replaces the file's contents by `bytes`; returns its path.
+  const std::string& write(std::string_view bytes) const {
+    write_file(path_, bytes);
+    return path_;
+  }
+  [[nodiscard]] const std::string& path() const noexcept { return path_; }
+
+ private:
+  std::string path_;
+};
 
 inline std::string_view as_text(const std::uint8_t* data, std::size_t size) {
   return {reinterpret_cast<const char*>(data), size};

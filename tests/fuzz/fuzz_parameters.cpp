@@ -19,8 +19,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   const std::string body(dial_fuzz::as_text(data + 1, size - 1));
   std::string bytes = body;
   dial::nn::detail::put<std::uint64_t>(bytes, dial::nn::detail::fnv1a(body));
-  static const std::string path = dial_fuzz::input_path("parameters");
-  dial_fuzz::write_file(path, bytes);
+  static const dial_fuzz::InputFile file("parameters");
+  const std::string& path = file.write(bytes);
   namespace base = dial::algorithms::baselines;
   try {
     switch (static_cast<dial_fuzz::Loader>(data[0] % dial_fuzz::kLoaders)) {

@@ -13,19 +13,17 @@
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   if (size == 0) return 0;
   const std::string_view text = dial_fuzz::as_text(data + 1, size - 1);
-  static const std::string path = dial_fuzz::input_path("text");
+  static const dial_fuzz::InputFile file("text");
   try {
     switch (data[0] % 4) {
       case 0:
         (void)dial_reproduce::parse_json(text);
         break;
       case 1:
-        dial_fuzz::write_file(path, text);
-        (void)dial::io::read_csv(path);
+        (void)dial::io::read_csv(file.write(text));
         break;
       case 2:
-        dial_fuzz::write_file(path, text);
-        (void)dial::io::read_map_csv(path);
+        (void)dial::io::read_map_csv(file.write(text));
         break;
       default: {
         double value = 0.0;

@@ -13,6 +13,7 @@
 #include "dial/envs/intersection/intersection.hpp"
 #include "dial/envs/intersection/render.hpp"
 #include "allocation_counter.hpp"
+#include "temp_path.hpp"
 #if defined(DIAL_HAVE_STB)
 #include <cstdio>
 #include <filesystem>
@@ -759,10 +760,10 @@ TEST_CASE("render: grass, asphalt and the red ego in the raster", "[envs][inters
   CHECK(far_img.width == 460);
   CHECK(far_img.at(5, 5) == o.grass);
 #if defined(DIAL_HAVE_STB)
-  const auto path = std::filesystem::temp_directory_path() / "dial_intersection_test.png";
-  render_png(path.string(), env, o);
-  CHECK(std::filesystem::file_size(path) > 1000);
-  std::FILE* file = std::fopen(path.string().c_str(), "rb");
+  const dial_test::TempPath path(".png", "intersection-render");
+  render_png(path.str(), env, o);
+  CHECK(std::filesystem::file_size(path.str()) > 1000);
+  std::FILE* file = std::fopen(path.str().c_str(), "rb");
   REQUIRE(file != nullptr);
   unsigned char magic[4] = {0, 0, 0, 0};
   CHECK(std::fread(magic, 1, 4, file) == 4);
@@ -772,7 +773,7 @@ TEST_CASE("render: grass, asphalt and the red ego in the raster", "[envs][inters
   // The file decodes (stb_image, independently of the writer) to the rendered image, pixel for pixel.
   const Image expected = render(env, o);
   int width = 0, height = 0, channels = 0;
-  unsigned char* decoded = stbi_load(path.string().c_str(), &width, &height, &channels, 3);
+  unsigned char* decoded = stbi_load(path.str().c_str(), &width, &height, &channels, 3);
   REQUIRE(decoded != nullptr);
   CHECK(width == expected.width);
   CHECK(height == expected.height);
@@ -780,7 +781,6 @@ TEST_CASE("render: grass, asphalt and the red ego in the raster", "[envs][inters
                          std::equal(expected.rgb.begin(), expected.rgb.end(), decoded);
   stbi_image_free(decoded);
   CHECK(identical);
-  std::filesystem::remove(path);
   CHECK_THROWS_AS(render_png("/nonexistent-dir/x.png", env, o), dial::IoError);
 #endif
 }

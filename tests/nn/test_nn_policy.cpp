@@ -18,6 +18,7 @@
 #include "dial/nn/value_function.hpp"
 #include "allocation_counter.hpp"
 #include "no_allocation.hpp"
+#include "temp_path.hpp"
 
 using dial::Generator;
 using dial::Index;
@@ -53,8 +54,10 @@ dial::nn::GaussianPolicyConfig small_config() {
   return c;
 }
 
+// A file in this process's own temporary folder, removed with the folder when the test process exits.
 std::string temp_path(const std::string& name) {
-  return (std::filesystem::temp_directory_path() / ("dial_test_nn_" + name)).string();
+  static const dial_test::TempDir dir("nn");
+  return dir.file(name);
 }
 
 }  // namespace

@@ -10,6 +10,7 @@
 #include "allocation_counter.hpp"
 #include "dial/concepts.hpp"
 #include "dial/envs/point_goal.hpp"
+#include "temp_path.hpp"
 
 using dial::Generator;
 using dial::envs::PointGoal;
@@ -274,7 +275,6 @@ TEST_CASE("PointGoal: reset() and step(), goal respawns included, allocate nothi
 }
 
 #ifdef DIAL_HAVE_STB
-#include <filesystem>
 
 #include "dial/io/point_goal_render.hpp"
 #if defined(DIAL_STB_LINKED) && DIAL_STB_LINKED
@@ -302,15 +302,15 @@ TEST_CASE("PointGoal: top-down render puts each object where it is", "[envs][muj
   CHECK(pixel(1.2, 1.2).g > pixel(1.2, 1.2).r);     // goal: green
   CHECK(pixel(-1.0, 1.0).b > pixel(-1.0, 1.0).r);   // hazard: blue
   CHECK(pixel(0.3, 1.7) == C::floor);
-  const auto path = std::filesystem::temp_directory_path() / "dial_point_goal_render_test.png";
+  const dial_test::TempPath path(".png", "point-goal-render");
   opt.draw_lidar = true;
-  dial::io::write_point_goal_png(path.string(), env, opt);
+  dial::io::write_point_goal_png(path.str(), env, opt);
   // The file decodes (stb_image, independently of the writer) to the render with the lidar rays, which differs
   // from the one without them.
   const auto with_lidar = dial::io::render_point_goal(env, opt);
   REQUIRE(with_lidar.pixels != img.pixels);
   int width = 0, height = 0, channels = 0;
-  unsigned char* decoded = stbi_load(path.string().c_str(), &width, &height, &channels, 3);
+  unsigned char* decoded = stbi_load(path.str().c_str(), &width, &height, &channels, 3);
   REQUIRE(decoded != nullptr);
   CHECK(width == with_lidar.width);
   CHECK(height == with_lidar.height);
@@ -318,7 +318,6 @@ TEST_CASE("PointGoal: top-down render puts each object where it is", "[envs][muj
                          std::equal(with_lidar.pixels.begin(), with_lidar.pixels.end(), decoded);
   stbi_image_free(decoded);
   CHECK(identical);
-  std::filesystem::remove(path);
   opt.pixels_per_meter = 1;
   CHECK_THROWS_AS(dial::io::render_point_goal(env, opt), dial::InvalidArgument);
 }
