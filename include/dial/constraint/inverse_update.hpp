@@ -545,21 +545,8 @@ class LearnedConstraint {
     for (std::size_t i = 1; i + 1 < widths; ++i) hidden.push_back(static_cast<Index>(layout[i]));
     require<IoError>(static_cast<Index>(layout[widths - 1]) == Derived::kOutputs, "parameter file '", path,
                      "' holds a network with ", layout[widths - 1], " outputs, expected ", Derived::kOutputs);
-    // The parameter block must hold exactly the layout's parameter count, computed from the widths (each < 1e9)
-    // without allocating and with overflow checked: a huge layout with a small block is refused here, before
-    // load() builds (allocates and initialises) a network of that layout.
-    const auto& params = nn::detail::find_block(blocks, "constraint.parameters", path).values;
-    Index expected = 0;
-    bool overflow = false;
-    for (std::size_t l = 1; l < widths && !overflow; ++l) {
-      overflow = !nn::MlpLayout::add_layer_parameters(expected, static_cast<Index>(layout[l - 1]),
-                                                      static_cast<Index>(layout[l]));
-    }
-    if (overflow || static_cast<Index>(params.size()) != expected) {
-      throw IoError(message("parameter file '", path, "' block 'constraint.parameters' has ", params.size(),
-                            " values, its layout needs ",
-                            overflow ? std::string("more than 2^63") : std::to_string(expected)));
-    }
+    // Refused here, before load() builds (allocates and initialises) a network of a huge layout.
+    nn::detail::check_parameter_count(nn::detail::find_block(blocks, "constraint.parameters", path), layout, path);
     const auto& s = nn::detail::find_block(blocks, "constraint.settings", path).values;
     // 10 values: files written before shift_invariant_kl existed (ICRL's estimates); 11 with it.
     require<IoError>(s.size() == 10 || s.size() == 11, "parameter file '", path, "' holds ", s.size(),

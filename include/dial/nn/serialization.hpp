@@ -183,6 +183,25 @@ inline const ParameterBlock& find_block(const std::vector<ParameterBlock>& block
   }
   throw IoError(message("parameter file '", path, "' has no block '", name, "'"));
 }
+/// Throws IoError unless `parameters` holds exactly the parameter count of an MLP with the widths of `layout`, a
+/// layout block (L + 1 widths, then L activations) whose widths the caller has checked: whole numbers in [1, 1e9).
+/// The count is computed without allocating and with overflow checked, so a loader refuses a huge layout with a
+/// small parameter block before it builds (allocates and initialises) a network of that layout.
+inline void check_parameter_count(const ParameterBlock& parameters, const std::vector<double>& layout,
+                                  const std::string& path) {
+  const std::size_t widths = (layout.size() + 1) / 2;
+  Index expected = 0;
+  bool overflow = false;
+  for (std::size_t l = 1; l < widths && !overflow; ++l) {
+    overflow = !MlpLayout::add_layer_parameters(expected, static_cast<Index>(layout[l - 1]),
+                                                static_cast<Index>(layout[l]));
+  }
+  if (overflow || static_cast<Index>(parameters.values.size()) != expected) {
+    throw IoError(message("parameter file '", path, "' block '", parameters.name, "' has ", parameters.values.size(),
+                          " values, its layout needs ",
+                          overflow ? std::string("more than 2^63") : std::to_string(expected)));
+  }
+}
 /// Copies a block into `out`; IoError naming the entry when its size differs, an entry is not finite or does
 /// not fit the network's scalar type, or (with `positive`) an entry is not > 0 once converted.
 template <class Derived>

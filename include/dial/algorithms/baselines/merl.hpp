@@ -212,19 +212,8 @@ class RewardModel {
     config.weight_kl_bound = settings[7];
     config.max_batch = whole(settings[8], "max_batch");
     const Index input_width = whole(layout[0], "input width");
-    // The parameter block must hold the layout's parameter count (computed without allocating, overflow checked)
-    // before the model is built: a huge layout with a small block would otherwise allocate gigabytes first.
-    Index expected = 0;
-    bool overflow = false;
-    for (std::size_t l = 1; l <= layers && !overflow; ++l) {
-      overflow = !nn::MlpLayout::add_layer_parameters(expected, static_cast<Index>(layout[l - 1]),
-                                                      static_cast<Index>(layout[l]));
-    }
-    if (overflow || static_cast<Index>(parameters.values.size()) != expected) {
-      throw IoError(message("parameter file '", path, "' block 'reward_model.parameters' has ",
-                            parameters.values.size(), " values, its layout needs ",
-                            overflow ? std::string("more than 2^63") : std::to_string(expected)));
-    }
+    // Before the model is built: a huge layout with a small block would otherwise allocate gigabytes first.
+    nn::detail::check_parameter_count(parameters, layout, path);
     Generator unused(0);
     auto model = [&] {
       try {
