@@ -6,7 +6,8 @@
 # Optional (examples, tools, opt-in headers; a package the system does not have is reported and skipped, and the
 # build then leaves out what needs it): Google Benchmark, CLI11, HDF5 (+ h5py), stb, MuJoCo (+ the qhull and
 # OpenGL headers its CMake config needs), ccache. With --tests (scripts/test.sh) also clang, for the test that
-# compiles the umbrella header and two programs with clang++ (tests/clang).
+# compiles the umbrella header and two programs with clang++ (tests/clang), and libclang-rt-dev (libFuzzer and
+# clang's sanitizer runtimes) for the fuzz stage (tests/fuzz).
 set -euo pipefail
 
 required=(
@@ -19,7 +20,7 @@ optional=(
   ccache
 )
 if [ "${1:-}" = "--tests" ]; then
-  optional+=(clang)
+  optional+=(clang libclang-rt-dev)
 elif [ $# -gt 0 ]; then
   echo "usage: $0 [--tests]" >&2
   exit 2

@@ -2,8 +2,12 @@
 # Installs dependencies, then builds and runs the whole test suite twice:
 #   1. Release (-O3), with examples, benchmarks, the header check, the clang check (tests/clang) and the
 #      downstream package test;
-#   2. ASan + UBSan at -O1 -g (halting on the first report), tests only; tests tagged [heavy] run in 1 only.
-# Warnings are errors. Build folders: build/release and build/sanitize. Usage: scripts/test.sh [ctest args...]
+#   2. ASan + UBSan at -O1 -g (halting on the first report), tests only; tests tagged [heavy] run in 1 only;
+#   3. the libFuzzer harnesses of the file readers (tests/fuzz; clang++ with ASan + UBSan), each from its seed
+#      corpus with a fixed seed and run count. Skipped, with a message, where clang++ cannot link libFuzzer
+#      (Debian: packages clang and libclang-rt-dev, which deps.sh --tests installs).
+# Warnings are errors. Build folders: build/release, build/sanitize and build/fuzz.
+# Usage: scripts/test.sh [ctest args...] (passed to each of the three ctest runs)
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
@@ -37,5 +41,19 @@ echo "== Sanitizer tests"
 ASAN_OPTIONS="halt_on_error=1:abort_on_error=1:detect_leaks=1" \
 UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1" \
   ctest --test-dir build/sanitize -j "$jobs" -LE package "$@"
+
+echo "== Fuzz build (clang++, libFuzzer + ASan + UBSan) and fixed-seed fuzz runs"
+probe="$(mktemp -d)"
+echo 'extern "C" int LLVMFuzzerTestOneInput(const unsigned char*, unsigned long) { return 0; }' > "$probe/probe.cpp"
+if command -v clang++ > /dev/null && clang++ -fsanitize=fuzzer "$probe/probe.cpp" -o "$probe/probe" 2> /dev/null; then
+  rm -rf "$probe"
+  cmake -S . -B build/fuzz -DCMAKE_BUILD_TYPE=Release -DCMAKE_CXX_COMPILER=clang++ -DDIAL_WERROR=ON \
+    -DDIAL_BUILD_FUZZERS=ON -DDIAL_BUILD_EXAMPLES=OFF -DDIAL_BUILD_BENCHMARKS=OFF -DDIAL_HEADER_CHECK=OFF
+  cmake --build build/fuzz -j "$jobs" --target dial-fuzzers
+  ctest --test-dir build/fuzz -j "$jobs" -L fuzz "$@"
+else
+  rm -rf "$probe"
+  echo "test.sh: clang++ cannot link libFuzzer here (Debian: clang libclang-rt-dev); the fuzz runs are skipped"
+fi
 
 echo "== all tests passed in $(( $(date +%s) - start )) s"

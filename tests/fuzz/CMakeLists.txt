@@ -36,3 +36,11 @@ dial_add_fuzzer(fuzz-parameters fuzz_parameters.cpp parameters 50000)
 if(TARGET dial_hdf5)
   dial_add_fuzzer(fuzz-demonstrations fuzz_demonstrations.cpp demonstrations 2000 dial_hdf5)
 endif()
+
+# `cmake --build <dir> --target dial-fuzzers` builds the seed writer and every harness of this configuration
+# (scripts/test.sh's fuzz stage), without the Catch2 test programs of the same build folder.
+add_custom_target(dial-fuzzers)
+add_dependencies(dial-fuzzers fuzz-seeds fuzz-text fuzz-parameters)
+if(TARGET fuzz-demonstrations)
+  add_dependencies(dial-fuzzers fuzz-demonstrations)
+endif()
