@@ -797,9 +797,14 @@ TEST_CASE("step() allocates nothing once the traffic buffers are set up", "[envs
     during_steps += dial_test::allocations() - before;
   }
   CHECK(during_steps == 0);
-  // the counter works: a vector allocates
+  // The counter works: a vector allocates. Its address escapes through a volatile pointer: clang at -O3 otherwise
+  // elides the allocation of a vector nothing reads ([expr.new]), and the check failed with clang++ 14.
+  static std::vector<double>* volatile escape = nullptr;
   const long before = dial_test::allocations();
   std::vector<double> v(100);
+  escape = &v;
   CHECK(dial_test::allocations() > before);
+  CHECK(escape == &v);
+  escape = nullptr;
   CHECK(v.size() == 100);
 }
