@@ -5,7 +5,8 @@
 #   2. ASan + UBSan at -O1 -g (halting on the first report), tests only; tests tagged [heavy] run in 1 only;
 #   3. the libFuzzer harnesses of the file readers (tests/fuzz; clang++ with ASan + UBSan), each from its seed
 #      corpus with a fixed seed and run count. Skipped, with a message, where clang++ cannot link libFuzzer
-#      (Debian: packages clang and libclang-rt-dev, which deps.sh --tests installs).
+#      (Debian: packages clang and libclang-rt-dev, which deps.sh --tests installs). With DIAL_CLANG_TESTS=1 the
+#      same clang++ Release folder also builds and runs the whole Catch2 suite (about 6 more minutes on 2 cores).
 # Warnings are errors. Build folders: build/release, build/sanitize and build/fuzz.
 # Usage: scripts/test.sh [ctest args...] (passed to each of the three ctest runs)
 set -euo pipefail
@@ -42,15 +43,22 @@ ASAN_OPTIONS="halt_on_error=1:abort_on_error=1:detect_leaks=1" \
 UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1" \
   ctest --test-dir build/sanitize -j "$jobs" -LE package "$@"
 
-echo "== Fuzz build (clang++, libFuzzer + ASan + UBSan) and fixed-seed fuzz runs"
+clang_tests="${DIAL_CLANG_TESTS:-0}"
+if [ "$clang_tests" = 1 ]; then what="the whole suite and the fuzz runs"; else what="the fuzz runs"; fi
+echo "== clang++ build (Release; the harnesses with libFuzzer + ASan + UBSan): $what"
 probe="$(mktemp -d)"
 echo 'extern "C" int LLVMFuzzerTestOneInput(const unsigned char*, unsigned long) { return 0; }' > "$probe/probe.cpp"
 if command -v clang++ > /dev/null && clang++ -fsanitize=fuzzer "$probe/probe.cpp" -o "$probe/probe" 2> /dev/null; then
   rm -rf "$probe"
   cmake -S . -B build/fuzz -DCMAKE_BUILD_TYPE=Release -DCMAKE_CXX_COMPILER=clang++ -DDIAL_WERROR=ON \
     -DDIAL_BUILD_FUZZERS=ON -DDIAL_BUILD_EXAMPLES=OFF -DDIAL_BUILD_BENCHMARKS=OFF -DDIAL_HEADER_CHECK=OFF
-  cmake --build build/fuzz -j "$jobs" --target dial-fuzzers
-  ctest --test-dir build/fuzz -j "$jobs" -L fuzz "$@"
+  if [ "$clang_tests" = 1 ]; then
+    cmake --build build/fuzz -j "$jobs"                # every test program and harness
+    ctest --test-dir build/fuzz -j "$jobs" "$@"        # the Catch2 suite, built by clang++, and the fuzz runs
+  else
+    cmake --build build/fuzz -j "$jobs" --target dial-fuzzers
+    ctest --test-dir build/fuzz -j "$jobs" -L fuzz "$@"
+  fi
 else
   rm -rf "$probe"
   echo "test.sh: clang++ cannot link libFuzzer here (Debian: clang libclang-rt-dev); the fuzz runs are skipped"
