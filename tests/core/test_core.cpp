@@ -451,6 +451,34 @@ TEST_CASE("write_file_atomically replaces a file whole, and a failed write leave
                   dial::IoError);
 }
 
+TEST_CASE("the tests' TempPath and TempDir are unique and leave nothing behind", "[core]") {
+  namespace fs = std::filesystem;
+  std::string file_path, dir_path, tree_path;
+  {
+    const dial_test::TempPath file(".txt", "core"), tree(".d", "core");
+    const dial_test::TempDir dir("core");
+    file_path = file.str();
+    tree_path = tree.str();
+    dir_path = dir.path().string();
+    const dial_test::TempPath twin(".txt", "core");
+    CHECK(twin.str() != file_path);  // the same suffix and stem: another path
+    CHECK(fs::path(file_path).parent_path() == fs::temp_directory_path());
+    CHECK(fs::path(file_path).filename().string().rfind("dial-test-core-", 0) == 0);
+    CHECK(fs::path(file_path).extension() == ".txt");
+    CHECK_FALSE(fs::exists(file_path));  // a path, not a file
+    REQUIRE(fs::is_directory(dir_path));
+    std::ofstream(file_path) << "x";
+    std::ofstream(dir.file("inside.bin")) << "y";
+    fs::create_directories(fs::path(tree_path) / "a" / "b");  // a test may put a folder at a TempPath
+    std::ofstream((fs::path(tree_path) / "a" / "b" / "c").string()) << "z";
+    REQUIRE(fs::exists(file_path));
+    REQUIRE(fs::exists(dir.file("inside.bin")));
+  }
+  CHECK_FALSE(fs::exists(file_path));
+  CHECK_FALSE(fs::exists(dir_path));
+  CHECK_FALSE(fs::exists(tree_path));
+}
+
 TEST_CASE("RolloutBuffer::terminated / truncated check the row index", "[core]") {
   dial::RolloutBuffer buffer(1, 1, 1, 4);
   dial::Step<dial::Vector> s;
