@@ -207,7 +207,7 @@ TEST_CASE("the allocation counter sees each form of operator new, and malloc whe
   const long mallocs = dial_test::allocations_during([&] { p = std::malloc(40); });
   std::free(p);
   CHECK(mallocs == (dial_test::kCountsMalloc ? 1 : 0));
-#if defined(__GLIBC__) && !defined(__SANITIZE_ADDRESS__) && !defined(__SANITIZE_THREAD__)
+#if defined(__GLIBC__) && !defined(DIAL_TEST_SANITIZED)
   CHECK(dial_test::kCountsMalloc);  // the Release build of the test suite counts malloc
 #endif
 }
