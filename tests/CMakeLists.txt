@@ -22,6 +22,11 @@ function(dial_add_test name)
   # (their names now use ',').
   catch_discover_tests(${name} TEST_SPEC ${spec} EXTRA_ARGS --warn NoTests TEST_PREFIX "${name}: "
                        PROPERTIES LABELS "${name}")
+  # The discovery above cannot tell a program that lists no test case (one that stops at start-up) from one
+  # that has none: this test can (list_check.cmake).
+  add_test(NAME "${name}: starts and lists its test cases"
+           COMMAND ${CMAKE_COMMAND} -DPROGRAM=$<TARGET_FILE:${name}> -P ${PROJECT_SOURCE_DIR}/tests/list_check.cmake)
+  set_tests_properties("${name}: starts and lists its test cases" PROPERTIES LABELS "${name}")
 endfunction()
 
 # The one allocation counter of the no-allocation tests (tests/support/allocation_counter.hpp): an object library,
