@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Installs dependencies, then builds and runs the whole test suite twice:
+# Installs dependencies, then builds and runs the test suite in three build folders:
 #   1. Release (-O3), with examples, benchmarks, the header check, the clang check (tests/clang) and the
 #      downstream package test;
 #   2. ASan + UBSan at -O1 -g (halting on the first report), tests only; tests tagged [heavy] run in 1 only;
