@@ -6,6 +6,7 @@
 #include <cstdint>
 #include <filesystem>
 #include <fstream>
+#include <stdexcept>
 #include <string>
 #include <string_view>
 #include <system_error>
@@ -14,22 +15,23 @@
 
 namespace dial_fuzz {
 
-/// A file in the temporary folder named after `tag` and this process (libFuzzer's -jobs / -fork run several).
-inline std::string input_path(const char* tag) {
-  return (std::filesystem::temp_directory_path() / ("dial-fuzz-" + std::string(tag) + "-" + std::to_string(getpid())))
-      .string();
-}
-
+/// Writes `bytes` to `path`, replacing the file; throws (outside dial::Error, so libFuzzer reports it) when the
+/// file cannot be written: a harness that fuzzes nothing must not pass.
 inline void write_file(const std::string& path, std::string_view bytes) {
   std::ofstream out(path, std::ios::binary | std::ios::trunc);
   out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
+  if (!out) throw std::runtime_error("fuzz: cannot write '" + path + "'");
 }
 
-/// The input file of one fuzzing process, at input_path(tag). It is removed when the process exits normally
-/// (libFuzzer returns after -runs or -max_total_time); after a crash it stays, beside libFuzzer's crash-* copy.
+/// The input file of one fuzzing process: <tmp>/dial-fuzz-<tag>-<pid> (libFuzzer's -jobs / -fork run several
+/// processes). It is removed when the process exits normally (libFuzzer returns after -runs or -max_total_time);
+/// after a crash it stays, beside libFuzzer's crash-* copy.
 class InputFile {
  public:
-  explicit InputFile(const char* tag) : path_(input_path(tag)) {}
+  explicit InputFile(const char* tag)
+      : path_((std::filesystem::temp_directory_path() /
+               ("dial-fuzz-" + std::string(tag) + "-" + std::to_string(::getpid())))
+                  .string()) {}
   InputFile(const InputFile&) = delete;
   InputFile& operator=(const InputFile&) = delete;
   ~InputFile() {
@@ -41,7 +43,6 @@ class InputFile {
     write_file(path_, bytes);
     return path_;
   }
-  [[nodiscard]] const std::string& path() const noexcept { return path_; }
 
  private:
   std::string path_;

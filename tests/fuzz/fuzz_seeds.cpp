@@ -13,6 +13,7 @@
 #include "dial/constraint/beta_constraint.hpp"
 #include "dial/constraint/logistic_constraint.hpp"
 #include "dial/nn/serialization.hpp"
+#include "fuzz_file.hpp"
 #include "fuzz_models.hpp"
 #ifdef DIAL_HAVE_HDF5
 #include "dial/io/demonstrations.hpp"
@@ -22,11 +23,7 @@ namespace fs = std::filesystem;
 
 namespace {
 
-void write(const fs::path& path, const std::string& bytes) {
-  std::ofstream out(path, std::ios::binary | std::ios::trunc);
-  out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
-  if (!out) throw dial::IoError("fuzz-seeds: cannot write '" + path.string() + "'");
-}
+void write(const fs::path& path, const std::string& bytes) { dial_fuzz::write_file(path.string(), bytes); }
 
 std::string read(const fs::path& path) {
   std::ifstream in(path, std::ios::binary);

@@ -24,6 +24,7 @@
 
 #include "dial/core/random.hpp"
 #include "dial/io/demonstrations.hpp"
+#include "sanitizers.hpp"
 #include "temp_path.hpp"
 
 using Catch::Matchers::Contains;
@@ -32,14 +33,6 @@ using dial::Matrix;
 using dial::Trajectory;
 using dial_test::TempPath;
 namespace io = dial::io;
-
-#if defined(__SANITIZE_ADDRESS__)
-#define DIAL_TEST_ASAN 1
-#elif defined(__has_feature)
-#if __has_feature(address_sanitizer)
-#define DIAL_TEST_ASAN 1
-#endif
-#endif
 
 #ifdef DIAL_TEST_ASAN
 // libhdf5 1.10.8 does not free everything it allocated on its way out of some corrupt files (the single-byte
@@ -405,7 +398,7 @@ TEST_CASE("every single corrupt byte of a file save_demonstrations wrote raises 
     return true;
   };
 #ifdef DIAL_TEST_ASAN
-  const std::size_t stride = 7;  // every 7th byte: the whole file takes 97 s under ASan, 6 s in Release
+  const std::size_t stride = 7;  // every 7th byte: 19 s under ASan + UBSan, where the whole file would take 2 min
 #else
   const std::size_t stride = 1;
 #endif

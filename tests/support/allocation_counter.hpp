@@ -12,16 +12,9 @@
 
 #include <cstddef>  // first: through the library's configuration it defines __GLIBC__, which the test below reads
 
-// g++ says it builds with a sanitizer through __SANITIZE_ADDRESS__ / __SANITIZE_THREAD__; clang (14 at least) only
-// through __has_feature. Interposing malloc under clang's AddressSanitizer stopped every test program at start-up
-// ("AddressSanitizer: CHECK failed: asan_posix.cpp:124").
-#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
-#define DIAL_TEST_SANITIZED 1
-#elif defined(__has_feature)
-#if __has_feature(address_sanitizer) || __has_feature(thread_sanitizer) || __has_feature(memory_sanitizer)
-#define DIAL_TEST_SANITIZED 1
-#endif
-#endif
+// Interposing malloc under a sanitizer breaks it: under clang's AddressSanitizer, when only g++'s macros were
+// read here, every test program stopped at start-up ("AddressSanitizer: CHECK failed: asan_posix.cpp:124").
+#include "sanitizers.hpp"
 
 #if defined(DIAL_TEST_SANITIZED) || !defined(__GLIBC__)
 #define DIAL_TEST_COUNT_MALLOC 0
