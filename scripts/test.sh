@@ -3,10 +3,11 @@
 #   1. Release (-O3), with examples, benchmarks, the header check, the clang check (tests/clang) and the
 #      downstream package test;
 #   2. ASan + UBSan at -O1 -g (halting on the first report), tests only; tests tagged [heavy] run in 1 only;
-#   3. the libFuzzer harnesses of the file readers (tests/fuzz; clang++ with ASan + UBSan), each from its seed
-#      corpus with a fixed seed and run count. Skipped, with a message, where clang++ cannot link libFuzzer
-#      (Debian: packages clang and libclang-rt-dev, which deps.sh --tests installs). With DIAL_CLANG_TESTS=1 the
-#      same clang++ Release folder also builds and runs the whole Catch2 suite (about 6 more minutes on 2 cores).
+#   3. clang++ Release: the whole Catch2 suite a second time, with the other compiler, and the libFuzzer
+#      harnesses of the file readers (tests/fuzz; ASan + UBSan), each from its seed corpus with a fixed seed and
+#      run count. Skipped, with a message, where clang++ cannot link libFuzzer (Debian: packages clang and
+#      libclang-rt-dev, which deps.sh --tests installs). DIAL_CLANG_TESTS=0 builds and runs the harnesses only
+#      (about 6 minutes less on 2 cores).
 # Warnings are errors. Build folders: build/release, build/sanitize and build/fuzz.
 # Usage: scripts/test.sh [ctest args...] (passed to each of the three ctest runs)
 set -euo pipefail
@@ -43,7 +44,7 @@ ASAN_OPTIONS="halt_on_error=1:abort_on_error=1:detect_leaks=1" \
 UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1" \
   ctest --test-dir build/sanitize -j "$jobs" -LE package "$@"
 
-clang_tests="${DIAL_CLANG_TESTS:-0}"
+clang_tests="${DIAL_CLANG_TESTS:-1}"
 if [ "$clang_tests" = 1 ]; then what="the whole suite and the fuzz runs"; else what="the fuzz runs"; fi
 echo "== clang++ build (Release; the harnesses with libFuzzer + ASan + UBSan): $what"
 probe="$(mktemp -d)"
