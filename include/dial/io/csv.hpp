@@ -378,8 +378,9 @@ inline void write_episodes_csv(const std::string& path, std::span<const metrics:
 /// Reads back a map written by write_map_csv (columns i, j, x centre, y centre, value; one line per cell).
 /// Strict: exactly those five columns with "i" and "j" first; i and j non-negative integers covering the grid
 /// 0..nx-1 x 0..ny-1, every cell exactly once; the same centre for every line of a column or row index; finite,
-/// increasing, evenly spaced centres (relative tolerance 1e-6 of a cell) and finite bounds. The axes come back with index 0 and 1, bins nx and ny, and low / high from the centres (half a cell
-/// beyond the first and last centre; an axis of one bin gets centre -+ 0.5, as its width is not in the file);
+/// increasing, evenly spaced centres (within 1e-6 of half a cell, plus 16 eps times the larger bound in magnitude)
+/// and finite bounds. The axes come back with index 0 and 1, bins nx and ny, and low / high from the centres (half
+/// a cell beyond the first and last centre; an axis of one bin gets centre -+ 0.5, as its width is not in the file);
 /// their names (PrimaryDimension holds a const char*) are left empty and the column names returned beside the
 /// map. Values are returned as written (NaN included). Throws IoError naming the path and the line.
 struct MapCsv {

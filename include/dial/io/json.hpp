@@ -386,7 +386,8 @@ class Json {
 }
 
 /// The evaluation summary under the paper's names: {"episodes", "RR", "CR", "CR_per_constraint", "CV",
-/// "CV_per_constraint", "SE", "length"}; RR, CR, CV, SE and length as {"mean", "std"} (SE null when not computed).
+/// "CV_per_constraint", "SE", "length"}; RR, CR, CV, SE and length as {"mean", "std"}, both null for a metric that
+/// was not computed (SE without primary dimensions).
 [[nodiscard]] inline Json to_json(const metrics::EvaluationSummary& summary) {
   Json per_constraint = Json::array();
   for (const auto& s : summary.cost_return_per_constraint) per_constraint.push_back(to_json(s));
