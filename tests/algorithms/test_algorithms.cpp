@@ -281,6 +281,49 @@ TEST_CASE("driver configurations reject bad values naming them", "[algorithms]")
                     Catch::Contains("SafeTL demonstration set is empty"));
   alg::SafeIL<dial::envs::BasicNav> not_started(env, hand_demonstrations(env, 2), tiny_il_config());
   CHECK_THROWS_WITH(not_started.step(), Catch::Contains("init"));
+
+  // Enumerations cast from integers that name none of their values (they fell through every switch: rows left
+  // unwritten, a budget not applied, the cost-return statistic in disguise).
+  il = tiny_il_config();
+  il.constraint_input = static_cast<alg::ConstraintInput>(7);
+  CHECK_THROWS_WITH(il.validate(), Catch::Contains("SafeIL constraint_input is not a ConstraintInput") &&
+                                       Catch::Contains("got 7"));
+  il = tiny_il_config();
+  il.safety_statistic = static_cast<alg::SafetyStatistic>(-1);
+  CHECK_THROWS_WITH(il.validate(), Catch::Contains("SafeIL safety_statistic is not a SafetyStatistic"));
+  il = tiny_il_config();
+  il.learned_budget = static_cast<alg::LearnedBudget>(3);
+  CHECK_THROWS_WITH(il.validate(), Catch::Contains("SafeIL learned_budget is not a LearnedBudget"));
+  il = tiny_il_config();
+  il.tase.safety_statistic = static_cast<alg::SafetyStatistic>(2);
+  CHECK_THROWS_WITH(il.validate(), Catch::Contains("TASE safety_statistic"));
+  tl = alg::SafeTLConfig{};
+  tl.constraint_input = static_cast<alg::ConstraintInput>(3);
+  CHECK_THROWS_WITH(tl.validate(), Catch::Contains("SafeTL constraint_input"));
+  tl = alg::SafeTLConfig{};
+  tl.safety_statistic = static_cast<alg::SafetyStatistic>(5);
+  CHECK_THROWS_WITH(tl.validate(), Catch::Contains("SafeTL safety_statistic"));
+  tl = alg::SafeTLConfig{};
+  tl.learned_budget = static_cast<alg::LearnedBudget>(-2);
+  CHECK_THROWS_WITH(tl.validate(), Catch::Contains("SafeTL learned_budget") && Catch::Contains("got -2"));
+  alg::ExpertConfig expert;
+  expert.safety_statistic = static_cast<alg::SafetyStatistic>(9);
+  CHECK_THROWS_WITH(expert.validate(), Catch::Contains("Expert safety_statistic"));
+  // (Named: g++ 12 -O3 reads a temporary config inside CHECK_NOTHROW as maybe-uninitialized.)
+  const alg::SafeTLConfig default_tl;
+  CHECK_NOTHROW(default_tl.validate());
+  const alg::ExpertConfig default_expert;
+  CHECK_NOTHROW(default_expert.validate());
+
+  // m demonstrations x the longest one's steps, the expert rows one constraint step may draw: an unchecked
+  // product (2^62 x 40 overflowed, then a negative resize), now checked with the storage cap of the rollouts.
+  il = tiny_il_config();
+  il.expert_trajectories_per_step = Index(1) << 62;
+  alg::SafeIL<dial::envs::BasicNav> too_many(env, hand_demonstrations(env, 2), il);
+  CHECK_THROWS_WITH(too_many.init(1), Catch::Contains("SafeIL expert_trajectories_per_step 4611686018427387904"));
+  il.expert_trajectories_per_step = Index(1) << 40;  // no overflow, but far beyond 1 TiB of rows
+  alg::SafeIL<dial::envs::BasicNav> too_large(env, hand_demonstrations(env, 2), il);
+  CHECK_THROWS_AS(too_large.init(1), dial::InvalidArgument);
 }
 
 TEST_CASE("constraint rows of selected observation columns", "[algorithms]") {
@@ -373,6 +416,21 @@ TEST_CASE("SafeIL and SafeTL with a constraint on some observation columns", "[a
   tl.init(2, &a.policy());
   const auto p = tl.step();
   CHECK(std::isfinite(p.learned_cost));
+
+  // A policy or observation statistics of another learner: refused, leaving no half-initialised learner.
+  dial::Generator other_gen(5);
+  const Vector wide = 2.0 * env.action_high();
+  const dial::nn::GaussianPolicy<float> other_box(env.observation_dim(), -wide, wide, other_gen, tcfg.policy);
+  REQUIRE(other_box.parameter_count() == a.policy().parameter_count());
+  CHECK_THROWS_WITH(tl.init(2, &other_box), Catch::Contains("SafeTL initial policy: its action box"));
+  CHECK_THROWS_WITH(tl.step(), Catch::Contains("before init"));
+  const dial::nn::GaussianPolicy<float> other_obs(3, env.action_low(), env.action_high(), other_gen, tcfg.policy);
+  CHECK_THROWS_AS(tl.init(2, &other_obs), dial::DimensionError);
+  const dial::rl::ObservationNormalizer other_stats(3);
+  CHECK_THROWS_WITH(tl.init(2, &a.policy(), &other_stats), Catch::Contains("SafeTL initial observation statistics"));
+  tl.init(2, &a.policy());
+  const auto again = tl.step();
+  CHECK(again.learned_cost == p.learned_cost);
 
   // Columns that do not fit: the constraint's width, the observation, repeats.
   auto wrong = tcfg;
@@ -1254,6 +1312,17 @@ struct NoCostNav : dial::envs::BasicNav {
   [[nodiscard]] Index constraint_count() const noexcept { return 0; }
 };
 
+/// BasicNav that never ends an episode: rollout_demonstrations must cut it at max_episode_steps() instead of
+/// looping for ever.
+struct EndlessNav : dial::envs::BasicNav {
+  using BasicNav::BasicNav;
+  dial::Step<Observation> step(const Action& action) {
+    auto s = BasicNav::step(action);
+    s.terminated = s.truncated = false;
+    return s;
+  }
+};
+
 struct ZeroPolicy {
   [[nodiscard]] Index observation_dim() const { return 2; }
   [[nodiscard]] Index action_dim() const { return 2; }
@@ -1380,6 +1449,15 @@ TEST_CASE("TaseExpert: learner() before init and rollout_demonstrations' argumen
   const NoCostNav no_cost(p);
   CHECK_THROWS_WITH(alg::TaseExpert<NoCostNav>::rollout_demonstrations(no_cost, policy, 1, 1, 0.5, 2),
                     Catch::Contains("at least one cost"));
+  const EndlessNav endless(p);
+  const auto cut = alg::TaseExpert<EndlessNav>::rollout_demonstrations(endless, policy, 2, 1, 1e9, 2);
+  REQUIRE(cut.size() == 2);
+  for (const auto& t : cut) {
+    CHECK(t.length() == 5);
+    CHECK(t.truncations.back());
+    CHECK_FALSE(t.terminations.back());
+    CHECK(std::count(t.truncations.begin(), t.truncations.end(), true) == 1);
+  }
 }
 
 TEST_CASE("drivers refuse trajectories_per_epoch x T that overflows or needs more than 1 TiB of rollouts",

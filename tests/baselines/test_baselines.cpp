@@ -6,6 +6,7 @@
 
 #include <cmath>
 #include <limits>
+#include <string>
 #include <vector>
 
 #include "dial/algorithms/baselines/mecl.hpp"
@@ -601,6 +602,17 @@ TEST_CASE("baseline configurations: presets and bad values raising dial::Error",
   CHECK_THROWS_AS(Merl(env, bad, tiny_merl_il()), dial::Error);
   Merl not_started(env, demos, tiny_merl_il());
   CHECK_THROWS_WITH(not_started.step(), Catch::Contains("init"));
+  mi = tiny_merl_il();
+  mi.reward_input = static_cast<alg::ConstraintInput>(4);
+  CHECK_THROWS_WITH(mi.validate(), Catch::Contains("MERL reward_input is not a ConstraintInput"));
+  mt = tiny_merl_tl();
+  mt.reward_input = static_cast<alg::ConstraintInput>(4);
+  CHECK_THROWS_WITH(mt.validate(), Catch::Contains("MERL TL reward_input"));
+  // m demonstrations x the longest one's steps: checked for overflow and against the storage cap.
+  mi = tiny_merl_il();
+  mi.expert_trajectories_per_step = Index(1) << 62;
+  Merl too_many(env, demos, mi);
+  CHECK_THROWS_WITH(too_many.init(1), Catch::Contains("MERL expert_trajectories_per_step 4611686018427387904"));
 
   dial::Generator gen(1);
   base::RewardModelConfig small_cfg;
@@ -616,6 +628,10 @@ TEST_CASE("baseline configurations: presets and bad values raising dial::Error",
   CHECK_THROWS_AS(small.update(e, n, std::vector<View>{{0, 3, true}}), dial::DimensionError);
   CHECK_THROWS_AS(small.update(e, Matrix::Zero(5, 3), std::vector<View>{{0, 5, true}}), dial::DimensionError);
   CHECK_THROWS_AS(small.update(Matrix::Zero(0, 3), n, std::vector<View>{{0, 4, true}}), dial::Error);
+  // Lengths whose sum overflows Index: refused at the first one beyond the batch.
+  const Index huge = std::numeric_limits<Index>::max();
+  CHECK_THROWS_WITH(small.update(e, n, std::vector<View>{{0, huge, true}, {huge, huge, true}, {-2, 6, true}}),
+                    Catch::Contains("trajectory 0 starts at row 0 with length " + std::to_string(huge)));
   Matrix nan_rows = n;
   nan_rows(1, 1) = std::nan("");
   CHECK_THROWS_AS(small.update(e, nan_rows, std::vector<View>{{0, 4, true}}), dial::Error);

@@ -8,6 +8,7 @@
 #include <cmath>
 #include <iostream>
 #include <limits>
+#include <string>
 #include <vector>
 
 #include "allocation_counter.hpp"
@@ -96,6 +97,15 @@ TEST_CASE("importance_weights: log-space weights and KLs equal ICRL's plain prod
     CHECK_THROWS_AS(dial::constraint::importance_weights(log_ratio, w), dial::InvalidArgument);
     CHECK(dial::constraint::check_trajectory_views(views_of({2, 3}), 5) == 2);
     CHECK_THROWS_AS(dial::constraint::check_trajectory_views(views_of({2, 3}), 6), dial::DimensionError);
+    // Lengths whose sums overflow Index: rejected at the first one beyond the batch, before any sum is formed.
+    const Index huge = std::numeric_limits<Index>::max();
+    const std::vector<dial::RolloutBuffer::View> wrapping{{0, huge, true}, {huge, huge, true}, {-2, 7, true}};
+    CHECK_THROWS_WITH(dial::constraint::check_trajectory_views(wrapping, 5),
+                      Catch::Contains("trajectory 0 begins at row 0 with length " + std::to_string(huge)) &&
+                          Catch::Contains("beyond the nominal batch of 5 rows"));
+    const std::vector<dial::RolloutBuffer::View> past_end{{0, 2, true}, {2, 4, true}};
+    CHECK_THROWS_WITH(dial::constraint::check_trajectory_views(past_end, 5),
+                      Catch::Contains("trajectory 1 begins at row 2 with length 4"));
   }
 }
 
@@ -117,6 +127,10 @@ TEST_CASE("inverse_step: weights are exactly 1 right after snapshot(), and log s
   CHECK(first.min_importance_weight == 1.0);
   CHECK_FALSE(first.early_stopped);
   CHECK(first.gradient_norm > 0.0);
+  // A view whose length would run past the batch (and whose sum with the next would overflow) is refused.
+  const Index huge = std::numeric_limits<Index>::max();
+  const std::vector<dial::RolloutBuffer::View> wrapping{{0, huge, true}, {huge, huge, true}, {-2, 802, true}};
+  CHECK_THROWS_AS(model.inverse_step(expert, nominal, wrapping, 0.5), dial::DimensionError);
 
   // Move the model so that the per-step ratio is far from 1: the plain product of 400 ratios leaves double range
   // for at least one trajectory, the log-space weights stay finite with mean 1.

@@ -157,6 +157,65 @@ enum class LearnedBudget { absolute, expert_relative, expert_quantile };
   return "unknown";
 }
 
+namespace detail {
+template <class E, class... Named>
+void require_enumerator(E value, std::string_view what, std::string_view type, Named... named) {
+  require(((value == named) || ...), what, " is not a ", type, " (one of its named values), got ",
+          static_cast<long long>(value));
+}
+}  // namespace detail
+
+/// Throw InvalidArgument unless `value` is one of its enumeration's named values (a field cast from an integer
+/// can hold any other); `what` names the field: "SafeIL constraint_input is not a ConstraintInput (one of its
+/// named values), got 7".
+inline void check_enumerator(ConstraintInput value, std::string_view what) {
+  detail::require_enumerator(value, what, "ConstraintInput", ConstraintInput::state_action,
+                             ConstraintInput::next_state, ConstraintInput::state);
+}
+inline void check_enumerator(SafetyStatistic value, std::string_view what) {
+  detail::require_enumerator(value, what, "SafetyStatistic", SafetyStatistic::normalized_discounted,
+                             SafetyStatistic::cost_return);
+}
+inline void check_enumerator(LearnedBudget value, std::string_view what) {
+  detail::require_enumerator(value, what, "LearnedBudget", LearnedBudget::absolute, LearnedBudget::expert_relative,
+                             LearnedBudget::expert_quantile);
+}
+
+/// What a transfer stage's init() takes over from an imitation stage must come from a learner on the same
+/// environment: `initial` and the stage's fresh `own` policy must have the same observation and action sizes
+/// and parameter count (DimensionError) and the same action box (InvalidArgument); `who` names the stage.
+template <class PolicyT>
+void check_initial_policy(std::string_view who, const PolicyT& initial, const PolicyT& own) {
+  require_dimension(message(who, " initial policy observations"), initial.observation_dim(), own.observation_dim());
+  require_dimension(message(who, " initial policy actions"), initial.action_dim(), own.action_dim());
+  require_dimension(message(who, " initial policy parameters"), initial.parameter_count(), own.parameter_count());
+  require(initial.action_mid() == own.action_mid() && initial.action_half() == own.action_half(), who,
+          " initial policy: its action box [", initial.action_low().transpose(), "] .. [",
+          initial.action_high().transpose(), "] is not the environment's [", own.action_low().transpose(), "] .. [",
+          own.action_high().transpose(), "]");
+}
+
+/// The observation statistics a transfer stage's init() takes over must be of `observation_dim` entries.
+template <class Statistics>
+void check_initial_statistics(std::string_view who, const Statistics& statistics, Index observation_dim) {
+  require_dimension(message(who, " initial observation statistics"), statistics.mean().size(), observation_dim);
+}
+
+/// The most expert rows one constraint or reward step draws: `draws` demonstrations (with replacement) of at
+/// most `longest` steps each, as rows of `width` values. Throws InvalidArgument when that count overflows or the
+/// rows would need more than RolloutBuffer::kMaxStorageBytes.
+[[nodiscard]] inline Index checked_expert_rows(std::string_view who, Index draws, Index longest, Index width) {
+  Index rows = 0, values = 0, bytes = 0;
+  const bool fits = !__builtin_mul_overflow(draws, longest, &rows) &&
+                    !__builtin_mul_overflow(rows, std::max<Index>(width, 1), &values) &&
+                    !__builtin_mul_overflow(values, static_cast<Index>(sizeof(double)), &bytes) &&
+                    bytes <= RolloutBuffer::kMaxStorageBytes;
+  require(fits, who, " expert_trajectories_per_step ", draws, " x the longest demonstration's ", longest,
+          " steps x ", width, " values need more than ", RolloutBuffer::kMaxStorageBytes,
+          " bytes of expert rows (or overflow a 64-bit count)");
+  return rows;
+}
+
 /// The q-quantile (linear interpolation between order statistics) of `values`, using `scratch` (grown once)
 /// so that repeated calls do not allocate. Throws InvalidArgument on an empty input, a NaN or infinite value
 /// or q outside [0, 1].

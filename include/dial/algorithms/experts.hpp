@@ -49,6 +49,7 @@ struct ExpertConfig {
             gradient_steps);
     require_non_negative("Expert budget d", budget);
     require(collector_copies > 0, "Expert collector_copies must be positive, got ", collector_copies);
+    check_enumerator(safety_statistic, "Expert safety_statistic");
     tase.validate();
     ppo.validate();
   }
@@ -150,17 +151,21 @@ class TaseExpert {
   [[nodiscard]] const ExpertConfig& config() const noexcept { return config_; }
   [[nodiscard]] const std::vector<Progress>& history() const noexcept { return history_; }
 
-  /// Episodes of `policy` in copies of `env` with true cost-return <= budget (constraint 0), as Trajectories.
-  /// Throws InvalidArgument for count < 1 or an environment without costs.
+  /// Episodes of `policy` in copies of `env` with true cost-return <= budget (constraint 0), as Trajectories;
+  /// an episode the environment has not ended after max_episode_steps() steps is cut there, as truncated (as in
+  /// RolloutCollector). Throws InvalidArgument for count < 1, max_episode_steps() < 1 or an environment
+  /// without costs.
   template <Policy P>
   static std::vector<Trajectory> rollout_demonstrations(const Env& env, const P& policy, Index count,
                                                         std::uint64_t seed, double budget, Index max_episodes) {
     require(count > 0, "rollout_demonstrations: count must be positive, got ", count);
     require(env.constraint_count() >= 1, "rollout_demonstrations needs an environment with at least one cost, got ",
             env.constraint_count(), " constraints");
+    const Index horizon = env.max_episode_steps();
+    require(horizon >= 1, "rollout_demonstrations: max_episode_steps() must be at least 1, got ", horizon);
     const Generator root(seed);
     std::vector<Trajectory> kept;
-    RolloutBuffer episode(env.observation_dim(), env.action_dim(), env.constraint_count(), env.max_episode_steps());
+    RolloutBuffer episode(env.observation_dim(), env.action_dim(), env.constraint_count(), horizon);
     Vector action = Vector::Zero(env.action_dim());
     for (Index e = 0; e < max_episodes && static_cast<Index>(kept.size()) < count; ++e) {
       Env copy = env;
@@ -170,7 +175,9 @@ class TaseExpert {
       double cost = 0.0;
       for (;;) {
         policy.act(obs, gen, action);
-        const auto s = copy.step(typename Env::Action(action));
+        auto s = copy.step(typename Env::Action(action));
+        // The environment owns the time limit; this only guards against one that forgets it.
+        if (!s.terminated && !s.truncated && episode.size() + 1 >= horizon) s.truncated = true;
         episode.push(obs, action, s);
         cost += s.cost(0);
         if (s.terminated || s.truncated) break;

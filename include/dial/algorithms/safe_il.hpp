@@ -145,6 +145,9 @@ struct SafeILConfig {
     negatives.validate();
     require(constraint_average >= 0.0 && constraint_average <= 1.0,
             "SafeIL constraint_average must lie in [0, 1], got ", constraint_average);
+    check_enumerator(constraint_input, "SafeIL constraint_input");
+    check_enumerator(safety_statistic, "SafeIL safety_statistic");
+    check_enumerator(learned_budget, "SafeIL learned_budget");
     tase.validate();
     ppo.validate();
   }
@@ -234,7 +237,8 @@ class SafeIL {
     // The draws of sample_expert_rows() vary in length with the demonstrations drawn: size the expert rows, their
     // costs and cached outputs once for the longest possible draw, so that no gradient step allocates.
     const Index m = config_.expert_trajectories_per_step;
-    const Index most_expert_rows = m == 0 ? row : m * longest;
+    const Index most_expert_rows =
+        m == 0 ? row : checked_expert_rows("SafeIL", m, longest, expert_rows_all_.cols());
     expert_row_count_ = m == 0 ? row : 0;
     if (m > 0) expert_rows_.resize(most_expert_rows, expert_rows_all_.cols());
     expert_costs_.resize(most_expert_rows);

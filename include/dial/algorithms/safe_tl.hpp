@@ -52,6 +52,9 @@ struct SafeTLConfig {
     require(expert_quantile >= 0.0 && expert_quantile < 1.0, "SafeTL expert_quantile must lie in [0, 1), got ",
             expert_quantile);
     require(collector_copies > 0, "SafeTL collector_copies must be positive, got ", collector_copies);
+    check_enumerator(constraint_input, "SafeTL constraint_input");
+    check_enumerator(safety_statistic, "SafeTL safety_statistic");
+    check_enumerator(learned_budget, "SafeTL learned_budget");
     ppo.validate();
   }
 };
@@ -109,11 +112,16 @@ class SafeTL {
     ppo.cost_budget = safety_budget(config_.safety_statistic, config_.budget, ppo.gamma, horizon);
     ppo_.emplace(env_.observation_dim(), env_.action_low(), env_.action_high(), ppo, root.split(0)(), config_.policy,
                  config_.value);
-    if (initial_policy != nullptr) {
-      require_dimension("SafeTL initial policy parameters", initial_policy->parameter_count(),
-                        ppo_->policy().parameter_count());
-      ppo_->policy() = *initial_policy;
+    try {
+      if (initial_policy != nullptr) check_initial_policy("SafeTL", *initial_policy, ppo_->policy());
+      if (initial_normalizer != nullptr) {
+        check_initial_statistics("SafeTL", *initial_normalizer, env_.observation_dim());
+      }
+    } catch (...) {
+      ppo_.reset();  // no half-initialised learner: step() asks for init() again
+      throw;
     }
+    if (initial_policy != nullptr) ppo_->policy() = *initial_policy;
     if (initial_normalizer != nullptr) ppo_->observation_normalizer() = *initial_normalizer;
     collector_.emplace(env_, config_.collector_copies, root.split(2)());
     buffer_.configure(env_.observation_dim(), env_.action_dim(), env_.constraint_count(), rows_per_epoch_);

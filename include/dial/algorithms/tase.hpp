@@ -41,6 +41,7 @@ struct TaseConfig {
     require(backtracking_steps >= 0 && backtracking_steps <= 30, "TASE backtracking_steps must lie in [0, 30], got ",
             backtracking_steps);
     for (Index d : particle_dims) require(d >= 0, "TASE particle_dims entries must be non-negative, got ", d);
+    check_enumerator(safety_statistic, "TASE safety_statistic");
   }
 };
 

@@ -112,6 +112,9 @@ Index check_views(const Views& views, Index rows, std::string_view who, std::str
                             ", expected ", expected_begin, " (views must tile the nominal rows in order)");
     require<DimensionError>(length > 0, who, what, ": trajectory ", count, " has length ", length,
                             ", expected a positive length");
+    // Checked before the sum, which a huge length would overflow (expected_begin <= rows holds throughout).
+    require<DimensionError>(length <= rows - expected_begin, who, what, ": trajectory ", count, " begins at row ",
+                            begin, " with length ", length, ", beyond the nominal batch of ", rows, " rows");
     expected_begin = begin + length;
     ++count;
   }

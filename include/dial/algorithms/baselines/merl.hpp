@@ -240,9 +240,11 @@ class RewardModel {
     require_dimension("RewardModel nominal rows (call begin_epoch on the same batch)", n, old_.size());
     Index count = 0, next = 0;
     for (const auto& view : views) {
-      require<DimensionError>(view.begin == next && view.length > 0, "RewardModel: trajectory ", count,
-                              " covers rows [", view.begin, ", ", view.begin + view.length, "), expected a "
-                              "non-empty one starting at row ", next);
+      // No begin + length before the checks: a huge length would overflow (next <= n holds throughout).
+      require<DimensionError>(view.begin == next && view.length > 0 && view.length <= n - next,
+                              "RewardModel: trajectory ", count, " starts at row ", view.begin, " with length ",
+                              view.length, ", expected a non-empty one starting at row ", next,
+                              " within the batch of ", n, " rows");
       next += view.length;
       ++count;
     }
@@ -435,6 +437,7 @@ struct MerlILConfig {
     require(expert_trajectories_per_step >= 0, "MERL expert_trajectories_per_step must be non-negative, got ",
             expert_trajectories_per_step);
     require(collector_copies > 0, "MERL collector_copies must be positive, got ", collector_copies);
+    check_enumerator(reward_input, "MERL reward_input");
     ppo.validate();
     reward.validate();
   }
@@ -457,6 +460,7 @@ struct MerlTLConfig {
             trajectories_per_epoch);
     require_non_negative("MERL TL reward_weight", reward_weight);
     require(collector_copies > 0, "MERL TL collector_copies must be positive, got ", collector_copies);
+    check_enumerator(reward_input, "MERL TL reward_input");
     ppo.validate();
   }
 };
@@ -611,7 +615,7 @@ class MerlIL {
     for (std::size_t k = 0; k < tasks_.size(); ++k) {
       Index longest = 0;
       for (const auto& d : tasks_[k]) longest = std::max(longest, d.length());
-      const Index most = m == 0 ? task_rows_[k].rows() : m * longest;
+      const Index most = m == 0 ? task_rows_[k].rows() : checked_expert_rows("MERL", m, longest, width);
       models_[k].reserve(most, forward_.rows_per_epoch, forward_.rows_per_epoch);
       most_expert_rows = std::max(most_expert_rows, most);
     }
@@ -807,11 +811,16 @@ class MerlTL {
     const Generator root(seed);
     forward_.init(env_, root, config_.trajectories_per_epoch, config_.collector_copies, config_.ppo, config_.policy,
                   config_.value);
-    if (initial_policy != nullptr) {
-      require_dimension("MERL TL initial policy parameters", initial_policy->parameter_count(),
-                        forward_.ppo->policy().parameter_count());
-      forward_.ppo->policy() = *initial_policy;
+    try {
+      if (initial_policy != nullptr) check_initial_policy("MERL TL", *initial_policy, forward_.ppo->policy());
+      if (initial_normalizer != nullptr) {
+        check_initial_statistics("MERL TL", *initial_normalizer, env_.observation_dim());
+      }
+    } catch (...) {
+      forward_.ppo.reset();  // no half-initialised learner: step() asks for init() again
+      throw;
     }
+    if (initial_policy != nullptr) forward_.ppo->policy() = *initial_policy;
     if (initial_normalizer != nullptr) forward_.ppo->observation_normalizer() = *initial_normalizer;
     environment_steps_ = 0;
     epoch_ = 0;
