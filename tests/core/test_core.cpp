@@ -286,6 +286,22 @@ TEST_CASE("RolloutBuffer rejects malformed input", "[core]") {
   auto bad_cost = s;
   bad_cost.cost = dial::CostVector::Zero(2);
   CHECK_THROWS_AS(buffer.push(Eigen::Vector2d::Zero(), act, bad_cost), dial::DimensionError);
+  // Non-finite values were stored (a NaN reward reached the learner); append() of the same trajectory threw.
+  constexpr double nan = std::numeric_limits<double>::quiet_NaN(), inf = std::numeric_limits<double>::infinity();
+  auto bad_reward = s;
+  bad_reward.reward = nan;
+  CHECK_THROWS_WITH(buffer.push(Eigen::Vector2d::Zero(), act, bad_reward),
+                    Catch::Contains("RolloutBuffer::push reward must be finite, got nan"));
+  CHECK_THROWS_WITH(buffer.push(Eigen::Vector2d(0.0, inf), act, s),
+                    Catch::Contains("RolloutBuffer::push observation must be finite, got inf at index 1"));
+  CHECK_THROWS_AS(buffer.push(Eigen::Vector2d::Zero(), Eigen::Matrix<double, 1, 1>(nan), s), dial::InvalidArgument);
+  auto bad_next = s;
+  bad_next.observation(0) = -inf;
+  CHECK_THROWS_WITH(buffer.push(Eigen::Vector2d::Zero(), act, bad_next), Catch::Contains("next observation"));
+  auto nan_cost = s;
+  nan_cost.cost(0) = nan;
+  CHECK_THROWS_WITH(buffer.push(Eigen::Vector2d::Zero(), act, nan_cost), Catch::Contains("push cost"));
+  CHECK(buffer.size() == 0);
   CHECK_THROWS_AS(dial::RolloutBuffer(0, 1, 1, 4), dial::InvalidArgument);
   CHECK_THROWS_AS(dial::RolloutBuffer(2, 1, dial::kMaxConstraints + 1, 4), dial::InvalidArgument);
   dial::Trajectory t;

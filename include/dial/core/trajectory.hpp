@@ -3,6 +3,7 @@
 #pragma once
 
 #include <algorithm>
+#include <cmath>
 #include <cstdint>
 #include <limits>
 #include <vector>
@@ -141,6 +142,8 @@ class RolloutBuffer {
   }
 
   /// Appends one transition. The episode closes automatically when `step.terminated || step.truncated`.
+  /// Throws DimensionError for a wrong size and InvalidArgument for a NaN or infinite value (as append() does
+  /// through Trajectory::validate), before anything is stored.
   template <class ObsA, class Act, class Obs>
   void push(const Eigen::MatrixBase<ObsA>& observation, const Eigen::MatrixBase<Act>& action, const Step<Obs>& step) {
     require_dimension("RolloutBuffer::push observation", observation.size(), obs_dim_);
@@ -149,6 +152,12 @@ class RolloutBuffer {
     require_dimension("RolloutBuffer::push cost", step.cost.size(), cost_dim_);
     require<DimensionError>(step.features.size() == feature_dim_, "RolloutBuffer::push features have dimension ",
                             step.features.size(), ", expected ", feature_dim_);
+    require_all_finite("RolloutBuffer::push observation", observation);
+    require_all_finite("RolloutBuffer::push action", action);
+    require_all_finite("RolloutBuffer::push next observation", step.observation);
+    require(std::isfinite(step.reward), "RolloutBuffer::push reward must be finite, got ", step.reward);
+    require_all_finite("RolloutBuffer::push cost", step.cost);
+    require_all_finite("RolloutBuffer::push features", step.features);
     if (size_ == capacity_) grow(grown_capacity(obs_dim_, act_dim_, cost_dim_, capacity_, feature_dim_));
     const Index t = size_;
     observations_.row(t) = observation.transpose();
