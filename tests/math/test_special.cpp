@@ -93,6 +93,15 @@ TEST_CASE("special: the quantile functions refuse an overflowing a + b and Boost
                     Contains("dial::math::ibeta_inv(a=9.9999999999999997e+199") &&
                         Contains("could not be computed, got") && Contains("nan"));
   CHECK_THROWS_AS(dial::math::ibeta_inv(1e200, 1e200, 0.3), dial::NumericalError);
+  // The same for I itself and the density: Boost gives I = 0 for a = b = 1e308 at x = 1/2 (it is 1/2 by
+  // symmetry) and NaN, without an error, for a = b = 1e200.
+  CHECK_THROWS_WITH(dial::math::ibeta(1e308, 1e308, 0.5), Contains("ibeta: a + b must be finite"));
+  CHECK_THROWS_AS(dial::math::ibetac(1e308, 1e308, 0.5), dial::InvalidArgument);
+  CHECK_THROWS_AS(dial::math::beta_density(1e308, 1e308, 0.5), dial::InvalidArgument);
+  CHECK_THROWS_WITH(dial::math::ibeta(1e200, 1e200, 0.5),
+                    Contains("dial::math::ibeta(a=9.9999999999999997e+199") && Contains("could not be computed"));
+  CHECK_THROWS_AS(dial::math::ibetac(1e200, 1e200, 0.5), dial::NumericalError);
+  CHECK(dial::math::ibeta(1e6, 1e6, 0.5) == Approx(0.5).epsilon(1e-12));
   // Large but ordinary shapes still work, with the complement.
   const double x = dial::math::ibeta_inv(1e6, 1e6, 0.5, &complement);
   CHECK(x == Approx(0.5).epsilon(1e-12));

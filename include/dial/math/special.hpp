@@ -90,21 +90,27 @@ double require_unit_result(double x, Describe&& describe) {
 }  // namespace detail
 
 /// Regularized incomplete beta I_x(a, b) = P(X <= x) for X ~ Beta(a, b); a, b > 0, x in [0, 1].
+/// InvalidArgument unless a + b is finite (Boost returns 0 for a = b = 1e308 at x = 1/2, where I is 1/2);
+/// NumericalError where Boost's answer is not in [0, 1] (NaN, silently, for a = b = 1e200).
 [[nodiscard]] inline double ibeta(double a, double b, double x) {
   detail::check_shape("ibeta", "a", a);
   detail::check_shape("ibeta", "b", b);
+  detail::check_sum("ibeta", a, b);
   detail::require_unit("ibeta", "x", x);
-  return detail::guarded([&] { return boost::math::ibeta(a, b, x, BoostPolicy()); },
-                         [&] { return message("dial::math::ibeta(a=", a, ", b=", b, ", x=", x, ")"); });
+  const auto describe = [&] { return message("dial::math::ibeta(a=", a, ", b=", b, ", x=", x, ")"); };
+  return detail::require_unit_result(
+      detail::guarded([&] { return boost::math::ibeta(a, b, x, BoostPolicy()); }, describe), describe);
 }
 
-/// Complement 1 - I_x(a, b) = P(X > x), accurate where it is small.
+/// Complement 1 - I_x(a, b) = P(X > x), accurate where it is small. Errors as ibeta.
 [[nodiscard]] inline double ibetac(double a, double b, double x) {
   detail::check_shape("ibetac", "a", a);
   detail::check_shape("ibetac", "b", b);
+  detail::check_sum("ibetac", a, b);
   detail::require_unit("ibetac", "x", x);
-  return detail::guarded([&] { return boost::math::ibetac(a, b, x, BoostPolicy()); },
-                         [&] { return message("dial::math::ibetac(a=", a, ", b=", b, ", x=", x, ")"); });
+  const auto describe = [&] { return message("dial::math::ibetac(a=", a, ", b=", b, ", x=", x, ")"); };
+  return detail::require_unit_result(
+      detail::guarded([&] { return boost::math::ibetac(a, b, x, BoostPolicy()); }, describe), describe);
 }
 
 /// The x in [0, 1] with I_x(a, b) = p (the p-quantile of Beta(a, b)). When `complement` is not null it receives
@@ -136,13 +142,18 @@ double require_unit_result(double x, Describe&& describe) {
   return detail::require_unit_result(x, describe);
 }
 
-/// Density of Beta(a, b) at x: x^(a-1) (1-x)^(b-1) / B(a, b) (Boost's ibeta_derivative).
+/// Density of Beta(a, b) at x: x^(a-1) (1-x)^(b-1) / B(a, b) (Boost's ibeta_derivative). InvalidArgument
+/// unless a + b is finite; NumericalError for a NaN or negative answer.
 [[nodiscard]] inline double beta_density(double a, double b, double x) {
   detail::check_shape("beta_density", "a", a);
   detail::check_shape("beta_density", "b", b);
+  detail::check_sum("beta_density", a, b);
   detail::require_unit("beta_density", "x", x);
-  return detail::guarded([&] { return boost::math::ibeta_derivative(a, b, x, BoostPolicy()); },
-                         [&] { return message("dial::math::beta_density(a=", a, ", b=", b, ", x=", x, ")"); });
+  const auto describe = [&] { return message("dial::math::beta_density(a=", a, ", b=", b, ", x=", x, ")"); };
+  const double density =
+      detail::guarded([&] { return boost::math::ibeta_derivative(a, b, x, BoostPolicy()); }, describe);
+  if (!(density >= 0.0)) throw NumericalError(message(describe(), " could not be computed, got ", density));
+  return density;
 }
 
 /// ln Gamma(x) for x > 0.
