@@ -3,6 +3,7 @@
 #include <catch2/catch.hpp>
 
 #include <cmath>
+#include <limits>
 #include <tuple>
 #include <vector>
 
@@ -407,4 +408,17 @@ TEST_CASE("clip_gradient_norm: NaN max_norm or NaN gradient raise dial errors", 
   VecD h = VecD::Constant(3, 100.0);
   CHECK(dial::nn::clip_gradient_norm(h, 0.0) == Approx(std::sqrt(3.0) * 100.0));  // <= 0 still disables
   CHECK(h(0) == 100.0);
+  // An infinite entry: refused (scaling by max_norm / inf would turn it into NaN and the rest into 0).
+  h(2) = std::numeric_limits<double>::infinity();
+  CHECK_THROWS_WITH(dial::nn::clip_gradient_norm(h, 0.5), Catch::Contains("an entry of magnitude inf"));
+  // Finite float entries whose sum of squares overflows float: the norm comes from double, and the clipped
+  // gradient keeps its direction instead of being zeroed by an infinite norm.
+  Eigen::VectorXf big(2);
+  big << 3e20f, -4e20f;
+  CHECK(dial::nn::clip_gradient_norm(big, 1.0) == Approx(5e20).epsilon(1e-6));
+  CHECK(big(0) == Approx(0.6f).epsilon(1e-5));
+  CHECK(big(1) == Approx(-0.8f).epsilon(1e-5));
+  Eigen::VectorXd huge(2);
+  huge << 3e200, 4e200;
+  CHECK(dial::nn::clip_gradient_norm(huge, 0.0) == Approx(5e200).epsilon(1e-12));
 }

@@ -108,14 +108,22 @@ class Adam {
 
 /// torch.nn.utils.clip_grad_norm_ on one flat gradient: total = ||g||_2; when max_norm / (total + 1e-6) < 1 the
 /// gradient is scaled by that factor. Returns the norm before clipping. max_norm <= 0 disables clipping.
-/// InvalidArgument when max_norm is NaN; NumericalError when the gradient holds a NaN (its norm is NaN).
+/// InvalidArgument when max_norm is NaN; NumericalError when the gradient holds a NaN or an infinite entry.
+/// Finite entries whose sum of squares overflows the scalar type (float entries of 1e20) get their norm in
+/// double, scaled by the largest magnitude, instead of an infinite one that would zero the gradient.
 template <class Derived>
 double clip_gradient_norm(const Eigen::MatrixBase<Derived>& gradient_, double max_norm) {
   auto& gradient = const_cast<Eigen::MatrixBase<Derived>&>(gradient_);
   using Scalar = typename Derived::Scalar;
   require(!std::isnan(max_norm), "clip_gradient_norm max_norm must not be NaN, got ", max_norm);
-  const double total = static_cast<double>(gradient.norm());
-  require<NumericalError>(!std::isnan(total), "clip_gradient_norm: the gradient norm is ", total,
+  double total = static_cast<double>(gradient.norm());
+  if (std::isinf(total)) {
+    const double largest = static_cast<double>(gradient.cwiseAbs().maxCoeff());
+    require<NumericalError>(std::isfinite(largest), "clip_gradient_norm: the gradient holds an entry of magnitude ",
+                            largest);
+    total = largest * (gradient.template cast<double>() / largest).norm();
+  }
+  require<NumericalError>(std::isfinite(total), "clip_gradient_norm: the gradient norm is ", total,
                           " (the gradient holds a NaN)");
   if (max_norm > 0.0) {
     const double coef = max_norm / (total + 1e-6);
