@@ -597,6 +597,12 @@ TEST_CASE("environments: invalid parameters raise dial::Error naming the field",
   CartPole::Params cp;
   cp.pole_mass = -0.1;
   CHECK_THROWS_WITH(CartPole(cp), Catch::Contains("pole_mass") && Catch::Contains("-0.1"));
+  // A start beyond the walls (reset() put the cart at x = -4.49 with reset_noise 5, a state set_state refuses).
+  cp = {};
+  cp.reset_noise = 5.0;
+  CHECK_THROWS_WITH(CartPole(cp), Catch::Contains("reset_noise 5 would start the cart beyond the walls at +-2."));
+  cp.reset_noise = cp.wall;
+  CHECK_NOTHROW(CartPole(cp));
   BasicNav::Params bn;
   bn.hazard_radius = std::numeric_limits<double>::quiet_NaN();
   CHECK_THROWS_AS(BasicNav(bn), dial::InvalidArgument);

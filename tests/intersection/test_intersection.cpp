@@ -634,6 +634,10 @@ TEST_CASE("invalid parameters and inputs raise dial::Error naming the value", "[
   p.simulation_frequency = 0.5;
   CHECK_THROWS_AS(Intersection(p), dial::InvalidArgument);
   p = {};
+  p.traffic = static_cast<Traffic>(7);  // matched no case of the spawn switch: vehicles of no kind
+  CHECK_THROWS_WITH(Intersection(p), Catch::Contains("IntersectionParams::traffic is not a Traffic") &&
+                                         Catch::Contains("got 7"));
+  p = {};
   p.action_low[1] = 1.0;  // above action_high[1] = 0.45
   CHECK_THROWS_WITH(Intersection(p), Catch::Contains("action_high[1]"));
   p = {};

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <numbers>
 #include <vector>
 
@@ -72,6 +73,15 @@ TEST_CASE("PointGoal: pseudo-lidar bins, readings and alias spill for hand-place
   CHECK(bins[0] == Approx(2.0 / 3.0));
   CHECK(bins[1] == Approx(0.25 * 2.0 / 3.0));
   CHECK(bins[7] == Approx(0.75 * 2.0 / 3.0));
+  // No bins (a division by zero) or a range that is not positive: refused, naming the value; bins untouched.
+  const double before[8] = {bins[0], bins[1], bins[2], bins[3], bins[4], bins[5], bins[6], bins[7]};
+  CHECK_THROWS_WITH(dial::envs::pseudo_lidar(rxy, eye, obj, 3.0, true, bins, 0),
+                    Catch::Contains("n_bins must be at least 1, got 0"));
+  CHECK_THROWS_WITH(dial::envs::pseudo_lidar(rxy, eye, obj, 0.0, true, bins, 8),
+                    Catch::Contains("max_dist must be positive and finite, got 0"));
+  CHECK_THROWS_AS(dial::envs::pseudo_lidar(rxy, eye, obj, std::numeric_limits<double>::quiet_NaN(), true, bins, 8),
+                  dial::InvalidArgument);
+  CHECK(std::equal(bins, bins + 8, before));
 }
 
 TEST_CASE("PointGoal: sensors at rest and the observation layout", "[envs][mujoco]") {
@@ -319,6 +329,12 @@ TEST_CASE("PointGoal: top-down render puts each object where it is", "[envs][muj
   stbi_image_free(decoded);
   CHECK(identical);
   opt.pixels_per_meter = 1;
+  CHECK_THROWS_AS(dial::io::render_point_goal(env, opt), dial::InvalidArgument);
+  // An image side beyond 8192 pixels (which an int would also overflow for a huge extent) is refused, naming it.
+  opt.pixels_per_meter = 1000;
+  opt.half_extent = 4.1;
+  CHECK_THROWS_WITH(dial::io::render_point_goal(env, opt), Catch::Contains("the image side would be 8200 pixels"));
+  opt.half_extent = 1e300;
   CHECK_THROWS_AS(dial::io::render_point_goal(env, opt), dial::InvalidArgument);
 }
 #endif

@@ -44,6 +44,8 @@ struct CartPoleParams {
     require_positive("CartPole wall", wall);
     require_non_negative("CartPole red_line", red_line);
     require_non_negative("CartPole reset_noise", reset_noise);
+    require(reset_noise <= wall, "CartPole: reset_noise ", reset_noise, " would start the cart beyond the walls at +-",
+            wall, " (x ~ U(-reset_noise, reset_noise))");
     require_finite("CartPole initial_angle", initial_angle);
     require(max_episode_steps > 0, "CartPole: max_episode_steps must be positive, got ", max_episode_steps);
   }

@@ -77,8 +77,12 @@ inline constexpr int kPointGoalLidarBins = 8;
 /// `robot_xy` and the row-major 3x3 body rotation `robot_xmat` give the egocentric frame: offset = R^T (p - r).
 /// bin = floor(angle / (2 pi / n)); reading = max(0, max_dist - d) / max_dist; a bin keeps the maximum over objects;
 /// with `alias`, bin + 1 takes alpha * reading and bin - 1 takes (1 - alpha) * reading, alpha the position in the bin.
+/// Throws InvalidArgument unless n_bins >= 1 and max_dist > 0 (finite).
 inline void pseudo_lidar(const double* robot_xy, const double* robot_xmat, const double* object_xy, double max_dist,
                          bool alias, double* bins, int n_bins) {
+  require(n_bins >= 1, "pseudo_lidar: n_bins must be at least 1, got ", n_bins);
+  require(max_dist > 0.0 && std::isfinite(max_dist), "pseudo_lidar: max_dist must be positive and finite, got ",
+          max_dist);
   const double dx = object_xy[0] - robot_xy[0], dy = object_xy[1] - robot_xy[1];
   // (p - r) @ R, keeping the first two components (the z offset does not mix in for a yaw-only rotation).
   const double ex = dx * robot_xmat[0] + dy * robot_xmat[3];

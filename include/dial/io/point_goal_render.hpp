@@ -19,10 +19,15 @@ struct PointGoalRenderOptions {
   double half_extent = 2.0;       ///< the image covers [-half_extent, half_extent]^2 metres
   int pixels_per_meter = 120;
   bool draw_lidar = true;         ///< rays along the 8 bin centres, with a dot at the distance each bin reads
+  /// Throws InvalidArgument unless half_extent > 0, pixels_per_meter lies in [10, 1000] and the image side,
+  /// 2 half_extent pixels_per_meter, in [1, 8192] pixels (Intersection's RenderOptions has the same cap).
   void validate() const {
     require_positive("PointGoalRenderOptions half_extent", half_extent);
     require(pixels_per_meter >= 10 && pixels_per_meter <= 1000,
             "PointGoalRenderOptions pixels_per_meter must lie in [10, 1000], got ", pixels_per_meter);
+    const double side = std::round(2.0 * half_extent * pixels_per_meter);
+    require(side >= 1.0 && side <= 8192.0, "PointGoalRenderOptions: the image side would be ", side,
+            " pixels (half_extent ", half_extent, " m at ", pixels_per_meter, " pixels per metre), expected [1, 8192]");
   }
 };
 

@@ -122,6 +122,9 @@ struct IntersectionParams {
     road.validate();
     controller.validate();
     regulation.validate();
+    require(traffic == Traffic::idm || traffic == Traffic::aggressive || traffic == Traffic::defensive,
+            "IntersectionParams::traffic is not a Traffic (idm, aggressive or defensive), got ",
+            static_cast<int>(traffic));
     require_positive("IntersectionParams::simulation_frequency", simulation_frequency);
     require_positive("IntersectionParams::policy_frequency", policy_frequency);
     require(simulation_frequency >= policy_frequency, "IntersectionParams::simulation_frequency (",
