@@ -3,6 +3,7 @@
 #include <catch2/catch.hpp>
 
 #include <cmath>
+#include <limits>
 
 #include "dial/rl/cross_entropy_method.hpp"
 
@@ -158,6 +159,12 @@ TEST_CASE("cross_entropy_method validates its configuration and the callback's o
   CHECK_THROWS_WITH(CrossEntropyMethod(vec({0}), vec({-1}), vec({-1}), vec({1})), Catch::Contains("-1"));
   CHECK_THROWS_AS(CrossEntropyMethod(vec({0}), vec({1}), vec({2}), vec({1})), dial::InvalidArgument);
   CHECK_THROWS_AS(CrossEntropyMethod(vec({std::nan("")}), vec({1}), vec({-1}), vec({1})), dial::InvalidArgument);
+  // An unbounded entry is fine; a box that holds no finite value is not (the mean became -inf).
+  const double inf = std::numeric_limits<double>::infinity();
+  CHECK_NOTHROW(CrossEntropyMethod(vec({0}), vec({1}), vec({-inf}), vec({inf})));
+  CHECK_THROWS_WITH(CrossEntropyMethod(vec({0}), vec({1}), vec({-inf}), vec({-inf})),
+                    Catch::Contains("bounds must hold a finite value, got [-inf, -inf] at index 0"));
+  CHECK_THROWS_AS(CrossEntropyMethod(vec({0}), vec({1}), vec({inf}), vec({inf})), dial::InvalidArgument);
   const auto nan_reward = [](const Vector&, Generator&) {
     CrossEntropyEvaluation e;
     e.reward = std::nan("");

@@ -131,6 +131,10 @@ class CrossEntropyMethod {
       require(!std::isnan(lower(i)) && !std::isnan(upper(i)) && lower(i) <= upper(i),
               "cross_entropy_method bounds must satisfy lower <= upper, got [", lower(i), ", ", upper(i),
               "] at index ", i);
+      // Infinite bounds leave an entry unbounded, but [-inf, -inf] or [inf, inf] holds no finite value.
+      constexpr double inf = std::numeric_limits<double>::infinity();
+      require(lower(i) < inf && upper(i) > -inf, "cross_entropy_method bounds must hold a finite value, got [",
+              lower(i), ", ", upper(i), "] at index ", i);
     }
     candidates_.resize(config.samples, d);
     evaluations_.resize(static_cast<std::size_t>(config.samples));
