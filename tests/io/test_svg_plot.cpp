@@ -85,6 +85,11 @@ TEST_CASE("nice steps and linear ticks follow the 1-2-5 series", "[io]") {
   CHECK_THROWS_AS(io::linear_ticks(2.0, 1.0), dial::InvalidArgument);
   CHECK_THROWS_AS(io::linear_ticks(kNaN, 1.0), dial::InvalidArgument);
   CHECK_THROWS_AS(io::linear_ticks(0.0, 1.0, 0), dial::InvalidArgument);
+  // A range far narrower than its magnitude in many intervals: the tick indices would pass 2^52, where k + 1 is
+  // k (the loop would never end); and more ticks than an axis holds.
+  CHECK_THROWS_WITH(io::linear_ticks(1.0, 1.0 + 2e-12, 100000), Catch::Contains("too narrow a range"));
+  CHECK_THROWS_AS(io::linear_ticks(0.0, 1.0, 20000), dial::InvalidArgument);
+  CHECK(io::linear_ticks(0.0, 1.0, 5000).ticks.size() == 5001);
 }
 
 TEST_CASE("logarithmic ticks are decades, thinned beyond eight", "[io]") {
@@ -139,6 +144,11 @@ TEST_CASE("tick labels carry the decimals the step needs and k / M on large axes
   CHECK(io::tick_label(0.01, 1.0, 1.0, true) == "0.01");
   CHECK(io::tick_label(100.0, 1.0, 1.0, true) == "100");
   CHECK(io::tick_label(1e6, 1.0, 1.0, true) == "1e6");
+  // A step or a logarithmic tick without a finite logarithm: refused (the decimals would come from +-inf).
+  CHECK_THROWS_WITH(io::tick_label(1.0, 0.0, 1.0), Catch::Contains("step must be positive and finite, got 0"));
+  CHECK_THROWS_AS(io::tick_label(1.0, kNaN, 1.0), dial::InvalidArgument);
+  CHECK_THROWS_AS(io::tick_label(1.0, -0.5, 1.0), dial::InvalidArgument);
+  CHECK_THROWS_WITH(io::tick_label(0.0, 1.0, 1.0, true), Catch::Contains("logarithmic tick must be positive"));
 }
 
 TEST_CASE("svg_plot maps data to pixels on the documented geometry", "[io]") {

@@ -81,9 +81,14 @@ struct AxisTicks {
   return nice * decade;
 }
 
+/// The most ticks linear_ticks gives an axis.
+inline constexpr double kMaxTicks = 10000.0;
+
 /// Linear ticks for [lo, hi] with about `target` intervals: with `widen`, the range grows to the ticks around
 /// it (lo and hi become ticks); without, it stays and only the ticks inside it are kept. A zero-width range is
-/// widened around its value either way.
+/// widened around its value either way. Throws InvalidArgument for non-finite bounds, lo > hi, target < 1, or
+/// ticks that would number more than kMaxTicks or not be distinct (a range narrower than about 1e-15 of its
+/// magnitude, in many intervals).
 [[nodiscard]] inline AxisTicks linear_ticks(double lo, double hi, int target = 5, bool widen = true) {
   require(std::isfinite(lo) && std::isfinite(hi), "linear_ticks: bounds must be finite, got ", lo, " and ", hi);
   require(lo <= hi, "linear_ticks: lo must not exceed hi, got ", lo, " > ", hi);
@@ -97,6 +102,13 @@ struct AxisTicks {
   axis.step = nice_step((hi - lo) / target);
   const double first = std::floor(lo / axis.step + 1e-9);
   const double last = std::ceil(hi / axis.step - 1e-9);
+  // Tick k is k * step for whole k: beyond 2^52 consecutive k are no longer distinct doubles (a range far
+  // narrower than its magnitude, asked for many ticks), and a count beyond kMaxTicks is no axis.
+  constexpr double kWholeLimit = 0x1.0p52;
+  require(std::abs(first) <= kWholeLimit && std::abs(last) <= kWholeLimit && last - first <= kMaxTicks,
+          "linear_ticks: [", lo, ", ", hi, "] in about ", target, " intervals needs ticks k * ", axis.step,
+          " for k in [", first, ", ", last, "]: more than ", kMaxTicks,
+          " ticks, or too narrow a range for its magnitude");
   axis.lo = widen ? first * axis.step : lo;
   axis.hi = widen ? last * axis.step : hi;
   const double tol = 1e-9 * axis.step;
@@ -140,10 +152,13 @@ struct AxisTicks {
 
 /// A tick label: `value` with as many decimals as `step` needs, "k" / "M" for multiples of 10^3 / 10^6 when the
 /// axis reaches 10^4 (10^7 for "M"; zero stays "0"), and powers of ten as "1e-5" outside [1e-3, 1e4] on a
-/// logarithmic axis.
+/// logarithmic axis. Throws InvalidArgument for a step that is not positive and finite (linear axis) or a
+/// value that is not (logarithmic axis).
 [[nodiscard]] inline std::string tick_label(double value, double step, double axis_max_abs, bool logarithmic = false) {
   char buffer[64];
   if (logarithmic) {
+    require(std::isfinite(value) && value > 0.0, "tick_label: a logarithmic tick must be positive and finite, got ",
+            value);
     const double e = std::round(std::log10(value));
     if (e < -3.0 || e > 4.0) {
       std::snprintf(buffer, sizeof buffer, "1e%d", static_cast<int>(e));
@@ -152,6 +167,7 @@ struct AxisTicks {
     }
     return buffer;
   }
+  require(std::isfinite(step) && step > 0.0, "tick_label: step must be positive and finite, got ", step);
   double scale = 1.0;
   const char* suffix = "";
   if (axis_max_abs >= 1e7 && step >= 1e5) {
