@@ -383,13 +383,18 @@ TEST_CASE("ppo-lagrangian: a rejected batch leaves the learner usable, empty bat
   RolloutBuffer empty(1, 1, 1, 8);
   CHECK_THROWS_AS(ppo.run_epochs(empty, 0.0, nullptr, stats), dial::InvalidArgument);
 
-  for (double bad : {std::nan(""), 1e200}) {
+  // Observations the normaliser cannot take (1e200 overflows its statistics) are refused by the update; a NaN one
+  // no longer reaches it, as the buffer refuses it at push.
+  {
     RolloutBuffer b(1, 1, 1, 8);
-    push(b, bad, 0.0, false, false);
-    push(b, -bad, 0.0, false, true);
+    push(b, 1e200, 0.0, false, false);
+    push(b, -1e200, 0.0, false, true);
     const Vector z = Vector::Zero(2);
     CHECK_THROWS_AS(ppo.update(b, z, z), dial::Error);
     CHECK(ppo.observation_normalizer().count() == 0.0);
+    RolloutBuffer c(1, 1, 1, 8);
+    CHECK_THROWS_AS(push(c, std::nan(""), 0.0, false, false), dial::InvalidArgument);
+    CHECK(c.size() == 0);
   }
   const RolloutBuffer good = three_trajectories();
   const Vector z = Vector::Zero(7);
