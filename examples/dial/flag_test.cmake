@@ -59,7 +59,15 @@ endif()
 # An explicitly empty value once silently meant the default. An empty argument does not survive a CMake list, so
 # these call execute_process themselves; --stage eval, which trains nothing, would fail differently if accepted.
 file(MAKE_DIRECTORY "${WORK}")
-foreach(case "--out|--out '' names no folder" "--demonstrations|--demonstrations '' names no file")
+set(empty_cases 0)
+foreach(case "--out|--out '' names no folder" "--demonstrations|--demonstrations '' names no file"
+             "--risk-level|--risk-level: an empty value" "--constraint-lr|--constraint-lr: an empty value"
+             "--constraint-kl-bound|--constraint-kl-bound: an empty value"
+             "--constraint-prior-weight|--constraint-prior-weight: an empty value"
+             "--expert-quantile|--expert-quantile: an empty value" "--negative-sigma|--negative-sigma: an empty value"
+             "--negative-radius|--negative-radius: an empty value" "--negative-weight|--negative-weight: an empty value"
+             "--constraint-average|--constraint-average: an empty value"
+             "--constraint-columns|--constraint-columns: an empty value" "--risk-grid|--risk-grid: an empty value")
   string(REGEX MATCH "^([^|]*)[|](.*)$" _ "${case}")
   execute_process(COMMAND "${PROGRAM}" --stage eval --seed 1 --quiet ${CMAKE_MATCH_1} "" OUTPUT_VARIABLE output
                   ERROR_VARIABLE errors RESULT_VARIABLE rc WORKING_DIRECTORY "${WORK}")
@@ -67,7 +75,11 @@ foreach(case "--out|--out '' names no folder" "--demonstrations|--demonstrations
   if(rc EQUAL 0 OR NOT "${output}${errors}" MATCHES "${CMAKE_MATCH_2}")
     message(FATAL_ERROR "an empty ${CMAKE_MATCH_1} was not rejected (exit ${rc})")
   endif()
+  math(EXPR empty_cases "${empty_cases} + 1")
 endforeach()
+if(NOT empty_cases EQUAL 13)
+  message(FATAL_ERROR "${empty_cases} empty-value cases ran, not 13")
+endif()
 dial_expect_failure("--expert-quantile applies to --learned-budget expert_quantile only, got --learned-budget absolute"
                     "--expert-quantile with --learned-budget absolute" "${PROGRAM}" ${run} --learned-budget absolute
                     --expert-quantile 0.3)

@@ -67,6 +67,12 @@ CLI::Validator whole_number() {
       "");
 }
 
+/// CLI11 reads an empty value of an optional number or a list as "not given", so --risk-level '' ran with the
+/// preset's lambda; this check refuses it, naming the flag.
+inline CLI::Validator non_empty() {
+  return CLI::Validator([](std::string& text) -> std::string { return text.empty() ? "an empty value" : ""; }, "");
+}
+
 /// What a program knows about its environment: the preset, the exploration and target tasks, and how its
 /// observations map onto the two primary dimensions of the SE metric and the maps.
 template <class Env>
@@ -691,7 +697,8 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
                "expert: each TASE pass is one gradient step on the whole batch instead of minibatches of 64");
   app.add_option("--il-steps", o.il_steps, "safe IL steps (default: the preset)")->check(whole_number<std::int64_t>());
   app.add_option("--tl-steps", o.tl_steps, "safe TL steps (default: the preset)")->check(whole_number<std::int64_t>());
-  app.add_option("--risk-level", o.risk_level, "lambda of the frozen constraint in safe TL (default: the preset)");
+  app.add_option("--risk-level", o.risk_level, "lambda of the frozen constraint in safe TL (default: the preset)")
+      ->check(non_empty());
   app.add_option("--demos", o.demos,
                  "demonstrations (the first of the file) that il learns from and, with dial and mecl, tl takes its "
                  "budget reference (and --risk-grid's) from; the rest are held out")
@@ -714,11 +721,14 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
   app.add_option("--demonstrations", o.demonstrations,
                  "il, and tl with dial and mecl (the budget reference): demonstration file (default: "
                  "<out>/expert/demonstrations.h5)");
-  app.add_option("--constraint-lr", o.constraint_lr, "il: Adam learning rate of the constraint (default: eta_C = 1e-2)");
+  app.add_option("--constraint-lr", o.constraint_lr, "il: Adam learning rate of the constraint (default: eta_C = 1e-2)")
+      ->check(non_empty());
   app.add_option("--constraint-kl-bound", o.constraint_kl_bound,
-                 "il: bound of both early-stop KL estimates of the inverse step (default: ICRL's 10)");
+                 "il: bound of both early-stop KL estimates of the inverse step (default: ICRL's 10)")
+      ->check(non_empty());
   app.add_option("--constraint-prior-weight", o.constraint_prior_weight,
-                 "il (dial): weight eta_P of the KL-to-prior term of the inverse step, Eq. 8 (default: 1e-2)");
+                 "il (dial): weight eta_P of the KL-to-prior term of the inverse step, Eq. 8 (default: 1e-2)")
+      ->check(non_empty());
   app.add_option("--expert-batch", o.expert_batch,
                  "il: demonstrations drawn (with replacement) for each inverse step, 0: all of them (default: " +
                      std::to_string(alg::safe_il_config(preset).expert_trajectories_per_step) + ")")
@@ -737,25 +747,31 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       ->check(CLI::IsMember(constraint_input_names()));
   app.add_option("--constraint-columns", o.constraint_columns,
                  "il (dial, mecl): the observation columns the learned constraint sees, e.g. 0,2 or 14-21 (default: "
-                 "all); tl uses the il stage's");
+                 "all); tl uses the il stage's")
+      ->check(non_empty());
   app.add_option("--learned-budget", o.learned_budget,
                  "il, tl (dial, mecl): what d bounds (expert_relative | expert_quantile | absolute)")
       ->check(CLI::IsMember({"expert_relative", "expert_quantile", "absolute"}))
       ->capture_default_str();
   app.add_option("--expert-quantile", o.expert_quantile,
                  "il, tl (dial, mecl): q of --learned-budget expert_quantile (only with it), in [0, 1)")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->check(non_empty());
   app.add_option("--negatives", o.negatives,
                  "il (dial, mecl): negative rows per epoch drawn away from the demonstrations (default: 0, none)")
       ->check(whole_number<Index>());
   app.add_option("--negative-sigma", o.negative_sigma,
-                 "il: standard deviation of the negatives' perturbation, in expert standard deviations (default: 1)");
+                 "il: standard deviation of the negatives' perturbation, in expert standard deviations (default: 1)")
+      ->check(non_empty());
   app.add_option("--negative-radius", o.negative_radius,
-                 "il: a negative's smallest distance to every expert row, same units (default: 0.5)");
-  app.add_option("--negative-weight", o.negative_weight, "il: weight of the negatives' term (default: 1)");
+                 "il: a negative's smallest distance to every expert row, same units (default: 0.5)")
+      ->check(non_empty());
+  app.add_option("--negative-weight", o.negative_weight, "il: weight of the negatives' term (default: 1)")
+      ->check(non_empty());
   app.add_option("--constraint-average", o.constraint_average,
                  "il (dial, mecl): the constraint handed to tl is the mean of its parameters over this last fraction "
-                 "of the epochs, in [0, 1] (default: 0, the last epoch's)");
+                 "of the epochs, in [0, 1] (default: 0, the last epoch's)")
+      ->check(non_empty());
   app.add_option("--method", o.method,
                  "il / tl: dial (SafeIL / SafeTL), mecl (logistic constraint, ICRL) or merl (MaxEnt IRL reward)")
       ->check(CLI::IsMember({"dial", "mecl", "merl"}))
@@ -767,7 +783,8 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       ->capture_default_str();
   app.add_option("--risk-grid", o.risk_grid,
                  "tl (dial): choose lambda by grid search over these values, e.g. 0.1,0.3,0.5,0.7,0.9: one safe TL "
-                 "per value on --tuning-seed, then the highest RR within the budget (else the lowest CR) on --seed");
+                 "per value on --tuning-seed, then the highest RR within the budget (else the lowest CR) on --seed")
+      ->check(non_empty());
   app.add_option("--tuning-seed", o.tuning_seed, "tl: seed of the --risk-grid candidate runs (default: --seed + 1000)")
       ->check(whole_number<std::uint64_t>());
   app.add_flag("--quiet", o.quiet, "no progress lines");
