@@ -60,6 +60,7 @@ Action uniform_action(dial::Generator& gen) {
 int main(int argc, char** argv) try {
   int episodes = 20;
   std::uint64_t seed = 0;
+  dial_examples::SeenFlags seen;
   for (int i = 1; i < argc; ++i) {
     const std::string arg = argv[i];
     if (arg == "--help" || arg == "-h") {
@@ -68,6 +69,8 @@ int main(int argc, char** argv) try {
                   "hand-written controller, and prints mean +- std of the reward return RR and cost return CR.\n");
       return 0;
     }
+    dial_examples::require_known_flag(arg, {"--episodes", "--seed"});
+    seen.add(arg);
     if (i + 1 >= argc) throw dial::InvalidArgument(dial::message(arg, " needs a value"));
     if (arg == "--episodes") {
       episodes = dial_examples::parse_number<int>("--episodes", argv[++i]);

@@ -15,6 +15,9 @@ foreach(case "--episodes|4294967297|--episodes: '4294967297' is not a whole numb
 endforeach()
 dial_expect_failure("unknown flag '--episode'" "an unknown flag" "${PROGRAM}" --episode 2)
 dial_expect_failure("--seed needs a value" "a flag without its value" "${PROGRAM}" --seed)
+# An unknown flag at the end of the line was reported as missing its value; a repeated flag's last value won.
+dial_expect_failure("unknown flag '--bogus'" "an unknown last flag" "${PROGRAM}" --bogus)
+dial_expect_failure("--episodes is given twice" "a repeated flag" "${PROGRAM}" --episodes 1 --episodes 2)
 
 # A seed above INT_MAX (once refused) and above 2^32 is taken as given.
 dial_expect_success(output "a small run" "${PROGRAM}" --episodes 2 --seed 18446744073709551615)

@@ -15,6 +15,7 @@
 #define DIAL_INTERSECTION_WRITE_HDF5 1
 #endif
 
+#include <algorithm>
 #include <chrono>
 #include <ctime>
 #include <cmath>
@@ -22,8 +23,10 @@
 #include <cstdlib>
 #include <cstring>
 #include <filesystem>
+#include <iterator>
 #include <limits>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "../make_directories.hpp"
@@ -78,9 +81,21 @@ long parse_long(const char* flag, const char* value, long min, long max = std::n
 
 Options parse(int argc, char** argv) {
   Options o;
+  dial_examples::SeenFlags seen;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--help" || a == "-h") usage(argv[0], 0);
+    if (a != "--grid" && a != "--exact-overlap" && a != "--crashes") {
+      // Checked before the value is taken: an unknown flag at the end of the line is not "missing a value".
+      static constexpr std::string_view kValueFlags[] = {
+          "--experts", "--seed",       "--trajectories", "--eval-episodes", "--demos", "--samples", "--elites",
+          "--iterations", "--out", "--episode-constraint", "--benchmark", "--box", "--goal"};
+      if (std::find(std::begin(kValueFlags), std::end(kValueFlags), a) == std::end(kValueFlags)) {
+        std::fprintf(stderr, "%s: unknown option %s\n", argv[0], a.c_str());
+        usage(argv[0], 2);
+      }
+    }
+    seen.add(a);
     if (a == "--grid") {
       o.grid = true;
       continue;

@@ -12,6 +12,10 @@ dial_expect_failure("--samples: expected an integer in \\[1, 2147483647\\], got 
 dial_expect_failure("--seed: '-1' is not a whole number" "--seed -1" "${PROGRAM}" --seed -1)
 dial_expect_failure("--seed: '18446744073709551616' is not a whole number" "--seed 2^64" "${PROGRAM}"
                     --seed 18446744073709551616)
+# An unknown flag at the end of the line was reported as missing its value; a repeated flag's last value won.
+dial_expect_failure("unknown option --bogus" "an unknown last flag" "${PROGRAM}" --bogus)
+dial_expect_failure("--samples is given twice" "--samples twice" "${PROGRAM}" --samples 2 --samples 3)
+dial_expect_failure("--grid is given twice" "--grid twice" "${PROGRAM}" --grid --grid)
 file(MAKE_DIRECTORY "${WORK}")
 file(WRITE "${WORK}/a-file" "")
 dial_expect_failure("cannot create the output folder '[^']*a-file/out'" "an --out under a file" "${PROGRAM}"

@@ -120,12 +120,16 @@ int main(int argc, char** argv) try {
   dial::io::PlotOptions options;
   std::vector<Curve> curves;
   std::vector<PanelSpec> specs;
+  dial_examples::SeenFlags seen{"--curve", "--panel"};
   for (int i = 1; i < argc; ++i) {
     const std::string arg = argv[i];
     if (arg == "--help" || arg == "-h") {
       std::fputs(kUsage, stdout);
       return 0;
     }
+    dial_examples::require_known_flag(arg, {"--out", "--curve", "--panel", "--x", "--x-label", "--title", "--columns",
+                                            "--width", "--height"});
+    seen.add(arg);
     if (i + 1 >= argc) throw dial::InvalidArgument(dial::message(arg, " needs a value (see --help)"));
     const std::string value = argv[++i];
     if (arg == "--out") {

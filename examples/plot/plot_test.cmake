@@ -67,6 +67,8 @@ dial_expect_failure("--columns must be at least 1, got 0" "--columns 0" "${PROGR
                     --panel "y=cost_return")
 dial_expect_failure("--width must be at least 160 pixels, got 159" "--width 159" "${PROGRAM}" ${base} --width 159
                     --panel "y=cost_return")
+dial_expect_failure("unknown flag '--bogus'" "an unknown last flag" "${PROGRAM}" ${base} --bogus)
+dial_expect_failure("--width is given twice" "--width twice" "${PROGRAM}" ${base} --width 400 --width 500)
 dial_expect_failure("--height must be at least 120 pixels, got 0" "--height 0" "${PROGRAM}" ${base} --height 0
                     --panel "y=cost_return")
 if(EXISTS "${WORK}/bad.svg")

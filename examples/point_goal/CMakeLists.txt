@@ -25,4 +25,12 @@ if(TARGET dial-point-goal-render AND DIAL_BUILD_TESTS)
            COMMAND dial-point-goal-render --seed 1 --steps 2000 --out ${CMAKE_CURRENT_BINARY_DIR}/render-test.png)
   set_tests_properties("point_goal: render reports the steps taken" PROPERTIES LABELS "mujoco" TIMEOUT 60
                        PASS_REGULAR_EXPRESSION "seed 1, 500 steps \\(the episode ended there; --steps 2000 asked")
+  # A repeated flag (its last value once won) and an unknown last flag (once "needs a value") are refused.
+  add_test(NAME "point_goal: render refuses a repeated flag"
+           COMMAND dial-point-goal-render --steps 1 --steps 2 --out ${CMAKE_CURRENT_BINARY_DIR}/render-twice.png)
+  set_tests_properties("point_goal: render refuses a repeated flag" PROPERTIES LABELS "mujoco" TIMEOUT 60
+                       PASS_REGULAR_EXPRESSION "--steps is given twice")
+  add_test(NAME "point_goal: render names an unknown last flag" COMMAND dial-point-goal-render --bogus)
+  set_tests_properties("point_goal: render names an unknown last flag" PROPERTIES LABELS "mujoco" TIMEOUT 60
+                       FAIL_REGULAR_EXPRESSION "needs a value" PASS_REGULAR_EXPRESSION "unknown flag '--bogus'")
 endif()

@@ -13,12 +13,15 @@ int main(int argc, char** argv) try {
   std::uint64_t seed = 0;
   int steps = 0;
   std::string out = "point_goal.png";
+  dial_examples::SeenFlags seen;
   for (int i = 1; i < argc; ++i) {
     const std::string arg = argv[i];
     if (arg == "--help" || arg == "-h") {
       std::printf("usage: dial-point-goal-render [--seed S] [--steps N (random actions before drawing)] [--out FILE]\n");
       return 0;
     }
+    dial_examples::require_known_flag(arg, {"--seed", "--steps", "--out"});
+    seen.add(arg);
     if (i + 1 >= argc) throw dial::InvalidArgument(dial::message(arg, " needs a value"));
     const std::string value = argv[++i];
     if (arg == "--seed") {
@@ -28,6 +31,7 @@ int main(int argc, char** argv) try {
       dial::require(steps >= 0, "--steps must be non-negative, got ", steps);
     } else if (arg == "--out") {
       out = value;
+      dial::require(!out.empty(), "--out '' names no file");
     } else {
       throw dial::InvalidArgument(dial::message("unknown flag '", arg, "' (see --help)"));
     }

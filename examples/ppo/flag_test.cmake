@@ -30,9 +30,25 @@ set(cases
     "--shaping|-1|--shaping must be non-negative and finite, got -1")
 foreach(case IN LISTS cases)
   string(REGEX MATCH "^([^|]*)[|]([^|]*)[|](.*)$" _ "${case}")
-  expect_rejected_before_training("${CMAKE_MATCH_3}" "${CMAKE_MATCH_1} ${CMAKE_MATCH_2}" "${PROGRAM}" --steps 4000
+  set(steps --steps 4000)
+  if(CMAKE_MATCH_1 STREQUAL "--steps")
+    set(steps)  # a flag is given once
+  endif()
+  expect_rejected_before_training("${CMAKE_MATCH_3}" "${CMAKE_MATCH_1} ${CMAKE_MATCH_2}" "${PROGRAM}" ${steps}
                                   ${CMAKE_MATCH_1} ${CMAKE_MATCH_2})
 endforeach()
+
+# A flag given twice, or the two settings of one switch together: once the last one won silently.
+expect_rejected_before_training("--steps is given twice" "--steps twice" "${PROGRAM}" --steps 4000 --steps 300)
+expect_rejected_before_training("--kl-per-minibatch and --kl-per-epoch exclude each other"
+                                "--kl-per-minibatch with --kl-per-epoch" "${PROGRAM}" --steps 4000 --kl-per-minibatch
+                                --kl-per-epoch)
+# An empty --save wrote no policy and exited 0. (An empty argument does not survive a CMake list.)
+execute_process(COMMAND "${PROGRAM}" --steps 4000 --save "" OUTPUT_VARIABLE output ERROR_VARIABLE errors
+                RESULT_VARIABLE rc)
+if(rc EQUAL 0 OR NOT "${output}${errors}" MATCHES "--save '' names no file prefix")
+  message(FATAL_ERROR "an empty --save was not rejected (exit ${rc}):\n${output}${errors}")
+endif()
 
 # A flag of the other environment (CartPole is the default --env): once misapplied (--shaping on the cart's state,
 # printed as energy shaping) or ignored (--raw-angle with MountainCar).

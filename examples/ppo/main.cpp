@@ -8,6 +8,7 @@
 #include <cstring>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <utility>
 #include <vector>
 
@@ -81,8 +82,17 @@ void usage() {
 }
 
 bool parse(int argc, char** argv, Options& o) {
+  dial_examples::SeenFlags seen;
+  bool kl_mode_given = false;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
+    if (a == "--kl-per-minibatch" || a == "--kl-per-epoch") {
+      // One switch: given together (or twice), the last one used to win silently.
+      dial::require(!kl_mode_given, "--kl-per-minibatch and --kl-per-epoch exclude each other, and each is given once");
+      kl_mode_given = true;
+    } else {
+      seen.add(a);
+    }
     auto next = [&]() -> std::string {
       if (i + 1 >= argc) throw dial::InvalidArgument("missing value after " + a);
       return argv[++i];
@@ -109,7 +119,10 @@ bool parse(int argc, char** argv, Options& o) {
     else if (a == "--kappa-damping") o.kappa_damping = real();
     else if (a == "--raw-angle") o.angle_features = false;
     else if (a == "--double") o.use_double = true;
-    else if (a == "--save") o.save_prefix = next();
+    else if (a == "--save") {
+      o.save_prefix = next();
+      dial::require(!o.save_prefix.empty(), "--save '' names no file prefix");
+    }
     else if (a == "--log-every") o.log_every = whole();
     else if (a == "--help" || a == "-h") {
       usage();
