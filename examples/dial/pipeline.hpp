@@ -43,6 +43,7 @@
 #include "dial/io/png.hpp"
 #endif
 
+#include "../cli_checks.hpp"
 #include "../make_directories.hpp"
 #include "../parse_number.hpp"
 
@@ -52,26 +53,6 @@ using dial::Index;
 using dial::Vector;
 namespace alg = dial::algorithms;
 namespace fs = std::filesystem;
-
-/// A CLI11 check of an integer flag's text: the whole of it reads as a T (read_number: no sign on an unsigned
-/// type, nothing after the digits, within T's range). CLI11 itself wraps "-1" to 2^64 - 1 for an unsigned
-/// option and saturates a 64-bit value that overflows; this check rejects both, naming the flag and the text.
-template <class T>
-CLI::Validator whole_number() {
-  return CLI::Validator(
-      [](std::string& text) -> std::string {
-        if (read_number<T>(text)) return {};
-        return "'" + text + "' is not a whole number in [" + std::to_string(std::numeric_limits<T>::min()) + ", " +
-               std::to_string(std::numeric_limits<T>::max()) + "]";
-      },
-      "");
-}
-
-/// CLI11 reads an empty value of an optional number or a list as "not given", so --risk-level '' ran with the
-/// preset's lambda; this check refuses it, naming the flag.
-inline CLI::Validator non_empty() {
-  return CLI::Validator([](std::string& text) -> std::string { return text.empty() ? "an empty value" : ""; }, "");
-}
 
 /// What a program knows about its environment: the preset, the exploration and target tasks, and how its
 /// observations map onto the two primary dimensions of the SE metric and the maps.

@@ -46,6 +46,7 @@
 #include "dial/io/png.hpp"
 #endif
 
+#include "../cli_checks.hpp"
 #include "../make_directories.hpp"
 #include "../parse_number.hpp"
 #include "json_reader.hpp"
@@ -1069,26 +1070,37 @@ int main(int argc, char** argv) {
   app.add_option("--seeds", o.seeds, "seeds: a list and/or ranges, e.g. 1-5 or 1,2,7")->capture_default_str();
   app.add_option("--demos", o.demos, "numbers of demonstrations for safe IL (Table 1)")
       ->delimiter(',')
+      ->check(dial_examples::whole_number<int>())
       ->capture_default_str();
   app.add_option("--tl-demos", o.tl_demos, "the IL (by its number of demonstrations) that safe TL starts from")
+      ->check(dial_examples::whole_number<int>())
       ->capture_default_str();
   app.add_option("--steps-scale", o.steps_scale,
                  "multiplies every stage's step count (smoke runs; at least one epoch runs); 1: the paper's")
+      ->check(dial_examples::non_empty())
       ->capture_default_str();
-  app.add_option("--eval-episodes", o.eval_episodes, "evaluation episodes per policy")->capture_default_str();
-  const CLI::Option* jobs_flag = app.add_option("-j,--jobs", o.jobs, "parallel jobs (default: the hardware threads)");
+  app.add_option("--eval-episodes", o.eval_episodes, "evaluation episodes per policy")
+      ->check(dial_examples::whole_number<int>())
+      ->capture_default_str();
+  const CLI::Option* jobs_flag = app.add_option("-j,--jobs", o.jobs, "parallel jobs (default: the hardware threads)")
+                                     ->check(dial_examples::whole_number<int>());
   app.add_option("--out", o.out, "output folder")->capture_default_str();
   app.add_option("--bin-dir", o.bin_dir, "folder of dial-mountain-car, dial-cart-pole, dial-basic-nav "
-                                         "(default: next to this program, or ../dial)");
+                                         "(default: next to this program, or ../dial)")
+      ->check(dial_examples::non_empty());
   app.add_option("--write-results", o.write_results,
                  "also write the tables into FILE, between <!-- dial-reproduce:begin --> and "
-                 "<!-- dial-reproduce:end -->");
-  app.add_flag("--dry-run", o.dry_run, "print the jobs (and which are finished) and exit");
-  app.add_flag("--tables-only", o.tables_only, "run nothing: aggregate the finished jobs into the tables");
+                 "<!-- dial-reproduce:end -->")
+      ->check(dial_examples::non_empty());
+  CLI::Option* dry_run_flag = app.add_flag("--dry-run", o.dry_run, "print the jobs (and which are finished) and exit");
+  app.add_flag("--tables-only", o.tables_only,
+               "run nothing: aggregate the finished jobs into the tables (at least one must be finished)")
+      ->excludes(dry_run_flag);
   app.add_flag("--figures", o.figures,
                "first seed: DIAL safe TL also at lambda 0.1 and 0.9, training-batch snapshots, and the Fig. 9 / "
                "Fig. 12 PNG panels (needs all three methods and stb)");
-  app.add_option("--figures-dir", o.figures_dir, "folder of the --figures PNGs (default: <out>/figures)");
+  app.add_option("--figures-dir", o.figures_dir, "folder of the --figures PNGs (default: <out>/figures)")
+      ->check(dial_examples::non_empty());
   app.add_flag("--keep-other-builds", o.keep_other_builds,
                "accept jobs finished with the same command by another build of the programs (by default a done "
                "marker must name the current program file's fingerprint; markers without one count as another build)");
@@ -1185,6 +1197,10 @@ int main(int argc, char** argv) {
                   jobs.size(), resumed, jobs.size() - resumed, stale, other_build, after_rerun);
       return 0;
     }
+    // Nothing finished: the tables would hold only "-" cells, and the exit status would say it worked.
+    dial::require(!o.tables_only || resumed > 0, "--tables-only: none of the ", jobs.size(), " jobs in '",
+                  out.string(), "' is finished for these flags and this build of the programs (", stale,
+                  " finished with other flags, ", other_build, " by another build); nothing to aggregate");
     int failures = 0;
     double run_seconds = 0.0;
     if (!o.tables_only) {

@@ -205,3 +205,28 @@ execute_process(COMMAND "${REPRODUCE}" --out "" --dry-run OUTPUT_VARIABLE output
 if(rc EQUAL 0 OR NOT "${output}${errors}" MATCHES "--out: the output folder must not be empty")
   message(FATAL_ERROR "an empty --out was not rejected naming the flag (exit ${rc}):\n${output}${errors}")
 endif()
+
+# 8. An empty value is refused naming the flag (CLI11 read --demos '' as 0 and --bin-dir '' as "not given"), and
+#    --tables-only refuses --dry-run and a folder with no finished job (it wrote a table of "-" cells, exit 0),
+#    leaving no folder behind.
+#    (An empty argument does not survive a CMake list: execute_process is called with it directly.)
+set(empty_cases 0)
+foreach(flag --demos --tl-demos --steps-scale --eval-episodes --jobs --bin-dir --write-results --figures-dir)
+  execute_process(COMMAND "${REPRODUCE}" --envs mountain-car ${flag} "" --dry-run OUTPUT_VARIABLE output
+                  ERROR_VARIABLE errors RESULT_VARIABLE rc)
+  if(rc EQUAL 0 OR NOT "${output}${errors}" MATCHES "${flag}: (an empty value|'' is not a whole number)")
+    message(FATAL_ERROR "an empty ${flag} was not rejected naming the flag (exit ${rc}):\n${output}${errors}")
+  endif()
+  math(EXPR empty_cases "${empty_cases} + 1")
+endforeach()
+if(NOT empty_cases EQUAL 8)
+  message(FATAL_ERROR "${empty_cases} empty-value cases ran, not 8")
+endif()
+dial_expect_failure("--demos: '10k' is not a whole number" "--demos 10k" "${REPRODUCE}" --demos 10,10k --dry-run)
+dial_expect_failure("--dry-run excludes --tables-only" "--tables-only with --dry-run" "${REPRODUCE}" ${args}
+                    --out "${WORK}/run" --tables-only --dry-run)
+dial_expect_failure("--tables-only: none of the 7 jobs in '[^']*/nothing' is finished" "--tables-only on no job"
+                    "${REPRODUCE}" ${args} --out "${WORK}/nothing" --tables-only)
+if(EXISTS "${WORK}/nothing")
+  message(FATAL_ERROR "--tables-only on no finished job made its output folder")
+endif()
