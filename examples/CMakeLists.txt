@@ -8,6 +8,12 @@ endfunction()
 dial_add_example(bring-your-own-env SOURCES bring_your_own_env.cpp)
 dial_add_example(dial-rollouts SOURCES rollouts.cpp)
 if(DIAL_BUILD_TESTS)
+  # Bad arguments are refused naming them; one epoch of each of DIAL's stages runs on the user's environment.
+  add_test(NAME "bring-your-own-env: bad arguments are refused, DIAL runs on the user's environment"
+           COMMAND ${CMAKE_COMMAND} -DPROGRAM=$<TARGET_FILE:bring-your-own-env>
+                   -P ${CMAKE_CURRENT_SOURCE_DIR}/bring_your_own_env_test.cmake)
+  set_tests_properties("bring-your-own-env: bad arguments are refused, DIAL runs on the user's environment"
+                       PROPERTIES TIMEOUT 300)
   # Bad flag values are rejected naming flag and value; a two-episode run works (under a second).
   add_test(NAME "dial-rollouts: bad flag values are rejected, a small run works"
            COMMAND ${CMAKE_COMMAND} -DPROGRAM=$<TARGET_FILE:dial-rollouts>
