@@ -1,5 +1,5 @@
-# --constraint-input and --constraint-columns (run by CTest with -DPROGRAM=<dial-mountain-car> -DWORK=<scratch
-# folder>): the il stage records its choice in il/constraint_input.txt, tl takes it (the constraint on the position
+# --constraint-input and --constraint-columns (run by CTest with -DPROGRAM=<dial-mountain-car>
+# -DOTHER=<dial-cart-pole> -DWORK=<scratch folder>): the il stage records its choice in il/constraint_input.txt, tl takes it (the constraint on the position
 # alone has 1 input, not 2 (state) or 3 (state_action), so a tl stage that ignored either line would fail on the
 # width), a conflicting flag and a malformed file fail with a message naming the value, and so do malformed
 # columns.
@@ -72,3 +72,17 @@ dial_expect_failure("'0-' is not a column or a range a-b" "a malformed --constra
 file(WRITE "${WORK}/il/constraint_input.txt" "sideways\n")
 dial_expect_failure("unknown constraint input 'sideways'" "a malformed il/constraint_input.txt"
                     "${PROGRAM}" --stage tl --tl-steps 2000 ${tiny})
+
+# A demonstration file of another environment is refused naming the file, the episode and both environments, and
+# a stage whose input is missing fails before it makes its folder (both once left an empty il/ or tl/ behind).
+dial_expect_failure("'[^']*/expert/demonstrations.h5': demonstration 0 observations has dimension 2, expected 5 \
+\\(the file records the environment 'MountainCar'; dial-cart-pole runs CartPole\\)"
+                    "a MountainCar file given to dial-cart-pole" "${OTHER}" --stage il --seed 1 --quiet
+                    --demonstrations "${WORK}/expert/demonstrations.h5" --out "${WORK}/other")
+dial_expect_failure("cannot open parameter file '[^']*/other/il/policy.bin'" "tl without il" "${OTHER}"
+                    --stage tl --seed 1 --quiet --out "${WORK}/other")
+foreach(stage il tl)
+  if(EXISTS "${WORK}/other/${stage}")
+    message(FATAL_ERROR "a failed ${stage} stage left its folder ${WORK}/other/${stage} behind")
+  endif()
+endforeach()

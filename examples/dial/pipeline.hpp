@@ -392,11 +392,23 @@ struct DemonstrationSplit {
   std::vector<dial::Trajectory> held_out;
 };
 
-inline DemonstrationSplit load_demonstration_split(const Options& o, const fs::path& out) {
+/// Every demonstration must fit the task's exploration environment: a DimensionError names the file, the
+/// episode, and the environment the file records beside the program's (a BasicNav file given to dial-cart-pole).
+template <class Env>
+DemonstrationSplit load_demonstration_split(const Options& o, const fs::path& out, const Task<Env>& task) {
   const std::string path = o.demonstrations.empty() ? (out / "expert" / "demonstrations.h5").string() : o.demonstrations;
   auto demos = dial::io::load_demonstrations(path);
   dial::require(static_cast<Index>(demos.size()) >= o.demos, "'", path, "' holds ", demos.size(),
                 " demonstrations, --demos asks for ", o.demos);
+  try {
+    alg::check_demonstrations(demos, task.exploration.observation_dim(), task.exploration.action_dim(),
+                              "'" + path + "': demonstration");
+  } catch (const dial::DimensionError& e) {
+    const std::string recorded = dial::io::load_demonstration_info(path).environment;
+    throw dial::DimensionError(dial::message(e.what(), " (the file records ",
+                                             recorded.empty() ? "no environment" : "the environment '" + recorded + "'",
+                                             "; ", task.program, " runs ", task.preset.name, ")"));
+  }
   DemonstrationSplit split;
   const auto first = demos.begin() + static_cast<std::ptrdiff_t>(o.demos);
   split.held_out.assign(std::make_move_iterator(first), std::make_move_iterator(demos.end()));
@@ -405,8 +417,9 @@ inline DemonstrationSplit load_demonstration_split(const Options& o, const fs::p
   return split;
 }
 
-inline std::vector<dial::Trajectory> load_il_demonstrations(const Options& o, const fs::path& out) {
-  return load_demonstration_split(o, out).training;
+template <class Env>
+std::vector<dial::Trajectory> load_il_demonstrations(const Options& o, const fs::path& out, const Task<Env>& task) {
+  return load_demonstration_split(o, out, task).training;
 }
 
 /// The gap (held-out minus training learned cost per step) above which the held-out check warns: the classic
@@ -892,8 +905,8 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
     // ---- il: SafeIL (Alg. 1), or MECL's / MERL's imitation stage ----
     if (all || o.stage == "il") {
       const double start = elapsed();
+      auto split = load_demonstration_split(o, out, task);  // before il/ exists: a bad file leaves no stage folder
       make_directories(out / "il");
-      auto split = load_demonstration_split(o, out);
       auto demos = split.training;
       // The training loop shared by the three drivers (init(seed), step() until done(), finish()).
       auto train = [&](auto& driver, bool with_constraint) {
@@ -988,11 +1001,11 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
     // ---- tl: SafeTL (Alg. 2), or MECL's / MERL's transfer stage ----
     if (all || o.stage == "tl") {
       const double start = elapsed();
-      make_directories(out / "tl");
       double tl_lambda = lambda;  // --risk-grid replaces it by the grid search's choice before the final run
       Ppo scratch(task.target.observation_dim(), task.target.action_low(), task.target.action_high(), {}, 0);
       PolicyType initial = scratch.policy();
-      dial::nn::load_parameters((out / "il" / "policy.bin").string(), initial);
+      dial::nn::load_parameters((out / "il" / "policy.bin").string(), initial);  // before tl/ exists
+      make_directories(out / "tl");
       PolicyType trained = initial;
       // --tl-snapshots: the drivers collect from the recording wrapper of the target task; the histogram holds
       // the rows of one epoch (cleared before each). Snapshots of an earlier run in this folder are removed.
@@ -1026,7 +1039,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       std::optional<alg::ConstraintActivity> activity;  // DIAL and MECL (docs/algorithms.md)
       std::optional<dial::io::Json> expert_reference;    // DIAL and MECL: the budget's reference, for metrics.json
       auto safe_tl = [&](auto& tl) {  // DIAL and MECL: the learned-cost budget takes the experts as reference
-        const double expert_cost = tl.set_demonstrations(load_il_demonstrations(o, out));
+        const double expert_cost = tl.set_demonstrations(load_il_demonstrations(o, out, task));
         if (!o.quiet) {
           std::printf("[tl] experts' mean learned cost at lambda = %g: %.4f per step\n", tl_lambda, expert_cost);
         }
@@ -1072,7 +1085,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
           // tuning seed's streams (never the run's), in tl/risk_grid/lambda<value>/; the choice then trains on
           // --seed like a run with --risk-level.
           const dial::Generator tuning_root(tuning_seed);
-          const auto demos = load_il_demonstrations(o, out);
+          const auto demos = load_il_demonstrations(o, out, task);
           auto run_candidate = [&](double l) {
             tl_lambda = l;
             char name[64];
