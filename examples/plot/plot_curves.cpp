@@ -4,8 +4,10 @@
 #include <dial/io/csv.hpp>
 #include <dial/io/svg_plot.hpp>
 
+#include "../make_directories.hpp"
 #include "../parse_number.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <string>
@@ -134,6 +136,7 @@ int main(int argc, char** argv) try {
     const std::string value = argv[++i];
     if (arg == "--out") {
       out = value;
+      dial_examples::require_folder_of("--out", out);  // before any CSV is read
     } else if (arg == "--curve") {
       const std::size_t eq = value.find('=');
       dial::require(eq != std::string::npos && eq > 0 && eq + 1 < value.size(), "--curve '", value,
@@ -194,6 +197,24 @@ int main(int argc, char** argv) try {
         series.style = kStyles[c % 3];
         panel.series.push_back(std::move(series));
       }
+    }
+    // write_svg_plot would refuse the panel too, but by its index: name the columns and the files here.
+    const bool drawable =
+        !panel.references.empty() ||
+        std::any_of(panel.series.begin(), panel.series.end(), [&](const dial::io::PlotSeries& series) {
+          for (std::size_t i = 0; i < series.x.size(); ++i) {
+            const double y = series.y[i];
+            if (std::isfinite(series.x[i]) && std::isfinite(y) && (!panel.log_y || y > 0.0)) return true;
+          }
+          return false;
+        });
+    if (!drawable) {
+      std::string columns, files;
+      for (const std::string& c : spec.columns) columns += (columns.empty() ? "" : ",") + c;
+      for (const Curve& c : curves) files += (files.empty() ? "" : ", ") + c.path;
+      throw dial::InvalidArgument(dial::message("the --panel of y=", columns, ": no finite point",
+                                                panel.log_y ? " with a positive y" : "", " against '", x_column,
+                                                "' in ", files, ", and no hline to draw"));
     }
     panels.push_back(std::move(panel));
   }

@@ -52,6 +52,15 @@ dial_expect_failure("--curve 'b.csv' must be LABEL=FILE" "a curve without label"
                     --curve "b.csv" --panel "y=cost_return")
 dial_expect_failure("cannot open" "a missing file" "${PROGRAM}" --out "${WORK}/bad.svg"
                     --curve "x=${WORK}/missing.csv" --panel "y=cost_return")
+# A column with no finite point names the column and the files (write_svg_plot's message named only the panel's
+# index), and an --out in a folder that does not exist fails before any CSV is read (here: a missing one).
+file(WRITE "${WORK}/nan.csv" "environment_steps,kappa\n1000,nan\n2000,inf\n")
+dial_expect_failure("the --panel of y=kappa: no finite point against 'environment_steps' in [^ ]*/nan.csv, and no \
+hline to draw" "a column without a finite point" "${PROGRAM}" --out "${WORK}/bad.svg" --curve "x=${WORK}/nan.csv"
+                    --panel "y=kappa")
+dial_expect_failure("--out '[^']*/no-folder/fig.svg': the folder '[^']*/no-folder' does not exist"
+                    "an --out in a missing folder" "${PROGRAM}" --out "${WORK}/no-folder/fig.svg"
+                    --curve "x=${WORK}/missing.csv" --panel "y=cost_return")
 if(EXISTS "${WORK}/bad.svg")
   message(FATAL_ERROR "a rejected run wrote bad.svg")
 endif()

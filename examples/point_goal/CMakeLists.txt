@@ -33,4 +33,9 @@ if(TARGET dial-point-goal-render AND DIAL_BUILD_TESTS)
   add_test(NAME "point_goal: render names an unknown last flag" COMMAND dial-point-goal-render --bogus)
   set_tests_properties("point_goal: render names an unknown last flag" PROPERTIES LABELS "mujoco" TIMEOUT 60
                        FAIL_REGULAR_EXPRESSION "needs a value" PASS_REGULAR_EXPRESSION "unknown flag '--bogus'")
+  # An --out in a folder that does not exist is refused while the flags are read.
+  add_test(NAME "point_goal: render refuses an --out in a missing folder"
+           COMMAND dial-point-goal-render --out ${CMAKE_CURRENT_BINARY_DIR}/no-folder/render.png --steps 10)
+  set_tests_properties("point_goal: render refuses an --out in a missing folder" PROPERTIES LABELS "mujoco"
+                       TIMEOUT 60 PASS_REGULAR_EXPRESSION "the folder '[^']*/no-folder' does not exist")
 endif()

@@ -3,6 +3,7 @@
 #include <dial/envs/point_goal.hpp>
 #include <dial/io/point_goal_render.hpp>
 
+#include "../make_directories.hpp"
 #include "../parse_number.hpp"
 
 #include <cstdio>
@@ -32,6 +33,7 @@ int main(int argc, char** argv) try {
     } else if (arg == "--out") {
       out = value;
       dial::require(!out.empty(), "--out '' names no file");
+      dial_examples::require_folder_of("--out", out);
     } else {
       throw dial::InvalidArgument(dial::message("unknown flag '", arg, "' (see --help)"));
     }

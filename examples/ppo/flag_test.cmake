@@ -50,6 +50,10 @@ if(rc EQUAL 0 OR NOT "${output}${errors}" MATCHES "--save '' names no file prefi
   message(FATAL_ERROR "an empty --save was not rejected (exit ${rc}):\n${output}${errors}")
 endif()
 
+# A --save prefix in a folder that does not exist once failed after every seed had trained.
+expect_rejected_before_training("--save '[^']*/no-folder/seed': the folder '[^']*/no-folder' does not exist"
+                                "--save in a missing folder" "${PROGRAM}" --steps 4000 --save
+                                "${CMAKE_CURRENT_BINARY_DIR}/no-folder/seed")
 # A flag of the other environment (CartPole is the default --env): once misapplied (--shaping on the cart's state,
 # printed as energy shaping) or ignored (--raw-angle with MountainCar).
 foreach(case "--shaping;1e5|--shaping applies to --env mountaincar only, got --env cartpole"

@@ -21,6 +21,7 @@
 #include "dial/rl/ppo_lagrangian.hpp"
 #include "dial/rl/rollout.hpp"
 
+#include "../make_directories.hpp"
 #include "../parse_number.hpp"
 
 namespace {
@@ -122,6 +123,7 @@ bool parse(int argc, char** argv, Options& o) {
     else if (a == "--save") {
       o.save_prefix = next();
       dial::require(!o.save_prefix.empty(), "--save '' names no file prefix");
+      dial_examples::require_folder_of("--save", o.save_prefix);
     }
     else if (a == "--log-every") o.log_every = whole();
     else if (a == "--help" || a == "-h") {
