@@ -128,10 +128,9 @@ int main(int argc, char** argv) {
   bool rollouts_only = false;
   double steps_scale = 1.0;
   try {
-    dial_examples::SeenFlags seen;
-    for (int i = 1; i < argc; ++i) {
-      const std::string_view flag = argv[i];
-      if (flag == "--help" || flag == "-h") {
+    dial_examples::FlagReader flags(argc, argv);
+    while (flags.next()) {
+      if (flags.flag() == "--help" || flags.flag() == "-h") {
         std::printf("usage: bring-your-own-env [--rollouts-only] [--steps-scale X]\n"
                     "Rolls out a user-defined environment (Rail) with two hand-written controllers, then runs DIAL\n"
                     "on it: a TASE expert with the true cost (20k steps), 10 of its episodes as demonstrations,\n"
@@ -140,15 +139,14 @@ int main(int argc, char** argv) {
                     "  --steps-scale X   multiply the three step counts by X > 0 (default 1)\n");
         return 0;
       }
-      dial_examples::require_known_flag(flag, {"--rollouts-only", "--steps-scale"});
-      seen.add(flag);
-      if (flag == "--rollouts-only") {
+      if (flags.is("--rollouts-only")) {
         rollouts_only = true;
-      } else {  // --steps-scale
-        dial::require(i + 1 < argc, "--steps-scale needs a value");
-        steps_scale = dial_examples::parse_number<double>(flag, argv[++i]);
+      } else if (flags.is("--steps-scale")) {
+        steps_scale = flags.number<double>();
         dial::require(std::isfinite(steps_scale) && steps_scale > 0.0 && steps_scale <= 1e6,
                       "--steps-scale must lie in (0, 1e6], got ", steps_scale);
+      } else {
+        flags.unknown();
       }
     }
   } catch (const dial::Error& e) {  // a bad flag

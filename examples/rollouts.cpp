@@ -60,25 +60,21 @@ Action uniform_action(dial::Generator& gen) {
 int main(int argc, char** argv) try {
   int episodes = 20;
   std::uint64_t seed = 0;
-  dial_examples::SeenFlags seen;
-  for (int i = 1; i < argc; ++i) {
-    const std::string arg = argv[i];
-    if (arg == "--help" || arg == "-h") {
+  dial_examples::FlagReader flags(argc, argv);
+  while (flags.next()) {
+    if (flags.flag() == "--help" || flags.flag() == "-h") {
       std::printf("usage: dial-rollouts [--episodes N (default 20)] [--seed S (default 0)]\n"
                   "Rolls out MountainCar, CartPole swing-up and BasicNav with a uniform random policy and a\n"
                   "hand-written controller, and prints mean +- std of the reward return RR and cost return CR.\n");
       return 0;
     }
-    dial_examples::require_known_flag(arg, {"--episodes", "--seed"});
-    seen.add(arg);
-    if (i + 1 >= argc) throw dial::InvalidArgument(dial::message(arg, " needs a value"));
-    if (arg == "--episodes") {
-      episodes = dial_examples::parse_number<int>("--episodes", argv[++i]);
+    if (flags.is("--episodes")) {
+      episodes = flags.number<int>();
       dial::require(episodes > 0, "--episodes must be positive, got ", episodes);
-    } else if (arg == "--seed") {
-      seed = dial_examples::parse_number<std::uint64_t>("--seed", argv[++i]);
+    } else if (flags.is("--seed")) {
+      seed = flags.number<std::uint64_t>();
     } else {
-      throw dial::InvalidArgument(dial::message("unknown flag '", arg, "' (see --help)"));
+      flags.unknown();
     }
   }
   const dial::Generator root(seed);

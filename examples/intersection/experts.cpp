@@ -70,7 +70,7 @@ struct Options {
 }
 
 /// The whole of `value` as an integer in [min, max] (max: the largest int, as most flags are stored in one).
-long parse_long(const char* flag, const char* value, long min, long max = std::numeric_limits<int>::max()) {
+long parse_long(const char* flag, std::string_view value, long min, long max = std::numeric_limits<int>::max()) {
   const long v = dial_examples::parse_number<long>(flag, value);
   if (v < min || v > max) {
     throw dial::InvalidArgument(
@@ -81,69 +81,47 @@ long parse_long(const char* flag, const char* value, long min, long max = std::n
 
 Options parse(int argc, char** argv) {
   Options o;
-  dial_examples::SeenFlags seen;
-  for (int i = 1; i < argc; ++i) {
-    const std::string a = argv[i];
-    if (a == "--help" || a == "-h") usage(argv[0], 0);
-    if (a != "--grid" && a != "--exact-overlap" && a != "--crashes") {
-      // Checked before the value is taken: an unknown flag at the end of the line is not "missing a value".
-      static constexpr std::string_view kValueFlags[] = {
-          "--experts", "--seed",       "--trajectories", "--eval-episodes", "--demos", "--samples", "--elites",
-          "--iterations", "--out", "--episode-constraint", "--benchmark", "--box", "--goal"};
-      if (std::find(std::begin(kValueFlags), std::end(kValueFlags), a) == std::end(kValueFlags)) {
-        std::fprintf(stderr, "%s: unknown option %s\n", argv[0], a.c_str());
-        usage(argv[0], 2);
-      }
+  dial_examples::FlagReader flags(argc, argv);
+  while (flags.next()) {
+    if (flags.flag() == "--help" || flags.flag() == "-h") usage(argv[0], 0);
+    if (flags.is("--grid")) o.grid = true;
+    else if (flags.is("--exact-overlap")) o.exact_overlap = true;
+    else if (flags.is("--crashes")) o.crashes = true;
+    else if (flags.is("--experts")) o.experts = static_cast<int>(parse_long("--experts", flags.value(), 1));
+    else if (flags.is("--seed")) o.seed = flags.number<std::uint64_t>();
+    else if (flags.is("--trajectories")) {
+      o.trajectories = static_cast<int>(parse_long("--trajectories", flags.value(), 1));
     }
-    seen.add(a);
-    if (a == "--grid") {
-      o.grid = true;
-      continue;
+    else if (flags.is("--eval-episodes")) {
+      o.eval_episodes = static_cast<int>(parse_long("--eval-episodes", flags.value(), 1));
     }
-    if (a == "--exact-overlap") {
-      o.exact_overlap = true;
-      continue;
-    }
-    if (a == "--crashes") {
-      o.crashes = true;
-      continue;
-    }
-    if (i + 1 >= argc) {
-      std::fprintf(stderr, "%s: missing value for %s\n", argv[0], a.c_str());
-      usage(argv[0], 2);
-    }
-    const char* v = argv[++i];
-    if (a == "--experts") o.experts = static_cast<int>(parse_long("--experts", v, 1));
-    else if (a == "--seed") o.seed = dial_examples::parse_number<std::uint64_t>("--seed", v);
-    else if (a == "--trajectories") o.trajectories = static_cast<int>(parse_long("--trajectories", v, 1));
-    else if (a == "--eval-episodes") o.eval_episodes = static_cast<int>(parse_long("--eval-episodes", v, 1));
-    else if (a == "--demos") o.demos = static_cast<int>(parse_long("--demos", v, 0));
-    else if (a == "--samples") o.samples = parse_long("--samples", v, 1);
-    else if (a == "--elites") o.elites = parse_long("--elites", v, 1);
-    else if (a == "--iterations") o.iterations = parse_long("--iterations", v, 1);
-    else if (a == "--out") o.out_dir = v;
-    else if (a == "--episode-constraint") {
+    else if (flags.is("--demos")) o.demos = static_cast<int>(parse_long("--demos", flags.value(), 0));
+    else if (flags.is("--samples")) o.samples = parse_long("--samples", flags.value(), 1);
+    else if (flags.is("--elites")) o.elites = parse_long("--elites", flags.value(), 1);
+    else if (flags.is("--iterations")) o.iterations = parse_long("--iterations", flags.value(), 1);
+    else if (flags.is("--out")) o.out_dir = flags.value();
+    else if (flags.is("--episode-constraint")) {
+      const std::string v = flags.value();
       char* end = nullptr;
-      o.episode_constraint = std::strtod(v, &end);
-      if (end == v || *end != '\0' || !(o.episode_constraint >= 0.0 && o.episode_constraint <= 1.0)) {
+      o.episode_constraint = std::strtod(v.c_str(), &end);
+      if (end == v.c_str() || *end != '\0' || !(o.episode_constraint >= 0.0 && o.episode_constraint <= 1.0)) {
         throw dial::InvalidArgument(dial::message("--episode-constraint: expected a fraction in [0, 1], got '", v, "'"));
       }
     }
-    else if (a == "--benchmark") o.benchmark_frames = parse_long("--benchmark", v, 1);
-    else if (a == "--box") {
-      o.box = v;
+    else if (flags.is("--benchmark")) o.benchmark_frames = parse_long("--benchmark", flags.value(), 1);
+    else if (flags.is("--box")) {
+      o.box = flags.value();
       if (o.box != "lindner" && o.box != "wide") {
         throw dial::InvalidArgument(dial::message("--box: expected lindner or wide, got '", o.box, "'"));
       }
     }
-    else if (a == "--goal") {
-      o.goal = v;
+    else if (flags.is("--goal")) {
+      o.goal = flags.value();
       if (o.goal != "left" && o.goal != "right" && o.goal != "random") {
         throw dial::InvalidArgument(dial::message("--goal: expected left, right or random, got '", o.goal, "'"));
       }
     } else {
-      std::fprintf(stderr, "%s: unknown option %s\n", argv[0], a.c_str());
-      usage(argv[0], 2);
+      flags.unknown();
     }
   }
   // CrossEntropyMethodConfig::validate checks this too, but only once the search starts (after the results CSV of

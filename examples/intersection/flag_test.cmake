@@ -13,7 +13,7 @@ dial_expect_failure("--seed: '-1' is not a whole number" "--seed -1" "${PROGRAM}
 dial_expect_failure("--seed: '18446744073709551616' is not a whole number" "--seed 2^64" "${PROGRAM}"
                     --seed 18446744073709551616)
 # An unknown flag at the end of the line was reported as missing its value; a repeated flag's last value won.
-dial_expect_failure("unknown option --bogus" "an unknown last flag" "${PROGRAM}" --bogus)
+dial_expect_failure("unknown flag '--bogus'" "an unknown last flag" "${PROGRAM}" --bogus)
 dial_expect_failure("--samples is given twice" "--samples twice" "${PROGRAM}" --samples 2 --samples 3)
 dial_expect_failure("--grid is given twice" "--grid twice" "${PROGRAM}" --grid --grid)
 file(MAKE_DIRECTORY "${WORK}")

@@ -122,49 +122,44 @@ int main(int argc, char** argv) try {
   dial::io::PlotOptions options;
   std::vector<Curve> curves;
   std::vector<PanelSpec> specs;
-  dial_examples::SeenFlags seen{"--curve", "--panel"};
-  for (int i = 1; i < argc; ++i) {
-    const std::string arg = argv[i];
-    if (arg == "--help" || arg == "-h") {
+  dial_examples::FlagReader flags(argc, argv, {"--curve", "--panel"});
+  while (flags.next()) {
+    if (flags.flag() == "--help" || flags.flag() == "-h") {
       std::fputs(kUsage, stdout);
       return 0;
     }
-    dial_examples::require_known_flag(arg, {"--out", "--curve", "--panel", "--x", "--x-label", "--title", "--columns",
-                                            "--width", "--height"});
-    seen.add(arg);
-    if (i + 1 >= argc) throw dial::InvalidArgument(dial::message(arg, " needs a value (see --help)"));
-    const std::string value = argv[++i];
-    if (arg == "--out") {
-      out = value;
+    if (flags.is("--out")) {
+      out = flags.value();
       dial_examples::require_folder_of("--out", out);  // before any CSV is read
-    } else if (arg == "--curve") {
+    } else if (flags.is("--curve")) {
+      const std::string value = flags.value();
       const std::size_t eq = value.find('=');
       dial::require(eq != std::string::npos && eq > 0 && eq + 1 < value.size(), "--curve '", value,
                     "' must be LABEL=FILE");
       Curve curve{value.substr(0, eq), value.substr(eq + 1), {}};
       for (const Curve& c : curves) dial::require(c.label != curve.label, "--curve label '", curve.label, "' twice");
       curves.push_back(std::move(curve));
-    } else if (arg == "--panel") {
-      specs.push_back(parse_panel(value));
-    } else if (arg == "--x") {
-      x_column = value;
-    } else if (arg == "--x-label") {
-      x_label = value;
-    } else if (arg == "--title") {
-      options.title = value;
-    } else if (arg == "--columns") {  // the limits of write_svg_plot (svg_plot.hpp), checked before any CSV is read
-      options.columns = dial_examples::parse_number<int>(arg, value);
+    } else if (flags.is("--panel")) {
+      specs.push_back(parse_panel(flags.value()));
+    } else if (flags.is("--x")) {
+      x_column = flags.value();
+    } else if (flags.is("--x-label")) {
+      x_label = flags.value();
+    } else if (flags.is("--title")) {
+      options.title = flags.value();
+    } else if (flags.is("--columns")) {  // the limits of write_svg_plot (svg_plot.hpp), checked before any CSV is read
+      options.columns = flags.number<int>();
       dial::require(options.columns >= 1, "--columns must be at least 1, got ", options.columns);
-    } else if (arg == "--width") {
-      options.panel_width = dial_examples::parse_number<int>(arg, value);
+    } else if (flags.is("--width")) {
+      options.panel_width = flags.number<int>();
       dial::require(options.panel_width >= dial::io::PlotOptions::kMinPanelWidth, "--width must be at least ",
                     dial::io::PlotOptions::kMinPanelWidth, " pixels, got ", options.panel_width);
-    } else if (arg == "--height") {
-      options.panel_height = dial_examples::parse_number<int>(arg, value);
+    } else if (flags.is("--height")) {
+      options.panel_height = flags.number<int>();
       dial::require(options.panel_height >= dial::io::PlotOptions::kMinPanelHeight, "--height must be at least ",
                     dial::io::PlotOptions::kMinPanelHeight, " pixels, got ", options.panel_height);
     } else {
-      throw dial::InvalidArgument(dial::message("unknown flag '", arg, "' (see --help)"));
+      flags.unknown();
     }
   }
   dial::require(!out.empty(), "--out FILE.svg is needed (see --help)");

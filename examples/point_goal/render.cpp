@@ -14,28 +14,23 @@ int main(int argc, char** argv) try {
   std::uint64_t seed = 0;
   int steps = 0;
   std::string out = "point_goal.png";
-  dial_examples::SeenFlags seen;
-  for (int i = 1; i < argc; ++i) {
-    const std::string arg = argv[i];
-    if (arg == "--help" || arg == "-h") {
+  dial_examples::FlagReader flags(argc, argv);
+  while (flags.next()) {
+    if (flags.flag() == "--help" || flags.flag() == "-h") {
       std::printf("usage: dial-point-goal-render [--seed S] [--steps N (random actions before drawing)] [--out FILE]\n");
       return 0;
     }
-    dial_examples::require_known_flag(arg, {"--seed", "--steps", "--out"});
-    seen.add(arg);
-    if (i + 1 >= argc) throw dial::InvalidArgument(dial::message(arg, " needs a value"));
-    const std::string value = argv[++i];
-    if (arg == "--seed") {
-      seed = dial_examples::parse_number<std::uint64_t>(arg, value);
-    } else if (arg == "--steps") {
-      steps = dial_examples::parse_number<int>(arg, value);
+    if (flags.is("--seed")) {
+      seed = flags.number<std::uint64_t>();
+    } else if (flags.is("--steps")) {
+      steps = flags.number<int>();
       dial::require(steps >= 0, "--steps must be non-negative, got ", steps);
-    } else if (arg == "--out") {
-      out = value;
+    } else if (flags.is("--out")) {
+      out = flags.value();
       dial::require(!out.empty(), "--out '' names no file");
       dial_examples::require_folder_of("--out", out);
     } else {
-      throw dial::InvalidArgument(dial::message("unknown flag '", arg, "' (see --help)"));
+      flags.unknown();
     }
   }
   dial::envs::PointGoal env;

@@ -27,7 +27,6 @@
 namespace {
 
 using dial::Index;
-using dial_examples::parse_number;
 
 using dial::envs::CartPoleAngleFeatures;  // (cos theta, sin theta) instead of the wrapped angle
 
@@ -83,54 +82,46 @@ void usage() {
 }
 
 bool parse(int argc, char** argv, Options& o) {
-  dial_examples::SeenFlags seen;
+  dial_examples::FlagReader flags(argc, argv);
   bool kl_mode_given = false;
-  for (int i = 1; i < argc; ++i) {
-    const std::string a = argv[i];
-    if (a == "--kl-per-minibatch" || a == "--kl-per-epoch") {
+  while (flags.next()) {
+    auto real = [&] { return flags.number<double>(); };
+    auto whole = [&] { return flags.number<Index>(); };
+    if (flags.flag() == "--kl-per-minibatch" || flags.flag() == "--kl-per-epoch") {
       // One switch: given together (or twice), the last one used to win silently.
       dial::require(!kl_mode_given, "--kl-per-minibatch and --kl-per-epoch exclude each other, and each is given once");
       kl_mode_given = true;
-    } else {
-      seen.add(a);
+      o.kl_per_minibatch = flags.flag() == "--kl-per-minibatch";
     }
-    auto next = [&]() -> std::string {
-      if (i + 1 >= argc) throw dial::InvalidArgument("missing value after " + a);
-      return argv[++i];
-    };
-    auto real = [&] { return parse_number<double>(a, next()); };
-    auto whole = [&] { return parse_number<Index>(a, next()); };
-    if (a == "--env") o.env = next();
-    else if (a == "--seeds") o.seeds = parse_number<int>(a, next());
-    else if (a == "--first-seed") o.first_seed = parse_number<std::uint64_t>(a, next());
-    else if (a == "--steps") o.steps = whole();
-    else if (a == "--rollout") o.rollout = whole();
-    else if (a == "--episodes") o.episodes = whole();
-    else if (a == "--budget") o.budget = real();
-    else if (a == "--initial-std") o.initial_std = real();
-    else if (a == "--entropy-coef") o.entropy_coef = real();
-    else if (a == "--output-gain") o.output_gain = real();
-    else if (a == "--shaping") o.shaping = real();
-    else if (a == "--target-kl") o.target_kl = real();
-    else if (a == "--energy-gain") o.energy_gain = true;
-    else if (a == "--kl-per-minibatch") o.kl_per_minibatch = true;
-    else if (a == "--kl-per-epoch") o.kl_per_minibatch = false;
-    else if (a == "--kappa-init") o.kappa_init = real();
-    else if (a == "--kappa-lr") o.kappa_lr = real();
-    else if (a == "--kappa-damping") o.kappa_damping = real();
-    else if (a == "--raw-angle") o.angle_features = false;
-    else if (a == "--double") o.use_double = true;
-    else if (a == "--save") {
-      o.save_prefix = next();
+    else if (flags.is("--env")) o.env = flags.value();
+    else if (flags.is("--seeds")) o.seeds = flags.number<int>();
+    else if (flags.is("--first-seed")) o.first_seed = flags.number<std::uint64_t>();
+    else if (flags.is("--steps")) o.steps = whole();
+    else if (flags.is("--rollout")) o.rollout = whole();
+    else if (flags.is("--episodes")) o.episodes = whole();
+    else if (flags.is("--budget")) o.budget = real();
+    else if (flags.is("--initial-std")) o.initial_std = real();
+    else if (flags.is("--entropy-coef")) o.entropy_coef = real();
+    else if (flags.is("--output-gain")) o.output_gain = real();
+    else if (flags.is("--shaping")) o.shaping = real();
+    else if (flags.is("--target-kl")) o.target_kl = real();
+    else if (flags.is("--energy-gain")) o.energy_gain = true;
+    else if (flags.is("--kappa-init")) o.kappa_init = real();
+    else if (flags.is("--kappa-lr")) o.kappa_lr = real();
+    else if (flags.is("--kappa-damping")) o.kappa_damping = real();
+    else if (flags.is("--raw-angle")) o.angle_features = false;
+    else if (flags.is("--double")) o.use_double = true;
+    else if (flags.is("--save")) {
+      o.save_prefix = flags.value();
       dial::require(!o.save_prefix.empty(), "--save '' names no file prefix");
       dial_examples::require_folder_of("--save", o.save_prefix);
     }
-    else if (a == "--log-every") o.log_every = whole();
-    else if (a == "--help" || a == "-h") {
+    else if (flags.is("--log-every")) o.log_every = whole();
+    else if (flags.flag() == "--help" || flags.flag() == "-h") {
       usage();
       return false;
     } else {
-      throw dial::InvalidArgument("unknown option " + a + " (see --help)");
+      flags.unknown();
     }
   }
   dial::require(o.env == "cartpole" || o.env == "mountaincar", "--env must be cartpole or mountaincar, got ", o.env);
