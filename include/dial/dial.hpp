@@ -10,6 +10,7 @@
 #include "dial/core/primary_dimensions.hpp"
 #include "dial/core/random.hpp"
 #include "dial/core/step.hpp"
+#include "dial/core/tiling.hpp"
 #include "dial/core/trajectory.hpp"
 #include "dial/core/types.hpp"
 

@@ -631,7 +631,7 @@ TEST_CASE("baseline configurations: presets and bad values raising dial::Error",
   // Lengths whose sum overflows Index: refused at the first one beyond the batch.
   const Index huge = std::numeric_limits<Index>::max();
   CHECK_THROWS_WITH(small.update(e, n, std::vector<View>{{0, huge, true}, {huge, huge, true}, {-2, 6, true}}),
-                    Catch::Contains("trajectory 0 starts at row 0 with length " + std::to_string(huge)));
+                    Catch::Contains("trajectory 0 begins at row 0 with length " + std::to_string(huge)));
   Matrix nan_rows = n;
   nan_rows(1, 1) = std::nan("");
   CHECK_THROWS_AS(small.update(e, nan_rows, std::vector<View>{{0, 4, true}}), dial::Error);

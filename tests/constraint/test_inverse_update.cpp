@@ -102,7 +102,7 @@ TEST_CASE("importance_weights: log-space weights and KLs equal ICRL's plain prod
     const std::vector<dial::RolloutBuffer::View> wrapping{{0, huge, true}, {huge, huge, true}, {-2, 7, true}};
     CHECK_THROWS_WITH(dial::constraint::check_trajectory_views(wrapping, 5),
                       Catch::Contains("trajectory 0 begins at row 0 with length " + std::to_string(huge)) &&
-                          Catch::Contains("beyond the nominal batch of 5 rows"));
+                          Catch::Contains("beyond the batch of 5 rows"));
     const std::vector<dial::RolloutBuffer::View> past_end{{0, 2, true}, {2, 4, true}};
     CHECK_THROWS_WITH(dial::constraint::check_trajectory_views(past_end, 5),
                       Catch::Contains("trajectory 1 begins at row 2 with length 4"));

@@ -1,4 +1,5 @@
-// Tests of dial/core: errors, random streams, rollout buffer and trajectories, atomic file replacement.
+// Tests of dial/core: errors, random streams, rollout buffer and trajectories, atomic file replacement, the
+// tiling check of trajectory views.
 #include <catch2/catch.hpp>
 
 #include <algorithm>
@@ -19,6 +20,7 @@
 #include "dial/core/error.hpp"
 #include "dial/core/parallel.hpp"
 #include "dial/core/random.hpp"
+#include "dial/core/tiling.hpp"
 #include "dial/core/trajectory.hpp"
 #include "dial/core/types.hpp"
 #include "temp_path.hpp"
@@ -523,4 +525,44 @@ TEST_CASE("Trajectory::validate rejects non-finite features", "[core]") {
   t.features(0, 1) = NAN;
   CHECK_THROWS_AS(t.validate(), dial::InvalidArgument);
   CHECK_THROWS_WITH(t.validate(), Catch::Contains("features") && Catch::Contains("nan"));
+}
+
+TEST_CASE("check_tiling: views tile the batch in order, under each rule, with messages and no overflow", "[core]") {
+  using View = dial::RolloutBuffer::View;
+  using dial::Tiling;
+  using Catch::Contains;
+  const std::vector<View> tiling{{0, 2, true}, {2, 3, false}};
+  CHECK(dial::check_tiling(tiling, 5, Tiling::non_empty, "who") == 2);
+  CHECK(dial::check_tiling(tiling, 5, Tiling::empty_allowed, "who") == 2);
+  // The message starts with who and what, and names the trajectory at fault.
+  CHECK_THROWS_WITH(dial::check_tiling(tiling, 6, Tiling::non_empty, "Model", "::step"),
+                    Contains("Model::step: the trajectories cover 5 rows, the batch has 6"));
+  const std::vector<View> gap{{0, 2, true}, {3, 2, true}};
+  CHECK_THROWS_WITH(dial::check_tiling(gap, 5, Tiling::empty_allowed, "w"),
+                    Contains("w: trajectory 1 begins at row 3, expected 2 (length 2;"));
+  const std::vector<View> past_end{{0, 2, true}, {2, 4, true}};
+  CHECK_THROWS_WITH(dial::check_tiling(past_end, 5, Tiling::empty_allowed, "w"),
+                    Contains("trajectory 1 begins at row 2 with length 4, beyond the batch of 5 rows"));
+  // An empty trajectory: refused under non_empty, allowed under empty_allowed; a negative length always refused.
+  const std::vector<View> with_empty{{0, 2, true}, {2, 0, true}, {2, 3, true}};
+  CHECK_THROWS_WITH(dial::check_tiling(with_empty, 5, Tiling::non_empty, "w"),
+                    Contains("trajectory 1 has length 0, expected a positive length"));
+  CHECK(dial::check_tiling(with_empty, 5, Tiling::empty_allowed, "w") == 3);
+  const std::vector<View> negative{{0, -1, true}};
+  CHECK_THROWS_WITH(dial::check_tiling(negative, 0, Tiling::empty_allowed, "w"),
+                    Contains("trajectory 0 has length -1, expected a non-negative length"));
+  // No trajectories: refused under non_empty (even for no rows), allowed for no rows under empty_allowed.
+  const std::vector<View> none;
+  CHECK_THROWS_WITH(dial::check_tiling(none, 0, Tiling::non_empty, "w"),
+                    Contains("no trajectories for the batch of 0"));
+  CHECK(dial::check_tiling(none, 0, Tiling::empty_allowed, "w") == 0);
+  CHECK_THROWS_WITH(dial::check_tiling(none, 4, Tiling::empty_allowed, "w"), Contains("cover 0 rows, the batch has 4"));
+  // Lengths whose sum overflows Index: refused at the first one, before any sum is formed.
+  const Index huge = std::numeric_limits<Index>::max();
+  const std::vector<View> wrapping{{0, huge, true}, {huge, huge, true}, {-2, 7, true}};
+  for (const Tiling rule : {Tiling::non_empty, Tiling::empty_allowed}) {
+    CHECK_THROWS_AS(dial::check_tiling(wrapping, 5, rule, "w"), dial::DimensionError);
+    CHECK_THROWS_WITH(dial::check_tiling(wrapping, 5, rule, "w"),
+                      Contains("trajectory 0 begins at row 0 with length " + std::to_string(huge)));
+  }
 }

@@ -15,6 +15,7 @@
 
 #include "dial/core/error.hpp"
 #include "dial/core/random.hpp"
+#include "dial/core/tiling.hpp"
 #include "dial/core/types.hpp"
 #include "dial/nn/adam.hpp"
 #include "dial/nn/gaussian_policy.hpp"
@@ -101,36 +102,12 @@ inline ImportanceWeightStats importance_weights(const Eigen::Ref<const Vector>& 
   return s;
 }
 
-namespace detail {
-
-template <class Views>
-Index check_views(const Views& views, Index rows, std::string_view who, std::string_view what) {
-  Index expected_begin = 0, count = 0;
-  for (const auto& v : views) {
-    const Index begin = static_cast<Index>(v.begin), length = static_cast<Index>(v.length);
-    require<DimensionError>(begin == expected_begin, who, what, ": trajectory ", count, " begins at row ", begin,
-                            ", expected ", expected_begin, " (views must tile the nominal rows in order)");
-    require<DimensionError>(length > 0, who, what, ": trajectory ", count, " has length ", length,
-                            ", expected a positive length");
-    // Checked before the sum, which a huge length would overflow (expected_begin <= rows holds throughout).
-    require<DimensionError>(length <= rows - expected_begin, who, what, ": trajectory ", count, " begins at row ",
-                            begin, " with length ", length, ", beyond the nominal batch of ", rows, " rows");
-    expected_begin = begin + length;
-    ++count;
-  }
-  require<DimensionError>(count > 0, who, what, ": no nominal trajectories for ", rows, " nominal rows");
-  require<DimensionError>(expected_begin == rows, who, what, ": the trajectories cover ", expected_begin,
-                          " rows, the nominal batch has ", rows);
-  return count;
-}
-
-}  // namespace detail
 
 /// Throws DimensionError unless `views` (anything iterable whose elements have `begin` and `length`, such as
 /// RolloutBuffer::trajectories()) tile rows [0, rows) in order with non-empty trajectories. Returns their count.
 template <class Views>
 Index check_trajectory_views(const Views& views, Index rows) {
-  return detail::check_views(views, rows, "check_trajectory_views", "");
+  return check_tiling(views, rows, Tiling::non_empty, "check_trajectory_views");
 }
 
 namespace detail {
@@ -373,7 +350,7 @@ class LearnedConstraint {
     const Index n_e = expert_rows.rows(), n_n = nominal_rows.rows();
     require(n_e > 0, name(), "::inverse_step needs expert rows, got ", n_e);
     require(n_n > 0, name(), "::inverse_step needs nominal rows, got ", n_n);
-    const Index n_traj = check_views(nominal_trajectories, n_n, name(), "::inverse_step");
+    const Index n_traj = check_tiling(nominal_trajectories, n_n, Tiling::non_empty, name(), "::inverse_step");
     reserve(std::max(n_e, n_n), n_traj);
     zero_gradient();
     // Named doubles, not a structured binding: the lambdas below capture them, which clang accepts only from 16 on.

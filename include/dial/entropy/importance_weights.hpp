@@ -10,6 +10,7 @@
 #include <string_view>
 
 #include "dial/core/error.hpp"
+#include "dial/core/tiling.hpp"
 #include "dial/core/types.hpp"
 
 namespace dial::entropy {
@@ -22,31 +23,6 @@ concept TrajectoryRange = std::ranges::forward_range<R> && requires(std::ranges:
   { view.length } -> std::convertible_to<Index>;
 };
 
-namespace detail {
-
-/// The views must tile the rows [0, rows) in order, one particle per row, as RolloutBuffer produces them.
-template <TrajectoryRange Views>
-void require_tiling(const Views& views, Index rows, std::string_view who) {
-  Index next = 0;
-  Index count = 0;
-  for (const auto& view : views) {
-    const auto begin = static_cast<Index>(view.begin);
-    const auto length = static_cast<Index>(view.length);
-    // No begin + length here: a huge length would overflow (next <= rows holds throughout, so next += length
-    // cannot overflow once length <= rows - next).
-    require<DimensionError>(begin == next && length >= 0, who, ": trajectory ", count, " starts at row ", begin,
-                            " with length ", length, ", expected it to start at row ", next,
-                            " with a non-negative length (trajectories must tile the batch in order)");
-    require<DimensionError>(length <= rows - next, who, ": trajectory ", count, " starts at row ", begin,
-                            " with length ", length, ", beyond the batch of ", rows, " rows");
-    next += length;
-    ++count;
-  }
-  require<DimensionError>(next == rows, who, ": trajectories cover ", next, " rows, the batch has ", rows);
-}
-
-}  // namespace detail
-
 /// Normalised importance weights of the particles s_1..s_T of every trajectory (row j of the batch is the
 /// state reached by the action of row j): w_j is proportional to exp(sum of `log_ratios` over the rows of
 /// j's trajectory up to and including j), where log_ratios(t) = log pi(a_t|s_t) - log pi_old(a_t|s_t).
@@ -58,7 +34,7 @@ double importance_weights(VectorCRef log_ratios, const Views& views, VectorRef w
   require(n > 0, "importance_weights: the batch is empty");
   require_dimension("importance_weights weights_out", weights_out.size(), n);
   require_all_finite("importance_weights log_ratios", log_ratios);
-  detail::require_tiling(views, n, "importance_weights");
+  check_tiling(views, n, Tiling::empty_allowed, "importance_weights");
   double peak = -std::numeric_limits<double>::infinity();
   for (const auto& view : views) {
     double prefix = 0.0;
@@ -94,7 +70,7 @@ void log_prob_coefficients(VectorCRef weights, VectorCRef entropy_gradient, cons
   require_dimension("log_prob_coefficients coefficients_out", coefficients_out.size(), n);
   require_all_finite("log_prob_coefficients weights", weights);
   require_all_finite("log_prob_coefficients entropy_gradient", entropy_gradient);
-  detail::require_tiling(views, n, "log_prob_coefficients");
+  check_tiling(views, n, Tiling::empty_allowed, "log_prob_coefficients");
   const double total = entropy_gradient.sum();
   for (const auto& view : views) {
     const auto begin = static_cast<Index>(view.begin);

@@ -21,6 +21,7 @@
 #include "dial/concepts.hpp"
 #include "dial/core/error.hpp"
 #include "dial/core/random.hpp"
+#include "dial/core/tiling.hpp"
 #include "dial/core/trajectory.hpp"
 #include "dial/core/types.hpp"
 #include "dial/nn/activations.hpp"
@@ -238,17 +239,7 @@ class RewardModel {
     const Index ne = expert_rows.rows(), n = nominal_rows.rows();
     require(ne > 0, "RewardModel needs expert rows");
     require_dimension("RewardModel nominal rows (call begin_epoch on the same batch)", n, old_.size());
-    Index count = 0, next = 0;
-    for (const auto& view : views) {
-      // No begin + length before the checks: a huge length would overflow (next <= n holds throughout).
-      require<DimensionError>(view.begin == next && view.length > 0 && view.length <= n - next,
-                              "RewardModel: trajectory ", count, " starts at row ", view.begin, " with length ",
-                              view.length, ", expected a non-empty one starting at row ", next,
-                              " within the batch of ", n, " rows");
-      next += view.length;
-      ++count;
-    }
-    require<DimensionError>(next == n, "RewardModel: trajectories cover ", next, " rows, the batch has ", n);
+    const Index count = check_tiling(views, n, Tiling::non_empty, "RewardModel");
     resize(ne, n, count);
     auto r_expert = r_expert_.head(ne);
     auto r_nominal = r_nominal_.head(n);
