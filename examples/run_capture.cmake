@@ -26,3 +26,15 @@ function(dial_expect_success out_var what program)
   endif()
   set(${out_var} "${output}" PARENT_SCOPE)
 endfunction()
+
+# dial_expect_empty_value(pattern dir program flag args...): runs `program args... flag ""` in the folder `dir`
+# and stops the script unless it fails with output matching `pattern`. An empty argument does not survive a CMake
+# list, so it cannot pass through the ARGN of the functions above.
+function(dial_expect_empty_value pattern dir program flag)
+  execute_process(COMMAND "${program}" ${ARGN} "${flag}" "" OUTPUT_VARIABLE output ERROR_VARIABLE errors
+                  RESULT_VARIABLE rc WORKING_DIRECTORY "${dir}")
+  message(STATUS "${program} ${ARGN} ${flag} '' -> ${rc}\n${output}${errors}")
+  if(rc EQUAL 0 OR NOT "${output}${errors}" MATCHES "${pattern}")
+    message(FATAL_ERROR "an empty ${flag} was not rejected (exit ${rc}):\n${output}${errors}")
+  endif()
+endfunction()

@@ -56,8 +56,8 @@ if(NOT rejected EQUAL 27)
   message(FATAL_ERROR "${rejected} flag cases ran, not 27")
 endif()
 
-# An explicitly empty value once silently meant the default. An empty argument does not survive a CMake list, so
-# these call execute_process themselves; --stage eval, which trains nothing, would fail differently if accepted.
+# An explicitly empty value once silently meant the default (dial_expect_empty_value passes the empty argument,
+# which a CMake list drops); --stage eval, which trains nothing, would fail differently if accepted.
 file(MAKE_DIRECTORY "${WORK}")
 set(empty_cases 0)
 foreach(case "--out|--out '' names no folder" "--demonstrations|--demonstrations '' names no file"
@@ -69,12 +69,7 @@ foreach(case "--out|--out '' names no folder" "--demonstrations|--demonstrations
              "--constraint-average|--constraint-average: an empty value"
              "--constraint-columns|--constraint-columns: an empty value" "--risk-grid|--risk-grid: an empty value")
   string(REGEX MATCH "^([^|]*)[|](.*)$" _ "${case}")
-  execute_process(COMMAND "${PROGRAM}" --stage eval --seed 1 --quiet ${CMAKE_MATCH_1} "" OUTPUT_VARIABLE output
-                  ERROR_VARIABLE errors RESULT_VARIABLE rc WORKING_DIRECTORY "${WORK}")
-  message(STATUS "${PROGRAM} --stage eval --seed 1 --quiet ${CMAKE_MATCH_1} '' -> ${rc}\n${output}${errors}")
-  if(rc EQUAL 0 OR NOT "${output}${errors}" MATCHES "${CMAKE_MATCH_2}")
-    message(FATAL_ERROR "an empty ${CMAKE_MATCH_1} was not rejected (exit ${rc})")
-  endif()
+  dial_expect_empty_value("${CMAKE_MATCH_2}" "${WORK}" "${PROGRAM}" ${CMAKE_MATCH_1} --stage eval --seed 1 --quiet)
   math(EXPR empty_cases "${empty_cases} + 1")
 endforeach()
 if(NOT empty_cases EQUAL 13)

@@ -43,12 +43,9 @@ expect_rejected_before_training("--steps is given twice" "--steps twice" "${PROG
 expect_rejected_before_training("--kl-per-minibatch and --kl-per-epoch exclude each other"
                                 "--kl-per-minibatch with --kl-per-epoch" "${PROGRAM}" --steps 4000 --kl-per-minibatch
                                 --kl-per-epoch)
-# An empty --save wrote no policy and exited 0. (An empty argument does not survive a CMake list.)
-execute_process(COMMAND "${PROGRAM}" --steps 4000 --save "" OUTPUT_VARIABLE output ERROR_VARIABLE errors
-                RESULT_VARIABLE rc)
-if(rc EQUAL 0 OR NOT "${output}${errors}" MATCHES "--save '' names no file prefix")
-  message(FATAL_ERROR "an empty --save was not rejected (exit ${rc}):\n${output}${errors}")
-endif()
+# An empty --save wrote no policy and exited 0.
+dial_expect_empty_value("--save '' names no file prefix" "${CMAKE_CURRENT_BINARY_DIR}" "${PROGRAM}" --save
+                        --steps 4000)
 
 # A --save prefix in a folder that does not exist once failed after every seed had trained.
 expect_rejected_before_training("--save '[^']*/no-folder/seed': the folder '[^']*/no-folder' does not exist"

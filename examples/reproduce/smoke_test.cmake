@@ -200,23 +200,15 @@ dial_expect_failure("-j/--jobs must be at least 1, got -3" "--jobs -3" "${REPROD
                     --dry-run)
 dial_expect_failure("--steps-scale [0-9.]+e\\+300 gives mountain-car's expert stage [^ ]+ steps, more than 1e15"
                     "--steps-scale 1e300" "${REPRODUCE}" --envs mountain-car --steps-scale 1e300 --dry-run)
-execute_process(COMMAND "${REPRODUCE}" --out "" --dry-run OUTPUT_VARIABLE output ERROR_VARIABLE errors
-                RESULT_VARIABLE rc)
-if(rc EQUAL 0 OR NOT "${output}${errors}" MATCHES "--out: the output folder must not be empty")
-  message(FATAL_ERROR "an empty --out was not rejected naming the flag (exit ${rc}):\n${output}${errors}")
-endif()
+dial_expect_empty_value("--out: the output folder must not be empty" "${WORK}" "${REPRODUCE}" --out --dry-run)
 
 # 8. An empty value is refused naming the flag (CLI11 read --demos '' as 0 and --bin-dir '' as "not given"), and
 #    --tables-only refuses --dry-run and a folder with no finished job (it wrote a table of "-" cells, exit 0),
 #    leaving no folder behind.
-#    (An empty argument does not survive a CMake list: execute_process is called with it directly.)
 set(empty_cases 0)
 foreach(flag --demos --tl-demos --steps-scale --eval-episodes --jobs --bin-dir --write-results --figures-dir)
-  execute_process(COMMAND "${REPRODUCE}" --envs mountain-car ${flag} "" --dry-run OUTPUT_VARIABLE output
-                  ERROR_VARIABLE errors RESULT_VARIABLE rc)
-  if(rc EQUAL 0 OR NOT "${output}${errors}" MATCHES "${flag}: (an empty value|'' is not a whole number)")
-    message(FATAL_ERROR "an empty ${flag} was not rejected naming the flag (exit ${rc}):\n${output}${errors}")
-  endif()
+  dial_expect_empty_value("${flag}: (an empty value|'' is not a whole number)" "${WORK}" "${REPRODUCE}" ${flag}
+                          --envs mountain-car --dry-run)
   math(EXPR empty_cases "${empty_cases} + 1")
 endforeach()
 if(NOT empty_cases EQUAL 8)
