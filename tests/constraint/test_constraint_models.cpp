@@ -246,6 +246,13 @@ TEST_CASE("BetaConstraint: a fresh model starts at Beta(ln 2, ln 2), or at the p
   CHECK(ab.col(1).mean() == Approx(0.1).epsilon(0.05));
   model.feasibility(rows, 1.0, mean);
   CHECK(mean.mean() == Approx(0.9).epsilon(0.02));
+  // The output bias subtracts the floor that the parameters add back: with alpha_floor = 0.05, a bias that
+  // ignored it would give alpha2 about 0.15, not 0.1.
+  config.alpha_floor = 0.05;
+  BetaConstraint floored(5, config, gen);
+  floored.beta_parameters(rows, ab);
+  CHECK(ab.col(0).mean() == Approx(0.9).epsilon(0.05));
+  CHECK(ab.col(1).mean() == Approx(0.1).epsilon(0.05));
 }
 
 TEST_CASE("LogisticConstraint: the inverse step's gradient matches central differences", "[constraint]") {

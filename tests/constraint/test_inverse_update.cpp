@@ -170,6 +170,25 @@ TEST_CASE("inverse_step: weights are exactly 1 right after snapshot(), and log s
   CHECK(probe.parameters().allFinite());
 }
 
+TEST_CASE("inverse_step: the mean feasibilities it reports are those of the rows before the step", "[constraint]") {
+  // N_E = 30 expert rows against N = 70 nominal ones, so that a mean over the wrong count is seen.
+  dial::Generator gen(21);
+  BetaConstraintConfig config;
+  config.hidden = {16, 16};
+  BetaConstraint model(2, config, gen);
+  const Matrix expert = uniform_rows(gen, 30, 2);
+  const Matrix nominal = uniform_rows(gen, 70, 2);
+  Vector g_expert(expert.rows()), g_nominal(nominal.rows());
+  model.feasibility(expert, 0.3, g_expert);
+  model.feasibility(nominal, 0.3, g_nominal);
+  model.snapshot();
+  const Vector before = model.parameters();
+  const auto stats = model.inverse_step(expert, nominal, views_of({40, 30}), 0.3);
+  REQUIRE(model.parameters() != before);  // the step was taken: the means are not of the updated model
+  CHECK(stats.mean_expert_feasibility == Approx(g_expert.mean()).epsilon(1e-12));
+  CHECK(stats.mean_nominal_feasibility == Approx(g_nominal.mean()).epsilon(1e-12));
+}
+
 TEST_CASE("inverse_step: ICRL's early stop leaves the model unchanged once it moved far from its snapshot",
           "[constraint]") {
   dial::Generator gen(8);

@@ -4,6 +4,7 @@
 // Eigen then checks its own heap use inside set_is_malloc_allowed(false) (assert builds; defined in every
 // TU of this test so the inline functions agree).
 #define EIGEN_RUNTIME_NO_MALLOC
+#include <algorithm>
 #include <cmath>
 #include <numbers>
 #include <string>
@@ -284,6 +285,57 @@ TEST_CASE("repeated states give finite estimates and a zero-radius count, never 
   // Distinct points report no floored radius.
   estimator.prepare(uniform_points(100, 2, 9));
   REQUIRE(estimator.zero_radius_count() == 0);
+}
+
+TEST_CASE("KL is clamped at 0 where the estimate is negative, and exact elsewhere", "[entropy]") {
+  // A centre and 5 points on the unit circle, k = 2: each particle's group is itself and its nearest other point
+  // (the centre for the outer points, at distance 1 < 2 sin 36 deg; an outer point for the centre). With weight wc
+  // on the centre and wo = (1 - wc) / 5 on the others every W_i = wc + wo, so the estimate
+  // ln(k / M) - mean ln W_i is ln(1/3) - ln(wc + wo): positive for wc = 0.01, negative for 0.5 and 0.9.
+  Matrix x(6, 2);
+  x.row(0) << 0.0, 0.0;
+  for (int i = 0; i < 5; ++i) {
+    const double angle = 2 * std::numbers::pi * i / 5;
+    x.row(i + 1) << std::cos(angle), std::sin(angle);
+  }
+  for (KnnBackend backend : {KnnBackend::kd_tree, KnnBackend::brute_force}) {
+    KnnEntropyConfig config;
+    config.k = 2;
+    config.backend = backend;
+    KnnEntropy estimator(config);
+    estimator.prepare(x);
+    for (const double wc : {0.01, 0.5, 0.9}) {
+      CAPTURE(wc);
+      Vector w = Vector::Constant(6, (1.0 - wc) / 5.0);
+      w(0) = wc;
+      const double raw = std::log(1.0 / 3.0) - std::log(wc + (1.0 - wc) / 5.0);
+      REQUIRE((wc == 0.01 ? raw > 0.4 : raw < -0.5));
+      CHECK(estimator.kl(w) == Approx(std::max(raw, 0.0)).margin(1e-14));
+    }
+  }
+}
+
+TEST_CASE("the automatic radius floor is 1e-10 of the coordinate extent, and floored radii enter Eq. 9 at it",
+          "[entropy]") {
+  // 6 distinct points, each twice: with k = 1 every radius is 0 and floored. The extent is 5 (x from 0 to 5).
+  Matrix x(12, 2);
+  for (int i = 0; i < 6; ++i) {
+    x.row(2 * i) << i, 0.5 * i;
+    x.row(2 * i + 1) = x.row(2 * i);
+  }
+  KnnEntropyConfig automatic;
+  automatic.k = 1;
+  KnnEntropy estimator(automatic);
+  estimator.prepare(x);
+  CHECK(estimator.radius_floor() == 1e-10 * 5.0);
+  CHECK(estimator.zero_radius_count() == 12);
+  // Every ln R_i is ln(floor), so the estimate moves by d ln(floor ratio) against an explicit floor of 1e-6.
+  KnnEntropyConfig explicit_floor = automatic;
+  explicit_floor.radius_floor = 1e-6;
+  KnnEntropy reference(explicit_floor);
+  reference.prepare(x);
+  CHECK(reference.radius_floor() == 1e-6);
+  CHECK(estimator.entropy() - reference.entropy() == Approx(2.0 * std::log(5e-10 / 1e-6)).epsilon(1e-12));
 }
 
 TEST_CASE("bad input raises dial::Error naming the value", "[entropy]") {

@@ -181,6 +181,27 @@ TEST_CASE("beta_cvar: limits for very small and very large a, b", "[math]") {
   }
 }
 
+TEST_CASE("beta_upper_cvar: where the lower quantile underflows to 0, the gradient is the tail mean's", "[math]") {
+  // With a = 1e-4 the quantile at 1 - lambda underflows, so the upper tail holds (to double precision) all the
+  // mass and the upper CVaR is mean / lambda = a / (a + b) / lambda, whose gradient is (b, -a) / (a + b)^2 /
+  // lambda. Central differences check the branch that computes it (a lost 1 / lambda there went untested).
+  for (const auto& [a, b, lambda] : {std::tuple{1e-4, 1.0, 0.95}, std::tuple{1e-4, 3.0, 0.5},
+                                     std::tuple{2e-4, 0.5, 0.2}}) {
+    CAPTURE(a, b, lambda);
+    REQUIRE(dial::math::beta_var(a, b, 1.0 - lambda) == 0.0);
+    const auto g = dial::math::beta_upper_cvar_with_gradient(a, b, lambda);
+    const double s = a + b;
+    CHECK(g.value == Approx(a / s / lambda).epsilon(1e-12));
+    CHECK(g.d_a == Approx(b / (s * s) / lambda).epsilon(1e-12));
+    CHECK(g.d_b == Approx(-a / (s * s) / lambda).epsilon(1e-12));
+    const double ha = 1e-4 * a, hb = 1e-6 * b;
+    const double fd_a = (beta_upper_cvar(a + ha, b, lambda) - beta_upper_cvar(a - ha, b, lambda)) / (2 * ha);
+    const double fd_b = (beta_upper_cvar(a, b + hb, lambda) - beta_upper_cvar(a, b - hb, lambda)) / (2 * hb);
+    CHECK(g.d_a == Approx(fd_a).epsilon(1e-6));
+    CHECK(g.d_b == Approx(fd_b).epsilon(1e-6));
+  }
+}
+
 namespace {
 
 /// KL(Beta(a, b) || Beta(a0, b0)) by long-double tanh-sinh, split at 1/2, each half in the variable measured
@@ -301,12 +322,25 @@ TEST_CASE("batched kernels equal the scalar ones, accept strided columns and all
     CHECK(kl_a[i] == k.d_a);
     CHECK(kl_b[i] == k.d_b);
   }
-  // The remaining batched overloads agree too.
+  // The remaining batched overloads agree too (the one-level VaR, the per-row upper CVaR, the one-level upper CVaR
+  // with its gradient and the KL value went unchecked: a swapped prior or the upper quantile in beta_var passed).
   dial::math::beta_cvar(a, b, lambda, scalar_a);
   dial::math::beta_upper_cvar(a, b, 0.25, scalar_b);
+  Eigen::ArrayXd var_quarter(n), upper_rows(n), up_q(n), up_q_a(n), up_q_b(n), kl_value(n);
+  dial::math::beta_var(a, b, 0.25, var_quarter);
+  dial::math::beta_upper_cvar(a, b, lambda, upper_rows);
+  dial::math::beta_upper_cvar_with_gradient(a, b, 0.25, up_q, up_q_a, up_q_b);
+  dial::math::beta_kl(a, b, 0.9, 0.1, kl_value);
   for (dial::Index i = 0; i < n; ++i) {
     CHECK(scalar_a[i] == value[i]);
     CHECK(scalar_b[i] == beta_upper_cvar(a[i], b[i], 0.25));
+    CHECK(var_quarter[i] == dial::math::beta_var(a[i], b[i], 0.25));
+    CHECK(upper_rows[i] == upper[i]);
+    const auto up = dial::math::beta_upper_cvar_with_gradient(a[i], b[i], 0.25);
+    CHECK(up_q[i] == up.value);
+    CHECK(up_q_a[i] == up.d_a);
+    CHECK(up_q_b[i] == up.d_b);
+    CHECK(kl_value[i] == kl[i]);
   }
 }
 

@@ -103,6 +103,15 @@ TEST_CASE("lagrange: epsilon conversion, normalised cost, kappa and damped kappa
   RolloutBuffer full(1, 1, 1, 8);
   for (int t = 0; t < 4; ++t) push(full, t, t + 1, false, t == 3);
   CHECK(dial::rl::normalized_discounted_cost(full, Vector::Constant(4, 0.3), 0.9, 4) == Approx(0.3).epsilon(1e-14));
+  // A complete trajectory longer than T is normalised with its own length (max(T, L)): still p, not p ws(6)/ws(4).
+  RolloutBuffer longer(1, 1, 1, 8);
+  for (int t = 0; t < 6; ++t) push(longer, t, t + 1, false, t == 5);
+  CHECK(dial::rl::normalized_discounted_cost(longer, Vector::Constant(6, 0.3), 0.9, 4) == Approx(0.3).epsilon(1e-14));
+  // gamma = 1: the weight sum of n steps is n (its geometric form is 0/0), and epsilon = d / T.
+  CHECK(dial::rl::normalized_discounted_cost(longer, Vector::Constant(6, 0.3), 1.0, 4) == Approx(0.3).epsilon(1e-14));
+  CHECK(dial::rl::normalized_discounted_cost(b, costs, 1.0, 4) ==
+        Approx((2.0 / 4 + 1.0 / 4 + 2.0 / 2) / 3).epsilon(1e-14));
+  CHECK(dial::rl::cost_budget_epsilon(5.0, 1.0, 400) == Approx(5.0 / 400).epsilon(1e-15));
 
   dial::rl::SafetyWeight w({1.0, 1e-3, 10.0}, 0.05);
   CHECK(w.kappa() == 1.0);
@@ -401,6 +410,38 @@ TEST_CASE("ppo-lagrangian: a rejected batch leaves the learner usable, empty bat
   const auto st = ppo.update(good, z, z);
   CHECK(std::isfinite(st.approx_kl));
   CHECK(ppo.observation_normalizer().count() == 7.0);
+}
+
+TEST_CASE("ppo-lagrangian: reward advantages are normalised with the sample std, the entropy bonus ascends", "[rl]") {
+  dial::nn::GaussianPolicyConfig pc;
+  pc.hidden = {4};
+  dial::nn::ValueFunctionConfig vc;
+  vc.hidden = {4};
+  const RolloutBuffer buffer = three_trajectories();
+  {
+    dial::rl::PpoLagrangianConfig cfg;
+    cfg.horizon = 4;
+    dial::rl::PpoLagrangian<double> ppo(1, Vector::Constant(1, -1.0), Vector::Constant(1, 1.0), cfg, 3, pc, vc);
+    (void)ppo.prepare(buffer, vec({1, -2, 0.5, 3, 0, 1, -1}), Vector::Zero(7));
+    const Vector& a = ppo.reward_advantages();
+    CHECK(std::abs(a.mean()) < 1e-12);
+    CHECK(a.squaredNorm() / 6.0 == Approx(1.0).epsilon(1e-6));  // (A - mean) / sd, sd over n - 1 = 6
+  }
+  // No reward and no cost (the Monte-Carlo cost-to-go of zero costs is zero): the only objective is beta H of
+  // the action distribution, so one update must raise the policy's entropy (a flipped sign lowers it).
+  dial::rl::PpoLagrangianConfig cfg;
+  cfg.horizon = 4;
+  cfg.use_reward_advantages = false;
+  cfg.use_cost_critic = false;
+  cfg.entropy_coef = 0.1;
+  cfg.epochs = 3;
+  cfg.minibatch_size = 7;
+  cfg.target_kl = 0.0;
+  dial::rl::PpoLagrangian<double> ppo(1, Vector::Constant(1, -1.0), Vector::Constant(1, 1.0), cfg, 3, pc, vc);
+  const double before = ppo.policy().entropy();
+  (void)ppo.update(buffer, Vector::Zero(7), Vector::Zero(7));
+  CHECK(ppo.cost_advantages().isZero(0.0));
+  CHECK(ppo.policy().entropy() > before + 1e-6);
 }
 
 TEST_CASE("ppo-lagrangian: a minibatch larger than the batch is the whole batch, without allocating its size",
