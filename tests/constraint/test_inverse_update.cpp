@@ -119,8 +119,17 @@ TEST_CASE("inverse_step: weights are exactly 1 right after snapshot(), and log s
   const Matrix nominal = uniform_rows(gen, 800, 2);
   const auto views = views_of({400, 400});
 
+  // The mean feasibilities the step reports are those of the rows before it, each over its own count (N_E = 100,
+  // N = 800: a mean over the wrong count is seen).
+  Vector g_expert(expert.rows()), g_nominal(nominal.rows());
+  model.feasibility(expert, 0.5, g_expert);
+  model.feasibility(nominal, 0.5, g_nominal);
+  const Vector initial = model.parameters();
   model.snapshot();
   const auto first = model.inverse_step(expert, nominal, views, 0.5);
+  REQUIRE(model.parameters() != initial);
+  CHECK(first.mean_expert_feasibility == Approx(g_expert.mean()).epsilon(1e-12));
+  CHECK(first.mean_nominal_feasibility == Approx(g_nominal.mean()).epsilon(1e-12));
   CHECK(first.forward_kl == 0.0);
   CHECK(first.backward_kl == 0.0);
   CHECK(first.max_importance_weight == 1.0);
@@ -168,25 +177,6 @@ TEST_CASE("inverse_step: weights are exactly 1 right after snapshot(), and log s
   CHECK(s.backward_kl == Approx(0.5 * ((w0 - 1.0) * (log_p0 - mean_l) + (1.0 - w0) * (log_p1 - mean_l))).epsilon(1e-9));
   CHECK(std::isfinite(s.loss));
   CHECK(probe.parameters().allFinite());
-}
-
-TEST_CASE("inverse_step: the mean feasibilities it reports are those of the rows before the step", "[constraint]") {
-  // N_E = 30 expert rows against N = 70 nominal ones, so that a mean over the wrong count is seen.
-  dial::Generator gen(21);
-  BetaConstraintConfig config;
-  config.hidden = {16, 16};
-  BetaConstraint model(2, config, gen);
-  const Matrix expert = uniform_rows(gen, 30, 2);
-  const Matrix nominal = uniform_rows(gen, 70, 2);
-  Vector g_expert(expert.rows()), g_nominal(nominal.rows());
-  model.feasibility(expert, 0.3, g_expert);
-  model.feasibility(nominal, 0.3, g_nominal);
-  model.snapshot();
-  const Vector before = model.parameters();
-  const auto stats = model.inverse_step(expert, nominal, views_of({40, 30}), 0.3);
-  REQUIRE(model.parameters() != before);  // the step was taken: the means are not of the updated model
-  CHECK(stats.mean_expert_feasibility == Approx(g_expert.mean()).epsilon(1e-12));
-  CHECK(stats.mean_nominal_feasibility == Approx(g_nominal.mean()).epsilon(1e-12));
 }
 
 TEST_CASE("inverse_step: ICRL's early stop leaves the model unchanged once it moved far from its snapshot",
