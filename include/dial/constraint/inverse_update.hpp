@@ -102,7 +102,6 @@ inline ImportanceWeightStats importance_weights(const Eigen::Ref<const Vector>& 
   return s;
 }
 
-
 /// Throws DimensionError unless `views` (anything iterable whose elements have `begin` and `length`, such as
 /// RolloutBuffer::trajectories()) tile rows [0, rows) in order with non-empty trajectories. Returns their count.
 template <class Views>
