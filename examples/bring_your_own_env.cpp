@@ -72,11 +72,11 @@ void run_episode(Env& env, dial::Generator& gen, Controller&& controller) {
 
 namespace alg = dial::algorithms;
 
-// RR and CR over 20 episodes of an action function, against the per-step budget of d = 1 over T = 100.
+// RR and CR over 20 episodes of an action function, against the per-step budget of d over T = 100.
 template <class Actions>
-void report(const char* what, Rail& env, Actions&& act, dial::Generator& gen) {
+void report(const char* what, Rail& env, Actions&& act, dial::Generator& gen, double budget) {
   const auto episodes = dial::metrics::evaluate(env, act, gen, 20);
-  const double epsilon = dial::metrics::budget_to_epsilon(1.0, 0.99, env.max_episode_steps());
+  const double epsilon = dial::metrics::budget_to_epsilon(budget, 0.99, env.max_episode_steps());
   const auto s = dial::metrics::summarize(std::span<const dial::metrics::EpisodeStats>(episodes),
                                           dial::CostVector::Constant(1, epsilon), env.max_episode_steps());
   std::printf("%-26s RR %7.3f +- %.3f, CR %6.2f +- %.2f\n", what, s.reward_return.mean, s.reward_return.std,
@@ -119,9 +119,10 @@ void learn_on_rail(double steps_scale) {
   Rail env;
   dial::Generator episodes(5), actions(6);  // the start states; the sampled actions
   report("expert (sampled actions):", env, dial::metrics::stochastic_actions(expert.learner().policy(), actions),
-         episodes);
-  report("safe IL (sampled actions):", env, dial::metrics::stochastic_actions(il.policy(), actions), episodes);
-  report("safe TL (deterministic):", env, dial::metrics::deterministic_actions(tl.policy()), episodes);
+         episodes, budget);
+  report("safe IL (sampled actions):", env, dial::metrics::stochastic_actions(il.policy(), actions), episodes,
+         budget);
+  report("safe TL (deterministic):", env, dial::metrics::deterministic_actions(tl.policy()), episodes, budget);
 }
 
 int main(int argc, char** argv) {

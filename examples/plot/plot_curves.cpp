@@ -198,8 +198,7 @@ int main(int argc, char** argv) try {
         !panel.references.empty() ||
         std::any_of(panel.series.begin(), panel.series.end(), [&](const dial::io::PlotSeries& series) {
           for (std::size_t i = 0; i < series.x.size(); ++i) {
-            const double y = series.y[i];
-            if (std::isfinite(series.x[i]) && std::isfinite(y) && (!panel.log_y || y > 0.0)) return true;
+            if (dial::io::detail::usable(series.x[i], series.y[i], panel.log_y)) return true;  // write_svg_plot's rule
           }
           return false;
         });
