@@ -81,8 +81,16 @@ dial_expect_failure("'[^']*/expert/demonstrations.h5': demonstration 0 observati
                     --demonstrations "${WORK}/expert/demonstrations.h5" --out "${WORK}/other")
 dial_expect_failure("cannot open parameter file '[^']*/other/il/policy.bin'" "tl without il" "${OTHER}"
                     --stage tl --seed 1 --quiet --out "${WORK}/other")
-foreach(stage il tl)
-  if(EXISTS "${WORK}/other/${stage}")
-    message(FATAL_ERROR "a failed ${stage} stage left its folder ${WORK}/other/${stage} behind")
+# tl reads il's constraint (dial) or learned reward (merl) before it makes tl/ too.
+file(MAKE_DIRECTORY "${WORK}/partial/il")
+file(COPY "${WORK}/il/policy.bin" DESTINATION "${WORK}/partial/il")
+dial_expect_failure("cannot open parameter file '[^']*/partial/il/constraint.bin'" "tl without il's constraint"
+                    "${PROGRAM}" --stage tl --seed 1 --quiet --out "${WORK}/partial")
+dial_expect_failure("cannot open parameter file '[^']*/partial/il/reward_model.bin'"
+                    "merl's tl without il's learned reward"
+                    "${PROGRAM}" --stage tl --method merl --seed 1 --quiet --out "${WORK}/partial")
+foreach(folder other/il other/tl partial/tl)
+  if(EXISTS "${WORK}/${folder}")
+    message(FATAL_ERROR "a failed stage left its folder ${WORK}/${folder} behind")
   endif()
 endforeach()

@@ -1004,7 +1004,31 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       double tl_lambda = lambda;  // --risk-grid replaces it by the grid search's choice before the final run
       Ppo scratch(task.target.observation_dim(), task.target.action_low(), task.target.action_high(), {}, 0);
       PolicyType initial = scratch.policy();
-      dial::nn::load_parameters((out / "il" / "policy.bin").string(), initial);  // before tl/ exists
+      dial::nn::load_parameters((out / "il" / "policy.bin").string(), initial);
+      // Every input of the stage is read before tl/ exists, so a missing or malformed one leaves no folder behind.
+      std::optional<dial::constraint::BetaConstraint> beta_constraint;  // dial
+      std::optional<alg::baselines::MeclConstraint> mecl_constraint;     // mecl
+      std::optional<alg::RowNormalization> rows_normalization;          // dial, mecl: constraint; merl: reward
+      std::optional<ConstraintRowsUsed> rows_used;                       // dial, mecl
+      std::vector<dial::Trajectory> demos;                               // dial, mecl: the budget's reference
+      std::vector<alg::baselines::RewardModel> reward_models;            // merl
+      std::optional<dial::rl::ObservationNormalizer> observations;       // merl
+      if (o.method == "merl") {
+        reward_models.push_back(alg::baselines::RewardModel::load((out / "il" / "reward_model.bin").string()));
+        rows_normalization = load_normalization((out / "il" / "reward_normalization.bin").string());
+        observations =
+            alg::baselines::load_observation_normalizer((out / "il" / "observation_normalizer.bin").string());
+      } else {
+        const std::string constraint_file = (out / "il" / "constraint.bin").string();
+        if (o.method == "dial") {
+          beta_constraint = dial::constraint::BetaConstraint::load(constraint_file);
+        } else {
+          mecl_constraint = alg::baselines::MeclConstraint::load(constraint_file);
+        }
+        rows_normalization = load_normalization((out / "il" / "constraint_normalization.bin").string());
+        rows_used = il_constraint_input(out, o.constraint_input, o.constraint_columns);
+        demos = load_il_demonstrations(o, out, task);
+      }
       make_directories(out / "tl");
       PolicyType trained = initial;
       // --tl-snapshots: the drivers collect from the recording wrapper of the target task; the histogram holds
@@ -1039,7 +1063,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       std::optional<alg::ConstraintActivity> activity;  // DIAL and MECL (docs/algorithms.md)
       std::optional<dial::io::Json> expert_reference;    // DIAL and MECL: the budget's reference, for metrics.json
       auto safe_tl = [&](auto& tl) {  // DIAL and MECL: the learned-cost budget takes the experts as reference
-        const double expert_cost = tl.set_demonstrations(load_il_demonstrations(o, out, task));
+        const double expert_cost = tl.set_demonstrations(demos);
         if (!o.quiet) {
           std::printf("[tl] experts' mean learned cost at lambda = %g: %.4f per step\n", tl_lambda, expert_cost);
         }
@@ -1067,9 +1091,8 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       };
       auto dial_like_config = [&](alg::SafeTLConfig cfg) {
         cfg.risk_level = tl_lambda;
-        auto used = il_constraint_input(out, o.constraint_input, o.constraint_columns);
-        cfg.constraint_input = used.input;
-        cfg.constraint_columns = std::move(used.columns);
+        cfg.constraint_input = rows_used->input;
+        cfg.constraint_columns = rows_used->columns;
         if (!o.tl_statistic.empty()) cfg.safety_statistic = statistic_of(o.tl_statistic);
         cfg.learned_budget = learned_budget_of(o.learned_budget);
         cfg.expert_quantile = o.expert_quantile;
@@ -1078,14 +1101,13 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       };
       std::optional<dial::io::Json> grid_json;  // --risk-grid: the candidates and the choice, for metrics.json
       if (o.method == "dial") {
-        const auto constraint = dial::constraint::BetaConstraint::load((out / "il" / "constraint.bin").string());
-        const auto norm = load_normalization((out / "il" / "constraint_normalization.bin").string());
+        const auto& constraint = *beta_constraint;
+        const auto& norm = *rows_normalization;
         if (!risk_grid.empty()) {
           // Paper, Sec. 4.2: safe TL's lambda by grid search. Each candidate trains and is evaluated on the
           // tuning seed's streams (never the run's), in tl/risk_grid/lambda<value>/; the choice then trains on
           // --seed like a run with --risk-level.
           const dial::Generator tuning_root(tuning_seed);
-          const auto demos = load_il_demonstrations(o, out, task);
           auto run_candidate = [&](double l) {
             tl_lambda = l;
             char name[64];
@@ -1130,21 +1152,14 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
                                                               dial_like_config(alg::safe_tl_config(preset)));
         safe_tl(tl);
       } else if (o.method == "mecl") {
-        const auto constraint = alg::baselines::MeclConstraint::load((out / "il" / "constraint.bin").string());
-        const auto norm = load_normalization((out / "il" / "constraint_normalization.bin").string());
-        alg::baselines::MeclTL<Target> tl(target, constraint, norm,
+        alg::baselines::MeclTL<Target> tl(target, *mecl_constraint, *rows_normalization,
                                        dial_like_config(alg::baselines::mecl_tl_config(preset)));
         safe_tl(tl);
       } else {  // merl: the learned reward is added to the target reward; no cost term
-        std::vector<alg::baselines::RewardModel> models;
-        models.push_back(alg::baselines::RewardModel::load((out / "il" / "reward_model.bin").string()));
-        const auto norm = load_normalization((out / "il" / "reward_normalization.bin").string());
-        const auto observations =
-            alg::baselines::load_observation_normalizer((out / "il" / "observation_normalizer.bin").string());
         auto cfg = alg::baselines::merl_tl_config(preset);
         if (o.tl_steps) cfg.total_steps = *o.tl_steps;
-        alg::baselines::MerlTL<Target> tl(target, std::move(models), norm, cfg);
-        tl.init(root.split(6)(), &initial, &observations);
+        alg::baselines::MerlTL<Target> tl(target, std::move(reward_models), *rows_normalization, cfg);
+        tl.init(root.split(6)(), &initial, &*observations);
         run_tl(tl);
       }
       const auto eval = evaluate(task, task.target, trained, o.eval_episodes, root.split(7)(), true, budget);
