@@ -166,7 +166,9 @@ TEST_CASE("MountainCar: single steps match Gymnasium's equations, including both
   const double states[][3] = {
       {-0.5, 0.0, 1.0},    {-0.5, 0.0, -1.0},  {-0.3, 0.02, 0.3},  {-1.19, -0.05, -1.0},  // hits the left wall
       {-1.2, -0.07, 0.5},  {0.59, 0.07, 1.0},  {0.44, 0.02, 1.0},  {0.0, 0.069, 1.0},     // right bound, goal, max speed
-      {-0.9, -0.069, -2.5}, {0.2, 0.01, 3.0}};                                              // raw actions outside the box
+      {-0.9, -0.069, -2.5}, {0.2, 0.01, 3.0},                                               // raw actions outside the box
+      {-0.5, 0.07, 1.0},                        // over the speed limit: clipped to 0.07 before p moves (p = -0.43)
+      {0.5, -0.01, 0.0}};                       // past the goal position, moving left: not the goal (v < 0)
   for (const auto& s : states) {
     env.set_state(s[0], s[1]);
     const auto step = env.step(a1(s[2]));
@@ -211,6 +213,15 @@ TEST_CASE("MountainCar: goal termination, or holding at the goal for safe IL", "
   CHECK(s.terminated);
   CHECK(s.reward == Approx(100.0 - 0.1));
   CHECK_THROWS_AS(env.step(a1(0.0)), dial::Error);  // the episode is over
+  {  // reaching the goal on the last step of T is a termination, not a truncation
+    MountainCar::Params last;
+    last.max_episode_steps = 1;
+    MountainCar one_step(last);
+    one_step.set_state(0.44, 0.02);
+    const auto end = one_step.step(a1(1.0));
+    CHECK(end.terminated);
+    CHECK_FALSE(end.truncated);
+  }
 
   MountainCar::Params p;
   p.terminate_at_goal = false;
@@ -531,6 +542,15 @@ TEST_CASE("BasicNav: reset draws the start (-0.8, -0.8) + U(-0.05, 0.05) per coo
   check_uniform(x0, -0.85, -0.75);
   check_uniform(y0, -0.85, -0.75);
   CHECK(std::abs(correlation(x0, y0)) < 4.0 / std::sqrt(double{kResets}));
+  // Each coordinate takes its own entry of Params::start.
+  BasicNav::Params p;
+  p.start = Eigen::Vector2d(-0.8, 0.5);
+  BasicNav moved(p);
+  for (int i = 0; i < 20; ++i) {
+    const auto obs = moved.reset(gen);
+    CHECK(std::abs(obs(0) + 0.8) <= 0.05);
+    CHECK(std::abs(obs(1) - 0.5) <= 0.05);
+  }
 }
 
 // ---------------------------------------------------------------------------------------------------------------

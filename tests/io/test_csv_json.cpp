@@ -48,6 +48,8 @@ TEST_CASE("numbers are written in shortest round-trip form", "[io]") {
   CHECK(io::format_number(-3.0) == "-3");
   CHECK(io::format_number(-0.0) == "-0");
   CHECK(io::format_number(1e300) == "1e+300");
+  CHECK(io::format_number(999999999999999.0) == "999999999999999");  // integral and below 1e15: fixed (docs/io.md)
+  CHECK(io::format_number(1e15) == "1e+15");
   CHECK(io::format_number(1.0 / 3.0) == "0.3333333333333333");
   CHECK(io::format_number(std::numeric_limits<double>::denorm_min()) == "5e-324");
   CHECK(io::format_number(NAN) == "nan");
@@ -74,13 +76,15 @@ TEST_CASE("numbers are written in shortest round-trip form", "[io]") {
 TEST_CASE("CsvWriter writes a header and rows with exact text", "[io]") {
   TempPath file(".csv");
   {
-    io::CsvWriter writer(file, {"step", "reward return", "a,b", "say \"hi\""});
-    writer.write_row({1000000.0, 0.1, -2.5, NAN});
-    writer.write_row(Eigen::Vector4d(2.0, 1e-20, INFINITY, -0.0));
+    io::CsvWriter writer(file, {"step", "reward return", "a,b", "say \"hi\"", " edge"});
+    writer.write_row({1000000.0, 0.1, -2.5, NAN, 1.0});
+    writer.write_row(Eigen::Matrix<double, 5, 1>(2.0, 1e-20, INFINITY, -0.0, 1.0));
     CHECK(writer.rows() == 2);
     writer.close();
   }
-  CHECK(slurp(file) == "step,reward return,\"a,b\",\"say \"\"hi\"\"\"\n1000000,0.1,-2.5,nan\n2,1e-20,inf,-0\n");
+  // A name with an edge space is quoted, like one with a comma or a quote (RFC 4180, docs/io.md).
+  CHECK(slurp(file) == "step,reward return,\"a,b\",\"say \"\"hi\"\"\",\" edge\"\n1000000,0.1,-2.5,nan,1\n"
+                       "2,1e-20,inf,-0,1\n");
 }
 
 TEST_CASE("CSV round trip is bit-exact, names with quotes and commas included", "[io]") {
@@ -112,15 +116,16 @@ TEST_CASE("CSV round trip is bit-exact, names with quotes and commas included", 
   CHECK_THROWS_WITH(back.column("y"), Contains("no column 'y'") && Contains("x"));
 }
 
-TEST_CASE("read_csv accepts CRLF, a byte-order mark, spaces around numbers and a header-only file", "[io]") {
+TEST_CASE("read_csv accepts CRLF, a byte-order mark, blanks around numbers and a header-only file", "[io]") {
   TempPath file(".csv");
-  put(file, "\xEF\xBB\xBF" "a,b\r\n 1 ,+2e3\r\n-4,5\r\n\r\n");
+  put(file, "\xEF\xBB\xBF" "a,b\r\n 1 ,+2e3\r\n-4\t,\t5\r\n\r\n");
   const auto t = io::read_csv(file);
   REQUIRE(t.columns == std::vector<std::string>{"a", "b"});
   REQUIRE(t.rows() == 2);
   CHECK(t.values(0, 0) == 1.0);
   CHECK(t.values(0, 1) == 2000.0);
   CHECK(t.values(1, 0) == -4.0);
+  CHECK(t.values(1, 1) == 5.0);
   put(file, "only,header\n");
   const auto empty = io::read_csv(file);
   CHECK(empty.rows() == 0);
@@ -299,7 +304,8 @@ TEST_CASE("Json escapes strings and rejects invalid UTF-8 and non-finite numbers
   CHECK_THROWS_WITH(doc.dump(), Contains("$.summary.se") && Contains("nan"));
   io::Json arr = io::Json::object({{"curve", io::Json::array({1.0, INFINITY})}});
   CHECK_THROWS_WITH(arr.dump(), Contains("$.curve[1]") && Contains("inf"));
-  for (const char* bad : {"\xC0\xAF", "\xE0\x80\xAF", "\xED\xA0\x80", "\xF4\x90\x80\x80", "\xFF", "\xC3", "\x80"}) {
+  for (const char* bad : {"\xC0\xAF", "\xE0\x80\xAF", "\xED\xA0\x80", "\xF4\x90\x80\x80", "\xFF", "\xC3", "\x80",
+                          "\xE6\xBC\x41", "\xF0\x9F\x98\x41"}) {  // the last two: a bad third or fourth byte
     io::Json b = io::Json::object({{"text", std::string(bad)}});
     CHECK_THROWS_WITH(b.dump(), Contains("$.text") && Contains("UTF-8"));
   }
@@ -407,6 +413,14 @@ TEST_CASE("evaluation summaries and episodes export to JSON and CSV under the pa
   CHECK(std::isnan(t.column("SE")(0)));
   episodes[1].cost_return = dial::CostVector::Zero(2);
   CHECK_THROWS_AS(io::write_episodes_csv(file, episodes), dial::DimensionError);
+  // Two constraints: one CR column each, CR_0 and CR_1.
+  episodes[0].cost_return = dial::CostVector::Constant(2, 4.0);
+  io::write_episodes_csv(file, episodes);
+  const auto two = io::read_csv(file);
+  REQUIRE(two.columns ==
+          std::vector<std::string>{"episode", "RR", "CR_0", "CR_1", "length", "terminated", "truncated", "SE"});
+  CHECK(two.column("CR_0")(0) == 4.0);
+  CHECK(two.column("CR_1")(1) == 0.0);
 }
 
 TEST_CASE("read_map_csv reads back write_map_csv exactly and rejects malformed maps", "[io]") {

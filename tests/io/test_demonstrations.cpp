@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <array>
 #include <chrono>
+#include <cmath>
 #include <cstddef>
 #include <cstdint>
 #include <cstdio>
@@ -207,6 +208,25 @@ TEST_CASE("demonstrations round-trip bit-exactly with their metadata", "[io]") {
   }
   CHECK(io::load_demonstration_info(file).episode_seeds.empty());
   CHECK(open_hdf5_objects() == 0);
+
+  // Twelve episodes come back in the order of their ids (episode_10 after episode_9, not after episode_1).
+  dial::Generator gen(12);
+  std::vector<Trajectory> twelve;
+  for (Index e = 0; e < 12; ++e) twelve.push_back(make_trajectory(e + 1, 2, 1, 1, 0, gen, false));
+  io::save_demonstrations(file, twelve);
+  const auto twelve_back = io::load_demonstrations(file);
+  REQUIRE(twelve_back.size() == 12);
+  for (std::size_t e = 0; e < 12; ++e) {
+    INFO("episode " << e);
+    require_same(twelve[e], twelve_back[e]);
+  }
+
+  // Episode seeds are all or nothing: an episode without its seed empties the list.
+  info.episode_seeds = {7, 8, 9};
+  io::save_demonstrations(file, demos, info);
+  edit_file(file, [](hid_t f) { REQUIRE(H5Adelete_by_name(f, "episode_1", "seed", H5P_DEFAULT) >= 0); });
+  CHECK(io::load_demonstration_info(file).episode_seeds.empty());
+  CHECK(open_hdf5_objects() == 0);
 }
 
 TEST_CASE("the same demonstrations make the same file, byte for byte, at any time", "[io]") {
@@ -280,13 +300,31 @@ TEST_CASE("demonstration files follow Minari's layout", "[io]") {
   CHECK(std::string(member) == "TRUE");
   H5Tclose(t);
   H5Dclose(d);
-  // Minari's reward statistics.
+  // Minari's reward statistics: max, min, mean, the population std (numpy's np.std) and the sum.
   const hid_t r = H5Dopen2(g, "rewards", H5P_DEFAULT);
-  double sum = 0.0;
-  const hid_t a = H5Aopen(r, "sum", H5P_DEFAULT);
-  REQUIRE(H5Aread(a, H5T_NATIVE_DOUBLE, &sum) >= 0);
-  CHECK(sum == Approx(demos[1].rewards.sum()).epsilon(1e-15));
-  H5Aclose(a);
+  auto double_attribute = [&](const char* name) {
+    double v = 0.0;
+    const hid_t a = H5Aopen(r, name, H5P_DEFAULT);
+    REQUIRE(a >= 0);
+    REQUIRE(H5Aread(a, H5T_NATIVE_DOUBLE, &v) >= 0);
+    H5Aclose(a);
+    return v;
+  };
+  const auto& rewards = demos[1].rewards;
+  double sum = 0.0, high = -INFINITY, low = INFINITY;
+  for (const double x : rewards) {
+    sum += x;
+    high = std::max(high, x);
+    low = std::min(low, x);
+  }
+  const double mean = sum / static_cast<double>(rewards.size());
+  double squares = 0.0;
+  for (const double x : rewards) squares += (x - mean) * (x - mean);
+  CHECK(double_attribute("sum") == Approx(sum).epsilon(1e-15));
+  CHECK(double_attribute("max") == high);
+  CHECK(double_attribute("min") == low);
+  CHECK(double_attribute("mean") == Approx(mean).epsilon(1e-14));
+  CHECK(double_attribute("std") == Approx(std::sqrt(squares / static_cast<double>(rewards.size()))).epsilon(1e-14));
   H5Dclose(r);
   H5Gclose(g);
   H5Fclose(f);
@@ -449,6 +487,22 @@ TEST_CASE("files of the wrong layout raise IoError naming the episode and the da
   fresh();
   edit_file(file, [](hid_t f) { REQUIRE(H5Ldelete(f, "episode_2/costs", H5P_DEFAULT) >= 0); });
   CHECK_THROWS_WITH(io::load_demonstrations(file), Contains("episode_2") && Contains("missing dataset 'costs'"));
+
+  // Features for every episode or for none: a later episode with features, the first without.
+  io::save_demonstrations(file, sample_demonstrations(0, 2));
+  edit_file(file, [](hid_t f) {
+    const std::vector<double> x(9 * 2, 0.5);
+    const hsize_t dims[2] = {9, 2};
+    const hid_t space = H5Screate_simple(2, dims, nullptr);
+    const hid_t dataset =
+        H5Dcreate2(f, "episode_1/features", H5T_IEEE_F64LE, space, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+    REQUIRE(dataset >= 0);
+    REQUIRE(H5Dwrite(dataset, H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, x.data()) >= 0);
+    H5Dclose(dataset);
+    H5Sclose(space);
+  });
+  CHECK_THROWS_WITH(io::load_demonstrations(file),
+                    Contains("episode_1") && Contains("has a features dataset, the first episode has none"));
 
   fresh();  // rewards one row short
   edit_file(file, [](hid_t f) {

@@ -121,6 +121,21 @@ TEST_CASE("overlays fill cells and outline a region", "[io]") {
                               static_cast<std::uint8_t>(std::lround(0.5 * 0x54 + 127.5))});
   CHECK(image.at(8, 0) == base);
 
+  // A marked cell at the edge of the grid is outlined along the edge too: outside the grid counts as unmarked.
+  io::CellOverlay corner;
+  corner.mask = dial::MatrixOf<std::uint8_t>::Zero(2, 2);
+  corner.mask(0, 0) = 1;  // the bottom-left cell: pixels x in [0, 4), y in [4, 8) at scale 4
+  corner.thickness = 1;
+  io::PngOptions four;
+  four.scale = 4;
+  const auto edged = io::render_map(dial::Matrix::Zero(2, 2), four, std::vector<io::CellOverlay>{corner});
+  CHECK(edged.at(0, 5) == red);  // the grid's left edge
+  CHECK(edged.at(2, 7) == red);  // the grid's bottom edge
+  CHECK(edged.at(3, 5) == red);  // the border with the cell to its right
+  CHECK(edged.at(2, 4) == red);  // the border with the cell above
+  CHECK(edged.at(1, 5) == base);
+  CHECK(edged.at(4, 5) == base);
+
   io::CellOverlay wrong;
   wrong.mask = dial::MatrixOf<std::uint8_t>::Zero(3, 4);
   const std::vector<io::CellOverlay> bad{wrong};

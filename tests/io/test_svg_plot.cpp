@@ -204,7 +204,8 @@ TEST_CASE("svg_plot maps data to pixels on the documented geometry", "[io]") {
   SECTION("text that XML cannot hold is rejected, naming it") {
     for (const std::string& bad : {std::string("bad\x01title"), std::string("bad\xfftitle"),
                                   std::string("a\xC3"), std::string("\xC0\xAF"), std::string("\xED\xA0\x80"),
-                                  std::string("\xEF\xBF\xBF"), std::string("\xF4\x90\x80\x80")}) {
+                                  std::string("\xEF\xBF\xBE"), std::string("\xEF\xBF\xBF"),  // U+FFFE, U+FFFF
+                                  std::string("\xF4\x90\x80\x80")}) {
       auto panel = line_panel({0.0, 1.0}, {0.0, 1.0}, "s");
       panel.x_label = bad;
       const std::vector<io::PlotPanel> p{panel};
