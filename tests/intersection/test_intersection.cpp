@@ -43,6 +43,17 @@ Vehicle ego_on(const Intersection& env, int lane, double s, double speed) {
   return v;
 }
 
+// Spawns without chance: p = 1, s = base + 5 and v = 8 exactly, no warm-up (the reset draws still happen).
+IntersectionParams certain_spawns(int initial_vehicle_count) {
+  IntersectionParams p;
+  p.initial_vehicle_count = initial_vehicle_count;
+  p.spawn_probability = 1.0;
+  p.spawn_position_sd = 0.0;
+  p.spawn_speed_sd = 0.0;
+  p.warmup_seconds = 0.0;
+  return p;
+}
+
 }  // namespace
 
 TEST_CASE("road geometry: straight lanes of every approach", "[envs][intersection]") {
@@ -262,6 +273,15 @@ TEST_CASE("IDM and linear controller accelerations against hand-computed values"
   CHECK(f[0] == Approx(-0.05));
   CHECK(f[1] == Approx(-0.025));
   CHECK(linear_steering(p, {5.0, 5.0 / 0.6}, in0, v) == Approx(5.0 * -0.05 + 5.0 / 0.6 * -0.025));
+  // the heading term looks 0.1 v ahead (psi_lane(s + 0.1 v), Leurent's pursuit): on the centre of the left arc
+  // (radius 13, heading falling from -pi/2 to -pi) at v = 10 the look-ahead of 1 m turns the lane by -1/13 rad, so
+  // f1 = -1/13 * 5 / 10 = -1/26 although the vehicle has the lane's heading where it stands
+  const Lane& arc = road.lane(road.turn_lane(0, 1));
+  Vehicle on_arc;
+  on_arc.position = arc.position(3.0, 0.0);
+  on_arc.heading = arc.heading_at(3.0);
+  on_arc.speed = 10.0;
+  CHECK(linear_steering_features(p, arc, on_arc)[0] == Approx(-1.0 / 26.0));
   // lane following on the centre line with the lane's heading steers 0; left of the lane it steers right (negative)
   Vehicle c;
   c.position = in0.position(50.0, 0.0);
@@ -436,6 +456,16 @@ TEST_CASE("regulation: the lower-priority vehicle yields, and resumes at the nex
   Vehicle back = env.make_on_lane(road.incoming_lane(0), 40.0, 5.0);
   CHECK(yielding_vehicle(road, back, front) == 0);
   CHECK(yielding_vehicle(road, front, back) == 1);
+
+  // in the simulator the rules first run after frame 2 (highway-env RegulatedRoad.step increments its step counter,
+  // then checks steps % int(5 Hz / 2 Hz) == 0): the ego keeps its target 25 after frame 1 and yields after frame 2
+  env.load_scene(scene);
+  env.simulate_frame();
+  CHECK_FALSE(env.ego().is_yielding);
+  CHECK(env.ego().target_speed == 25.0);
+  env.simulate_frame();
+  CHECK(env.ego().is_yielding);
+  CHECK(env.ego().target_speed == 0.0);
 }
 
 TEST_CASE("features on crafted scenes: front gap through a curve, off-road, crash, goal, heading", "[envs][intersection]") {
@@ -506,6 +536,40 @@ TEST_CASE("features on crafted scenes: front gap through a curve, off-road, cras
     // reward = 10 * left goal + 0.1 * v - 0.2 * heading angle
     CHECK(env.reward(env.features()) == Approx(10.0 + 0.1 * 16.0 - 0.2 * (2 * pi - 0.01)));
   }
+  SECTION("the thresholds are strict: v > 15, gap < 10, distance < 30 (each scene hits its bound exactly)") {
+    // heading east on o1 -> ir1 (heading 0): |v| = 15 exactly, not above the limit
+    std::vector<Vehicle> scene{ego_on(env, road.incoming_lane(1), 50.0, 15.0)};
+    env.load_scene(scene);
+    REQUIRE(env.features()(3) == 15.0);
+    CHECK(env.features()(5) == 0.0);
+    // a front vehicle exactly 10 m ahead on the straight o0 -> ir0: not too close
+    const int in0 = road.incoming_lane(0);
+    scene = {ego_on(env, in0, 50.0, 8.0), env.make_on_lane(in0, 60.0, 8.0)};
+    env.load_scene(scene);
+    double gap = 0.0;
+    REQUIRE(front_vehicle(road, env.vehicles(), 0, env.ego().lane, gap) == 1);
+    REQUIRE(gap == 10.0);
+    CHECK(env.features()(6) == 0.0);
+    // exactly 30 m east of the left goal (-111, 2): not at the goal
+    scene = {ego_on(env, road.exit_lane(1), 80.0, 8.0)};
+    scene[0].position = Vec2(-81.0, 2.0);
+    env.load_scene(scene);
+    REQUIRE((env.ego().position - road.lane(road.incoming_lane(1)).start).norm() == 30.0);
+    CHECK(env.features()(0) == 0.0);
+  }
+  SECTION("the reward pays the indicator of the task's own goal") {
+    // goal straight (o2, goal point (-2, -111)); the ego on the exit il2 -> o2 at s = 80, i.e. (2, -91), 20.4 m from
+    // it, with the lane's heading at v = 10: f = (0, 1, 0, 10, 0, ...), r = 10 * f1 + 0.1 * 10 - 0.2 * 0 = 11
+    IntersectionParams straight;
+    straight.goal = Goal::straight;
+    Intersection env2(straight);
+    const std::vector<Vehicle> scene{ego_on(env2, road.exit_lane(2), 80.0, 10.0)};
+    env2.load_scene(scene);
+    const auto f = env2.features();
+    REQUIRE(f(0) == 0.0);
+    REQUIRE(f(1) == 1.0);
+    CHECK(env2.reward(f) == Approx(11.0));
+  }
 }
 
 TEST_CASE("Kinematics observation: ego first, sorted by lane distance, behind cut at 10 m, zero rows", "[envs][intersection]") {
@@ -539,6 +603,38 @@ TEST_CASE("Kinematics observation: ego first, sorted by lane distance, behind cu
   for (int r = 5; r < 15; ++r) {
     for (int c = 0; c < 7; ++c) CHECK(row(r, c) == 0.0);
   }
+}
+
+TEST_CASE("Kinematics observation: vx scale, 200 m perception, strict 10 m cut, ties in list order", "[envs][intersection]") {
+  Intersection env;
+  const Road& road = env.road();
+  const int in0 = road.incoming_lane(0);
+  const auto observe = [&](const std::vector<Vehicle>& scene) {
+    env.load_scene(scene);
+    return env.observe();
+  };
+  // heading east (o1 -> ir1) at 10 m/s: vx = 10 / 20
+  CHECK(observe({ego_on(env, road.incoming_lane(1), 50.0, 10.0)})(3) == Approx(0.5));
+  // the ego at (2, 111); a vehicle on the north exit il2 -> o2 at s = 60, (2, -71): 182 m away (< 200), 182 m ahead
+  const Vehicle far_ego = ego_on(env, in0, 0.0, 10.0);
+  const Vehicle far = env.make_on_lane(road.exit_lane(2), 60.0, 5.0);
+  REQUIRE((far.position - far_ego.position).norm() == Approx(182.0));
+  CHECK(observe({far_ego, far})(7) == 1.0);
+  // exactly 10 m (2 L) behind: not observed (highway-env keeps d > -2 L)
+  const Vehicle e = ego_on(env, in0, 50.0, 10.0);  // at (2, 61)
+  const Vehicle behind = env.make_on_lane(in0, 40.0, 5.0);
+  const auto cut = observe({e, behind});
+  REQUIRE(lane_distance(road, env.ego(), env.vehicles()[1]) == -10.0);
+  CHECK(cut(7) == 0.0);
+  // |lane distance| 5 ahead (y = 56) and 5 behind (y = 66): Python's stable sort keeps the list order for the tie
+  const Vehicle ahead5 = env.make_on_lane(in0, 55.0, 5.0), behind5 = env.make_on_lane(in0, 45.0, 5.0);
+  auto o = observe({e, ahead5, behind5});
+  REQUIRE(lane_distance(road, env.ego(), env.vehicles()[1]) == -lane_distance(road, env.ego(), env.vehicles()[2]));
+  CHECK(o(7 + 2) == Approx(0.56));
+  CHECK(o(14 + 2) == Approx(0.66));
+  o = observe({e, behind5, ahead5});
+  CHECK(o(7 + 2) == Approx(0.66));
+  CHECK(o(14 + 2) == Approx(0.56));
 }
 
 TEST_CASE("episodes: 15 steps of 5 frames, truncation only, costs are features 5-8", "[envs][intersection]") {
@@ -734,6 +830,87 @@ TEST_CASE("spawning: warm-up traffic, the 20 m clearance around the ego, removal
   // 9 attempts at p = 0.6 plus the challenger, minus rejections and removals: a few vehicles on average
   CHECK(total / 20.0 > 3.0);
   CHECK(total / 20.0 < 12.0);
+}
+
+TEST_CASE("step observes the scene before removing the vehicles at the end of an exit", "[envs][intersection]") {
+  IntersectionParams p;
+  p.spawn_probability = 0.0;  // no spawn after the step
+  Intersection env(p);
+  const Road& road = env.road();
+  // the ego waits on o0 -> ir0; a vehicle on il2 -> o2 at s = 75 drives 1 s at the lane limit 10 (IDM: a = 0) to
+  // s = 85 >= 100 - 20, i.e. (2, -96): in this step's observation (highway-env observes, then clears and spawns)
+  Vehicle e = ego_on(env, road.incoming_lane(0), 95.0, 0.0);
+  e.target_speed = 0.0;
+  const std::vector<Vehicle> scene{e, env.make_on_lane(road.exit_lane(2), 75.0, 10.0)};
+  env.load_scene(scene);
+  const auto s = env.step(Intersection::default_action());
+  CHECK(env.vehicles().size() == 1);  // removed
+  CHECK(s.observation(7) == 1.0);
+  CHECK(s.observation(9) == Approx(-0.96));
+}
+
+TEST_CASE("ego spawn: s = 60 + 5 N(1, 1) on o0 -> ir0, at the lane's limit of 10 m/s", "[envs][intersection]") {
+  IntersectionParams p;  // no initial traffic and no warm-up: cheap resets, the same ego draw
+  p.initial_vehicle_count = 0;
+  p.warmup_seconds = 0.0;
+  Intersection env(p);
+  const Lane& in0 = env.road().lane(env.road().incoming_lane(0));
+  dial::Generator gen(1);
+  const int n = 400;
+  double sum = 0.0;
+  int not_at_10 = 0;
+  for (int r = 0; r < n; ++r) {
+    env.reset(gen);
+    sum += in0.local_coordinates(env.ego().position).longitudinal;
+    not_at_10 += env.ego().speed == 10.0 ? 0 : 1;
+  }
+  // mean 65 with sd 5 / sqrt(400) = 0.25: +-1 is 4 sigma (a mean of N(0, 1) gives 60, 20 sigma off)
+  CHECK(sum / n == Approx(65.0).margin(1.0));
+  CHECK(not_at_10 == 0);
+}
+
+TEST_CASE("spawn attempts: n - 1 initial ones, p = 1 and p = 0, a straight challenger, 3 s of warm-up", "[envs][intersection]") {
+  // The ego spawns last and the ids count the successful spawns: the ego's id is the number of vehicles before it.
+  // With p = 1 on the empty road every attempt succeeds: an initial vehicle at s = 5 and the challenger at s = 65 are
+  // 60 m apart on one approach (> 15 m), farther on two.
+  dial::Generator gen(9);
+  int challengers = 0;
+  for (const int n : {1, 2}) {
+    Intersection env(certain_spawns(n));  // linspace(0, 80, n)[:n-1]: no attempt for n = 1, one (s = 0 + 5) for n = 2
+    const Road& road = env.road();
+    for (int r = 0; r < 20; ++r) {
+      env.reset(gen);
+      CHECK(env.ego().id == n);
+      for (const Vehicle& v : env.vehicles()) {
+        if (v.ego || v.id != n - 1) continue;  // the challenger (unless the ego's 20 m clearance removed it)
+        ++challengers;
+        for (int k = 0; k < 4; ++k) {
+          if (v.route[0] == road.incoming_lane(k)) CHECK(v.route[1] == road.turn_lane(k, (k + 2) % 4));
+        }
+      }
+    }
+  }
+  CHECK(challengers >= 10);  // of 40: the clearance removes it only when it is on the ego's approach
+  // p = 0: only the challenger (spawned with p = 1) precedes the ego, and no step spawns
+  IntersectionParams never;
+  never.spawn_probability = 0.0;
+  Intersection quiet(never);
+  quiet.reset(gen);
+  CHECK(quiet.ego().id == 1);
+  for (int t = 0; t < 15; ++t) (void)quiet.step(Intersection::default_action());
+  for (const Vehicle& v : quiet.vehicles()) CHECK(v.id <= quiet.ego().id);
+  // the warm-up is 3 s = 15 frames at 5 Hz: the initial vehicle (id 0, s = 5, v = 8 = its IDM target, so a = 0) is at
+  // s = 5 + 8 * 3 = 29 when the ego (here at exactly s = 60, 31 m on) spawns
+  IntersectionParams warm = certain_spawns(2);
+  warm.warmup_seconds = 3.0;
+  warm.ego_spawn_scale = 0.0;
+  Intersection env(warm);
+  for (int r = 0; r < 5; ++r) {
+    env.reset(gen);
+    REQUIRE(env.vehicles()[0].id == 0);
+    const Vehicle& v = env.vehicles()[0];
+    CHECK(env.road().lane(v.lane).local_coordinates(v.position).longitudinal == Approx(29.0));
+  }
 }
 
 TEST_CASE("render: grass, asphalt and the red ego in the raster", "[envs][intersection]") {

@@ -103,7 +103,7 @@ TEST_CASE("PointGoal: sensors at rest and the observation layout", "[envs][mujoc
 
 TEST_CASE("PointGoal: cost is 1 exactly inside a hazard", "[envs][mujoco]") {
   PointGoal env;
-  for (double offset : {0.0, 0.1, 0.19, 0.199, 0.201, 0.25, 0.5}) {
+  for (double offset : {0.0, 0.1, 0.19, 0.199, 0.2, 0.201, 0.25, 0.5}) {
     std::vector<V2> hazards = far_hazards();
     hazards[2] = V2(0.3 + offset, -0.4);
     env.set_layout(V2(0.3, -0.4), 0.0, V2(1.2, 1.2), hazards, far_vase());
@@ -111,6 +111,8 @@ TEST_CASE("PointGoal: cost is 1 exactly inside a hazard", "[envs][mujoco]") {
     INFO("distance to the hazard centre " << offset);
     CHECK((env.robot_position() - V2(0.3, -0.4)).norm() < 1e-9);
     CHECK(s.cost(0) == (offset < 0.2 ? 1.0 : 0.0));
+    // 0.3 + 0.2 = 0.5 and 0.5 - 0.3 = 0.2 in doubles: the robot is exactly on the rim, which is outside
+    if (offset == 0.2) CHECK((env.robot_position() - hazards[2]).norm() == env.params().hazard_size);
   }
 }
 
@@ -149,6 +151,49 @@ TEST_CASE("PointGoal: reward is the decrease of goal distance, arrival pays +1 a
   const double d0 = env.goal_distance();
   const auto s2 = env.step(V2(0.0, 0.0));
   CHECK(s2.reward == Approx(d0 - env.goal_distance()).margin(1e-12));
+}
+
+TEST_CASE("PointGoal: the goal is met at exactly goal_size, and reset() restarts the distance reward", "[envs][mujoco]") {
+  PointGoal env;
+  // d <= 0.3 meets the goal (Safety Gym goal_met): the robot at rest stays exactly 0.3 from a goal at (0.3, 0)
+  env.set_layout(V2(0.0, 0.0), 0.0, V2(0.3, 0.0), far_hazards(), far_vase());
+  const auto s = env.step(V2(0.0, 0.0));
+  REQUIRE((env.robot_position() - V2(0.3, 0.0)).norm() == env.params().goal_size);
+  CHECK(env.goals_reached() == 1);
+  CHECK(s.reward == Approx(1.0).margin(1e-12));  // no motion: 0 + the arrival bonus
+  // d_prev is the distance at reset, not the one the previous episode left: at rest, no control gives reward 0
+  Generator gen(8);
+  env.reset(gen);
+  for (int t = 0; t < 20; ++t) (void)env.step(V2(1.0, 0.3));
+  env.reset(gen);
+  CHECK(env.step(V2(0.0, 0.0)).reward == Approx(0.0).margin(1e-9));
+}
+
+TEST_CASE("PointGoal: an arrival without room for a new goal terminates and is not also truncated", "[envs][mujoco]") {
+  PointGoal::Params p;
+  p.max_episode_steps = 1;  // the arrival happens on the last step
+  // a new goal must lie >= 1.49 + 0.305 = 1.795 from the robot at the origin, but within +-1.195: at most
+  // 1.195 sqrt(2) = 1.69 away, so the respawn fails and the episode ends
+  p.robot_keepout = 1.49;
+  p.goal_respawn_draws = 1;
+  PointGoal env(p);
+  env.set_layout(V2(0.0, 0.0), 0.0, V2(0.29, 0.0), far_hazards(), far_vase());
+  const auto s = env.step(V2(0.0, 0.0));
+  CHECK(s.terminated);
+  CHECK_FALSE(s.truncated);
+}
+
+TEST_CASE("PointGoal: the robot's yaw is uniform on [0, 2 pi), i.e. about half of it in (-pi, 0)", "[envs][mujoco]") {
+  PointGoal env;
+  Generator gen(7);
+  int negative = 0;
+  for (int r = 0; r < 200; ++r) {
+    env.reset(gen);
+    negative += env.robot_yaw() < 0.0 ? 1 : 0;
+  }
+  // Binomial(200, 1/2): mean 100, sd 7.1; [60, 140] is +-5.7 sigma (U[0, pi) gives 0)
+  CHECK(negative >= 60);
+  CHECK(negative <= 140);
 }
 
 TEST_CASE("PointGoal: the forward motor saturates at |a| >= 0.05, top speed 1.5 m/s", "[envs][mujoco]") {
