@@ -4,6 +4,7 @@
 // configuration errors.
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <string>
@@ -195,6 +196,43 @@ TEST_CASE("MERL reward: a few updates rank expert rows above rows the experts ne
   CHECK(re.minCoeff() > region);
 }
 
+TEST_CASE("MERL reward update: an early stop when the backward KL alone exceeds the bound", "[baselines]") {
+  // J = 3 trajectories, so KL(w || u) <= log 3 < 10 = the bound, while KL(u || w) grows without bound as two
+  // weights vanish. One input, one hidden layer of 4 and every parameter 1: r(x) = 4 relu(x + 1) + 1 whatever
+  // the layout, 13 at x = 2 and 1 at x = -1, so Delta_0 - Delta_j is about 24.
+  base::RewardModelConfig cfg;
+  cfg.hidden = {4};
+  dial::Generator gen(3);
+  base::RewardModel model(1, cfg, gen);
+  const Matrix nominal = (Matrix(6, 1) << 2.0, 2.0, -1.0, -1.0, -1.0, -1.0).finished();
+  const Matrix expert = Matrix::Zero(2, 1);
+  const std::vector<View> views{{0, 2, true}, {2, 2, true}, {4, 2, true}};
+  model.begin_epoch(nominal);
+  Vector old(6), now(6);
+  model.reward(nominal, old);
+  model.network().parameters().setConstant(1.0);
+  model.reward(nominal, now);
+  CHECK(now(0) == Approx(13.0).epsilon(1e-12));
+  CHECK(now(5) == Approx(1.0).epsilon(1e-12));
+  // The two KLs of the normalised weights w_j = exp(Delta_j) / sum_k exp(Delta_k), written out.
+  Vector delta(3);
+  for (Index j = 0; j < 3; ++j) delta(j) = now.segment(2 * j, 2).sum() - old.segment(2 * j, 2).sum();
+  const Vector w = (delta.array() - delta.maxCoeff()).exp().matrix() / (delta.array() - delta.maxCoeff()).exp().sum();
+  double forward = 0.0, backward = 0.0;
+  for (Index j = 0; j < 3; ++j) {
+    forward += w(j) * std::log(3.0 * w(j));
+    backward -= std::log(3.0 * w(j)) / 3.0;
+  }
+  REQUIRE(forward <= cfg.weight_kl_bound);
+  REQUIRE(backward > cfg.weight_kl_bound);
+  const auto before = flat(model.network().parameters());
+  const auto s = model.update(expert, nominal, views);
+  CHECK(s.early_stopped);
+  CHECK(s.forward_kl == Approx(forward).epsilon(1e-9));
+  CHECK(s.backward_kl == Approx(backward).epsilon(1e-9));
+  CHECK(flat(model.network().parameters()) == before);
+}
+
 TEST_CASE("MERL: seeded IL and TL runs on a tiny BasicNav are bit-identical", "[baselines]") {
   const auto env = tiny_nav();
   const auto demos = hand_demonstrations(env, 4);
@@ -370,6 +408,26 @@ TEST_CASE("MERL held-out check: the average inferred reward of training and held
   CHECK(last.training_demo_reward == Approx(mean_average_reward(demos)).epsilon(1e-12));
   CHECK(last.held_out_demo_reward == Approx(mean_average_reward(held_out)).epsilon(1e-12));
   CHECK(last.training_demo_reward != last.held_out_demo_reward);
+  // expert_reward: (1/K) sum_k of model k's mean reward on task k's rows (the last epoch's models are the final ones).
+  double expert = 0.0;
+  for (std::size_t k = 0; k < 2; ++k) {
+    Matrix rows = alg::constraint_rows(tasks[k], input);
+    with.reward_normalization().apply(rows);
+    Vector r(rows.rows());
+    with.reward_models()[k].reward(rows, r);
+    expert += 0.5 * r.mean();
+  }
+  CHECK(last.expert_reward == Approx(expert).epsilon(1e-12));
+  // The normalisation's mean: the column mean of the demonstration rows of all tasks (not of task 0 alone).
+  {
+    const Matrix all = alg::constraint_rows(demos, input), first = alg::constraint_rows(tasks[0], input);
+    Vector mu = Vector::Zero(all.cols()), mu0 = Vector::Zero(all.cols());
+    for (Index i = 0; i < all.rows(); ++i) mu += all.row(i).transpose() / static_cast<double>(all.rows());
+    for (Index i = 0; i < first.rows(); ++i) mu0 += first.row(i).transpose() / static_cast<double>(first.rows());
+    REQUIRE(with.reward_normalization().mean.size() == mu.size());
+    CHECK((mu - mu0).cwiseAbs().maxCoeff() > 1e-3);  // the scene tells the two apart
+    for (Index j = 0; j < mu.size(); ++j) CHECK(with.reward_normalization().mean(j) == Approx(mu(j)).margin(1e-12));
+  }
   for (const auto& r : without.reward_history()) {
     CHECK(std::isnan(r.training_demo_reward));
     CHECK(std::isnan(r.held_out_demo_reward));
@@ -494,6 +552,18 @@ TEST_CASE("MECL: SafeIL / SafeTL with the logistic constraint, seeded and bit-id
   Vector fm(7);
   avg.feasibility(rows, 0.5, fm);
   for (Index i = 0; i < 7; ++i) CHECK(fm(i) == Approx(0.5 * (fa(i) + fc(i))).epsilon(1e-14));
+  // Its loss is the mean of the models' losses sum_i w_i log clip(zeta_k(x_i), floor, 1), written out here from
+  // the feasibilities above (on a copy: the gradient buffers of `avg` stay as they were).
+  {
+    const Vector w = Vector::LinSpaced(7, 0.5, 2.0);
+    const double floor = a.constraint().config().feasibility_floor;
+    double expected = 0.0;
+    for (Index i = 0; i < 7; ++i) {
+      expected += 0.5 * w(i) * (std::log(std::max(fa(i), floor)) + std::log(std::max(fc(i), floor)));
+    }
+    auto copy = avg;
+    CHECK(copy.accumulate_gradient(rows, w, 0.5) == Approx(expected).epsilon(1e-12));
+  }
   auto cfg = base::mecl_tl_config(alg::basic_nav_preset);
   shrink(cfg);
   cfg.total_steps = 3 * 40;
@@ -560,6 +630,13 @@ TEST_CASE("baseline configurations: presets and bad values raising dial::Error",
   CHECK(il.budget == dial_il.budget);
   CHECK(il.gradient_steps == dial_il.gradient_steps);
   CHECK(base::is_mecl_config(il));
+  // BasicNav, whose safe-IL beta is 1.0: MECL's PPO action-entropy bonus is still 0.01, the paper's safe-TL
+  // entropy coefficient (dial.tex, Table "Hyperparameters for Each Environment in Safe TL": 0.01 for every
+  // environment; presets.hpp tl_entropy_coef), as mecl.hpp documents.
+  const auto nav_il = base::mecl_il_config(alg::basic_nav_preset);
+  CHECK(nav_il.ppo.entropy_coef == 0.01);
+  CHECK(nav_il.tase.entropy_coef == 0.0);
+  CHECK(base::mecl_il_config(alg::point_goal_preset).ppo.entropy_coef == 0.01);  // safe-IL beta 0.1
   CHECK_FALSE(base::is_mecl_config(dial_il));
   CHECK_NOTHROW(il.validate());
   CHECK(base::mecl_tl_config(alg::basic_nav_preset).total_steps == 500'000);
