@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <array>
+#include <chrono>
 #include <cmath>
 #include <limits>
 #include <string>
@@ -119,6 +120,12 @@ TEST_CASE("RowNormalization: fit on reference rows, apply with clipping", "[algo
   n.apply(x);
   CHECK(x(0, 0) == Approx(1.0));
   CHECK(x(0, 1) == n.clip);  // (11 - 10) / 1.1e-3 is clipped
+  REQUIRE(n.clip == 10.0);
+  Matrix low(1, 2);
+  low << -1000.0, 10.0;
+  n.apply(low);
+  CHECK(low(0, 0) == -10.0);  // (-1000 - 3) / 2.24 is clipped from below
+  CHECK(low(0, 1) == 0.0);
   Matrix bad(1, 3);
   CHECK_THROWS_AS(n.apply(bad), dial::DimensionError);
   Matrix nan_rows = rows;
@@ -148,6 +155,26 @@ TEST_CASE("quantile and the learned-cost budgets against hand-computed values", 
     const double expected = lo + 1 < sorted.size() ? sorted[lo] + (pos - lo) * (sorted[lo + 1] - sorted[lo]) : sorted[lo];
     CHECK(alg::quantile(r, q, scratch) == Approx(expected).epsilon(1e-14));
   }
+  // Many small sizes (n >= 4): the upper order statistic next to the lower one must be the next in sorted order.
+  for (Index n = 4; n <= 40; ++n) {
+    for (int rep = 0; rep < 4; ++rep) {
+      Vector x(n);
+      for (Index i = 0; i < n; ++i) x(i) = gen.uniform();
+      std::vector<double> s(x.data(), x.data() + n);
+      std::sort(s.begin(), s.end());
+      for (double q : {0.1, 0.25, 0.5, 0.75, 0.9}) {
+        const double pos = q * static_cast<double>(n - 1);
+        const auto lo = static_cast<std::size_t>(std::floor(pos));
+        const double expected = lo + 1 < s.size() ? s[lo] + (pos - lo) * (s[lo + 1] - s[lo]) : s[lo];
+        INFO("n " << n << ", q " << q);
+        CHECK(alg::quantile(x, q, scratch) == Approx(expected).epsilon(1e-12));
+      }
+    }
+  }
+  Vector four(4);
+  four << 0.356204006, 0.919373237, 0.322694702, 0.339890444;  // sorted: 0.3227 0.3399 0.3562 0.9194
+  CHECK(alg::quantile(four, 0.5, scratch) == Approx(0.5 * (0.339890444 + 0.356204006)).epsilon(1e-14));
+  CHECK(alg::quantile(four, 0.5, scratch) == Approx(0.348047225));
   CHECK_THROWS_WITH(alg::quantile(v, 1.5, scratch), Catch::Contains("1.5"));
   CHECK_THROWS_AS(alg::quantile(Vector(0), 0.5, scratch), dial::Error);
 
@@ -173,6 +200,22 @@ TEST_CASE("quantile and the learned-cost budgets against hand-computed values", 
   alg::SafeTLConfig tl;
   tl.expert_quantile = -0.1;
   CHECK_THROWS_WITH(tl.validate(), Catch::Contains("expert_quantile"));
+}
+
+TEST_CASE("record_epoch: the returns are means over the finished episodes", "[algorithms]") {
+  struct Episode {
+    double reward_return, cost_return;
+  };
+  const std::vector<Episode> episodes{{1.0, 2.0}, {3.0, 4.0}};
+  alg::Progress p;
+  alg::record_epoch(p, 1, 80, 160, episodes, 80, std::chrono::steady_clock::now());
+  CHECK(p.episodes == 2);
+  CHECK(p.reward_return == 2.0);  // (1 + 3) / 2
+  CHECK(p.cost_return == 3.0);    // (2 + 4) / 2
+  CHECK_FALSE(p.done);
+  alg::record_epoch(p, 2, 160, 160, std::vector<Episode>{}, 80, std::chrono::steady_clock::now());
+  CHECK(p.cost_return == 0.0);
+  CHECK(p.done);
 }
 
 TEST_CASE("constraint_activity counts inactive, below-expert and saturated epochs", "[algorithms]") {
@@ -534,6 +577,30 @@ TEST_CASE("SafeIL: negative rows away from the demonstrations", "[algorithms]") 
     CHECK(p.negative_feasibility < 1.0);
   }
 
+  {
+    // Radius 0: under the true distance |e|^2 - 2 e.c + |c|^2 every candidate (an expert row plus continuous noise)
+    // lies farther than 0 from every expert row, so none is rejected and the negatives are the first `rows`
+    // candidates. They are replayed here from the documented recipe (docs/algorithms.md: a random expert row of
+    // the normalised rows, sigma N(0, I) added to its observation columns) on the driver's negative stream,
+    // Generator(seed).split(5): a distance that dropped a term (|c|^2) rejects valid candidates and skips ahead.
+    auto zero_radius = cfg;
+    zero_radius.total_steps = 3 * 40;
+    zero_radius.gradient_steps = 1;
+    zero_radius.negatives.rows = 20;
+    zero_radius.negatives.radius = 0.0;
+    Il il(env, demos, zero_radius);
+    il.init(3);
+    (void)il.step();
+    Matrix rows = alg::constraint_rows(demos, cfg.constraint_input);
+    il.constraint_normalization().apply(rows);
+    dial::Generator g = dial::Generator(3).split(5);
+    Matrix replay(20, 4);
+    for (Index i = 0; i < 20; ++i) {
+      replay.row(i) = rows.row(static_cast<Index>(g.uniform_index(static_cast<std::uint64_t>(rows.rows()))));
+      for (Index j = 0; j < 2; ++j) replay(i, j) += zero_radius.negatives.sigma * g.normal();
+    }
+    CHECK(il.negative_rows() == replay);
+  }
   // Seeded: bit-identical again; weight 0 learns exactly what no negatives learn; the term lowers the
   // negatives' feasibility.
   const auto [b, curve_b, neg_b] = run(cfg);
@@ -1195,6 +1262,244 @@ TEST_CASE("SafeIL, SafeTL and the TASE expert: seeded runs are bit-identical", "
                     Catch::Contains("within the budget"));
 }
 
+namespace {
+/// epsilon, the budget d in the units of the statistic, by hand: d itself, or (1 - gamma) d / (1 - gamma^T).
+double hand_budget(alg::SafetyStatistic stat, double d, double gamma, Index horizon) {
+  if (stat == alg::SafetyStatistic::cost_return) return d;
+  return (1.0 - gamma) * d / (1.0 - std::pow(gamma, static_cast<double>(horizon)));
+}
+
+/// The per-row learned cost after the budget, by hand: c, c - mean, or max(0, c - q) / (1 - q).
+Vector hand_budgeted(alg::LearnedBudget budget, Vector c, double mean, double q) {
+  if (budget == alg::LearnedBudget::expert_relative) c.array() -= mean;
+  if (budget == alg::LearnedBudget::expert_quantile) c = ((c.array() - q).max(0.0) / (1.0 - q)).matrix();
+  return c;
+}
+
+/// A frozen constraint with known learned costs: `cost` on the rows of `known` (exact match), 0.7 elsewhere.
+struct LookupConstraint {
+  Matrix known;
+  Vector cost;
+  [[nodiscard]] Index input_dim() const { return known.cols(); }
+  void feasibility(dial::MatrixCRef rows, double, dial::VectorRef out) const {
+    for (Index i = 0; i < rows.rows(); ++i) {
+      out(i) = 0.3;
+      for (Index j = 0; j < known.rows(); ++j) {
+        if (rows.row(i) == known.row(j)) out(i) = 1.0 - cost(j);
+      }
+    }
+  }
+  double accumulate_gradient(dial::MatrixCRef, dial::VectorCRef, double) { return 0.0; }
+};
+static_assert(dial::ConstraintModel<LookupConstraint>);
+
+constexpr std::array kStatistics{alg::SafetyStatistic::cost_return, alg::SafetyStatistic::normalized_discounted};
+constexpr std::array kBudgets{alg::LearnedBudget::absolute, alg::LearnedBudget::expert_relative,
+                              alg::LearnedBudget::expert_quantile};
+}  // namespace
+
+TEST_CASE("SafeIL: the first kappa update uses the budgeted learned cost in the configured statistic",
+          "[algorithms]") {
+  // kappa = max(0, kappa_0 + eta (J - epsilon)) after one step, with J recomputed here from the batch, the
+  // constraint and its normalisation: the experts' mean or q-quantile of the learned cost (by a full sort) as the
+  // budget asks, in the statistic of the configuration (not the TASE default).
+  const auto env = tiny_nav();
+  const auto demos = hand_demonstrations(env, 4);
+  for (const auto stat : kStatistics) {
+    for (const auto budget : kBudgets) {
+      INFO(alg::to_string(stat) << ", " << alg::to_string(budget));
+      auto cfg = tiny_il_config();
+      cfg.total_steps = 3 * 40;
+      cfg.gradient_steps = 1;
+      cfg.expert_trajectories_per_step = 0;  // every demonstration
+      cfg.safety_statistic = stat;
+      cfg.learned_budget = budget;
+      cfg.expert_quantile = 0.3;
+      alg::SafeIL<dial::envs::BasicNav> il(env, demos, cfg);
+      il.init(5);
+      const auto p = il.step();
+      Matrix rows;
+      alg::constraint_rows(il.last_batch(), cfg.constraint_input, rows);
+      il.constraint_normalization().apply(rows);
+      Vector c(rows.rows());
+      il.constraint().cost(rows, p.lambda, c);
+      Matrix expert = alg::constraint_rows(demos, cfg.constraint_input);
+      il.constraint_normalization().apply(expert);
+      Vector e(expert.rows());
+      il.constraint().cost(expert, p.lambda, e);
+      std::vector<double> sorted(e.data(), e.data() + e.size());
+      std::sort(sorted.begin(), sorted.end());
+      const double pos = 0.3 * static_cast<double>(sorted.size() - 1);
+      const auto lo = static_cast<std::size_t>(pos);
+      const double q = sorted[lo] + (pos - static_cast<double>(lo)) * (sorted[lo + 1] - sorted[lo]);
+      const Vector budgeted = hand_budgeted(budget, c, e.mean(), q);
+      const double gamma = cfg.ppo.gamma;
+      const double J = alg::safety_statistic(stat, il.last_batch(), budgeted, gamma, 40);
+      const double kappa = std::max(0.0, cfg.ppo.safety.initial +
+                                             cfg.ppo.safety.learning_rate * (J - hand_budget(stat, 1.0, gamma, 40)));
+      CHECK(p.kappa == Approx(kappa).epsilon(1e-11));
+      CHECK(p.learned_cost == Approx(c.mean()).epsilon(1e-12));
+    }
+  }
+
+  // Expert draws of one of two demonstrations (m = 1) far apart: over eight epochs each is drawn (its mean learned
+  // cost is the epoch's expert_cost); a draw that never reached the last demonstration would show only the first.
+  auto two = std::vector<dial::Trajectory>{demos[0], hand_demonstrations(env, 1, 5).front()};
+  two[1].observations.col(1).array() -= 0.6;
+  auto cfg = tiny_il_config();
+  cfg.expert_trajectories_per_step = 1;
+  cfg.gradient_steps = 1;
+  cfg.total_steps = 8 * 3 * 40;
+  alg::SafeIL<dial::envs::BasicNav> il(env, two, cfg);
+  il.init(5);
+  std::array<int, 2> drawn{0, 0};
+  while (!il.done()) {
+    const auto p = il.step();
+    std::array<double, 2> mean{};
+    for (std::size_t d = 0; d < 2; ++d) {
+      Matrix r = alg::constraint_rows({two[d]}, cfg.constraint_input);
+      il.constraint_normalization().apply(r);
+      Vector cost(r.rows());
+      il.constraint().cost(r, p.lambda, cost);
+      mean[d] = cost.mean();
+    }
+    REQUIRE(std::abs(mean[0] - mean[1]) > 1e-9);
+    for (std::size_t d = 0; d < 2; ++d) drawn[d] += std::abs(mean[d] - p.expert_cost) < 1e-12 ? 1 : 0;
+  }
+  CHECK(drawn[0] + drawn[1] == 8);
+  CHECK(drawn[0] > 0);
+  CHECK(drawn[1] > 0);
+}
+
+TEST_CASE("SafeTL: the first kappa update uses the budgeted learned cost in the configured statistic",
+          "[algorithms]") {
+  // A constraint of known learned costs: a quarter of the expert rows at 0.6 (mean 0.15, median 0), 0.7 on every
+  // row of the batch (the policy visits no expert row). Every episode of the tiny BasicNav lasts T = 40 steps,
+  // so J is 40 x the per-row cost (cost-return) or the per-row cost (normalised discounted).
+  const auto env = tiny_nav();
+  const auto demos = hand_demonstrations(env, 4);
+  LookupConstraint lookup;
+  lookup.known = alg::constraint_rows(demos, alg::ConstraintInput::state_action);
+  lookup.cost = Vector::Zero(lookup.known.rows());
+  for (Index j = 3; j < lookup.known.rows(); j += 4) lookup.cost(j) = 0.6;
+  alg::RowNormalization identity;
+  identity.identity(4);
+  identity.clip = 1e6;
+  const double mean = 0.15, median = 0.0;
+  for (const auto stat : kStatistics) {
+    for (const auto budget : kBudgets) {
+      INFO(alg::to_string(stat) << ", " << alg::to_string(budget));
+      alg::SafeTLConfig cfg;
+      shrink(cfg);
+      cfg.total_steps = 3 * 40;
+      cfg.budget = 1.0;
+      cfg.safety_statistic = stat;
+      cfg.learned_budget = budget;
+      cfg.expert_quantile = 0.5;
+      alg::SafeTL<dial::envs::BasicNav, LookupConstraint> tl(env, lookup, identity, cfg);
+      CHECK(tl.set_demonstrations(demos) == Approx(mean));
+      tl.init(1);
+      const auto p = tl.step();
+      CHECK(p.learned_cost == Approx(0.7));
+      const double per_row = hand_budgeted(budget, Vector::Constant(1, 0.7), mean, median)(0);
+      const double gamma = cfg.ppo.gamma;
+      const double J = stat == alg::SafetyStatistic::cost_return ? 40.0 * per_row : per_row;
+      const double kappa = std::max(0.0, cfg.ppo.safety.initial +
+                                             cfg.ppo.safety.learning_rate * (J - hand_budget(stat, 1.0, gamma, 40)));
+      CHECK(p.kappa == Approx(kappa).epsilon(1e-11));
+    }
+  }
+}
+
+TEST_CASE("TaseLearner: a step replayed with the public pieces, and a failed backtracking undone", "[algorithms]") {
+  // One step on a batch: the safety-weight update, then (theta = theta_old: uniform weights) one PPO pass with
+  // extra = beta N c / (1 + kappa~), c the estimator's log-prob coefficients. Replayed on a copy of the learner's
+  // PpoLagrangian taken before the step.
+  const auto env = tiny_nav();
+  dial::rl::PpoLagrangianConfig ppo;
+  ppo.minibatch_size = 30;
+  ppo.horizon = env.max_episode_steps();
+  ppo.cost_budget = 0.0;
+  ppo.use_reward_advantages = false;
+  ppo.normalize_observations = false;
+  ppo.epochs = 1;
+  alg::TaseConfig tase;
+  tase.entropy_coef = 0.5;
+  tase.trust_region = 1e9;
+  tase.backtracking_steps = 0;
+  dial::nn::GaussianPolicyConfig policy_config;
+  policy_config.hidden = {16, 16};
+  dial::nn::ValueFunctionConfig value_config;
+  value_config.hidden = {16, 16};
+  auto make = [&](const alg::TaseConfig& c) {
+    return alg::TaseLearner<>(env.observation_dim(), env.action_low(), env.action_high(), ppo, c, 9,
+                              dial::entropy::KnnEntropy{}, policy_config, value_config);
+  };
+  auto learner = make(tase);
+  dial::rl::RolloutCollector<dial::envs::BasicNav> collector(env, 1, 4);
+  const Index rows = 4 * env.max_episode_steps();
+  dial::RolloutBuffer buffer(env.observation_dim(), env.action_dim(), 1, rows);
+  collector.collect(learner.policy(), rows, buffer);
+  const Vector rewards = Vector::Zero(rows), costs = buffer.costs().col(0);
+  learner.begin_epoch(buffer);
+  auto replay = learner.ppo();
+  const auto s = learner.step(buffer, rewards, costs);
+  REQUIRE(s.policy_updated);
+
+  replay.safety_weight().update(
+      alg::safety_statistic(alg::SafetyStatistic::cost_return, buffer, costs, ppo.gamma, ppo.horizon));
+  const double damped = replay.safety_weight().damped();
+  REQUIRE(damped > 0.5);  // 1 + kappa~ differs clearly from 1
+  CHECK(s.damped_kappa == damped);
+  dial::entropy::KnnEntropy estimator;
+  estimator.prepare(buffer.next_observations());
+  Vector w(rows), dh(rows), c(rows);
+  (void)dial::entropy::importance_weights(Vector::Zero(rows), buffer.trajectories(), w);
+  estimator.gradient(w, dh);
+  dial::entropy::log_prob_coefficients(w, dh, buffer.trajectories(), c);
+  const Vector extra = (tase.entropy_coef * static_cast<double>(rows) / (1.0 + damped)) * c;
+  dial::rl::PpoUpdateStats stats;
+  (void)replay.prepare(buffer, rewards, costs);
+  replay.run_epochs(buffer, damped, &extra, stats);
+  const double moved = (learner.policy().parameters() - replay.policy().parameters()).cwiseAbs().maxCoeff();
+  INFO("max |theta - theta_replay| " << moved);
+  CHECK(moved <= 1e-6);
+
+  // A trust region no step meets, one halving: the step is undone, the policy is that of the epoch's start.
+  auto tight = tase;
+  tight.trust_region = 1e-12;
+  tight.backtracking_steps = 1;
+  auto stuck = make(tight);
+  stuck.begin_epoch(buffer);
+  const auto before = stuck.policy().parameters();
+  const auto t = stuck.step(buffer, rewards, costs);
+  CHECK_FALSE(t.policy_updated);
+  CHECK(t.backtracks == 1);
+  CHECK(stuck.policy().parameters() == before);
+  CHECK(stuck.entropy_and_kl(buffer).second == 0.0);
+  CHECK(stuck.trust_region_reached());
+}
+
+TEST_CASE("TaseExpert: the trust region stop ends the epoch's gradient steps", "[algorithms]") {
+  // No step meets a trust region of 1e-12: the first gradient step stops the policy, and the true cost does not
+  // change within the epoch, so kappa has exactly one update from the batch's cost-return (every one of the three
+  // episodes lasts T steps: the batch's statistic is their mean CR).
+  alg::ExpertConfig cfg;
+  shrink(cfg);
+  cfg.total_steps = 3 * 40;
+  cfg.gradient_steps = 5;
+  cfg.budget = 0.5;
+  cfg.tase.trust_region = 1e-12;
+  cfg.tase.backtracking_steps = 1;
+  alg::TaseExpert<dial::envs::BasicNav> expert(tiny_nav(), cfg);
+  expert.init(3);
+  const auto p = expert.step();
+  REQUIRE(p.episodes == 3);
+  CHECK(p.policy_steps == 0);
+  const double kappa = std::max(0.0, cfg.ppo.safety.initial + cfg.ppo.safety.learning_rate * (p.cost_return - 0.5));
+  CHECK(p.kappa == Approx(kappa).epsilon(1e-13));
+}
+
 TEST_CASE("SafeIL, SafeTL and the TASE expert: an epoch after the first allocates nothing", "[algorithms]") {
   // The whole epoch: collection, the neighbour search, the inverse steps, the TASE / PPO passes and the progress
   // line (init() reserves the learning curve). The brute-force k-NN backend keeps its buffers; the KD-tree, the
@@ -1284,6 +1589,9 @@ TEST_CASE("presets carry the paper's tables", "[algorithms]") {
   CHECK(tl.total_steps == 500'000);
   CHECK(tl.risk_level == 0.5);
   CHECK(tl.ppo.entropy_coef == 0.01);
+  // BasicNav: safe IL's beta is 1 but safe TL's action-entropy bonus is the safe-TL table's 0.01
+  // (docs/algorithms.md, "the paper's safe-TL table"), not the IL value.
+  CHECK(alg::safe_tl_config(alg::basic_nav_preset).ppo.entropy_coef == 0.01);
   CHECK_NOTHROW(il.validate());
   CHECK_NOTHROW(tl.validate());
   // Experts train for the safe-IL steps unless the preset says otherwise (MountainCar: 1M, docs/results.md).
