@@ -813,6 +813,19 @@ TEST_CASE("SafeIL: the averaged constraint is the mean of the last epochs' param
   CHECK_THROWS_AS(bad.validate(), dial::InvalidArgument);
 }
 
+namespace {
+/// The TaseLearner of the TaseLearner tests: tiny_nav's dimensions, 16 x 16 networks, seed 9.
+alg::TaseLearner<> tiny_tase_learner(const dial::envs::BasicNav& env, const dial::rl::PpoLagrangianConfig& ppo,
+                                     const alg::TaseConfig& tase) {
+  dial::nn::GaussianPolicyConfig policy_config;
+  policy_config.hidden = {16, 16};
+  dial::nn::ValueFunctionConfig value_config;
+  value_config.hidden = {16, 16};
+  return alg::TaseLearner<>(env.observation_dim(), env.action_low(), env.action_high(), ppo, tase, 9,
+                            dial::entropy::KnnEntropy{}, policy_config, value_config);
+}
+}  // namespace
+
 TEST_CASE("TaseLearner: a step evaluates only what it uses, with the bits of evaluating everything", "[algorithms]") {
   // A step once the trust region is reached updates only the safety weight: entropy_and_kl() gives its last
   // result again for unchanged parameters, and the PPO preparation runs only before a PPO pass. Two learners
@@ -829,16 +842,7 @@ TEST_CASE("TaseLearner: a step evaluates only what it uses, with the bits of eva
   alg::TaseConfig tase;
   tase.entropy_coef = 0.5;
   tase.trust_region = 0.02;
-  dial::nn::GaussianPolicyConfig policy_config;
-  policy_config.hidden = {16, 16};
-  dial::nn::ValueFunctionConfig value_config;
-  value_config.hidden = {16, 16};
-  using Learner = alg::TaseLearner<>;
-  auto make = [&] {
-    return Learner(env.observation_dim(), env.action_low(), env.action_high(), ppo, tase, 9,
-                   dial::entropy::KnnEntropy{}, policy_config, value_config);
-  };
-  Learner lean = make(), full = make();
+  auto lean = tiny_tase_learner(env, ppo, tase), full = tiny_tase_learner(env, ppo, tase);
   dial::rl::RolloutCollector<dial::envs::BasicNav> collector(env, 1, 4);
   const Index rows = 4 * env.max_episode_steps();
   dial::RolloutBuffer buffer(env.observation_dim(), env.action_dim(), 1, rows);
@@ -1427,15 +1431,7 @@ TEST_CASE("TaseLearner: a step replayed with the public pieces, and a failed bac
   tase.entropy_coef = 0.5;
   tase.trust_region = 1e9;
   tase.backtracking_steps = 0;
-  dial::nn::GaussianPolicyConfig policy_config;
-  policy_config.hidden = {16, 16};
-  dial::nn::ValueFunctionConfig value_config;
-  value_config.hidden = {16, 16};
-  auto make = [&](const alg::TaseConfig& c) {
-    return alg::TaseLearner<>(env.observation_dim(), env.action_low(), env.action_high(), ppo, c, 9,
-                              dial::entropy::KnnEntropy{}, policy_config, value_config);
-  };
-  auto learner = make(tase);
+  auto learner = tiny_tase_learner(env, ppo, tase);
   dial::rl::RolloutCollector<dial::envs::BasicNav> collector(env, 1, 4);
   const Index rows = 4 * env.max_episode_steps();
   dial::RolloutBuffer buffer(env.observation_dim(), env.action_dim(), 1, rows);
@@ -1469,7 +1465,7 @@ TEST_CASE("TaseLearner: a step replayed with the public pieces, and a failed bac
   auto tight = tase;
   tight.trust_region = 1e-12;
   tight.backtracking_steps = 1;
-  auto stuck = make(tight);
+  auto stuck = tiny_tase_learner(env, ppo, tight);
   stuck.begin_epoch(buffer);
   const auto before = stuck.policy().parameters();
   const auto t = stuck.step(buffer, rewards, costs);
