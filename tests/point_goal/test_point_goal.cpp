@@ -183,7 +183,8 @@ TEST_CASE("PointGoal: an arrival without room for a new goal terminates and is n
   CHECK_FALSE(s.truncated);
 }
 
-TEST_CASE("PointGoal: the robot's yaw is uniform on [0, 2 pi), i.e. about half of it in (-pi, 0)", "[envs][mujoco]") {
+TEST_CASE("PointGoal: the robot's yaw covers the whole circle, about half of it in (-pi, 0)", "[envs][mujoco]") {
+  // The reset draws the yaw from U[0, 2 pi) (ENVIRONMENTS.md section 4); robot_yaw() reports it wrapped to (-pi, pi].
   PointGoal env;
   Generator gen(7);
   int negative = 0;
