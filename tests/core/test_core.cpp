@@ -51,6 +51,24 @@ TEST_CASE("validation helpers throw dial::Error naming the value", "[core]") {
                     Catch::Equals("m must be finite, got inf at (1, 0)"));
   CHECK_NOTHROW(dial::require_all_finite<dial::NumericalError>("m", Eigen::Matrix2d::Ones(), " (hint)"));
   CHECK_THROWS_AS(dial::require_finite("x", INFINITY), dial::InvalidArgument);
+  // The first non-finite entry in storage (column-major) order: (1, 0) comes before (0, 1).
+  m << 1.0, NAN, INFINITY, 3.0;
+  CHECK_THROWS_WITH(dial::require_all_finite("m", m), Catch::Equals("m must be finite, got inf at (1, 0)"));
+  // The bounds of each check: NaN is outside every interval, +inf is not a positive finite value, 0 is
+  // non-negative, and the checks of an integer argument take integers.
+  CHECK_THROWS_WITH(dial::require_in_closed("p", std::nan(""), 0.0, 1.0),
+                    Catch::Equals("p must lie in [0, 1], got nan"));
+  CHECK_NOTHROW(dial::require_in_closed("p", 0.0, 0.0, 1.0));
+  CHECK_NOTHROW(dial::require_in_closed("p", 1.0, 0.0, 1.0));
+  CHECK_THROWS_WITH(dial::require_positive("b", INFINITY), Catch::Equals("b must be positive and finite, got inf"));
+  CHECK_THROWS_WITH(dial::require_non_negative("b", INFINITY), Catch::Contains("got inf"));
+  CHECK_NOTHROW(dial::require_non_negative("b", 0.0));
+  CHECK_NOTHROW(dial::require_non_negative("n", 0));
+  CHECK_THROWS_WITH(dial::require_positive("n", 0), Catch::Equals("n must be positive and finite, got 0"));
+  // Messages print a double so that it reads back to the same value (max_digits10), and bools as words.
+  CHECK_THROWS_WITH(dial::require_non_negative("x", -(0.1 + 0.2)), Catch::Contains("got -0.30000000000000004"));
+  CHECK(dial::message("flag=", true, ", other=", false) == "flag=true, other=false");
+  CHECK(dial::message("x=", 0.1) == "x=0.10000000000000001");
   // The hierarchy: everything is a dial::Error.
   CHECK_THROWS_AS(dial::require<dial::IoError>(false, "bad file"), dial::Error);
 }
@@ -68,6 +86,28 @@ TEST_CASE("Generator: same seed, same stream, different seeds differ", "[core]")
   Generator d(7);
   CHECK(a() == d());
   CHECK(d.seed() == 7);
+  // The first output of seed 42, from an independent transcription of the reference xoshiro256++ and SplitMix64
+  // (Blackman & Vigna's C code, in Python, 2026-12-16): the engine is the published one, not a look-alike.
+  CHECK(Generator(42)() == 0xd0764d4f4476689fULL);
+  // reseed also forgets the spare normal of Marsaglia's pair: the next normal is the new seed's first.
+  Generator e(1);
+  (void)e.normal();  // leaves the pair's second variate cached
+  e.reseed(5);
+  Generator f(5);
+  CHECK(e.normal() == f.normal());
+  CHECK(e.normal() == f.normal());
+}
+
+TEST_CASE("Generator: spawn gives a new child each call and advances the parent", "[core]") {
+  Generator parent(11), twin(11);
+  Generator a = parent.spawn(), b = parent.spawn();
+  CHECK(a() != b());
+  // The child of the k-th spawn is seeded by the parent's k-th output, so the parent's stream moves on.
+  (void)twin();
+  (void)twin();
+  CHECK(parent() == twin());
+  Generator again(11);
+  CHECK(again.spawn()() == Generator(Generator(11)())());
 }
 
 TEST_CASE("Generator: uniform and normal draws have the right moments", "[core]") {
@@ -136,6 +176,18 @@ TEST_CASE("Generator: uniform_index is unbiased and in range", "[core]") {
   }
   for (int c : counts) CHECK(c == Approx(10000).margin(4 * std::sqrt(10000 * 6.0 / 7.0)));
   CHECK_THROWS_AS(g.uniform_index(0), dial::InvalidArgument);
+  // A bound near 2^64 is where a plain multiply-shift is biased: for n = (2^65 + 1) / 3 the even results would
+  // have two 64-bit preimages each and the odd ones one, so P(even) = 2/3 without the rejection step, 1/2 with it
+  // (up to 2^-64). 20000 draws: standard error 0.0035, the margin is 6 of them.
+  const std::uint64_t big = 0xAAAAAAAAAAAAAAABULL;
+  int even = 0;
+  const int draws = 20000;
+  for (int i = 0; i < draws; ++i) {
+    const auto k = g.uniform_index(big);
+    REQUIRE(k < big);
+    even += k % 2 == 0 ? 1 : 0;
+  }
+  CHECK(static_cast<double>(even) / draws == Approx(0.5).margin(0.021));
 }
 
 TEST_CASE("Generator: split streams are reproducible and distinct", "[core]") {
@@ -150,6 +202,17 @@ TEST_CASE("Generator: split streams are reproducible and distinct", "[core]") {
   Generator advanced(2024);
   for (int i = 0; i < 5; ++i) (void)advanced();
   CHECK(advanced.split(3)() == root.split(3)());
+  // The derivation of random.hpp (base = SplitMix64 of the seed xor a constant; stream i seeded by SplitMix64 of
+  // base + golden gamma * (i + 1)): golden first outputs from the Python transcription named above.
+  CHECK(root.split(0)() == 0x3c39e53be0cffef7ULL);
+  CHECK(root.split(1)() == 0x28791491695e61c6ULL);
+  // Neighbouring seeds give unrelated streams: no stream of seed 100 starts like one of seed 101.
+  for (std::uint64_t i = 0; i < 8; ++i) {
+    for (std::uint64_t j = 0; j < 8; ++j) {
+      INFO("Generator(100).split(" << i << ") against Generator(101).split(" << j << ")");
+      CHECK(Generator(100).split(i)() != Generator(101).split(j)());
+    }
+  }
   // Child streams are uncorrelated with the parent: sample correlation of uniforms near 0.
   Generator p(9), c = Generator(9).split(0);
   double sxy = 0, sx = 0, sy = 0, sxx = 0, syy = 0;
@@ -318,6 +381,59 @@ TEST_CASE("RolloutBuffer rejects malformed input", "[core]") {
   CHECK_NOTHROW(t.validate());
   t.rewards(1) = std::nan("");
   CHECK_THROWS_WITH(t.validate(), Catch::Contains("rewards"));
+  // One flag per step, one cost row per step.
+  t.rewards(1) = 0.0;
+  t.terminations.assign(2, 0);
+  CHECK_THROWS_WITH(t.validate(), Catch::Contains("trajectory terminations has dimension 2, expected 3"));
+  t.terminations.assign(3, 0);
+  t.truncations.assign(4, 0);
+  CHECK_THROWS_WITH(t.validate(), Catch::Contains("trajectory truncations has dimension 4, expected 3"));
+  t.truncations.assign(3, 0);
+  t.costs = dial::Matrix::Zero(2, 1);
+  CHECK_THROWS_WITH(t.validate(), Catch::Contains("trajectory cost rows has dimension 2, expected 3"));
+  t.costs = dial::Matrix::Zero(3, 1);
+  CHECK_NOTHROW(t.validate());
+}
+
+TEST_CASE("RolloutBuffer: cut with nothing open, append while a trajectory is open, clear", "[core]") {
+  dial::RolloutBuffer buffer(1, 1, 1, 8);
+  dial::Step<dial::Vector> step;
+  step.observation = dial::Vector::Zero(1);
+  step.cost = dial::CostVector::Zero(1);
+  auto end = step;
+  end.terminated = true;
+  const dial::Vector zero = dial::Vector::Zero(1);
+  buffer.push(zero, zero, end);
+  REQUIRE(buffer.trajectory_count() == 1);
+  buffer.cut_trajectory();  // nothing open: no empty trajectory is added
+  CHECK(buffer.trajectory_count() == 1);
+  buffer.push(zero, zero, step);  // opens a trajectory at row 1
+  dial::Trajectory one;
+  one.observations = dial::Matrix::Zero(2, 1);
+  one.actions = dial::Matrix::Zero(1, 1);
+  one.rewards = dial::Vector::Zero(1);
+  one.costs = dial::Matrix::Zero(1, 1);
+  one.terminations = {1};
+  one.truncations = {0};
+  CHECK_THROWS_WITH(buffer.append(one), Catch::Contains("RolloutBuffer::append called while a trajectory is open"));
+  CHECK(buffer.size() == 2);
+  CHECK(buffer.trajectory_count() == 1);
+  buffer.cut_trajectory();
+  REQUIRE(buffer.trajectory_count() == 2);
+  CHECK(buffer.trajectory(1).begin == 1);
+  CHECK(buffer.trajectory(1).length == 1);
+  CHECK_FALSE(buffer.trajectory(1).complete);
+  buffer.append(one);  // closed again: append goes on after the cut
+  REQUIRE(buffer.trajectory_count() == 3);
+  CHECK(buffer.trajectory(2).begin == 2);
+  CHECK(buffer.trajectory(2).length == 1);
+  CHECK(buffer.trajectory(2).complete);
+  // clear forgets where the next trajectory begins: the first step pushed afterwards starts one at row 0.
+  buffer.clear();
+  buffer.push(zero, zero, end);
+  REQUIRE(buffer.trajectory_count() == 1);
+  CHECK(buffer.trajectory(0).begin == 0);
+  CHECK(buffer.trajectory(0).length == 1);
 }
 
 TEST_CASE("RolloutBuffer grows past its reservation without losing data", "[core]") {
@@ -413,6 +529,26 @@ TEST_CASE("parallel_for runs every task once on the pool, rethrows a task's erro
                                          }),
                       Catch::Contains("task 17 failed"));
     CHECK(std::all_of(ran.begin(), ran.end(), [](int h) { return h == 1; }));
+    // Two tasks fail: on one thread the first in task order is rethrown; on the pool the first to fail, either.
+    std::string what;
+    try {
+      dial::parallel_for(20, [](dial::Index i) {
+        if (i == 3 || i == 7) throw dial::InvalidArgument("task " + std::to_string(i));
+      });
+    } catch (const dial::Error& e) {
+      what = e.what();
+    }
+    if (threads == 1) {
+      CHECK(what == "task 3");
+    } else {
+      CHECK((what == "task 3" || what == "task 7"));
+    }
+    // The error belonged to that loop: the next loop on the pool, whose tasks all succeed, throws nothing.
+    std::vector<int> clean(50, 0);
+    const std::uint64_t before_clean = dial::pool_loops();
+    CHECK_NOTHROW(dial::parallel_for(50, [&](dial::Index i) { ++clean[static_cast<std::size_t>(i)]; }));
+    CHECK(std::all_of(clean.begin(), clean.end(), [](int h) { return h == 1; }));
+    CHECK(dial::pool_loops() == before_clean + (threads > 1 ? 1 : 0));
     int after = 0;
     const std::uint64_t before_small = dial::pool_loops();
     dial::parallel_for(1, [&](dial::Index) { ++after; });
@@ -467,6 +603,29 @@ TEST_CASE("write_file_atomically replaces a file whole, and a failed write leave
   // A missing parent folder.
   CHECK_THROWS_AS(dial::write_file_atomically((dir / "no" / "such" / "file").string(), "x", "metrics"),
                   dial::IoError);
+
+  // The replacement is a rename of a new file, not a copy into the old one: a hard link to the previous file
+  // keeps the previous bytes.
+  const std::string metrics = (dir / "metrics.csv").string(), linked = (dir / "metrics.old").string();
+  dial::write_file_atomically(metrics, "old", "metrics");
+  fs::create_hard_link(metrics, linked);
+  dial::write_file_atomically(metrics, "new", "metrics");
+  CHECK(contents(metrics) == "new");
+  CHECK(contents(linked) == "old");
+
+  // A write that fails part-way (the partial file is a link to /dev/full, so the flush fails with ENOSPC): IoError,
+  // and the target keeps its previous bytes (it is neither replaced by the link nor truncated).
+  if (fs::exists("/dev/full")) {
+    fs::create_symlink("/dev/full", metrics + ".partial");
+    CHECK_THROWS_WITH(dial::write_file_atomically(metrics, std::string(100000, 'x'), "metrics"),
+                      Catch::Contains("metrics") && Catch::Contains("failed"));
+    REQUIRE_FALSE(fs::is_symlink(metrics));  // reading a link to /dev/full would never end
+    CHECK(contents(metrics) == "new");
+    CHECK_FALSE(fs::exists(fs::symlink_status(metrics + ".partial")));  // the link is removed, /dev/full is not
+    CHECK(fs::exists("/dev/full"));
+  } else {
+    WARN("no /dev/full on this machine: the failed-write check did not run");
+  }
 }
 
 TEST_CASE("the tests' TempPath and TempDir are unique and leave nothing behind", "[core]") {
@@ -559,6 +718,10 @@ TEST_CASE("check_tiling: views tile the batch in order, under each rule, with me
   CHECK_THROWS_WITH(dial::check_tiling(none, 4, Tiling::empty_allowed, "w"), Contains("cover 0 rows, the batch has 4"));
   // Lengths whose sum overflows Index: refused at the first one, before any sum is formed.
   const Index huge = std::numeric_limits<Index>::max();
+  const std::vector<View> overflowing_end{{0, 2, true}, {2, huge, true}};
+  CHECK_THROWS_WITH(dial::check_tiling(overflowing_end, 5, Tiling::non_empty, "w"),
+                    Contains("trajectory 1 begins at row 2 with length " + std::to_string(huge) +
+                             ", beyond the batch of 5 rows"));
   const std::vector<View> wrapping{{0, huge, true}, {huge, huge, true}, {-2, 7, true}};
   for (const Tiling rule : {Tiling::non_empty, Tiling::empty_allowed}) {
     CHECK_THROWS_AS(dial::check_tiling(wrapping, 5, rule, "w"), dial::DimensionError);
