@@ -554,23 +554,35 @@ TEST_CASE("SafeIL: negative rows away from the demonstrations", "[algorithms]") 
   {
     // More expert rows than one block of the distance check (4096): the same property, by brute force. The
     // last 15 demonstrations, all in the second block, are moved away from the others, so that a check that
-    // missed a block would keep candidates next to them.
+    // missed a block would keep candidates next to them. The first 18, which hold the first rows of the first
+    // block, are moved farther still, so that a check that took the second block's squared norms |e|^2 from
+    // the first block's rows would see every candidate near a second-block row as far (by 4 or more). A small
+    // perturbation (sigma 0.2) puts most candidates within the radius of the row they came from.
     auto many = hand_demonstrations(env, 120);
     for (std::size_t k = 105; k < many.size(); ++k) many[k].observations.col(0).array() += 3.0;
+    for (std::size_t k = 0; k < 18; ++k) many[k].observations.col(0).array() += 6.0;
     Matrix rows = alg::constraint_rows(many, cfg.constraint_input);
     REQUIRE(rows.rows() > 4096);
     REQUIRE(alg::constraint_rows({many.begin(), many.begin() + 105}, cfg.constraint_input).rows() > 4096);
-    Il il(env, many, cfg);
+    REQUIRE(alg::constraint_rows({many.begin(), many.begin() + 18}, cfg.constraint_input).rows() >=
+            rows.rows() - 4096);
+    auto close = cfg;
+    close.negatives.sigma = 0.2;
+    Il il(env, many, close);
     il.init(4);
     (void)il.step();
     il.constraint_normalization().apply(rows);
     const Matrix neg = il.negative_rows();
     REQUIRE(neg.rows() > 0);
-    Index violations = 0;
+    Index violations = 0, nearest_in_second_block = 0;
     for (Index i = 0; i < neg.rows(); ++i) {
+      Index nearest = 0;
+      (rows.leftCols(2).rowwise() - neg.row(i).head(2)).rowwise().squaredNorm().minCoeff(&nearest);
+      nearest_in_second_block += nearest >= 4096 ? 1 : 0;
       for (Index j = 0; j < rows.rows(); ++j) violations += (neg.row(i).head(2) - rows.row(j).head(2)).norm() <= 0.3;
     }
     CHECK(violations == 0);
+    CHECK(nearest_in_second_block > 0);  // the second block's rows were in play
   }
   for (const auto& p : curve_a) {
     CHECK(p.negative_feasibility > 0.0);
