@@ -6,10 +6,14 @@
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <condition_variable>
+#include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <iterator>
 #include <limits>
+#include <mutex>
 #include <set>
 #include <string>
 #include <thread>
@@ -470,7 +474,42 @@ TEST_CASE("RolloutBuffer grows past its reservation without losing data", "[core
   CHECK(other.costs() == buffer.costs().topRows(4));
 }
 
+namespace {
+/// Ends the program, naming `what`, if it is still alive `limit` after it started: a broken pool deadlocks instead
+/// of failing, and CTest's timeout would end it only after 15 minutes.
+class Watchdog {
+ public:
+  Watchdog(const char* what, std::chrono::seconds limit)
+      : thread_([this, what, limit] {
+          std::unique_lock<std::mutex> lock(mutex_);
+          if (!finished_.wait_for(lock, limit, [this] { return done_; })) {
+            std::fprintf(stderr, "watchdog: %s did not finish within %lld s\n", what,
+                         static_cast<long long>(limit.count()));
+            std::fflush(stderr);
+            std::_Exit(3);
+          }
+        }) {}
+  Watchdog(const Watchdog&) = delete;
+  Watchdog& operator=(const Watchdog&) = delete;
+  ~Watchdog() {
+    {
+      const std::lock_guard<std::mutex> lock(mutex_);
+      done_ = true;
+    }
+    finished_.notify_all();
+    thread_.join();
+  }
+
+ private:
+  std::mutex mutex_;
+  std::condition_variable finished_;
+  bool done_ = false;
+  std::thread thread_;  // last: it starts once the members it waits on exist
+};
+}  // namespace
+
 TEST_CASE("parallel_for runs every task once on the pool, rethrows a task's error, and does not nest", "[core]") {
+  const Watchdog watchdog("the parallel_for test case", std::chrono::seconds(120));
   CHECK(dial::threads() == 1);
   for (const int threads : {1, 2, 3, 4}) {
     INFO("threads " << threads);
