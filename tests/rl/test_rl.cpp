@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "dial/nn/gaussian_policy.hpp"
+#include "dial/rl/cross_entropy_method.hpp"
 #include "dial/rl/gae.hpp"
 #include "dial/rl/lagrange.hpp"
 #include "dial/rl/ppo_lagrangian.hpp"
@@ -801,4 +802,475 @@ TEST_CASE("RolloutBuffer: push grows up to kMaxStorageBytes, not past it", "[rl]
   for (int t = 0; t < 1025; ++t) push(b, t, 0.0, false, false);
   CHECK(b.capacity() == 2048);
   CHECK(b.size() == 1025);
+}
+
+TEST_CASE("lagrange: configure starts kappa~ at kappa_0, a negative kappa or damping is refused", "[rl]") {
+  // damped() is kappa_0 before the first update (header comment), also for kappa_0 != 1 and after a reconfigure.
+  dial::rl::SafetyWeight w({0.25, 1e-3, 10.0}, 0.05);
+  CHECK(w.kappa() == 0.25);
+  CHECK(w.damped() == 0.25);
+  // Over budget by 0.45: kappa = 0.25 + 1e-3 * 0.45 = 0.25045, kappa~ = kappa + 10 * 0.45 = 4.75045.
+  CHECK(w.update(0.5) == Approx(4.75045).epsilon(1e-12));
+  w.configure({3.0, 1e-3, 10.0}, 0.05);
+  CHECK(w.kappa() == 3.0);
+  CHECK(w.damped() == 3.0);
+  CHECK(w.violation() == 0.0);
+  CHECK_THROWS_AS(w.set_kappa(-0.5), dial::InvalidArgument);
+  CHECK(w.kappa() == 3.0);
+  w.set_kappa(0.0);
+  CHECK(w.kappa() == 0.0);
+  const dial::rl::SafetyWeightConfig negative_damping{1.0, 1e-3, -1.0};
+  CHECK_THROWS_AS(negative_damping.validate(), dial::InvalidArgument);
+  CHECK_THROWS_WITH(dial::rl::SafetyWeight(negative_damping, 0.1), Catch::Contains("damping"));
+  dial::rl::PpoLagrangianConfig pc;
+  pc.safety.damping = -10.0;
+  CHECK_THROWS_AS(pc.validate(), dial::InvalidArgument);
+}
+
+TEST_CASE("ppo-lagrangian: update() runs the epochs with kappa~, which is 0 far inside the budget", "[rl]") {
+  dial::nn::GaussianPolicyConfig pc;
+  pc.hidden = {4};
+  dial::nn::ValueFunctionConfig vc;
+  vc.hidden = {4};
+  dial::rl::PpoLagrangianConfig cfg;
+  cfg.horizon = 4;
+  cfg.use_reward_advantages = false;  // the cost term is the only objective
+  cfg.cost_budget = 1.0;              // epsilon = 1
+  cfg.target_kl = 0.0;
+  cfg.epochs = 2;
+  cfg.minibatch_size = 7;
+  dial::rl::PpoLagrangian<double> ppo(1, Vector::Constant(1, -1.0), Vector::Constant(1, 1.0), cfg, 5, pc, vc);
+  const RolloutBuffer buffer = three_trajectories();
+  const Vector costs = vec({0.1, 0, 0, 0.2, 0, 0, 0.1});
+  const Vector before = ppo.policy().parameters();
+  const auto stats = ppo.update(buffer, Vector::Zero(7), costs);
+  // The normalised cost c is below 0.1: kappa = 1 + 1e-3 (c - 1) > 0.99, kappa~ = max(0, kappa + 10 (c - 1)) = 0.
+  CHECK(stats.expected_cost < 0.1);
+  CHECK(stats.kappa > 0.99);
+  CHECK(stats.damped_kappa == 0.0);
+  CHECK(ppo.cost_advantages().cwiseAbs().maxCoeff() > 0.0);
+  // kappa~ = 0, no reward term, no extra, no entropy bonus: the policy gradient is exactly zero (with kappa it is not).
+  CHECK(ppo.policy().parameters() == before);
+}
+
+TEST_CASE("ppo-lagrangian: prepare normalises the inputs of all three networks with the batch statistics", "[rl]") {
+  dial::nn::GaussianPolicyConfig pc;
+  pc.hidden = {4};
+  dial::nn::ValueFunctionConfig vc;
+  vc.hidden = {4};
+  dial::rl::PpoLagrangianConfig cfg;
+  cfg.horizon = 4;
+  dial::rl::PpoLagrangian<double> ppo(1, Vector::Constant(1, -1.0), Vector::Constant(1, 1.0), cfg, 3, pc, vc);
+  const RolloutBuffer buffer = three_trajectories();  // observations 0, 1, 2, 10, 11, 20, 21
+  (void)ppo.prepare(buffer, Vector::Zero(7), Vector::Zero(7));
+  const double mean = 65.0 / 7.0;
+  double var = 0.0;
+  for (double x : {0.0, 1.0, 2.0, 10.0, 11.0, 20.0, 21.0}) var += (x - mean) * (x - mean) / 7.0;
+  const double inv_sd = 1.0 / std::sqrt(var + 1e-8);
+  for (const auto* n : {&ppo.policy().input_normalization(), &ppo.reward_critic().input_normalization(),
+                        &ppo.cost_critic().input_normalization()}) {
+    CHECK(n->shift(0) == Approx(mean).epsilon(1e-12));
+    CHECK(n->inv_scale(0) == Approx(inv_sd).epsilon(1e-12));
+  }
+}
+
+namespace {
+// Two terminated trajectories: A (3 steps) and B (2 steps); with lambda = 1 the returns are discounted sums.
+RolloutBuffer two_terminated() {
+  RolloutBuffer b(1, 1, 1, 8);
+  push(b, 0.5, 1.0, false, false);
+  push(b, 1.0, 1.5, false, false);
+  push(b, 1.5, 2.0, true, false);
+  push(b, -1.0, -0.5, false, false);
+  push(b, -0.5, 0.0, true, false);
+  return b;
+}
+}  // namespace
+
+TEST_CASE("ppo-lagrangian: critic targets, value losses and the objective of one epoch by hand", "[rl]") {
+  dial::nn::GaussianPolicyConfig pc;
+  pc.hidden = {4};
+  dial::nn::ValueFunctionConfig vc;
+  vc.hidden = {4};
+  dial::rl::PpoLagrangianConfig cfg;
+  cfg.gamma = 0.9;
+  cfg.gae_lambda = 1.0;
+  cfg.reward_scale = 2.0;
+  cfg.horizon = 3;
+  cfg.epochs = 1;
+  cfg.minibatch_size = 5;  // one minibatch
+  cfg.target_kl = 0.0;
+  cfg.normalize_reward_advantages = false;
+  cfg.center_cost_advantages = false;
+  dial::rl::PpoLagrangian<double> ppo(1, Vector::Constant(1, -1.0), Vector::Constant(1, 1.0), cfg, 8, pc, vc);
+  const RolloutBuffer buffer = two_terminated();
+  const Vector rewards = vec({1, -2, 0.5, 3, 1}), costs = vec({0, 1, 0, 0.5, 0});
+  (void)ppo.prepare(buffer, rewards, costs);
+  // Terminated trajectories and lambda = 1: the returns are the discounted sums of the (scaled) signal.
+  // Reward x 2: A: R2 = 1, R1 = -4 + 0.9 = -3.1, R0 = 2 - 0.9 * 3.1 = -0.79; B: R4 = 2, R3 = 6 + 1.8 = 7.8.
+  // Cost: A: C2 = 0, C1 = 1, C0 = 0.9; B: C4 = 0, C3 = 0.5.
+  const Vector reward_returns = vec({-0.79, -3.1, 1.0, 7.8, 2.0}), cost_returns = vec({0.9, 1.0, 0.0, 0.5, 0.0});
+  for (Index t = 0; t < 5; ++t) {
+    CHECK(ppo.reward_returns()(t) == Approx(reward_returns(t)).margin(1e-12));
+    CHECK(ppo.cost_returns()(t) == Approx(cost_returns(t)).margin(1e-12));
+  }
+  // The critics' values before the step; A = R - V (no normalisation, no centring).
+  auto values_of = [&](const dial::nn::ValueFunction<double>& critic) {
+    auto ws = critic.make_workspace(5);
+    Vector v(5);
+    critic.predict(buffer.observations(), ws, v);
+    return v;
+  };
+  const Vector vr = values_of(ppo.reward_critic()), vcost = values_of(ppo.cost_critic());
+  const double kappa = 0.5;
+  dial::rl::PpoUpdateStats stats;
+  ppo.run_epochs(buffer, kappa, nullptr, stats);
+  CHECK(stats.minibatches == 1);
+  // 0.5 mean (V - R)^2 of each critic over the one minibatch (before its step).
+  CHECK(stats.reward_value_loss == Approx(0.5 * (vr - reward_returns).squaredNorm() / 5.0).epsilon(1e-10));
+  CHECK(stats.cost_value_loss == Approx(0.5 * (vcost - cost_returns).squaredNorm() / 5.0).epsilon(1e-10));
+  // Ratio 1 in the first step: the mean surrogate is mean(A_r - kappa~ A_c) / (1 + kappa~), nothing clipped.
+  const double objective = ((reward_returns - vr) - kappa * (cost_returns - vcost)).mean() / (1.0 + kappa);
+  CHECK(stats.policy_objective == Approx(objective).epsilon(1e-9).margin(1e-12));
+  CHECK(stats.clip_fraction == 0.0);
+}
+
+TEST_CASE("ppo-lagrangian: approx_kl is the mean k3 of the last epoch alone", "[rl]") {
+  auto make = [](Index epochs) {
+    dial::rl::PpoLagrangianConfig cfg;
+    cfg.horizon = 3;
+    cfg.epochs = epochs;
+    cfg.minibatch_size = 5;  // one minibatch per epoch
+    cfg.target_kl = 0.0;
+    cfg.policy_optimizer.learning_rate = 0.02;
+    dial::nn::GaussianPolicyConfig pc;
+    pc.hidden = {4};
+    dial::nn::ValueFunctionConfig vc;
+    vc.hidden = {4};
+    return dial::rl::PpoLagrangian<double>(1, Vector::Constant(1, -1.0), Vector::Constant(1, 1.0), cfg, 6, pc, vc);
+  };
+  const RolloutBuffer buffer = two_terminated();
+  const Vector rewards = vec({1, -2, 0.5, 3, 1}), costs = vec({0, 1, 0, 0.5, 0});
+  // The same learner stopped after two epochs is the policy the third epoch starts from.
+  auto two = make(2), three = make(3);
+  (void)two.prepare(buffer, rewards, costs);
+  (void)three.prepare(buffer, rewards, costs);
+  dial::rl::PpoUpdateStats s2, s3;
+  two.run_epochs(buffer, 0.3, nullptr, s2);
+  three.run_epochs(buffer, 0.3, nullptr, s3);
+  REQUIRE(s3.epochs_run == 3);
+  Vector logp(5);
+  two.policy().log_prob(buffer.observations(), buffer.actions(), logp);
+  double k3 = 0.0;
+  for (Index i = 0; i < 5; ++i) {
+    const double r = std::exp(logp(i) - two.old_log_probs()(i));
+    k3 += ((r - 1.0) - std::log(r)) / 5.0;
+  }
+  REQUIRE(k3 > 1e-9);
+  CHECK(s3.approx_kl == Approx(k3).epsilon(1e-6));
+}
+
+TEST_CASE("ppo-lagrangian: a one-row batch is not normalised, rows outside a trajectory are refused", "[rl]") {
+  dial::nn::GaussianPolicyConfig pc;
+  pc.hidden = {4};
+  dial::nn::ValueFunctionConfig vc;
+  vc.hidden = {4};
+  dial::rl::PpoLagrangianConfig cfg;
+  cfg.horizon = 4;
+  dial::rl::PpoLagrangian<double> ppo(1, Vector::Constant(1, -1.0), Vector::Constant(1, 1.0), cfg, 2, pc, vc);
+  // One row: its sample std is 0 / 0, so the advantage stays as GAE gives it (r - V for a terminated step).
+  RolloutBuffer one(1, 1, 1, 4);
+  push(one, 0.5, 1.0, true, false);
+  const Vector r = Vector::Constant(1, 2.0), z = Vector::Zero(1);
+  (void)ppo.prepare(one, r, z);
+  auto ws = ppo.reward_critic().make_workspace(1);
+  Vector v(1);
+  ppo.reward_critic().predict(one.observations(), ws, v);
+  CHECK(ppo.reward_advantages()(0) == Approx(2.0 - v(0)).margin(1e-12));
+  CHECK(ppo.reward_returns()(0) == Approx(2.0).margin(1e-12));
+  dial::rl::PpoUpdateStats stats;
+  CHECK_NOTHROW(ppo.run_epochs(one, 1.0, nullptr, stats));
+  CHECK(std::isfinite(stats.policy_objective));
+  CHECK_NOTHROW(ppo.update(one, r, z));
+  // A closed trajectory and one open row (no cut_trajectory()): refused before anything changes.
+  dial::rl::PpoLagrangian<double> fresh(1, Vector::Constant(1, -1.0), Vector::Constant(1, 1.0), cfg, 2, pc, vc);
+  RolloutBuffer open(1, 1, 1, 4);
+  push(open, 0.0, 1.0, false, true);
+  push(open, 1.0, 2.0, false, false);
+  const Vector z2 = Vector::Zero(2);
+  CHECK_THROWS_WITH(fresh.prepare(open, z2, z2), Catch::Contains("closed trajectory"));
+  CHECK(fresh.observation_normalizer().count() == 0.0);
+}
+
+TEST_CASE("observation normalizer: restore takes a saved state back and refuses an impossible one", "[rl]") {
+  dial::rl::ObservationNormalizer norm(2);
+  dial::Matrix rows(3, 2);
+  rows << 1.0, -1.0, 2.0, 0.0, 6.0, 4.0;
+  norm.update(rows);
+  const auto copy = dial::rl::ObservationNormalizer::restore(norm.mean(), norm.m2(), norm.count());
+  CHECK(copy.count() == 3.0);
+  CHECK(copy.mean() == norm.mean());
+  CHECK(copy.stddev() == norm.stddev());
+  // Column 0: mean 3, m2 = 4 + 1 + 9 = 14.
+  CHECK(copy.m2()(0) == Approx(14.0).epsilon(1e-14));
+  const Vector mean = vec({3.0, 1.0}), m2 = vec({14.0, 14.0});
+  CHECK_THROWS_AS(dial::rl::ObservationNormalizer::restore(mean, vec({14.0, -1.0}), 3.0), dial::InvalidArgument);
+  CHECK_THROWS_WITH(dial::rl::ObservationNormalizer::restore(mean, vec({-0.5, 14.0}), 3.0), Catch::Contains("m2(0)"));
+  CHECK_THROWS_AS(dial::rl::ObservationNormalizer::restore(mean, m2, 2.5), dial::InvalidArgument);
+  CHECK_THROWS_AS(dial::rl::ObservationNormalizer::restore(mean, m2, -1.0), dial::InvalidArgument);
+  CHECK_THROWS_AS(dial::rl::ObservationNormalizer::restore(mean, m2, 0.0), dial::InvalidArgument);
+  CHECK_THROWS_AS(dial::rl::ObservationNormalizer::restore(mean, vec({14.0}), 3.0), dial::DimensionError);
+}
+
+namespace {
+// Always pushes the point left (action -1): from x ~ U(-1, 0) it falls below -2 (terminates) within 11 steps.
+struct LeftPolicy {
+  Index observation_dim() const { return 1; }
+  Index action_dim() const { return 1; }
+  void act(dial::VectorCRef, Generator&, dial::VectorRef out) const { out(0) = -1.0; }
+  void act_deterministic(dial::VectorCRef, dial::VectorRef out) const { out(0) = -1.0; }
+  double log_prob(dial::VectorCRef, dial::VectorCRef) const { return 0.0; }
+  void log_prob(dial::MatrixCRef, dial::MatrixCRef, dial::VectorRef out) const { out.setZero(); }
+};
+static_assert(dial::Policy<LeftPolicy>);
+// A PointEnv whose declared time limit (4) is shorter than the one it enforces itself (40).
+struct ForgetfulPointEnv : dial_test::PointEnv {
+  Index max_episode_steps() const { return 4; }
+};
+static_assert(dial::Environment<ForgetfulPointEnv>);
+}  // namespace
+
+TEST_CASE("collector: each finished episode's record holds its own totals, for the last call only", "[rl]") {
+  dial_test::PointEnv env;
+  env.horizon = 5;
+  env.unsafe_above = -0.5;  // cost 1 while x > -0.5
+  dial::rl::RolloutCollector<dial_test::PointEnv> collector(env, 1, 11);
+  RolloutBuffer buffer(1, 1, 1, 64);
+  collector.collect(LeftPolicy{}, 15, buffer);  // three 5-step episodes (x >= -2 after 5 steps: truncated)
+  REQUIRE(buffer.trajectory_count() == 3);
+  REQUIRE(collector.finished_episodes().size() == 3);
+  for (Index k = 0; k < 3; ++k) {
+    const auto& view = buffer.trajectory(k);
+    const auto& record = collector.finished_episodes()[static_cast<std::size_t>(k)];
+    double reward = 0.0, cost = 0.0;
+    for (Index t = view.begin; t < view.begin + view.length; ++t) {
+      reward += buffer.rewards()(t);
+      cost += buffer.costs()(t, 0);
+    }
+    INFO("episode " << k);
+    CHECK(view.length == 5);
+    CHECK(record.length == 5);
+    CHECK(record.reward_return == Approx(reward).epsilon(1e-14));
+    CHECK(record.cost_return == Approx(cost).epsilon(1e-14));
+    CHECK_FALSE(record.terminated);
+  }
+  // The next call: one more 5-step episode finishes, two steps stay open.
+  buffer.clear();
+  collector.collect(LeftPolicy{}, 7, buffer);
+  REQUIRE(collector.finished_episodes().size() == 1);
+  CHECK(collector.finished_episodes()[0].length == 5);
+  // Episodes that terminate (x < -2 before the 40-step limit) are recorded as terminated.
+  dial_test::PointEnv long_env;
+  dial::rl::RolloutCollector<dial_test::PointEnv> falling(long_env, 1, 12);
+  RolloutBuffer fall(1, 1, 1, 64);
+  falling.collect(LeftPolicy{}, 30, fall);
+  REQUIRE(falling.finished_episodes().size() >= 2);
+  for (std::size_t e = 0; e < falling.finished_episodes().size(); ++e) {
+    const auto& record = falling.finished_episodes()[e];
+    CHECK(record.terminated);
+    CHECK(record.reward_return <= -10.0);
+    CHECK(fall.terminated(fall.trajectory(static_cast<Index>(e)).begin + record.length - 1));
+  }
+  // An environment that does not enforce its declared limit is truncated by the collector at that limit.
+  dial::rl::RolloutCollector<ForgetfulPointEnv> forgetful(ForgetfulPointEnv{}, 1, 13);
+  RolloutBuffer cut(1, 1, 1, 64);
+  forgetful.collect(LeftPolicy{}, 8, cut);
+  REQUIRE(cut.trajectory_count() == 2);
+  CHECK(cut.trajectory(0).length == 4);
+  CHECK(cut.truncated(3));
+  CHECK(cut.trajectory(0).complete);
+  REQUIRE(forgetful.finished_episodes().size() == 2);
+  CHECK(forgetful.finished_episodes()[1].length == 4);
+}
+
+TEST_CASE("cross-entropy method: one refit by hand, clipped candidates, a zero constraint is feasible", "[rl]") {
+  dial::rl::CrossEntropyMethodConfig cfg;
+  cfg.samples = 8;
+  cfg.elites = 3;
+  cfg.iterations = 2;
+  cfg.smoothing = 0.25;
+  cfg.extra_std = 0.1;
+  const Vector mean0 = vec({0.5, -1.0}), std0 = vec({3.0, 5.0}), lower = vec({-1.0, -2.0}), upper = vec({1.5, 3.0});
+  dial::rl::CrossEntropyMethod cem(mean0, std0, lower, upper, cfg);
+  auto objective = [](const Vector& x, Generator&) {
+    dial::rl::CrossEntropyEvaluation e;
+    e.reward = -(x(0) - 0.2) * (x(0) - 0.2) - x(1) * x(1);
+    return e;
+  };
+  Generator gen(21);
+  cem.iterate(objective, gen);
+  const dial::Matrix x = cem.candidates();
+  // Every candidate lies in the box, and with these widths some were clipped onto a bound.
+  Index on_bound = 0;
+  for (Index j = 0; j < 8; ++j) {
+    for (Index k = 0; k < 2; ++k) {
+      CHECK(x(j, k) >= lower(k));
+      CHECK(x(j, k) <= upper(k));
+      on_bound += (x(j, k) == lower(k) || x(j, k) == upper(k)) ? 1 : 0;
+    }
+  }
+  CHECK(on_bound > 0);
+  // The three best rewards are the elites; mean' = 0.25 mean + 0.75 elite mean,
+  // std' = 0.25 std + 0.75 elite std (population) + 0.1.
+  std::vector<Index> order{0, 1, 2, 3, 4, 5, 6, 7};
+  std::sort(order.begin(), order.end(), [&](Index a, Index b) {
+    return objective(x.row(a).transpose(), gen).reward > objective(x.row(b).transpose(), gen).reward;
+  });
+  for (Index k = 0; k < 2; ++k) {
+    double mu = 0.0, sq = 0.0;
+    for (Index e = 0; e < 3; ++e) mu += x(order[static_cast<std::size_t>(e)], k) / 3.0;
+    for (Index e = 0; e < 3; ++e) sq += std::pow(x(order[static_cast<std::size_t>(e)], k) - mu, 2) / 3.0;
+    CHECK(cem.mean()(k) == Approx(0.25 * mean0(k) + 0.75 * mu).epsilon(1e-12));
+    CHECK(cem.std()(k) == Approx(0.25 * std0(k) + 0.75 * std::sqrt(sq) + 0.1).margin(1e-7));
+  }
+  // g <= 0 is feasible: a constraint exactly at 0 is met, one above it violated.
+  dial::rl::CrossEntropyEvaluation at_zero;
+  at_zero.reward = 1.0;
+  at_zero.constraints = vec({-0.5, 0.0});
+  CHECK(dial::rl::CrossEntropyRank::of(at_zero).feasible());
+  CHECK(dial::rl::CrossEntropyRank::of(at_zero).violation == 0.0);
+  at_zero.constraints(1) = 0.25;
+  CHECK(dial::rl::CrossEntropyRank::of(at_zero).violated == 1);
+  CHECK(dial::rl::CrossEntropyRank::of(at_zero).violation == 0.25);
+}
+
+TEST_CASE("ppo-lagrangian: the per-minibatch KL stop compares the minibatch's mean k3 with target_kl", "[rl]") {
+  auto run = [](double target) {
+    dial::rl::PpoLagrangianConfig cfg;
+    cfg.horizon = 4;
+    cfg.epochs = 1;
+    cfg.minibatch_size = 3;  // 7 rows: minibatches of 3, 3 and 1 rows
+    cfg.kl_stop_per_minibatch = true;
+    cfg.target_kl = target;
+    cfg.policy_optimizer.learning_rate = 0.02;
+    dial::nn::GaussianPolicyConfig pc;
+    pc.hidden = {4};
+    dial::nn::ValueFunctionConfig vc;
+    vc.hidden = {4};
+    dial::rl::PpoLagrangian<double> ppo(1, Vector::Constant(1, -1.0), Vector::Constant(1, 1.0), cfg, 4, pc, vc);
+    return ppo.update(three_trajectories(), vec({1, -2, 0.5, 3, 0, 1, -1}), vec({0, 1, 0, 0, 1, 1, 0}));
+  };
+  // Any movement exceeds 1e-12: the second minibatch stops the update; approx_kl is its mean k3, k.
+  const auto first = run(1e-12);
+  REQUIRE(first.minibatches == 1);
+  const double k = first.approx_kl;
+  REQUIRE(k > 1e-12);
+  // The same run with target 1.5 k: that minibatch's mean (k) stays below the target (its sum, 3 k, would not),
+  // so it takes its step.
+  const auto second = run(1.5 * k);
+  CHECK(second.minibatches >= 2);
+}
+
+TEST_CASE("ppo-lagrangian: batches that overflow the reward scale, the Scalar range or hold bad extras are refused",
+          "[rl]") {
+  dial::nn::GaussianPolicyConfig pc;
+  pc.hidden = {4};
+  dial::nn::ValueFunctionConfig vc;
+  vc.hidden = {4};
+  dial::rl::PpoLagrangianConfig cfg;
+  cfg.horizon = 4;
+  cfg.reward_scale = 10.0;
+  const RolloutBuffer buffer = three_trajectories();
+  const Vector z = Vector::Zero(7);
+  {
+    // 1e308 is finite, 10 x 1e308 is not: refused by check_batch, before the observation statistics change.
+    dial::rl::PpoLagrangian<double> ppo(1, Vector::Constant(1, -1.0), Vector::Constant(1, 1.0), cfg, 1, pc, vc);
+    Vector big = z;
+    big(2) = 1e308;
+    CHECK_THROWS_WITH(ppo.prepare(buffer, big, z), Catch::Contains("entry 2") && Catch::Contains("reward_scale"));
+    CHECK(ppo.observation_normalizer().count() == 0.0);
+    // A non-finite extra coefficient is named as such by run_epochs.
+    (void)ppo.prepare(buffer, z, z);
+    Vector extra = z;
+    extra(5) = std::nan("");
+    dial::rl::PpoUpdateStats stats;
+    CHECK_THROWS_WITH(ppo.run_epochs(buffer, 0.0, &extra, stats), Catch::Contains("extra log-prob"));
+  }
+  // An observation finite in double but outside float's range is refused by a float learner.
+  dial::rl::PpoLagrangian<float> pf(1, Vector::Constant(1, -1.0), Vector::Constant(1, 1.0), cfg, 1, pc, vc);
+  RolloutBuffer wide(1, 1, 1, 4);
+  push(wide, 1e39, 0.0, false, true);
+  const Vector z1 = Vector::Zero(1);
+  CHECK_THROWS_WITH(pf.prepare(wide, z1, z1), Catch::Contains("outside the range"));
+  CHECK(pf.observation_normalizer().count() == 0.0);
+}
+
+TEST_CASE("rl: documented argument boundaries of gamma, lambda, clip, steps and an empty buffer", "[rl]") {
+  // gamma lies in (0, 1] for the budget conversion and the normalised cost: 0 is refused.
+  CHECK_THROWS_AS(dial::rl::cost_budget_epsilon(1.0, 0.0, 10), dial::InvalidArgument);
+  const RolloutBuffer b = three_trajectories();
+  const Vector costs = Vector::Zero(7);
+  CHECK_THROWS_AS(dial::rl::normalized_discounted_cost(b, costs, 0.0, 4), dial::InvalidArgument);
+  // No closed trajectory: refused (not 0 / 0).
+  const RolloutBuffer empty(1, 1, 1, 4);
+  CHECK_THROWS_AS(dial::rl::normalized_discounted_cost(empty, Vector(0), 0.9, 4), dial::InvalidArgument);
+  // GAE's lambda lies in [0, 1].
+  Vector adv(7), ret(7);
+  const Vector bootstrap = Vector::Zero(3);
+  CHECK_THROWS_WITH(dial::rl::compute_gae(b, costs, costs, bootstrap, 0.9, 1.5, adv, ret), Catch::Contains("lambda"));
+  CHECK_THROWS_AS(dial::rl::compute_gae(b, costs, costs, bootstrap, 0.9, -0.1, adv, ret), dial::InvalidArgument);
+  CHECK_NOTHROW(dial::rl::compute_gae(b, costs, costs, bootstrap, 0.9, 0.0, adv, ret));
+  // The surrogate's clip lies in (0, 1): 1 is refused.
+  Vector ratio = Vector::Ones(1), a = Vector::Ones(1), coef(1);
+  Index clipped = 0;
+  CHECK_THROWS_AS(dial::rl::ppo_lagrangian_surrogate<double>(ratio, a, a, 0.0, 1.0, coef, clipped),
+                  dial::InvalidArgument);
+  // A negative step count is refused before anything is collected.
+  Generator init(1);
+  dial::nn::GaussianPolicyConfig pc;
+  pc.hidden = {4};
+  dial::nn::GaussianPolicy<double> policy(1, Vector::Constant(1, -1.0), Vector::Constant(1, 1.0), init, pc);
+  dial::rl::RolloutCollector<dial_test::PointEnv> collector(dial_test::PointEnv{}, 1, 1);
+  RolloutBuffer buffer(1, 1, 1, 8);
+  CHECK_THROWS_WITH(collector.collect(policy, -1, buffer), Catch::Contains("non-negative"));
+  CHECK(buffer.size() == 0);
+  CHECK(collector.total_steps() == 0);
+  // An empty batch leaves the observation statistics as they are.
+  dial::rl::ObservationNormalizer norm(2);
+  CHECK_NOTHROW(norm.update(dial::Matrix(0, 2)));
+  CHECK(norm.count() == 0.0);
+  norm.update(dial::Matrix::Ones(2, 2));
+  CHECK_NOTHROW(norm.update(dial::Matrix(0, 2)));
+  CHECK(norm.count() == 2.0);
+  CHECK(norm.mean() == Vector::Ones(2));
+}
+
+TEST_CASE("cross-entropy method: the best candidate of all iterations is kept, not the last iteration's", "[rl]") {
+  dial::rl::CrossEntropyMethodConfig cfg;
+  cfg.samples = 6;
+  cfg.elites = 2;
+  cfg.iterations = 2;
+  // Every reward of the second iteration is below -100, every one of the first above it.
+  int calls = 0;
+  auto objective = [&calls](const Vector& x, Generator&) {
+    dial::rl::CrossEntropyEvaluation e;
+    e.reward = -x.squaredNorm() / (1.0 + x.squaredNorm()) - (calls++ >= 6 ? 100.0 : 0.0);
+    return e;
+  };
+  dial::rl::CrossEntropyMethod cem(vec({0.0}), vec({1.0}), vec({-5.0}), vec({5.0}), cfg);
+  Generator gen(3);
+  cem.iterate(objective, gen);
+  const dial::Matrix first = cem.candidates();
+  Index best = 0;
+  for (Index j = 1; j < 6; ++j) {
+    if (first(j, 0) * first(j, 0) < first(best, 0) * first(best, 0)) best = j;
+  }
+  cem.iterate(objective, gen);
+  REQUIRE(cem.done());
+  const auto r = cem.result();
+  CHECK(r.evaluations == 12);
+  CHECK(r.feasible);
+  CHECK(r.best_parameters(0) == first(best, 0));
+  const double x2 = first(best, 0) * first(best, 0);
+  CHECK(r.best_evaluation.reward == Approx(-x2 / (1.0 + x2)).epsilon(1e-14));
 }
