@@ -422,3 +422,65 @@ TEST_CASE("clip_gradient_norm: NaN max_norm or NaN gradient raise dial errors", 
   huge << 3e200, 4e200;
   CHECK(dial::nn::clip_gradient_norm(huge, 0.0) == Approx(5e200).epsilon(1e-12));
 }
+
+TEST_CASE("adam: reset and configure restart the moments and the step count, the learning rate is checked", "[nn]") {
+  // After reset() or configure() a step is a first step again: lr * g / (|g| + eps) (textbook Adam at t = 1).
+  dial::nn::Adam<double> adam(1, {0.1});
+  VecD p(1), g(1);
+  p << 0.0;
+  g << 2.0;
+  adam.step(p, g);
+  adam.step(p, g);
+  adam.reset();
+  CHECK(adam.steps() == 0);
+  CHECK(adam.second_moment().cwiseAbs().maxCoeff() == 0.0);
+  VecD q(1);
+  q << 1.0;
+  g << -0.5;
+  adam.step(q, g);
+  CHECK(q(0) == Approx(1.0 + 0.1 * 0.5 / (0.5 + 1e-8)).epsilon(1e-12));
+  adam.step(q, g);
+  adam.configure(1, {0.05});
+  CHECK(adam.steps() == 0);
+  CHECK(adam.first_moment().cwiseAbs().maxCoeff() == 0.0);
+  CHECK(adam.second_moment().cwiseAbs().maxCoeff() == 0.0);
+  q << 1.0;
+  g << 3.0;
+  adam.step(q, g);
+  CHECK(q(0) == Approx(1.0 - 0.05 * 3.0 / (3.0 + 1e-8)).epsilon(1e-12));
+  CHECK(adam.steps() == 1);
+  // set_learning_rate keeps the moments but refuses a rate that is not positive.
+  CHECK_THROWS_AS(adam.set_learning_rate(0.0), dial::InvalidArgument);
+  CHECK_THROWS_AS(adam.set_learning_rate(-1e-3), dial::InvalidArgument);
+  CHECK(adam.config().learning_rate == 0.05);
+  adam.set_learning_rate(0.2);
+  CHECK(adam.config().learning_rate == 0.2);
+  CHECK(adam.steps() == 1);
+}
+
+TEST_CASE("mlp: PyTorch's initialisation bounds every layer by 1 / sqrt(fan_in)", "[nn]") {
+  // Layer 1 is 4 x 256 (bound 1/2), layer 2 256 x 2 (bound 1/16): fan_in and fan_out differ in both.
+  const auto layout = dial::nn::MlpLayout::make(4, {256}, 2, Activation::relu, Activation::identity);
+  Generator gen(17);
+  dial::nn::Mlp<double> net(layout, gen, {dial::nn::Initialization::Scheme::pytorch_default});
+  // 1024 and 512 draws of U(-b, b): the largest magnitude lies within 4 % of b (each misses it with
+  // probability 0.96^512 < 1e-9).
+  CHECK(net.weight(1).cwiseAbs().maxCoeff() <= 0.5);
+  CHECK(net.weight(1).cwiseAbs().maxCoeff() > 0.96 * 0.5);
+  CHECK(net.bias(1).cwiseAbs().maxCoeff() <= 0.5);
+  CHECK(net.bias(1).cwiseAbs().maxCoeff() > 0.9 * 0.5);
+  CHECK(net.weight(2).cwiseAbs().maxCoeff() <= 1.0 / 16.0);
+  CHECK(net.weight(2).cwiseAbs().maxCoeff() > 0.96 / 16.0);
+  CHECK(net.bias(2).cwiseAbs().maxCoeff() <= 1.0 / 16.0);
+}
+
+TEST_CASE("activation codes: 0 to 4 are the five activations, 5 is refused", "[nn]") {
+  CHECK(dial::nn::activation_from_code(0) == Activation::identity);
+  CHECK(dial::nn::activation_from_code(4) == Activation::sigmoid);
+  CHECK_THROWS_AS(dial::nn::activation_from_code(5), dial::InvalidArgument);
+  CHECK_THROWS_AS(dial::nn::activation_from_code(-1), dial::InvalidArgument);
+  CHECK_NOTHROW(dial::nn::MlpLayout({1, 1}, {Activation::sigmoid}));
+  CHECK_THROWS_WITH(dial::nn::MlpLayout({1, 1}, {static_cast<Activation>(5)}),
+                    Catch::Contains("unknown code 5"));
+  CHECK_THROWS_AS(dial::nn::MlpLayout({1, 1}, {static_cast<Activation>(-1)}), dial::InvalidArgument);
+}

@@ -773,3 +773,102 @@ TEST_CASE("a parameters() vector resized by the user raises DimensionError befor
   auto mws = mlp.make_workspace(4);
   CHECK_THROWS_AS(mlp.forward(obs, mws), dial::DimensionError);
 }
+
+TEST_CASE("parameter files: trailing bytes and a block claiming more values than the file holds", "[nn]") {
+  const std::string path = temp_path("claims.bin");
+  auto write = [&](const std::string& content) {
+    std::ofstream out(path, std::ios::binary | std::ios::trunc);
+    out.write(content.data(), static_cast<std::streamsize>(content.size()));
+  };
+  auto with_checksum = [](std::string b) {
+    const std::uint64_t sum = dial::nn::detail::fnv1a(b);
+    b.append(reinterpret_cast<const char*>(&sum), 8);
+    return b;
+  };
+  // A valid file with three bytes appended before its (recomputed) checksum.
+  dial::nn::write_parameter_file(path, {{"x", {1.0, 2.0}}});
+  std::string bytes;
+  {
+    std::ifstream in(path, std::ios::binary);
+    bytes.assign((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  }
+  REQUIRE(dial::nn::read_parameter_file(path).size() == 1);
+  write(with_checksum(bytes.substr(0, bytes.size() - 8) + "abc"));
+  CHECK_THROWS_AS(dial::nn::read_parameter_file(path), dial::IoError);
+  CHECK_THROWS_WITH(dial::nn::read_parameter_file(path), Catch::Contains("3 unexpected trailing bytes"));
+  // Hand-written: one block "x" that claims N values but holds one (N = 2, and N = 2^62).
+  for (const std::uint64_t claimed : {std::uint64_t(2), std::uint64_t(1) << 62}) {
+    std::string b("DIALPARM", 8);
+    auto put32 = [&](std::uint32_t v) { b.append(reinterpret_cast<const char*>(&v), 4); };
+    put32(dial::nn::kParameterFileVersion);
+    put32(1);
+    put32(1);
+    b += "x";
+    b.append(reinterpret_cast<const char*>(&claimed), 8);
+    const double v = 0.5;
+    b.append(reinterpret_cast<const char*>(&v), 8);
+    write(with_checksum(b));
+    INFO("claimed " << claimed);
+    CHECK_THROWS_AS(dial::nn::read_parameter_file(path), dial::IoError);
+    CHECK_THROWS_WITH(dial::nn::read_parameter_file(path), Catch::Contains("claims " + std::to_string(claimed)));
+  }
+  std::filesystem::remove(path);
+}
+
+TEST_CASE("parameter files: a value function's layout and positive inverse scale are checked on load", "[nn]") {
+  const std::string path = temp_path("value_checks.bin");
+  Generator gen(41);
+  dial::nn::ValueFunctionConfig relu, tanh_cfg;
+  relu.hidden = {5};
+  tanh_cfg.hidden = {5};
+  tanh_cfg.hidden_activation = dial::nn::Activation::tanh;
+  dial::nn::ValueFunction<double> saved(2, gen, relu);
+  dial::nn::save_parameters(path, saved);
+  // Same widths and parameter count, another hidden activation: another network.
+  dial::nn::ValueFunction<double> other(2, gen, tanh_cfg);
+  REQUIRE(other.parameter_count() == saved.parameter_count());
+  const VecD before = other.parameters();
+  CHECK_THROWS_WITH(dial::nn::load_parameters(path, other), Catch::Contains("value layout"));
+  CHECK(other.parameters() == before);
+  // An inverse scale of 0 or below is refused (InputNormalization::set needs stddev > 0).
+  const auto blocks = dial::nn::read_parameter_file(path);
+  for (const double bad : {0.0, -2.0}) {
+    auto b = blocks;
+    for (auto& block : b) {
+      if (block.name == "value.input_inv_scale") block.values[1] = bad;
+    }
+    dial::nn::write_parameter_file(path, b);
+    dial::nn::ValueFunction<double> target(2, gen, relu);
+    const VecD target_before = target.parameters();
+    INFO("inverse scale " << bad);
+    CHECK_THROWS_AS(dial::nn::load_parameters(path, target), dial::IoError);
+    CHECK_THROWS_WITH(dial::nn::load_parameters(path, target), Catch::Contains("entry 1") &&
+                                                                   Catch::Contains("positive"));
+    CHECK(target.parameters() == target_before);
+    CHECK(target.input_normalization().inv_scale(1) == 1.0);
+  }
+  std::filesystem::remove(path);
+}
+
+TEST_CASE("input normalisation and initialisation refuse non-finite statistics and gains", "[nn]") {
+  dial::nn::InputNormalization<double> norm;
+  norm.reset(2);
+  Vector mean(2);
+  mean << 0.5, std::nan("");
+  CHECK_THROWS_WITH(norm.set(mean, Vector::Ones(2)), Catch::Contains("mean"));
+  mean(1) = std::numeric_limits<double>::infinity();
+  CHECK_THROWS_AS(norm.set(mean, Vector::Ones(2)), dial::InvalidArgument);
+  CHECK(norm.shift(0) == 0.0);  // unchanged
+  mean(1) = -1.0;
+  norm.set(mean, Vector::Constant(2, 4.0));
+  CHECK(norm.shift(1) == -1.0);
+  CHECK(norm.inv_scale(1) == 0.25);
+  // Both gains of the orthogonal initialisation must be finite.
+  Generator gen(2);
+  const auto layout = dial::nn::MlpLayout::make(2, {3}, 1, dial::nn::Activation::relu, dial::nn::Activation::identity);
+  dial::nn::Initialization bad;
+  bad.hidden_gain = std::numeric_limits<double>::infinity();
+  CHECK_THROWS_WITH(dial::nn::Mlp<double>(layout, gen, bad), Catch::Contains("hidden_gain"));
+  bad.hidden_gain = std::nan("");
+  CHECK_THROWS_AS(dial::nn::Mlp<double>(layout, gen, bad), dial::InvalidArgument);
+}
