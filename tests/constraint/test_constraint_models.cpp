@@ -915,3 +915,185 @@ TEST_CASE("constraint files: a huge layout with a small parameter block raises I
                     Contains("block 'constraint.parameters' has " + std::to_string(logistic.parameter_count()) +
                              " values, its layout needs 10000000200000001"));
 }
+
+TEST_CASE("constraint configs: feasibility_floor must lie in the open interval (0, 1)", "[constraint]") {
+  // A floor of 1 would clip every Gamma to 1: log cG = 0 and no gradient anywhere.
+  for (const double floor : {1.0, 1.5}) {
+    INFO("feasibility_floor = " << floor);
+    BetaConstraintConfig beta = small_beta_config();
+    beta.feasibility_floor = floor;
+    CHECK_THROWS_WITH(beta.validate(), Contains("feasibility_floor must lie in (0, 1)"));
+    LogisticConstraintConfig logistic = small_logistic_config();
+    logistic.feasibility_floor = floor;
+    CHECK_THROWS_AS(logistic.validate(), dial::InvalidArgument);
+  }
+  BetaConstraintConfig near_one = small_beta_config();
+  near_one.feasibility_floor = 0.999;
+  CHECK_NOTHROW(near_one.validate());
+}
+
+TEST_CASE("BetaConstraint::load_into refuses a file of another alpha_floor and leaves the model unchanged",
+          "[constraint]") {
+  dial::Generator gen(41);
+  BetaConstraintConfig config = small_beta_config();
+  config.alpha_floor = 2e-4;
+  BetaConstraint source(3, config, gen);
+  const std::string path = temp_path("alpha_floor.dialparm");
+  source.save(path);
+  BetaConstraintConfig other = small_beta_config();  // same layout, alpha_floor 1e-4
+  BetaConstraint target(3, other, gen);
+  const Vector untouched = target.parameters();
+  CHECK_THROWS_AS(target.load_into(path), dial::IoError);
+  CHECK_THROWS_WITH(target.load_into(path), Contains("alpha_floor"));
+  CHECK(target.parameters() == untouched);
+  // The same floor loads.
+  BetaConstraint same(3, config, gen);
+  same.load_into(path);
+  CHECK(same.parameters() == source.parameters());
+}
+
+TEST_CASE("constraint files: a file with 10 shared settings (before shift_invariant_kl) keeps ICRL's estimates",
+          "[constraint]") {
+  // read_blocks: 10 values are files written before shift_invariant_kl existed, whose early stop used ICRL's raw
+  // estimates; such a file loads with shift_invariant_kl = false, an 11-value one with what it holds.
+  dial::Generator gen(43);
+  BetaConstraint model(2, small_beta_config(), gen);
+  REQUIRE(model.settings().shift_invariant_kl);
+  const std::string path = temp_path("legacy.dialparm");
+  model.save(path);
+  auto blocks = dial::nn::read_parameter_file(path);
+  for (auto& block : blocks) {
+    if (block.name == "constraint.settings") {
+      REQUIRE(block.values.size() == 11);
+      block.values.pop_back();
+    }
+  }
+  const std::string legacy = temp_path("legacy10.dialparm");
+  dial::nn::write_parameter_file(legacy, blocks);
+  const BetaConstraint loaded = BetaConstraint::load(legacy);
+  CHECK_FALSE(loaded.settings().shift_invariant_kl);
+  CHECK(loaded.parameters() == model.parameters());
+  CHECK(BetaConstraint::load(path).settings().shift_invariant_kl);
+}
+
+TEST_CASE("inverse_step: negative rows of weight 0 are accepted and leave the plain step", "[constraint]") {
+  // negative_weight must be finite and >= 0: 0 is allowed, and its term vanishes.
+  dial::Generator gen(47);
+  const Matrix expert = uniform_rows(gen, 12, 3);
+  const Matrix nominal = uniform_rows(gen, 15, 3);
+  const Matrix negatives = uniform_rows(gen, 5, 3, 1.0, 3.0);
+  const auto views = views_of({6, 9});
+  const double lambda = 0.4;
+  BetaConstraint plain(3, small_beta_config(), gen);
+  plain.snapshot();
+  BetaConstraint with_negatives = plain;
+  Vector g(negatives.rows());
+  with_negatives.feasibility(negatives, lambda, g);
+  double log_sum = 0.0;
+  for (Index i = 0; i < g.size(); ++i) log_sum += std::log(std::clamp(1.0 - g(i), 1e-5, 1.0));
+  const auto a = plain.inverse_step(expert, nominal, views, lambda);
+  dial::constraint::InverseStepStats b;
+  REQUIRE_NOTHROW(b = with_negatives.inverse_step(expert, nominal, views, lambda, negatives, 0.0));
+  CHECK(b.negative_log_infeasibility == Approx(log_sum / static_cast<double>(g.size())).epsilon(1e-12));
+  CHECK(b.loss == Approx(a.loss).epsilon(1e-14));
+  CHECK((with_negatives.parameters() - plain.parameters()).lpNorm<Eigen::Infinity>() <= 1e-15);
+  CHECK_THROWS_AS(with_negatives.inverse_step(expert, nominal, views, lambda, negatives, -1e-300),
+                  dial::InvalidArgument);
+}
+
+TEST_CASE("BetaConstraintConfig: initialize_at_prior needs both prior shapes above alpha_floor", "[constraint]") {
+  // The output bias is inverse_softplus(prior - alpha_floor): -inf at the floor, NaN below it.
+  BetaConstraintConfig c = small_beta_config();
+  c.initialize_at_prior = true;
+  CHECK_NOTHROW(c.validate());
+  c.prior_beta = c.alpha_floor;
+  CHECK_THROWS_WITH(c.validate(), Contains("initialize_at_prior") && Contains("alpha_floor"));
+  c.prior_beta = 0.5 * c.alpha_floor;
+  dial::Generator gen(1);
+  CHECK_THROWS_AS(BetaConstraint(3, c, gen), dial::InvalidArgument);
+  c.prior_beta = 0.1;
+  c.prior_alpha = c.alpha_floor;
+  CHECK_THROWS_AS(c.validate(), dial::InvalidArgument);
+  c.initialize_at_prior = false;  // without it, a prior at the floor is only a KL target
+  CHECK_NOTHROW(c.validate());
+}
+
+TEST_CASE("constraint files: a non-positive input scale raises IoError and load_into leaves the model unchanged",
+          "[constraint]") {
+  dial::Generator gen(51);
+  BetaConstraint model(3, small_beta_config(), gen);
+  const std::string path = temp_path("scale.dialparm");
+  model.save(path);
+  for (const double bad : {0.0, -2.0}) {
+    INFO("inv_scale entry 1 = " << bad);
+    auto blocks = dial::nn::read_parameter_file(path);
+    for (auto& block : blocks) {
+      if (block.name == "constraint.input_inv_scale") block.values[1] = bad;
+    }
+    const std::string tampered = temp_path("scale_bad.dialparm");
+    dial::nn::write_parameter_file(tampered, blocks);
+    CHECK_THROWS_AS(BetaConstraint::load(tampered), dial::IoError);
+    CHECK_THROWS_WITH(BetaConstraint::load(tampered), Contains("non-positive input scale") && Contains("entry 1"));
+    BetaConstraint target(3, small_beta_config(), gen);
+    const Vector untouched = target.parameters();
+    CHECK_THROWS_AS(target.load_into(tampered), dial::IoError);
+    CHECK(target.parameters() == untouched);
+    CHECK((target.input_normalization().inv_scale.array() == 1.0).all());
+  }
+}
+
+TEST_CASE("load_into resets Adam's moments: a model trained before the load then trains as a freshly loaded one",
+          "[constraint]") {
+  dial::Generator gen(53);
+  const BetaConstraintConfig config = small_beta_config();
+  BetaConstraint source(3, config, gen);
+  train_a_little(source, gen);
+  const std::string path = temp_path("adam_reset.dialparm");
+  source.save(path);
+  BetaConstraint fresh = BetaConstraint::load(path);
+  BetaConstraint trained(3, config, gen);
+  train_a_little(trained, gen);  // non-zero first and second moments, three Adam steps taken
+  trained.load_into(path);
+  REQUIRE(trained.parameters() == fresh.parameters());
+  const Matrix expert = uniform_rows(gen, 20, 3), nominal = uniform_rows(gen, 30, 3);
+  const auto views = views_of({10, 20});
+  for (int step = 0; step < 2; ++step) {
+    INFO("step " << step);
+    const auto a = fresh.inverse_step(expert, nominal, views, 0.4);
+    const auto b = trained.inverse_step(expert, nominal, views, 0.4);
+    CHECK(a.loss == b.loss);
+    CHECK(trained.parameters() == fresh.parameters());
+  }
+}
+
+TEST_CASE("LogisticConstraint: accumulate_prior_gradient is regularizer_weight * mean(1 - zeta), gradient included",
+          "[constraint]") {
+  // ICRL's regulariser on one batch: penalty = regularizer_weight * mean_i (1 - zeta_i); the buffer receives the
+  // gradient of -penalty (the objective apply_gradient ascends), checked by central differences.
+  dial::Generator gen(59);
+  LogisticConstraint model(3, small_logistic_config(), gen);
+  perturb(model, 0.3, 8);
+  const Matrix rows = uniform_rows(gen, 17, 3);
+  const auto objective = [&](const LogisticConstraint& m) {
+    Vector zeta(rows.rows());
+    m.feasibility(rows, 0.5, zeta);
+    return -m.config().regularizer_weight * (1.0 - zeta.array()).mean();
+  };
+  model.zero_gradient();
+  const double penalty = model.accumulate_prior_gradient(rows);
+  CHECK(penalty == Approx(-objective(model)).epsilon(1e-12));
+  CHECK(penalty > 0.0);
+  check_against_central_differences(model, model.gradient(), objective);
+  CHECK(model.accumulate_prior_gradient(Matrix(0, 3)) == 0.0);
+}
+
+TEST_CASE("LogisticConstraint::logits checks its output size and gives the logit of zeta", "[constraint]") {
+  dial::Generator gen(61);
+  LogisticConstraint model(3, small_logistic_config(), gen);
+  const Matrix rows = uniform_rows(gen, 6, 3);
+  Vector short_out(5), z(6), zeta(6);
+  CHECK_THROWS_AS(model.logits(rows, short_out), dial::DimensionError);
+  model.logits(rows, z);
+  model.feasibility(rows, 0.5, zeta);
+  for (Index i = 0; i < 6; ++i) CHECK(z(i) == Approx(std::log(zeta(i) / (1.0 - zeta(i)))).epsilon(1e-12));
+}

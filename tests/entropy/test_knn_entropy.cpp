@@ -553,3 +553,64 @@ TEST_CASE("the configuration is validated at construction, whichever backend run
   bad_backend.backend = static_cast<KnnBackend>(7);
   REQUIRE_THROWS_WITH(KnnEntropy(bad_backend), Catch::Contains("backend") && Catch::Contains("7"));
 }
+
+TEST_CASE("the automatic backend keeps the KD-tree up to k = 63 and takes the brute force from k = 64", "[entropy]") {
+  // KnnEntropyConfig: lower dimensions use the KD-tree unless k > kKdTreeMaxK = 63.
+  const Matrix x = uniform_points(200, 2, 21);
+  for (const int k : {62, 63, 64}) {
+    INFO("k = " << k);
+    KnnEntropyConfig config;
+    config.k = k;
+    KnnEntropy estimator(config);
+    CHECK(estimator.choose_backend(2) == (k <= 63 ? KnnBackend::kd_tree : KnnBackend::brute_force));
+    estimator.prepare(x);
+    CHECK(estimator.backend_used() == (k <= 63 ? KnnBackend::kd_tree : KnnBackend::brute_force));
+  }
+}
+
+TEST_CASE("exact_fallback_rows belongs to the last prepare: 0 for a KD-tree search after a brute-force one",
+          "[entropy]") {
+  // Integer lattice with k = 2: six neighbours at distance 1 fill the k + 1 + 3 candidates, so the brute force
+  // cannot certify its rows and re-searches them exactly (fallback rows > 0). A 2-D batch then takes the
+  // KD-tree (brute_force_min_dimension = 3), which has no fallback: the count must not carry over.
+  Matrix lattice(216, 3);
+  for (Index i = 0; i < 216; ++i) {
+    lattice.row(i) << static_cast<double>(i % 6), static_cast<double>((i / 6) % 6), static_cast<double>(i / 36);
+  }
+  KnnEntropyConfig config;
+  config.k = 2;
+  config.brute_force_min_dimension = 3;
+  KnnEntropy estimator(config);
+  estimator.prepare(lattice);
+  REQUIRE(estimator.backend_used() == KnnBackend::brute_force);
+  REQUIRE(estimator.exact_fallback_rows() > 0);
+  estimator.prepare(uniform_points(100, 2, 22));
+  REQUIRE(estimator.backend_used() == KnnBackend::kd_tree);
+  CHECK(estimator.exact_fallback_rows() == 0);
+}
+
+TEST_CASE("the gradient skips neighbourhoods without weight: finite, and by hand for a single weighted point",
+          "[entropy]") {
+  // w = e_0: W_i = 1 when 0 is in N_i, else 0 (those groups contribute w_j * dH/dw_j -> 0). Then
+  // dH/dlog w_0 = sum over i with 0 in N_i of -(ln(1 / V_i) + 1) / k = sum (ln V_i - 1) / k, and 0 elsewhere.
+  const Matrix x = uniform_points(60, 2, 23);
+  const Reference reference(x, 4);
+  KnnEntropy estimator;
+  estimator.prepare(x);
+  Vector w = Vector::Zero(60);
+  w(0) = 1.0;
+  // Eq. 10 with 0 ln 0 = 0: H = sum over the same i of ln(V_i) / k, plus ln k - psi(k).
+  double expected = 0.0, expected_h = reference.bias();
+  for (std::size_t i = 0; i < reference.groups.size(); ++i) {
+    const auto& group = reference.groups[i];
+    if (std::find(group.begin(), group.end(), Index{0}) == group.end()) continue;
+    expected += (reference.log_volume[i] - 1.0) / 4;
+    expected_h += reference.log_volume[i] / 4;
+  }
+  Vector gradient(60);
+  const double h = estimator.entropy_and_gradient(w, gradient);
+  REQUIRE(gradient.allFinite());
+  CHECK(gradient(0) == Approx(expected).epsilon(1e-12));
+  CHECK(gradient.tail(59).cwiseAbs().maxCoeff() == 0.0);
+  CHECK(h == Approx(expected_h).epsilon(1e-12));
+}

@@ -118,6 +118,20 @@ TEST_CASE("KD-tree and brute force find the same neighbours as a naive search", 
   }
 }
 
+TEST_CASE("brute force: a column block narrower than the row block still finds the exact neighbours", "[entropy]") {
+  // The block buffer must hold the row_block x row_block diagonal block even when column_block is smaller.
+  const Matrix x = random_points(300, 5, 77, false);
+  const NeighbourTable expected = naive_neighbours(x, 4);
+  dial::entropy::BruteForceConfig config;
+  config.row_block = 64;
+  config.column_block = 16;
+  NeighbourTable brute;
+  BruteForceWorkspace workspace;
+  (void)dial::entropy::brute_force_neighbours(x, 4, brute, workspace, config);
+  REQUIRE(brute.indices == expected.indices);
+  require_same_distances(brute, expected);
+}
+
 TEST_CASE("both backends agree on 20,000 points in 2-D and 8-D", "[entropy][heavy]") {
   // [heavy]: a 20,000-point brute force is 4e8 distances, slow under the sanitizers at -O1.
   for (Index d : {2, 8}) {
@@ -252,6 +266,21 @@ TEST_CASE("importance weights are normalised prefix products, computed without o
   REQUIRE_THROWS_AS(dial::entropy::importance_weights(nan_ratios, spans, w), dial::InvalidArgument);
   Vector small(4);
   REQUIRE_THROWS_AS(dial::entropy::importance_weights(log_ratios, spans, small), dial::DimensionError);
+}
+
+TEST_CASE("importance weights: a cumulative log ratio that overflows raises NumericalError", "[entropy]") {
+  // Every ratio is finite, but the prefix sum 1e308 + 1e308 is +inf: exp(inf - inf) would be NaN weights.
+  const std::vector<Span> one{{0, 2}};
+  Vector log_ratios(2);
+  log_ratios << 1e308, 1e308;
+  Vector w(2);
+  REQUIRE_THROWS_AS(dial::entropy::importance_weights(log_ratios, one, w), dial::NumericalError);
+  // The same magnitudes in two trajectories do not overflow: prefixes 1e308 and 1e308, weights 1/2 each.
+  const std::vector<Span> two{{0, 1}, {1, 1}};
+  const double log_normaliser = dial::entropy::importance_weights(log_ratios, two, w);
+  CHECK(w(0) == 0.5);
+  CHECK(w(1) == 0.5);
+  CHECK(log_normaliser == Approx(1e308).epsilon(1e-15));
 }
 
 TEST_CASE("end to end: dH/dlog pi(a_t|s_t) matches central differences through the weights", "[entropy]") {

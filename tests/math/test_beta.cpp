@@ -5,6 +5,7 @@
 #include <boost/math/quadrature/tanh_sinh.hpp>
 #include <boost/math/special_functions/erf.hpp>
 #include <boost/math/special_functions/gamma.hpp>
+#include <algorithm>
 #include <cmath>
 #include <string>
 #include <tuple>
@@ -578,4 +579,50 @@ TEST_CASE("sample_beta terminates for shapes whose Gamma draws always underflow"
   CHECK(mc <= 1.0);
   CHECK_THROWS_WITH(dial::math::beta_cvar_monte_carlo(-1.0, 2.0, 0.5, g, workspace),
                     Catch::Contains("beta_cvar_monte_carlo: a must be positive and finite, got -1"));
+}
+
+TEST_CASE("beta_cvar_monte_carlo averages the ceil(lambda n) smallest draws, and lambda = 1 is the sample mean",
+          "[math]") {
+  // The estimator draws its n samples with sample_beta's stream: the same seed replays them here, so the
+  // expected value is computed by hand from a full sort. n = 10, lambda = 0.25: k = ceil(2.5) = 3 (not 2).
+  constexpr std::size_t n = 10;
+  const double a = 2.0, b = 3.0;
+  for (const auto& [lambda, k] : {std::pair{0.25, std::size_t{3}}, std::pair{0.05, std::size_t{1}},
+                                  std::pair{0.61, std::size_t{7}}, std::pair{1.0, n}}) {
+    INFO("lambda = " << lambda << ", k = " << k);
+    dial::Generator replay(314), used(314);
+    std::vector<double> draws(n);
+    for (double& x : draws) x = dial::math::sample_beta(replay, a, b);
+    std::sort(draws.begin(), draws.end());
+    double sum = 0.0;
+    for (std::size_t i = 0; i < k; ++i) sum += draws[i];
+    std::vector<double> workspace(n);
+    CHECK(dial::math::beta_cvar_monte_carlo(a, b, lambda, used, workspace) == Approx(sum / k).epsilon(1e-14));
+  }
+}
+
+TEST_CASE("beta kernels: the documented checks hold where no later step would catch the value", "[math]") {
+  using Catch::Contains;
+  const double nan = std::nan("");
+  // lambda = NaN is refused by the level check itself (not by whatever Boost does with a NaN probability).
+  CHECK_THROWS_AS(beta_cvar(1.0, 1.0, nan), dial::InvalidArgument);
+  CHECK_THROWS_WITH(beta_cvar(1.0, 1.0, nan), Contains("beta_cvar: lambda must lie in (0, 1], got nan"));
+  CHECK_THROWS_WITH(beta_upper_cvar(2.0, 3.0, nan), Contains("beta_upper_cvar: lambda must lie in (0, 1], got nan"));
+  // ... also for an empty batch, where no row would reach a kernel.
+  Eigen::ArrayXd none(0), none_out(0);
+  CHECK_THROWS_WITH(dial::math::beta_cvar(none, none, nan, none_out), Contains("lambda must lie in (0, 1]"));
+  CHECK_THROWS_AS(dial::math::beta_upper_cvar(none, none, 0.0, none_out), dial::InvalidArgument);
+
+  Eigen::ArrayXd a(3), b(3), out(3), d_a(3), d_b(3), short_out(2);
+  a << 1.0, 2.0, 3.0;
+  b << 1.0, 1.0, 1.0;
+  // Every output of the gradient kernels is checked, d_a as well as d_b.
+  CHECK_THROWS_AS(dial::math::beta_cvar_with_gradient(a, b, 0.5, out, short_out, d_b), dial::DimensionError);
+  CHECK_THROWS_AS(dial::math::beta_upper_cvar_with_gradient(a, b, 0.5, out, short_out, d_b), dial::DimensionError);
+  CHECK_THROWS_AS(dial::math::beta_kl_with_gradient(a, b, 1.0, 1.0, out, short_out, d_b), dial::DimensionError);
+  CHECK_THROWS_AS(dial::math::beta_cvar_with_gradient(a, b, 0.5, short_out, d_a, d_b), dial::DimensionError);
+  // The batched KL checks the prior's sum as the scalar one does.
+  CHECK_THROWS_WITH(dial::math::beta_kl(a, b, 1e308, 1e308, out), Contains("a0 + b0 must be finite"));
+  CHECK_THROWS_WITH(dial::math::beta_kl_with_gradient(a, b, 1e308, 1e308, out, d_a, d_b),
+                    Contains("a0 + b0 must be finite"));
 }

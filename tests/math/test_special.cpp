@@ -274,3 +274,14 @@ TEST_CASE("ibeta_derivatives: the b derivative keeps its accuracy for a << b (an
     CHECK(m.d_a == Approx(-p.d_b).epsilon(1e-12));
   }
 }
+
+TEST_CASE("special: lbeta of a denormal shape, where B(a, 1) = 1/a overflows, follows from the log-gammas", "[math]") {
+  // B(a, 1) = Gamma(a) Gamma(1) / Gamma(a + 1) = 1 / a exactly, and B(a, 2) = 1 / (a (a + 1)): ln B = -ln a to
+  // double precision for these a (713.8 for a = 1e-310, past ln DBL_MAX = 709.8).
+  for (const double a : {1e-310, 4e-320}) {
+    INFO("a = " << a);
+    CHECK(dial::math::lbeta(a, 1.0) == Approx(-std::log(a)).epsilon(1e-15));
+    CHECK(dial::math::lbeta(1.0, a) == Approx(-std::log(a)).epsilon(1e-15));
+    CHECK(dial::math::lbeta(a, 2.0) == Approx(-std::log(a)).epsilon(1e-15));
+  }
+}

@@ -195,6 +195,86 @@ TEST_CASE("evaluate rejects a NaN reward naming the episode and step, and bad ep
   CHECK_THROWS_WITH(metrics::evaluate(fine, act, gen, 0), Contains("episodes") && Contains("0"));
 }
 
+namespace {
+
+/// LineEnv without a time limit of its own (the step never reports truncated), and optionally a NaN cost at one
+/// step: evaluate itself must end the episode after max_episode_steps() and count it as truncated.
+class NoTimeLimitEnv {
+ public:
+  using Observation = LineEnv<true>::Observation;
+  using Action = LineEnv<true>::Action;
+
+  explicit NoTimeLimitEnv(Index horizon, Index nan_cost_at = -1) : inner_(horizon), nan_at_(nan_cost_at) {}
+
+  Index observation_dim() const { return inner_.observation_dim(); }
+  Index action_dim() const { return inner_.action_dim(); }
+  dial::Vector action_low() const { return inner_.action_low(); }
+  dial::Vector action_high() const { return inner_.action_high(); }
+  Index max_episode_steps() const { return inner_.max_episode_steps(); }
+  Index constraint_count() const { return inner_.constraint_count(); }
+  PrimaryDimensions primary_dimensions() const { return inner_.primary_dimensions(); }
+
+  Observation reset(dial::Generator& gen) {
+    t_ = 0;
+    return inner_.reset(gen);
+  }
+
+  dial::Step<Observation> step(const Action& action) {
+    auto s = inner_.step(action);
+    s.truncated = false;
+    if (t_ == nan_at_) s.cost(0) = NAN;
+    ++t_;
+    return s;
+  }
+
+ private:
+  LineEnv<true> inner_;
+  Index nan_at_;
+  Index t_ = 0;
+};
+
+static_assert(dial::Environment<NoTimeLimitEnv>);
+
+}  // namespace
+
+TEST_CASE("evaluate counts an episode that ran the full horizon as truncated, also when the step never says so",
+          "[metrics]") {
+  // Action 0: x stays 0 (never terminated), so the episode runs max_episode_steps() = 6 steps.
+  NoTimeLimitEnv env(6);
+  dial::Generator gen(6);
+  const auto stats = metrics::evaluate(env, [](const Observation&) { return Action(0.0); }, gen, 2);
+  REQUIRE(stats.size() == 2);
+  for (const auto& s : stats) {
+    CHECK(s.length == 6);
+    CHECK(s.truncated);
+    CHECK_FALSE(s.terminated);
+  }
+  // Terminated episodes stay terminated, not truncated: x_t = t / 8 reaches 1 at t = 8 < 20.
+  NoTimeLimitEnv long_env(20);
+  const auto ended = metrics::evaluate(long_env, [](const Observation&) { return Action(0.125); }, gen, 1);
+  CHECK(ended[0].length == 8);
+  CHECK(ended[0].terminated);
+  CHECK_FALSE(ended[0].truncated);
+}
+
+TEST_CASE("evaluate rejects a NaN cost naming the episode, the step and the constraint", "[metrics]") {
+  NoTimeLimitEnv env(10, 4);
+  dial::Generator gen(7);
+  auto act = [](const Observation&) { return Action(0.0); };
+  CHECK_THROWS_AS(metrics::evaluate(env, act, gen, 1), dial::NumericalError);
+  CHECK_THROWS_WITH(metrics::evaluate(env, act, gen, 1),
+                    Contains("episode 0 step 4") && Contains("cost") && Contains("constraint 0"));
+}
+
+TEST_CASE("evaluate refuses an environment whose max_episode_steps() is 0", "[metrics]") {
+  NoTimeLimitEnv env(0);
+  dial::Generator gen(8);
+  CHECK_THROWS_AS(metrics::evaluate(env, [](const Observation&) { return Action(0.0); }, gen, 1),
+                  dial::InvalidArgument);
+  CHECK_THROWS_WITH(metrics::evaluate(env, [](const Observation&) { return Action(0.0); }, gen, 1),
+                    Contains("max_episode_steps()") && Contains("got 0"));
+}
+
 TEST_CASE("the allocation counter sees each form of operator new, and malloc where it says it does", "[metrics]") {
   void* volatile p = nullptr;
   CHECK(dial_test::allocations_during([&] { p = ::operator new(24); }) == 1);

@@ -318,3 +318,35 @@ TEST_CASE("summarize rejects non-finite returns and negative lengths naming the 
   eps[0].state_entropy = 0.5;  // one computed, one NaN: still accepted
   CHECK(metrics::summarize(eps, 0.1, 10).constraint_violation.mean == 0.5);
 }
+
+TEST_CASE("histogram_entropy of unequal counts near DBL_MAX keeps the normalisation", "[metrics]") {
+  // Counts 1.5e308 and 1e308 sum past DBL_MAX: p = 3/5, 2/5, H = -(0.6 ln 0.6 + 0.4 ln 0.4).
+  Eigen::Vector2d two{1.5e308, 1e308};
+  CHECK(metrics::histogram_entropy(two) == Approx(-(0.6 * std::log(0.6) + 0.4 * std::log(0.4))).epsilon(1e-14));
+  // Counts 1e308, 1e308, 5e307, 0: p = 2/5, 2/5, 1/5, H = ln 5 - (4/5) ln 2.
+  Eigen::Vector4d four{1e308, 1e308, 5e307, 0.0};
+  CHECK(metrics::histogram_entropy(four) == Approx(std::log(5.0) - 0.8 * std::log(2.0)).epsilon(1e-14));
+}
+
+TEST_CASE("summarize: a zero-length episode is valid, and the per-constraint rates divide CR by T, not the length",
+          "[metrics]") {
+  // T = 10, epsilon = 0.1. Episode 0 ended after 5 steps with CR_0 = 0.8: 0.8 / 10 = 0.08 <= 0.1 (no violation,
+  // although 0.8 / 5 = 0.16 > 0.1). Episode 1: 1.5 / 10 = 0.15 > 0.1. Episode 2 has no steps and no cost.
+  std::vector<metrics::EpisodeStats> eps{episode(1.0, 0.8, 0.0, 5), episode(2.0, 1.5, 0.0, 10),
+                                         episode(0.0, 0.0, 0.0, 0)};
+  metrics::EvaluationSummary s;
+  REQUIRE_NOTHROW(s = metrics::summarize(eps, 0.1, 10));
+  REQUIRE(s.violation_rate_per_constraint.size() == 2);
+  CHECK(s.violation_rate_per_constraint[0] == Approx(1.0 / 3.0).epsilon(1e-15));
+  CHECK(s.violation_rate_per_constraint[1] == 0.0);
+  CHECK(s.constraint_violation.mean == Approx(1.0 / 3.0).epsilon(1e-15));
+  CHECK(s.length.mean == 5.0);  // (5 + 10 + 0) / 3
+}
+
+TEST_CASE("value_map refuses a base state that lacks the y entry as well as the x one", "[metrics]") {
+  const PrimaryDimensions axes{PrimaryDimension{0, 0.0, 1.0, 2, "x"}, PrimaryDimension{2, 0.0, 1.0, 2, "y"}};
+  const auto zero = [](const dial::Vector&) { return 0.0; };
+  CHECK_THROWS_AS(metrics::value_map(axes, dial::Vector::Zero(2), zero), dial::DimensionError);
+  CHECK_THROWS_WITH(metrics::value_map(axes, dial::Vector::Zero(2), zero), Contains("entries 0 and 2"));
+  CHECK(metrics::value_map(axes, dial::Vector::Zero(3), zero).values.size() == 4);
+}
