@@ -319,13 +319,25 @@ TEST_CASE("summarize rejects non-finite returns and negative lengths naming the 
   CHECK(metrics::summarize(eps, 0.1, 10).constraint_violation.mean == 0.5);
 }
 
-TEST_CASE("histogram_entropy of unequal counts near DBL_MAX keeps the normalisation", "[metrics]") {
+TEST_CASE("histogram_entropy of unequal counts near DBL_MAX keeps the normalisation and stays finite", "[metrics]") {
   // Counts 1.5e308 and 1e308 sum past DBL_MAX: p = 3/5, 2/5, H = -(0.6 ln 0.6 + 0.4 ln 0.4).
   Eigen::Vector2d two{1.5e308, 1e308};
   CHECK(metrics::histogram_entropy(two) == Approx(-(0.6 * std::log(0.6) + 0.4 * std::log(0.4))).epsilon(1e-14));
   // Counts 1e308, 1e308, 5e307, 0: p = 2/5, 2/5, 1/5, H = ln 5 - (4/5) ln 2.
   Eigen::Vector4d four{1e308, 1e308, 5e307, 0.0};
   CHECK(metrics::histogram_entropy(four) == Approx(std::log(5.0) - 0.8 * std::log(2.0)).epsilon(1e-14));
+  // A finite total whose sum of n ln n overflows (n ln n > DBL_MAX from n of about 2.5e305 on) gave -inf.
+  // {1e308, 5e307}: p = 2/3, 1/3, H = ln 3 - (2/3) ln 2; {3e305, 3e305}: ln 2; one cell: 0.
+  Eigen::Vector2d finite_total{1e308, 5e307};
+  CHECK(metrics::histogram_entropy(finite_total) == Approx(std::log(3.0) - 2.0 / 3.0 * std::log(2.0)).epsilon(1e-14));
+  Eigen::Vector2d equal{3e305, 3e305};
+  CHECK(metrics::histogram_entropy(equal) == Approx(std::log(2.0)).epsilon(1e-14));
+  Eigen::Matrix<double, 1, 1> one{1e307};
+  CHECK(metrics::histogram_entropy(one) == 0.0);
+  // Below the overflow of n ln n the direct sum ln N - sum n ln n / N is used: it cancels ln N = 692 down to
+  // H = 0.64, so it holds about 13 digits here.
+  Eigen::Vector2d below{1e300, 2e300};
+  CHECK(metrics::histogram_entropy(below) == Approx(std::log(3.0) - 2.0 / 3.0 * std::log(2.0)).epsilon(1e-12));
 }
 
 TEST_CASE("summarize: a zero-length episode is valid, and the per-constraint rates divide CR by T, not the length",

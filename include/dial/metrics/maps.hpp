@@ -81,31 +81,32 @@ template <class Derived>
     }
   }
   if (total == 0.0) return 0.0;
-  if (!std::isfinite(total)) {
-    // The sum overflowed (counts near DBL_MAX): the entropy is scale-free, so use the counts over their maximum.
-    double peak = 0.0;
-    for (Index j = 0; j < c.cols(); ++j) {
-      for (Index i = 0; i < c.rows(); ++i) peak = std::max(peak, static_cast<double>(c(i, j)));
-    }
-    double scaled_total = 0.0, scaled_weighted = 0.0;
+  if (std::isfinite(total)) {
+    // H = ln N - (1/N) sum n ln n: one log per non-empty cell.
+    double weighted = 0.0;
     for (Index j = 0; j < c.cols(); ++j) {
       for (Index i = 0; i < c.rows(); ++i) {
-        const double v = static_cast<double>(c(i, j)) / peak;
-        scaled_total += v;
-        if (v > 0.0) scaled_weighted += v * std::log(v);
+        const double v = static_cast<double>(c(i, j));
+        if (v > 0.0) weighted += v * std::log(v);
       }
     }
-    return std::log(scaled_total) - scaled_weighted / scaled_total;
+    if (std::isfinite(weighted)) return std::log(total) - weighted / total;
   }
-  // H = ln N - (1/N) sum n ln n: one log per non-empty cell.
-  double weighted = 0.0;
+  // The sum, or the sum of n ln n (from counts of about 2.5e305 on), overflowed: the entropy is scale-free, so use
+  // the counts over their maximum, whose n ln n lie in [-1/e, 0].
+  double peak = 0.0;
+  for (Index j = 0; j < c.cols(); ++j) {
+    for (Index i = 0; i < c.rows(); ++i) peak = std::max(peak, static_cast<double>(c(i, j)));
+  }
+  double scaled_total = 0.0, scaled_weighted = 0.0;
   for (Index j = 0; j < c.cols(); ++j) {
     for (Index i = 0; i < c.rows(); ++i) {
-      const double v = static_cast<double>(c(i, j));
-      if (v > 0.0) weighted += v * std::log(v);
+      const double v = static_cast<double>(c(i, j)) / peak;
+      scaled_total += v;
+      if (v > 0.0) scaled_weighted += v * std::log(v);
     }
   }
-  return std::log(total) - weighted / total;
+  return std::log(scaled_total) - scaled_weighted / scaled_total;
 }
 
 /// Counts of visits per cell of the grid spanned by two primary dimensions. Storage is set up once in the
