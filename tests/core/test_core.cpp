@@ -7,6 +7,7 @@
 #include <chrono>
 #include <cmath>
 #include <condition_variable>
+#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -240,6 +241,18 @@ dial::Step<Eigen::Vector2d> make_step(double x, double reward, bool terminated, 
   s.truncated = truncated;
   return s;
 }
+
+/// A valid one-step trajectory in one observation and one action dimension, all zero but its two flags.
+dial::Trajectory one_step_trajectory(std::uint8_t terminated, std::uint8_t truncated) {
+  dial::Trajectory t;
+  t.observations = dial::Matrix::Zero(2, 1);
+  t.actions = dial::Matrix::Zero(1, 1);
+  t.rewards = dial::Vector::Zero(1);
+  t.costs = dial::Matrix::Zero(1, 1);
+  t.terminations = {terminated};
+  t.truncations = {truncated};
+  return t;
+}
 }  // namespace
 
 TEST_CASE("RolloutBuffer stores transitions and splits trajectories at episode ends", "[core]") {
@@ -412,13 +425,7 @@ TEST_CASE("RolloutBuffer: cut with nothing open, append while a trajectory is op
   buffer.cut_trajectory();  // nothing open: no empty trajectory is added
   CHECK(buffer.trajectory_count() == 1);
   buffer.push(zero, zero, step);  // opens a trajectory at row 1
-  dial::Trajectory one;
-  one.observations = dial::Matrix::Zero(2, 1);
-  one.actions = dial::Matrix::Zero(1, 1);
-  one.rewards = dial::Vector::Zero(1);
-  one.costs = dial::Matrix::Zero(1, 1);
-  one.terminations = {1};
-  one.truncations = {0};
+  const dial::Trajectory one = one_step_trajectory(1, 0);
   CHECK_THROWS_WITH(buffer.append(one), Catch::Contains("RolloutBuffer::append called while a trajectory is open"));
   CHECK(buffer.size() == 2);
   CHECK(buffer.trajectory_count() == 1);
@@ -710,13 +717,7 @@ TEST_CASE("RolloutBuffer::terminated / truncated check the row index", "[core]")
 }
 
 TEST_CASE("Trajectory::validate rejects non-finite features", "[core]") {
-  dial::Trajectory t;
-  t.observations = dial::Matrix::Zero(2, 1);
-  t.actions = dial::Matrix::Zero(1, 1);
-  t.rewards = dial::Vector::Zero(1);
-  t.costs = dial::Matrix::Zero(1, 1);
-  t.terminations = {0};
-  t.truncations = {1};
+  dial::Trajectory t = one_step_trajectory(0, 1);
   CHECK_NOTHROW(t.validate());  // no features
   t.features = dial::Matrix::Zero(1, 2);
   CHECK_NOTHROW(t.validate());

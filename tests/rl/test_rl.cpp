@@ -804,6 +804,19 @@ TEST_CASE("RolloutBuffer: push grows up to kMaxStorageBytes, not past it", "[rl]
   CHECK(b.size() == 1025);
 }
 
+namespace {
+/// A PPO-Lagrangian learner on the 1-D point (actions in [-1, 1]) with one hidden layer of 4 units in the policy
+/// and both critics.
+template <class Scalar = double>
+dial::rl::PpoLagrangian<Scalar> small_ppo(const dial::rl::PpoLagrangianConfig& cfg, std::uint64_t seed) {
+  dial::nn::GaussianPolicyConfig pc;
+  pc.hidden = {4};
+  dial::nn::ValueFunctionConfig vc;
+  vc.hidden = {4};
+  return dial::rl::PpoLagrangian<Scalar>(1, Vector::Constant(1, -1.0), Vector::Constant(1, 1.0), cfg, seed, pc, vc);
+}
+}  // namespace
+
 TEST_CASE("lagrange: configure starts kappa~ at kappa_0, a negative kappa or damping is refused", "[rl]") {
   // damped() is kappa_0 before the first update (header comment), also for kappa_0 != 1 and after a reconfigure.
   dial::rl::SafetyWeight w({0.25, 1e-3, 10.0}, 0.05);
@@ -828,10 +841,6 @@ TEST_CASE("lagrange: configure starts kappa~ at kappa_0, a negative kappa or dam
 }
 
 TEST_CASE("ppo-lagrangian: update() runs the epochs with kappa~, which is 0 far inside the budget", "[rl]") {
-  dial::nn::GaussianPolicyConfig pc;
-  pc.hidden = {4};
-  dial::nn::ValueFunctionConfig vc;
-  vc.hidden = {4};
   dial::rl::PpoLagrangianConfig cfg;
   cfg.horizon = 4;
   cfg.use_reward_advantages = false;  // the cost term is the only objective
@@ -839,7 +848,7 @@ TEST_CASE("ppo-lagrangian: update() runs the epochs with kappa~, which is 0 far 
   cfg.target_kl = 0.0;
   cfg.epochs = 2;
   cfg.minibatch_size = 7;
-  dial::rl::PpoLagrangian<double> ppo(1, Vector::Constant(1, -1.0), Vector::Constant(1, 1.0), cfg, 5, pc, vc);
+  auto ppo = small_ppo(cfg, 5);
   const RolloutBuffer buffer = three_trajectories();
   const Vector costs = vec({0.1, 0, 0, 0.2, 0, 0, 0.1});
   const Vector before = ppo.policy().parameters();
@@ -854,13 +863,9 @@ TEST_CASE("ppo-lagrangian: update() runs the epochs with kappa~, which is 0 far 
 }
 
 TEST_CASE("ppo-lagrangian: prepare normalises the inputs of all three networks with the batch statistics", "[rl]") {
-  dial::nn::GaussianPolicyConfig pc;
-  pc.hidden = {4};
-  dial::nn::ValueFunctionConfig vc;
-  vc.hidden = {4};
   dial::rl::PpoLagrangianConfig cfg;
   cfg.horizon = 4;
-  dial::rl::PpoLagrangian<double> ppo(1, Vector::Constant(1, -1.0), Vector::Constant(1, 1.0), cfg, 3, pc, vc);
+  auto ppo = small_ppo(cfg, 3);
   const RolloutBuffer buffer = three_trajectories();  // observations 0, 1, 2, 10, 11, 20, 21
   (void)ppo.prepare(buffer, Vector::Zero(7), Vector::Zero(7));
   const double mean = 65.0 / 7.0;
@@ -888,10 +893,6 @@ RolloutBuffer two_terminated() {
 }  // namespace
 
 TEST_CASE("ppo-lagrangian: critic targets, value losses and the objective of one epoch by hand", "[rl]") {
-  dial::nn::GaussianPolicyConfig pc;
-  pc.hidden = {4};
-  dial::nn::ValueFunctionConfig vc;
-  vc.hidden = {4};
   dial::rl::PpoLagrangianConfig cfg;
   cfg.gamma = 0.9;
   cfg.gae_lambda = 1.0;
@@ -902,7 +903,7 @@ TEST_CASE("ppo-lagrangian: critic targets, value losses and the objective of one
   cfg.target_kl = 0.0;
   cfg.normalize_reward_advantages = false;
   cfg.center_cost_advantages = false;
-  dial::rl::PpoLagrangian<double> ppo(1, Vector::Constant(1, -1.0), Vector::Constant(1, 1.0), cfg, 8, pc, vc);
+  auto ppo = small_ppo(cfg, 8);
   const RolloutBuffer buffer = two_terminated();
   const Vector rewards = vec({1, -2, 0.5, 3, 1}), costs = vec({0, 1, 0, 0.5, 0});
   (void)ppo.prepare(buffer, rewards, costs);
@@ -943,11 +944,7 @@ TEST_CASE("ppo-lagrangian: approx_kl is the mean k3 of the last epoch alone", "[
     cfg.minibatch_size = 5;  // one minibatch per epoch
     cfg.target_kl = 0.0;
     cfg.policy_optimizer.learning_rate = 0.02;
-    dial::nn::GaussianPolicyConfig pc;
-    pc.hidden = {4};
-    dial::nn::ValueFunctionConfig vc;
-    vc.hidden = {4};
-    return dial::rl::PpoLagrangian<double>(1, Vector::Constant(1, -1.0), Vector::Constant(1, 1.0), cfg, 6, pc, vc);
+    return small_ppo(cfg, 6);
   };
   const RolloutBuffer buffer = two_terminated();
   const Vector rewards = vec({1, -2, 0.5, 3, 1}), costs = vec({0, 1, 0, 0.5, 0});
@@ -971,13 +968,9 @@ TEST_CASE("ppo-lagrangian: approx_kl is the mean k3 of the last epoch alone", "[
 }
 
 TEST_CASE("ppo-lagrangian: a one-row batch is not normalised, rows outside a trajectory are refused", "[rl]") {
-  dial::nn::GaussianPolicyConfig pc;
-  pc.hidden = {4};
-  dial::nn::ValueFunctionConfig vc;
-  vc.hidden = {4};
   dial::rl::PpoLagrangianConfig cfg;
   cfg.horizon = 4;
-  dial::rl::PpoLagrangian<double> ppo(1, Vector::Constant(1, -1.0), Vector::Constant(1, 1.0), cfg, 2, pc, vc);
+  auto ppo = small_ppo(cfg, 2);
   // One row: its sample std is 0 / 0, so the advantage stays as GAE gives it (r - V for a terminated step).
   RolloutBuffer one(1, 1, 1, 4);
   push(one, 0.5, 1.0, true, false);
@@ -993,7 +986,7 @@ TEST_CASE("ppo-lagrangian: a one-row batch is not normalised, rows outside a tra
   CHECK(std::isfinite(stats.policy_objective));
   CHECK_NOTHROW(ppo.update(one, r, z));
   // A closed trajectory and one open row (no cut_trajectory()): refused before anything changes.
-  dial::rl::PpoLagrangian<double> fresh(1, Vector::Constant(1, -1.0), Vector::Constant(1, 1.0), cfg, 2, pc, vc);
+  auto fresh = small_ppo(cfg, 2);
   RolloutBuffer open(1, 1, 1, 4);
   push(open, 0.0, 1.0, false, true);
   push(open, 1.0, 2.0, false, false);
@@ -1153,11 +1146,7 @@ TEST_CASE("ppo-lagrangian: the per-minibatch KL stop compares the minibatch's me
     cfg.kl_stop_per_minibatch = true;
     cfg.target_kl = target;
     cfg.policy_optimizer.learning_rate = 0.02;
-    dial::nn::GaussianPolicyConfig pc;
-    pc.hidden = {4};
-    dial::nn::ValueFunctionConfig vc;
-    vc.hidden = {4};
-    dial::rl::PpoLagrangian<double> ppo(1, Vector::Constant(1, -1.0), Vector::Constant(1, 1.0), cfg, 4, pc, vc);
+    auto ppo = small_ppo(cfg, 4);
     return ppo.update(three_trajectories(), vec({1, -2, 0.5, 3, 0, 1, -1}), vec({0, 1, 0, 0, 1, 1, 0}));
   };
   // Any movement exceeds 1e-12: the second minibatch stops the update; approx_kl is its mean k3, k.
@@ -1173,10 +1162,6 @@ TEST_CASE("ppo-lagrangian: the per-minibatch KL stop compares the minibatch's me
 
 TEST_CASE("ppo-lagrangian: batches that overflow the reward scale, the Scalar range or hold bad extras are refused",
           "[rl]") {
-  dial::nn::GaussianPolicyConfig pc;
-  pc.hidden = {4};
-  dial::nn::ValueFunctionConfig vc;
-  vc.hidden = {4};
   dial::rl::PpoLagrangianConfig cfg;
   cfg.horizon = 4;
   cfg.reward_scale = 10.0;
@@ -1184,7 +1169,7 @@ TEST_CASE("ppo-lagrangian: batches that overflow the reward scale, the Scalar ra
   const Vector z = Vector::Zero(7);
   {
     // 1e308 is finite, 10 x 1e308 is not: refused by check_batch, before the observation statistics change.
-    dial::rl::PpoLagrangian<double> ppo(1, Vector::Constant(1, -1.0), Vector::Constant(1, 1.0), cfg, 1, pc, vc);
+    auto ppo = small_ppo(cfg, 1);
     Vector big = z;
     big(2) = 1e308;
     CHECK_THROWS_WITH(ppo.prepare(buffer, big, z), Catch::Contains("entry 2") && Catch::Contains("reward_scale"));
@@ -1197,7 +1182,7 @@ TEST_CASE("ppo-lagrangian: batches that overflow the reward scale, the Scalar ra
     CHECK_THROWS_WITH(ppo.run_epochs(buffer, 0.0, &extra, stats), Catch::Contains("extra log-prob"));
   }
   // An observation finite in double but outside float's range is refused by a float learner.
-  dial::rl::PpoLagrangian<float> pf(1, Vector::Constant(1, -1.0), Vector::Constant(1, 1.0), cfg, 1, pc, vc);
+  auto pf = small_ppo<float>(cfg, 1);
   RolloutBuffer wide(1, 1, 1, 4);
   push(wide, 1e39, 0.0, false, true);
   const Vector z1 = Vector::Zero(1);
