@@ -52,8 +52,10 @@ reject(--expert-demos 9223372036854775807
 # --expert-quantile is q of --learned-budget expert_quantile only (run: the default expert_relative).
 reject(--expert-quantile 0.3
        "--expert-quantile applies to --learned-budget expert_quantile only, got --learned-budget expert_relative")
-if(NOT rejected EQUAL 27)
-  message(FATAL_ERROR "${rejected} flag cases ran, not 27")
+# --stage all writes the demonstrations that its il stage learns from (below: eval, which writes none, accepts it).
+reject(--expert-demos 9 "--expert-demos \\(9\\) must be at least --demos \\(10\\) when the expert stage writes them")
+if(NOT rejected EQUAL 28)
+  message(FATAL_ERROR "${rejected} flag cases ran, not 28")
 endif()
 
 # An explicitly empty value once silently meant the default (dial_expect_empty_value passes the empty argument,
@@ -124,3 +126,48 @@ file(MAKE_DIRECTORY "${WORK}")
 file(WRITE "${WORK}/a-file" "")
 dial_expect_failure("cannot create the output folder '[^']*a-file/out/expert'" "an --out under a file" "${PROGRAM}"
                     --stage all --seed 1 --quiet --out "${WORK}/a-file/out")
+
+# Bounds of the up-front checks, on --stage eval over an empty folder: a value the checks refuse fails with their
+# message, one they accept reaches the eval stage, which fails at once naming the folder that holds no policy (a
+# check that wrongly accepted a refused value, or the reverse, would show the other message, not start a stage).
+set(early "${WORK}/early")
+file(REMOVE_RECURSE "${early}")
+set(eval_run --stage eval --seed 1 --quiet --out "${early}")
+set(no_policy "eval: no policy.bin under [^ ]*/early \\(run the other stages first\\)")
+function(reject_early pattern)
+  string(REPLACE ";" " " flags "${ARGN}")
+  dial_expect_failure("${pattern}" "${flags}" "${PROGRAM}" ${eval_run} ${ARGN})
+endfunction()
+function(accept_early)
+  string(REPLACE ";" " " flags "${ARGN}")
+  dial_expect_failure("${no_policy}" "--stage eval over an empty folder with the valid ${flags}" "${PROGRAM}"
+                      ${eval_run} ${ARGN})
+endfunction()
+reject_early("--demos must be positive, got 0" --demos 0)
+reject_early("--eval-episodes must be positive, got 0" --eval-episodes 0)
+reject_early("--check-every must be positive, got 0" --check-every 0)
+reject_early("--tl-snapshots must be non-negative, got -1" --tl-snapshots -1)
+reject_early("--expert-quantile must lie in \\[0, 1\\), got 1" --learned-budget expert_quantile --expert-quantile 1)
+reject_early("--risk-grid '0': '0' is not a risk level in \\(0, 1\\]" --risk-grid 0)
+reject_early("--risk-grid '0.3,': '' is not a risk level" --risk-grid 0.3,)
+reject_early("--risk-grid '0.5x': '0.5x' is not a risk level" --risk-grid 0.5x)
+reject_early("--constraint-columns '1-0': '1-0' is not a column or a range a-b \\(a <= b\\)" --constraint-columns 1-0)
+reject_early("--constraint-columns '0,,1': '' is not a column" --constraint-columns 0,,1)
+reject_early("--constraint-columns '0a': '0a' is not a column" --constraint-columns 0a)
+# Values at the edges of the domains, which the checks accept.
+accept_early(--demos 1 --expert-demos 1)
+accept_early(--expert-demos 9)  # fewer than --demos: only the stages that write the file check it
+accept_early(--expert-demos 461168601842738790)
+accept_early(--learned-budget expert_quantile --expert-quantile 0)
+accept_early(--risk-grid 1 --tuning-seed 2)
+accept_early(--constraint-columns 1-1)
+if(EXISTS "${early}/eval/metrics.json")
+  message(FATAL_ERROR "--stage eval without any policy wrote ${early}/eval/metrics.json")
+endif()
+# Without --out the folder is dial_out/<program>/seed<seed>, relative to the working directory.
+execute_process(COMMAND "${PROGRAM}" --stage eval --seed 7 --quiet OUTPUT_VARIABLE output ERROR_VARIABLE errors
+                RESULT_VARIABLE rc WORKING_DIRECTORY "${early}")
+if(rc EQUAL 0 OR NOT "${output}${errors}" MATCHES "eval: no policy.bin under dial_out/dial-mountain-car/seed7 ")
+  message(FATAL_ERROR "--stage eval without --out did not look in dial_out/dial-mountain-car/seed7 (exit ${rc}):\n"
+                      "${output}${errors}")
+endif()

@@ -797,8 +797,10 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
     dial::require(o.demos > 0, "--demos must be positive, got ", o.demos);
     dial::require(o.expert_quantile >= 0.0 && o.expert_quantile < 1.0, "--expert-quantile must lie in [0, 1), got ",
                   o.expert_quantile);
-    dial::require(o.expert_demos >= o.demos, "--expert-demos (", o.expert_demos, ") must be at least --demos (", o.demos,
-                  ")");
+    // Only the stages that write the demonstration file: il and tl read whatever file they are given, and check
+    // its episodes against --demos when they load it.
+    dial::require(!(o.stage == "expert" || o.stage == "all") || o.expert_demos >= o.demos, "--expert-demos (",
+                  o.expert_demos, ") must be at least --demos (", o.demos, ") when the expert stage writes them");
     // The expert stage tries up to 20 episodes per demonstration: 20 --expert-demos must stay within an Index.
     constexpr Index kMaxExpertDemos = std::numeric_limits<Index>::max() / 20;
     dial::require(o.expert_demos <= kMaxExpertDemos, "--expert-demos must be at most ", kMaxExpertDemos, ", got ",
