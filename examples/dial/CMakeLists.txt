@@ -10,14 +10,15 @@ if(DIAL_HAVE_CLI11 AND DIAL_HAVE_HDF5)
   dial_add_example(dial-basic-nav SOURCES basic_nav.cpp LIBRARIES ${dial_pipeline_libraries})
   if(DIAL_BUILD_TESTS)
     # --constraint-input through the il and tl stages, and the held-out and expert-reference fields of their
-    # metrics.json (tiny budgets, about 25 s); dial-cart-pole refuses the MountainCar demonstrations. Release
-    # pass only, as the other example tests.
+    # metrics.json, and --expert-quantile / --learned-budget / --tl-statistic reaching tl (tiny budgets, about
+    # 30 s); dial-cart-pole refuses the MountainCar demonstrations. Release pass only, as the other example tests.
     add_test(NAME "dial programs: constraint input recorded by il, taken by tl"
              COMMAND ${CMAKE_COMMAND} -DPROGRAM=$<TARGET_FILE:dial-mountain-car> -DOTHER=$<TARGET_FILE:dial-cart-pole>
                      -DWORK=${CMAKE_CURRENT_BINARY_DIR}/constraint-input-test
                      -P ${CMAKE_CURRENT_SOURCE_DIR}/constraint_input_test.cmake)
     set_tests_properties("dial programs: constraint input recorded by il, taken by tl" PROPERTIES TIMEOUT 300)
-    # --expert-batch reaches the inverse step of safe IL and MERL (tiny budgets, about 35 s).
+    # --expert-batch reaches the inverse step of safe IL and MERL, and the other il flags and --expert-full-batch
+    # reach their drivers (tiny budgets, about 70 s).
     add_test(NAME "dial programs: --expert-batch reaches the inverse step"
              COMMAND ${CMAKE_COMMAND} -DPROGRAM=$<TARGET_FILE:dial-mountain-car>
                      -DWORK=${CMAKE_CURRENT_BINARY_DIR}/expert-batch-test

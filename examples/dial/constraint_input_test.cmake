@@ -2,7 +2,8 @@
 # -DOTHER=<dial-cart-pole> -DWORK=<scratch folder>): the il stage records its choice in il/constraint_input.txt, tl takes it (the constraint on the position
 # alone has 1 input, not 2 (state) or 3 (state_action), so a tl stage that ignored either line would fail on the
 # width), a conflicting flag and a malformed file fail with a message naming the value, and so do malformed
-# columns.
+# columns. il/metrics.json's held_out_check records the split and the lambda of --risk-level; --expert-quantile,
+# --learned-budget absolute and --tl-statistic reach safe TL.
 file(REMOVE_RECURSE "${WORK}")
 set(tiny --seed 1 --eval-episodes 1 --quiet --out "${WORK}")
 
@@ -10,7 +11,7 @@ include("${CMAKE_CURRENT_LIST_DIR}/../run_capture.cmake")
 
 dial_expect_success(output "the run with --constraint-input state --constraint-columns 0 failed"
                     "${PROGRAM}" --stage all --expert-steps 2000 --il-steps 2000 --tl-steps 2000
-                    --expert-demos 12 --constraint-input state --constraint-columns 0 ${tiny})
+                    --expert-demos 12 --constraint-input state --constraint-columns 0 --risk-level 0.3 ${tiny})
 file(READ "${WORK}/il/constraint_input.txt" recorded)
 if(NOT recorded STREQUAL "state\ncolumns 0\n")
   message(FATAL_ERROR "il/constraint_input.txt holds '${recorded}', expected 'state' and 'columns 0'")
@@ -18,11 +19,22 @@ endif()
 
 dial_expect_success(output "tl without --constraint-input did not take the il stage's input"
                     "${PROGRAM}" --stage tl --tl-steps 2000 ${tiny})
+file(SHA256 "${WORK}/tl/policy.bin" tl_default)
 
 # The held-out check (12 demonstrations written, 10 learned from) reports the saturated fractions; tl/metrics.json
 # holds the budget's expert reference, with q and c_q under expert_quantile, and the tl stage warns exactly when
 # 1 - c_q < 1e-3 (pipeline.hpp, kSaturatedQuantileRange).
 file(READ "${WORK}/il/metrics.json" il_metrics)
+# The split: the first --demos (10) episodes train, the other 2 are held out; the check runs at --risk-level.
+foreach(key_value training_episodes=10 held_out_episodes=2 lambda=0.3)
+  string(REPLACE "=" ";" key_value "${key_value}")
+  list(GET key_value 0 key)
+  list(GET key_value 1 expected)
+  string(JSON value ERROR_VARIABLE err GET "${il_metrics}" held_out_check ${key})
+  if(err OR NOT value EQUAL expected)
+    message(FATAL_ERROR "il/metrics.json: held_out_check.${key} is '${value}' (${err}), expected ${expected}")
+  endif()
+endforeach()
 foreach(key training_saturated held_out_saturated)
   string(JSON value ERROR_VARIABLE err GET "${il_metrics}" held_out_check ${key})
   if(err OR NOT value MATCHES "^[0-9.e+-]+$" OR value GREATER 1)
@@ -46,6 +58,7 @@ if(err OR cq_err OR NOT q EQUAL 0.9)
   message(FATAL_ERROR "tl/metrics.json (expert_quantile): expert_reference q '${q}', quantile '${cq}' "
                       "(${err} ${cq_err})")
 endif()
+file(SHA256 "${WORK}/tl/policy.bin" tl_quantile_09)
 string(FIND "${output}" "warning: the experts' 0.9-quantile" warned)
 if(cq GREATER 0.999)
   if(warned EQUAL -1)
@@ -54,6 +67,26 @@ if(cq GREATER 0.999)
 elseif(NOT warned EQUAL -1)
   message(FATAL_ERROR "c_q = ${cq} is not within 1e-3 of 1 but tl warned:\n${output}")
 endif()
+
+# --expert-quantile reaches safe TL: the experts' 0.1-quantile is another reference than their 0.9-quantile.
+dial_expect_success(output "tl with --expert-quantile 0.1 failed"
+                    "${PROGRAM}" --stage tl --tl-steps 2000 --learned-budget expert_quantile
+                    --expert-quantile 0.1 ${tiny})
+file(READ "${WORK}/tl/metrics.json" tl_metrics)
+string(JSON cq_01 ERROR_VARIABLE err GET "${tl_metrics}" expert_reference quantile)
+if(err OR NOT cq_01 LESS cq)
+  message(FATAL_ERROR "the experts' 0.1-quantile ${cq_01} (${err}) is not below their 0.9-quantile ${cq}")
+endif()
+# --learned-budget absolute and --tl-statistic reach safe TL: each trains another policy than the defaults
+# (expert_relative, the preset's normalized_discounted).
+foreach(case "--learned-budget;absolute" "--tl-statistic;cost_return")
+  string(REPLACE ";" " " what "${case}")
+  dial_expect_success(output "tl with ${what} failed" "${PROGRAM}" --stage tl --tl-steps 2000 ${case} ${tiny})
+  file(SHA256 "${WORK}/tl/policy.bin" tl_case)
+  if(tl_case STREQUAL tl_default)
+    message(FATAL_ERROR "tl with ${what} wrote the same policy as the defaults: the flag did not reach safe TL")
+  endif()
+endforeach()
 
 dial_expect_failure("--constraint-input state_action differs from the il stage's state"
                     "a conflicting --constraint-input"
@@ -64,10 +97,17 @@ dial_expect_failure("--constraint-columns 1 differs from the il stage's columns"
 file(WRITE "${WORK}/il/constraint_input.txt" "state\ncolumn 0\n")
 dial_expect_failure("malformed second line 'column 0'" "a malformed columns line in il/constraint_input.txt"
                     "${PROGRAM}" --stage tl --tl-steps 2000 ${tiny})
+file(WRITE "${WORK}/il/constraint_input.txt" "state\ncolumns 0 x\n")
+dial_expect_failure("malformed second line 'columns 0 x'" "a columns line with a word after the columns"
+                    "${PROGRAM}" --stage tl --tl-steps 2000 ${tiny})
 
 # Columns that are not columns stop il before it trains (columns outside the observation: flag_test.cmake).
 dial_expect_failure("'0-' is not a column or a range a-b" "a malformed --constraint-columns"
                     "${PROGRAM}" --stage il --il-steps 2000 --constraint-columns 0- ${tiny})
+
+# A demonstration file with fewer episodes than --demos is refused naming both counts.
+dial_expect_failure("'[^']*/expert/demonstrations.h5' holds 12 demonstrations, --demos asks for 13"
+                    "--demos beyond the file" "${PROGRAM}" --stage il --il-steps 2000 --demos 13 ${tiny})
 
 file(WRITE "${WORK}/il/constraint_input.txt" "sideways\n")
 dial_expect_failure("unknown constraint input 'sideways'" "a malformed il/constraint_input.txt"
