@@ -10,8 +10,9 @@ if(DIAL_HAVE_CLI11 AND DIAL_HAVE_HDF5)
   dial_add_example(dial-basic-nav SOURCES basic_nav.cpp LIBRARIES ${dial_pipeline_libraries})
   if(DIAL_BUILD_TESTS)
     # --constraint-input through the il and tl stages, and the held-out and expert-reference fields of their
-    # metrics.json, and --expert-quantile / --learned-budget / --tl-statistic reaching tl (tiny budgets, about
-    # 30 s); dial-cart-pole refuses the MountainCar demonstrations. Release pass only, as the other example tests.
+    # metrics.json, --expert-quantile / --learned-budget / --tl-statistic reaching tl, and MECL's il and tl naming
+    # their method (tiny budgets, about 35 s); dial-cart-pole refuses the MountainCar demonstrations. Release pass
+    # only, as the other example tests.
     add_test(NAME "dial programs: constraint input recorded by il, taken by tl"
              COMMAND ${CMAKE_COMMAND} -DPROGRAM=$<TARGET_FILE:dial-mountain-car> -DOTHER=$<TARGET_FILE:dial-cart-pole>
                      -DWORK=${CMAKE_CURRENT_BINARY_DIR}/constraint-input-test

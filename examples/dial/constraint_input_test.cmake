@@ -3,7 +3,7 @@
 # alone has 1 input, not 2 (state) or 3 (state_action), so a tl stage that ignored either line would fail on the
 # width), a conflicting flag and a malformed file fail with a message naming the value, and so do malformed
 # columns. il/metrics.json's held_out_check records the split and the lambda of --risk-level; --expert-quantile,
-# --learned-budget absolute and --tl-statistic reach safe TL.
+# --learned-budget absolute and --tl-statistic reach safe TL; MECL's il and tl name their method.
 file(REMOVE_RECURSE "${WORK}")
 set(tiny --seed 1 --eval-episodes 1 --quiet --out "${WORK}")
 
@@ -132,5 +132,19 @@ dial_expect_failure("cannot open parameter file '[^']*/partial/il/reward_model.b
 foreach(folder other/il other/tl partial/tl)
   if(EXISTS "${WORK}/${folder}")
     message(FATAL_ERROR "a failed stage left its folder ${WORK}/${folder} behind")
+  endif()
+endforeach()
+
+# --method mecl runs MECL's il and tl on the same demonstrations, and both metrics.json name the method.
+file(REMOVE_RECURSE "${WORK}/mecl")
+file(COPY "${WORK}/expert" DESTINATION "${WORK}/mecl")
+set(mecl_run --method mecl --seed 1 --eval-episodes 1 --quiet --out "${WORK}/mecl")
+dial_expect_success(output "mecl's il stage failed" "${PROGRAM}" --stage il --il-steps 2000 ${mecl_run})
+dial_expect_success(output "mecl's tl stage failed" "${PROGRAM}" --stage tl --tl-steps 2000 ${mecl_run})
+foreach(stage il tl)
+  file(READ "${WORK}/mecl/${stage}/metrics.json" metrics)
+  string(JSON method ERROR_VARIABLE err GET "${metrics}" method)
+  if(err OR NOT method STREQUAL "mecl")
+    message(FATAL_ERROR "mecl/${stage}/metrics.json names the method '${method}' (${err}), expected mecl")
   endif()
 endforeach()
