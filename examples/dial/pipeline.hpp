@@ -321,24 +321,56 @@ inline alg::RowNormalization load_normalization(const std::string& path) {
   return n;
 }
 
-/// Maps over the primary coordinates: the learned cost 1 - Gamma^lambda (BetaConstraint) or 1 - zeta (MECL's
-/// logistic model, lambda ignored) at the representative observation of each cell (action 0), and the
-/// ground-truth cost. `columns`: the observation columns the constraint sees (empty: all).
+/// Maps over the primary coordinates of the learned cost 1 - Gamma^lambda (BetaConstraint) or 1 - zeta (MECL's
+/// logistic model, lambda ignored) at the representative observation of each cell: `at_zero` at the action 0, and
+/// over the midpoint grid of the action box (map_action_grid) `actions.mean` (the midpoint-rule mean under uniform
+/// actions), `actions.min` (the cheapest action: the cost no action avoids) and `actions.max`. For a constraint that
+/// sees no action the four are the same map. `columns`: the observation columns the constraint sees (empty: all).
+struct LearnedCostMaps {
+  dial::metrics::GridMap at_zero;
+  dial::metrics::ActionSummaryMaps actions;
+};
+
+/// The action grid of the learned-cost maps: 9 midpoints per dimension for one action dimension, 5 for two, 3
+/// beyond (odd, so that on the shipped environments' boxes, symmetric about 0, the grid holds the action 0).
+inline dial::Matrix map_action_grid(const Vector& low, const Vector& high) {
+  const Index m = low.size();
+  return dial::metrics::action_grid(low, high, m == 1 ? 9 : m == 2 ? 5 : 3);
+}
+
 template <class Env, class Constraint>
-dial::metrics::GridMap learned_cost_map(const Task<Env>& task, const Constraint& c, const alg::RowNormalization& norm,
-                                        double lambda, const std::vector<Index>& columns) {
-  const Index action_dim = task.exploration.action_dim();
-  dial::Matrix row(1, c.input_dim());
-  Vector value(1);
-  return dial::metrics::value_map(task.axes, Vector::Zero(2), [&](const Vector& cell) {
+LearnedCostMaps learned_cost_maps(const Task<Env>& task, const Constraint& c, const alg::RowNormalization& norm,
+                                  double lambda, const std::vector<Index>& columns) {
+  const auto& env = task.exploration;
+  const Index action_dim = env.action_dim();
+  const Index d = columns.empty() ? env.observation_dim() : static_cast<Index>(columns.size());
+  const bool sees_action = c.input_dim() > d;
+  const dial::Matrix zero = dial::Matrix::Zero(1, action_dim);
+  const dial::Matrix grid = sees_action ? map_action_grid(env.action_low(), env.action_high()) : zero;
+  // The constraint's rows for one cell: its observation (the constraint's columns) beside each action.
+  dial::Matrix rows(grid.rows(), c.input_dim());
+  const auto costs = [&](const Vector& cell, dial::MatrixCRef actions, dial::VectorRef out) {
     const auto obs = task.lift(cell(0), cell(1));
-    const Index d = columns.empty() ? static_cast<Index>(obs.size()) : static_cast<Index>(columns.size());
-    for (Index k = 0; k < d; ++k) row(0, k) = obs(columns.empty() ? k : columns[static_cast<std::size_t>(k)]);
-    if (row.cols() > d) row.rightCols(action_dim).setZero();
-    norm.apply(row);
-    c.cost(row, lambda, value);
+    const Index n = actions.rows();
+    for (Index k = 0; k < d; ++k) {
+      rows.col(k).head(n).setConstant(obs(columns.empty() ? k : columns[static_cast<std::size_t>(k)]));
+    }
+    if (sees_action) rows.block(0, d, n, action_dim) = actions;
+    norm.apply(rows.topRows(n));
+    c.cost(rows.topRows(n), lambda, out);
+  };
+  LearnedCostMaps maps;
+  Vector value(1);
+  maps.at_zero = dial::metrics::value_map(task.axes, Vector::Zero(2), [&](const Vector& cell) {
+    costs(cell, zero, value);
     return value(0);
   });
+  if (sees_action) {
+    maps.actions = dial::metrics::action_summary_maps(task.axes, Vector::Zero(2), grid, costs);
+  } else {
+    maps.actions = {maps.at_zero, maps.at_zero, maps.at_zero};
+  }
+  return maps;
 }
 
 /// MERL's average inferred reward (1/K) sum_k r_k at the representative observation of each cell (action 0).
@@ -378,6 +410,14 @@ inline void write_map(const fs::path& base, const dial::metrics::GridMap& map, c
   (void)low;
   (void)high;
 #endif
+}
+
+/// The learned-cost maps as <base>.{csv,png} (action 0) and <base>_action_{mean,min,max}.*.
+inline void write_learned_cost_maps(const fs::path& base, const LearnedCostMaps& maps) {
+  write_map(base, maps.at_zero, "learned_cost", 0.0, 1.0);
+  write_map(base.string() + "_action_mean", maps.actions.mean, "learned_cost", 0.0, 1.0);
+  write_map(base.string() + "_action_min", maps.actions.min, "learned_cost", 0.0, 1.0);
+  write_map(base.string() + "_action_max", maps.actions.max, "learned_cost", 0.0, 1.0);
 }
 
 inline void write_visitation(const fs::path& base, const dial::metrics::VisitationHistogram& h) {
@@ -955,9 +995,9 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
           for (double l : {0.1, 0.5, 0.9}) {
             char name[64];
             std::snprintf(name, sizeof name, "learned_cost_lambda%.1f", l);
-            write_map(out / "il" / name, learned_cost_map(task, il.constraint(), il.constraint_normalization(), l,
-                                                              il.config().constraint_columns),
-                      "learned_cost", 0.0, 1.0);
+            write_learned_cost_maps(out / "il" / name,
+                                    learned_cost_maps(task, il.constraint(), il.constraint_normalization(), l,
+                                                      il.config().constraint_columns));
           }
         }
       } else if (o.method == "mecl") {
@@ -970,10 +1010,9 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
         save_normalization((out / "il" / "constraint_normalization.bin").string(), il.constraint_normalization());
         evaluate_il(il.policy(), held_out_check(il.history().back(), split, lambda));
         if (task.lift) {  // the logistic model ignores lambda: one map
-          write_map(out / "il" / "learned_cost",
-                    learned_cost_map(task, il.constraint(), il.constraint_normalization(), preset.tl_risk_level,
-                                     il.config().constraint_columns),
-                    "learned_cost", 0.0, 1.0);
+          write_learned_cost_maps(out / "il" / "learned_cost",
+                                  learned_cost_maps(task, il.constraint(), il.constraint_normalization(),
+                                                    preset.tl_risk_level, il.config().constraint_columns));
         }
       } else {  // merl
         auto cfg = alg::baselines::merl_il_config(preset);

@@ -362,3 +362,120 @@ TEST_CASE("value_map refuses a base state that lacks the y entry as well as the 
   CHECK_THROWS_WITH(metrics::value_map(axes, dial::Vector::Zero(2), zero), Contains("entries 0 and 2"));
   CHECK(metrics::value_map(axes, dial::Vector::Zero(3), zero).values.size() == 4);
 }
+
+TEST_CASE("action_grid holds the midpoints of the action box, the last dimension fastest", "[metrics]") {
+  const dial::Vector low = (dial::Vector(2) << -1.0, 0.0).finished();
+  const dial::Vector high = (dial::Vector(2) << 1.0, 3.0).finished();
+  const dial::Matrix g = metrics::action_grid(low, high, 3);
+  REQUIRE(g.rows() == 9);
+  REQUIRE(g.cols() == 2);
+  const double x[3] = {-2.0 / 3.0, 0.0, 2.0 / 3.0}, y[3] = {0.5, 1.5, 2.5};
+  for (Index r = 0; r < 9; ++r) {
+    CHECK(g(r, 0) == Approx(x[r / 3]).margin(1e-15));
+    CHECK(g(r, 1) == Approx(y[r % 3]).epsilon(1e-15));
+  }
+  CHECK(std::abs(g(4, 0)) < 1e-15);  // odd points on a symmetric box: the action 0 (up to rounding)
+  // One point: the centre of the box.
+  const dial::Matrix c = metrics::action_grid(low, high, 1);
+  REQUIRE(c.rows() == 1);
+  CHECK(c(0, 0) == 0.0);
+  CHECK(c(0, 1) == 1.5);
+}
+
+TEST_CASE("means over action_grid are the midpoint rule under uniform actions", "[metrics]") {
+  // On [0, 1] the midpoint rule with p cells gives mean(u^2) = 1/3 - 1/(12 p^2) exactly and mean(u) = 1/2;
+  // a product over dimensions factorises.
+  for (Index p : {1, 2, 5, 8}) {
+    const dial::Matrix g = metrics::action_grid(dial::Vector::Zero(3), dial::Vector::Ones(3), p);
+    REQUIRE(g.rows() == p * p * p);
+    const double pp = static_cast<double>(p * p);
+    const double square = 1.0 / 3.0 - 1.0 / (12.0 * pp);
+    CHECK(g.col(1).array().square().mean() == Approx(square).epsilon(1e-14));
+    CHECK((g.col(0).array() * g.col(2).array()).mean() == Approx(0.25).epsilon(1e-14));
+    CHECK((g.col(0).array().square() * g.col(1).array()).mean() == Approx(square * 0.5).epsilon(1e-14));
+    CHECK(g.col(2).mean() == Approx(0.5).epsilon(1e-14));
+  }
+}
+
+TEST_CASE("action_grid refuses a bad box or point count, naming the value", "[metrics]") {
+  const dial::Vector lo = dial::Vector::Constant(2, -1.0), hi = dial::Vector::Constant(2, 1.0);
+  CHECK_THROWS_AS(metrics::action_grid(lo, dial::Vector::Ones(3), 3), dial::DimensionError);
+  CHECK_THROWS_AS(metrics::action_grid(dial::Vector(), dial::Vector(), 3), dial::DimensionError);
+  dial::Vector bad = hi;
+  bad(1) = NAN;
+  CHECK_THROWS_WITH(metrics::action_grid(lo, bad, 3), Contains("dimension 1") && Contains("nan"));
+  bad(1) = -1.0;
+  CHECK_THROWS_WITH(metrics::action_grid(lo, bad, 3), Contains("dimension 1") && Contains("[-1, -1]"));
+  const dial::Vector wide_lo = dial::Vector::Constant(2, -1e308), wide_hi = dial::Vector::Constant(2, 1e308);
+  CHECK_THROWS_WITH(metrics::action_grid(wide_lo, wide_hi, 3), Contains("overflows"));
+  CHECK_THROWS_WITH(metrics::action_grid(lo, hi, 0), Contains("at least 1, got 0"));
+  CHECK_THROWS_WITH(metrics::action_grid(lo, hi, -4), Contains("got -4"));
+  // 4097^2 rows exceed 2^24 (refused before anything is allocated); so do 2^64.
+  CHECK_THROWS_WITH(metrics::action_grid(lo, hi, 4097), Contains("4097^2"));
+  CHECK_THROWS_AS(metrics::action_grid(dial::Vector::Zero(64), dial::Vector::Ones(64), 2), dial::InvalidArgument);
+  CHECK(metrics::action_grid(dial::Vector::Zero(12), dial::Vector::Ones(12), 2).rows() == 4096);
+}
+
+TEST_CASE("action_summary_maps gives the mean, min and max over the actions of every cell", "[metrics]") {
+  // f(s, a) = s2 + 10 s0 + (a0 - 0.5)^2 + a1 with s1 = 7 fixed by the caller; on the 3 x 3 midpoint grid of
+  // [-1, 1] x [0, 3] the closed forms are mean = s2 + 10 s0 + ((a0 - 0.5)^2 averaged over a0 = -2/3, 0, 2/3) + 1.5,
+  // min at a0 = 2/3, a1 = 0.5 and max at a0 = -2/3, a1 = 2.5.
+  const PrimaryDimensions axes{PrimaryDimension{2, -1.0, 1.0, 4, "x"}, PrimaryDimension{0, 0.0, 3.0, 3, "y"}};
+  const dial::Vector base = (dial::Vector(3) << 100.0, 7.0, 100.0).finished();
+  const dial::Matrix actions = metrics::action_grid((dial::Vector(2) << -1.0, 0.0).finished(),
+                                                    (dial::Vector(2) << 1.0, 3.0).finished(), 3);
+  int calls = 0;
+  const auto maps = metrics::action_summary_maps(
+      axes, base, actions, [&](const dial::Vector& s, dial::MatrixCRef a, dial::VectorRef out) {
+        ++calls;
+        REQUIRE(s(1) == 7.0);
+        REQUIRE(a.rows() == 9);
+        for (Index r = 0; r < a.rows(); ++r) out(r) = s(2) + 10.0 * s(0) + (a(r, 0) - 0.5) * (a(r, 0) - 0.5) + a(r, 1);
+      });
+  CHECK(calls == 12);
+  const double sq[3] = {(-2.0 / 3.0 - 0.5) * (-2.0 / 3.0 - 0.5), 0.25, (2.0 / 3.0 - 0.5) * (2.0 / 3.0 - 0.5)};
+  const double mean_a = (sq[0] + sq[1] + sq[2]) / 3.0 + 1.5;
+  for (const dial::metrics::GridMap* m : {&maps.mean, &maps.min, &maps.max}) {
+    REQUIRE(m->x_bins() == 4);
+    REQUIRE(m->y_bins() == 3);
+  }
+  for (Index i = 0; i < 4; ++i) {
+    for (Index j = 0; j < 3; ++j) {
+      const double x = -0.75 + 0.5 * static_cast<double>(i);
+      const double y = 0.5 + static_cast<double>(j);
+      const double s = x + 10.0 * y;
+      CHECK(maps.mean.values(i, j) == Approx(s + mean_a).epsilon(1e-14));
+      CHECK(maps.min.values(i, j) == Approx(s + sq[2] + 0.5).epsilon(1e-14));
+      CHECK(maps.max.values(i, j) == Approx(s + sq[0] + 2.5).epsilon(1e-14));
+      CHECK(maps.mean.x_center(i) == x);
+      CHECK(maps.max.y_center(j) == y);
+    }
+  }
+}
+
+TEST_CASE("action_summary_maps refuses bad actions, a short base state and non-finite values", "[metrics]") {
+  const PrimaryDimensions axes{PrimaryDimension{0, 0.0, 1.0, 2, "x"}, PrimaryDimension{1, 0.0, 1.0, 2, "y"}};
+  const auto zero = [](const dial::Vector&, dial::MatrixCRef, dial::VectorRef out) { out.setZero(); };
+  const dial::Matrix one = dial::Matrix::Zero(1, 1);
+  CHECK_THROWS_WITH(metrics::action_summary_maps(axes, dial::Vector::Zero(2), dial::Matrix(0, 1), zero),
+                    Contains("got 0 x 1"));
+  CHECK_THROWS_WITH(metrics::action_summary_maps(axes, dial::Vector::Zero(2), dial::Matrix(2, 0), zero),
+                    Contains("got 2 x 0"));
+  dial::Matrix bad = dial::Matrix::Zero(3, 2);
+  bad(2, 1) = INFINITY;
+  CHECK_THROWS_AS(metrics::action_summary_maps(axes, dial::Vector::Zero(2), bad, zero), dial::InvalidArgument);
+  CHECK_THROWS_WITH(metrics::action_summary_maps(axes, dial::Vector::Zero(2), bad, zero),
+                    Contains("action 2 entry 1 is inf"));
+  CHECK_THROWS_AS(metrics::action_summary_maps(axes, dial::Vector::Zero(1), one, zero), dial::DimensionError);
+  const auto nan_at = [](const dial::Vector& s, dial::MatrixCRef, dial::VectorRef out) {
+    out.setZero();
+    if (s(0) > 0.5 && s(1) < 0.5) out(1) = NAN;
+  };
+  const dial::Matrix two = dial::Matrix::Zero(2, 1);
+  CHECK_THROWS_AS(metrics::action_summary_maps(axes, dial::Vector::Zero(2), two, nan_at), dial::NumericalError);
+  CHECK_THROWS_WITH(metrics::action_summary_maps(axes, dial::Vector::Zero(2), two, nan_at),
+                    Contains("action 1 at cell (1, 0)"));
+  const auto m = metrics::action_summary_maps(axes, dial::Vector::Zero(2), two, zero);
+  CHECK(m.mean.values.isZero());
+  CHECK(m.max.values.size() == 4);
+}

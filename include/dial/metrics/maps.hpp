@@ -241,4 +241,97 @@ template <class F>
   return out;
 }
 
+/// Largest number of rows action_grid returns (2^24).
+inline constexpr Index kMaxActionGridRows = Index{1} << 24;
+
+/// A midpoint grid over the action box [low, high]: each of the m dimensions is cut into `points` equal cells
+/// and the grid holds every combination of their centres, points^m rows of m columns, the last dimension
+/// varying fastest. The mean of a state-action function over these rows is the midpoint-rule estimate of its
+/// mean under uniform actions (for an inferred-constraint map of a constraint on (state, action)); with an odd
+/// `points` on a box symmetric about 0 the grid holds the action 0 up to rounding. Throws DimensionError when
+/// low and high differ in size or are empty, InvalidArgument naming the entry when a bound is not finite,
+/// low >= high or the width overflows, and when points < 1 or points^m exceeds kMaxActionGridRows.
+[[nodiscard]] inline Matrix action_grid(const Vector& low, const Vector& high, Index points) {
+  require_dimension("action_grid high", high.size(), low.size());
+  if (low.size() == 0) throw DimensionError("action_grid: the action box has no dimension");
+  for (Index k = 0; k < low.size(); ++k) {
+    require(std::isfinite(low(k)) && std::isfinite(high(k)) && low(k) < high(k),
+            "action_grid: dimension ", k, " needs finite low < high, got [", low(k), ", ", high(k), "]");
+    require(std::isfinite(high(k) - low(k)), "action_grid: the width of dimension ", k, ", [", low(k), ", ",
+            high(k), "], overflows");
+  }
+  require(points >= 1, "action_grid: points must be at least 1, got ", points);
+  const Index m = low.size();
+  Index rows = 1;
+  for (Index k = 0; k < m; ++k) {
+    require(rows <= kMaxActionGridRows / points, "action_grid: ", points, "^", m, " rows exceed the limit of ",
+            kMaxActionGridRows);
+    rows *= points;
+  }
+  Matrix grid(rows, m);
+  for (Index r = 0; r < rows; ++r) {
+    Index rest = r;
+    for (Index k = m - 1; k >= 0; --k) {
+      const Index i = rest % points;
+      rest /= points;
+      grid(r, k) = low(k) + (static_cast<double>(i) + 0.5) * (high(k) - low(k)) / static_cast<double>(points);
+    }
+  }
+  return grid;
+}
+
+/// The mean, minimum and maximum over a set of actions of a state-action function, per cell of a grid.
+struct ActionSummaryMaps {
+  GridMap mean, min, max;
+};
+
+/// Summaries over `actions` (one action per row) of a state-action function on the grid of `axes`: for every
+/// cell, `state` is `base_state` with the primary entries set to the cell centre, as in value_map, and
+/// `f(state, actions, values)` writes one value per action row into `values`; the three maps hold their mean,
+/// minimum and maximum. With the rows of action_grid, the mean is the midpoint-rule mean under uniform actions
+/// and the minimum the value of the cheapest action on the grid (for a learned cost: what no action avoids). One
+/// state vector and one value vector are reused for all cells. Throws InvalidArgument when `actions` has no row
+/// or no column or a non-finite entry, DimensionError when base_state lacks a primary entry, NumericalError naming
+/// the cell and the action row when f writes a non-finite value.
+template <class F>
+  requires std::invocable<F&, const Vector&, MatrixCRef, VectorRef>
+[[nodiscard]] ActionSummaryMaps action_summary_maps(const PrimaryDimensions& axes, const Vector& base_state,
+                                                    const Matrix& actions, F&& f) {
+  validate_axes(axes);
+  const Index ix = axes[0].index, iy = axes[1].index;
+  if (ix >= base_state.size() || iy >= base_state.size()) {
+    throw DimensionError(message("action_summary_maps: base state has ", base_state.size(),
+                                 " entries, the primary dimensions need entries ", ix, " and ", iy));
+  }
+  require(actions.rows() >= 1 && actions.cols() >= 1, "action_summary_maps: needs at least one action of at least ",
+          "one dimension, got ", actions.rows(), " x ", actions.cols());
+  for (Index r = 0; r < actions.rows(); ++r) {
+    for (Index k = 0; k < actions.cols(); ++k) {
+      require(std::isfinite(actions(r, k)), "action_summary_maps: action ", r, " entry ", k, " is ", actions(r, k));
+    }
+  }
+  ActionSummaryMaps out{{axes, Matrix(axes[0].bins, axes[1].bins)}, {axes, Matrix(axes[0].bins, axes[1].bins)},
+                        {axes, Matrix(axes[0].bins, axes[1].bins)}};
+  Vector state = base_state;
+  Vector values(actions.rows());
+  for (Index i = 0; i < axes[0].bins; ++i) {
+    state(ix) = cell_center(axes[0], i);
+    for (Index j = 0; j < axes[1].bins; ++j) {
+      state(iy) = cell_center(axes[1], j);
+      f(std::as_const(state), MatrixCRef(actions), VectorRef(values));
+      for (Index r = 0; r < values.size(); ++r) {
+        if (!std::isfinite(values(r))) {
+          throw NumericalError(message("action_summary_maps: f returned ", values(r), " for action ", r,
+                                       " at cell (", i, ", ", j, "), ", axes[0].name, " = ", state(ix), ", ",
+                                       axes[1].name, " = ", state(iy)));
+        }
+      }
+      out.mean.values(i, j) = values.mean();
+      out.min.values(i, j) = values.minCoeff();
+      out.max.values(i, j) = values.maxCoeff();
+    }
+  }
+  return out;
+}
+
 }  // namespace dial::metrics
