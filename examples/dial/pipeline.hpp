@@ -345,6 +345,8 @@ LearnedCostMaps learned_cost_maps(const Task<Env>& task, const Constraint& c, co
   const Index action_dim = env.action_dim();
   const Index d = columns.empty() ? env.observation_dim() : static_cast<Index>(columns.size());
   const bool sees_action = c.input_dim() > d;
+  dial::require(!sees_action || c.input_dim() == d + action_dim, "learned_cost_maps: the constraint has ",
+                c.input_dim(), " inputs, not ", d, " observation columns or these and ", action_dim, " actions");
   const dial::Matrix zero = dial::Matrix::Zero(1, action_dim);
   const dial::Matrix grid = sees_action ? map_action_grid(env.action_low(), env.action_high()) : zero;
   // The constraint's rows for one cell: its observation (the constraint's columns) beside each action.
