@@ -325,7 +325,8 @@ inline alg::RowNormalization load_normalization(const std::string& path) {
 /// logistic model, lambda ignored) at the representative observation of each cell: `at_zero` at the action 0, and
 /// over the midpoint grid of the action box (map_action_grid) `actions.mean` (the midpoint-rule mean under uniform
 /// actions), `actions.min` (the cheapest action: the cost no action avoids) and `actions.max`. For a constraint that
-/// sees no action the four are the same map. `columns`: the observation columns the constraint sees (empty: all).
+/// sees no action (`input` state or next_state) the four are the same map. `columns`: the observation columns the
+/// constraint sees (empty: all).
 struct LearnedCostMaps {
   dial::metrics::GridMap at_zero;
   dial::metrics::ActionSummaryMaps actions;
@@ -340,13 +341,14 @@ inline dial::Matrix map_action_grid(const Vector& low, const Vector& high) {
 
 template <class Env, class Constraint>
 LearnedCostMaps learned_cost_maps(const Task<Env>& task, const Constraint& c, const alg::RowNormalization& norm,
-                                  double lambda, const std::vector<Index>& columns) {
+                                  double lambda, alg::ConstraintInput input, const std::vector<Index>& columns) {
   const auto& env = task.exploration;
   const Index action_dim = env.action_dim();
   const Index d = columns.empty() ? env.observation_dim() : static_cast<Index>(columns.size());
-  const bool sees_action = c.input_dim() > d;
-  dial::require(!sees_action || c.input_dim() == d + action_dim, "learned_cost_maps: the constraint has ",
-                c.input_dim(), " inputs, not ", d, " observation columns or these and ", action_dim, " actions");
+  const bool sees_action = input == alg::ConstraintInput::state_action;
+  const Index width = alg::constraint_input_dim(input, env.observation_dim(), action_dim, columns);
+  dial::require(c.input_dim() == width, "learned_cost_maps: the constraint has ", c.input_dim(),
+                " inputs, its input layout ", width);
   const dial::Matrix zero = dial::Matrix::Zero(1, action_dim);
   const dial::Matrix grid = sees_action ? map_action_grid(env.action_low(), env.action_high()) : zero;
   // The constraint's rows for one cell: its observation (the constraint's columns) beside each action.
@@ -999,7 +1001,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
             std::snprintf(name, sizeof name, "learned_cost_lambda%.1f", l);
             write_learned_cost_maps(out / "il" / name,
                                     learned_cost_maps(task, il.constraint(), il.constraint_normalization(), l,
-                                                      il.config().constraint_columns));
+                                                      il.config().constraint_input, il.config().constraint_columns));
           }
         }
       } else if (o.method == "mecl") {
@@ -1014,7 +1016,8 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
         if (task.lift) {  // the logistic model ignores lambda: one map
           write_learned_cost_maps(out / "il" / "learned_cost",
                                   learned_cost_maps(task, il.constraint(), il.constraint_normalization(),
-                                                    preset.tl_risk_level, il.config().constraint_columns));
+                                                    preset.tl_risk_level, il.config().constraint_input,
+                                                    il.config().constraint_columns));
         }
       } else {  // merl
         auto cfg = alg::baselines::merl_il_config(preset);

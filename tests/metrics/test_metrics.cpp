@@ -465,7 +465,7 @@ TEST_CASE("action_summary_maps refuses bad actions, a short base state and non-f
   bad(2, 1) = INFINITY;
   CHECK_THROWS_AS(metrics::action_summary_maps(axes, dial::Vector::Zero(2), bad, zero), dial::InvalidArgument);
   CHECK_THROWS_WITH(metrics::action_summary_maps(axes, dial::Vector::Zero(2), bad, zero),
-                    Contains("action 2 entry 1 is inf"));
+                    Contains("actions must be finite, got inf at (2, 1)"));
   CHECK_THROWS_AS(metrics::action_summary_maps(axes, dial::Vector::Zero(1), one, zero), dial::DimensionError);
   const auto nan_at = [](const dial::Vector& s, dial::MatrixCRef, dial::VectorRef out) {
     out.setZero();

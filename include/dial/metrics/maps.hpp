@@ -305,11 +305,7 @@ template <class F>
   }
   require(actions.rows() >= 1 && actions.cols() >= 1, "action_summary_maps: needs at least one action of at least ",
           "one dimension, got ", actions.rows(), " x ", actions.cols());
-  for (Index r = 0; r < actions.rows(); ++r) {
-    for (Index k = 0; k < actions.cols(); ++k) {
-      require(std::isfinite(actions(r, k)), "action_summary_maps: action ", r, " entry ", k, " is ", actions(r, k));
-    }
-  }
+  require_all_finite("action_summary_maps actions", actions);
   ActionSummaryMaps out{{axes, Matrix(axes[0].bins, axes[1].bins)}, {axes, Matrix(axes[0].bins, axes[1].bins)},
                         {axes, Matrix(axes[0].bins, axes[1].bins)}};
   Vector state = base_state;
