@@ -56,6 +56,17 @@ Vector vec(std::initializer_list<double> v) {
   return out;
 }
 
+/// A PPO-Lagrangian learner on the 1-D point (actions in [-1, 1]) with one hidden layer of 4 units in the policy
+/// and both critics.
+template <class Scalar = double>
+dial::rl::PpoLagrangian<Scalar> small_ppo(const dial::rl::PpoLagrangianConfig& cfg, std::uint64_t seed) {
+  dial::nn::GaussianPolicyConfig pc;
+  pc.hidden = {4};
+  dial::nn::ValueFunctionConfig vc;
+  vc.hidden = {4};
+  return dial::rl::PpoLagrangian<Scalar>(1, Vector::Constant(1, -1.0), Vector::Constant(1, 1.0), cfg, seed, pc, vc);
+}
+
 }  // namespace
 
 TEST_CASE("gae: hand-computed example with terminated, truncated and cut trajectories", "[rl]") {
@@ -384,11 +395,7 @@ TEST_CASE("ppo-lagrangian: a rejected batch leaves the learner usable, empty bat
   cfg.epochs = 2;
   cfg.minibatch_size = 4;
   cfg.horizon = 20;
-  dial::nn::GaussianPolicyConfig pc;
-  pc.hidden = {4};
-  dial::nn::ValueFunctionConfig vc;
-  vc.hidden = {4};
-  dial::rl::PpoLagrangian<double> ppo(1, Vector::Constant(1, -1.0), Vector::Constant(1, 1.0), cfg, 1, pc, vc);
+  auto ppo = small_ppo(cfg, 1);
   dial::rl::PpoUpdateStats stats;
   RolloutBuffer empty(1, 1, 1, 8);
   CHECK_THROWS_AS(ppo.run_epochs(empty, 0.0, nullptr, stats), dial::InvalidArgument);
@@ -414,15 +421,11 @@ TEST_CASE("ppo-lagrangian: a rejected batch leaves the learner usable, empty bat
 }
 
 TEST_CASE("ppo-lagrangian: reward advantages are normalised with the sample std, the entropy bonus ascends", "[rl]") {
-  dial::nn::GaussianPolicyConfig pc;
-  pc.hidden = {4};
-  dial::nn::ValueFunctionConfig vc;
-  vc.hidden = {4};
   const RolloutBuffer buffer = three_trajectories();
   {
     dial::rl::PpoLagrangianConfig cfg;
     cfg.horizon = 4;
-    dial::rl::PpoLagrangian<double> ppo(1, Vector::Constant(1, -1.0), Vector::Constant(1, 1.0), cfg, 3, pc, vc);
+    auto ppo = small_ppo(cfg, 3);
     (void)ppo.prepare(buffer, vec({1, -2, 0.5, 3, 0, 1, -1}), Vector::Zero(7));
     const Vector& a = ppo.reward_advantages();
     CHECK(std::abs(a.mean()) < 1e-12);
@@ -438,7 +441,7 @@ TEST_CASE("ppo-lagrangian: reward advantages are normalised with the sample std,
   cfg.epochs = 3;
   cfg.minibatch_size = 7;
   cfg.target_kl = 0.0;
-  dial::rl::PpoLagrangian<double> ppo(1, Vector::Constant(1, -1.0), Vector::Constant(1, 1.0), cfg, 3, pc, vc);
+  auto ppo = small_ppo(cfg, 3);
   const double before = ppo.policy().entropy();
   (void)ppo.update(buffer, Vector::Zero(7), Vector::Zero(7));
   CHECK(ppo.cost_advantages().isZero(0.0));
@@ -804,18 +807,48 @@ TEST_CASE("RolloutBuffer: push grows up to kMaxStorageBytes, not past it", "[rl]
   CHECK(b.size() == 1025);
 }
 
-namespace {
-/// A PPO-Lagrangian learner on the 1-D point (actions in [-1, 1]) with one hidden layer of 4 units in the policy
-/// and both critics.
-template <class Scalar = double>
-dial::rl::PpoLagrangian<Scalar> small_ppo(const dial::rl::PpoLagrangianConfig& cfg, std::uint64_t seed) {
-  dial::nn::GaussianPolicyConfig pc;
-  pc.hidden = {4};
-  dial::nn::ValueFunctionConfig vc;
-  vc.hidden = {4};
-  return dial::rl::PpoLagrangian<Scalar>(1, Vector::Constant(1, -1.0), Vector::Constant(1, 1.0), cfg, seed, pc, vc);
+TEST_CASE("ppo-lagrangian: the log-pi term is a minibatch mean, weighed against the entropy bonus", "[rl]") {
+  // Adam's step has the sign of each gradient coordinate, so the scale of the log-pi term shows only against the
+  // entropy bonus, which is not divided by the rows. On the std parameter rho the objective
+  //   (1/rows) sum_t c_t log pi_t + beta H   has   d/d sigma = ((1/rows) sum_t c_t (z_t^2 - 1) + beta) / sigma,
+  // with z_t = (a_t - mu_t) / sigma. With a constant c_t = c and m = mean_t (z_t^2 - 1), the bracket is c m + beta:
+  // c = -beta / (2 m) gives +beta / 2 (sigma, hence the entropy, grows), while a sum instead of the mean gives
+  // beta (1 - rows / 2) < 0; c = -2 beta / m gives -beta (it shrinks), while dividing by rows twice gives
+  // beta (1 - 2 / rows) > 0. The critics' 1/rows cannot be seen this way (their loss has no second term).
+  dial::rl::PpoLagrangianConfig cfg;
+  cfg.horizon = 4;
+  cfg.use_reward_advantages = false;  // no surrogate: the extra coefficients and the bonus are the objective
+  cfg.use_cost_critic = false;
+  cfg.entropy_coef = 0.1;
+  cfg.epochs = 1;
+  cfg.minibatch_size = 7;  // the whole batch, one step
+  cfg.target_kl = 0.0;
+  const RolloutBuffer buffer = three_trajectories();
+  const Index rows = buffer.size();
+  REQUIRE(rows == 7);
+  auto entropy_change = [&](double c_times_m_over_beta) {
+    auto ppo = small_ppo(cfg, 11);
+    (void)ppo.prepare(buffer, Vector::Zero(rows), Vector::Zero(rows));  // sets the input normalisation
+    const auto& policy = ppo.policy();
+    const double sigma = static_cast<double>(policy.stddev(0));
+    double m = 0.0;
+    Vector mu(1);
+    for (Index t = 0; t < rows; ++t) {
+      policy.act_deterministic(buffer.observations().row(t).transpose(), mu);
+      const double z = (buffer.actions()(t, 0) - mu(0)) / sigma;
+      m += (z * z - 1.0) / static_cast<double>(rows);
+    }
+    REQUIRE(std::abs(m) > 0.1);
+    const Vector extra = Vector::Constant(rows, c_times_m_over_beta * cfg.entropy_coef / m);
+    const double before = policy.entropy();
+    dial::rl::PpoUpdateStats stats;
+    ppo.run_epochs(buffer, 0.0, &extra, stats);
+    REQUIRE(stats.minibatches == 1);
+    return ppo.policy().entropy() - before;
+  };
+  CHECK(entropy_change(-0.5) > 1e-6);
+  CHECK(entropy_change(-2.0) < -1e-6);
 }
-}  // namespace
 
 TEST_CASE("lagrange: configure starts kappa~ at kappa_0, a negative kappa or damping is refused", "[rl]") {
   // damped() is kappa_0 before the first update (header comment), also for kappa_0 != 1 and after a reconfigure.
