@@ -96,6 +96,32 @@ foreach(case "--learned-budget;absolute" "--tl-statistic;cost_return")
   if(tl_case STREQUAL tl_default)
     message(FATAL_ERROR "tl with ${what} wrote the same policy as the defaults: the flag did not reach safe TL")
   endif()
+  if(case STREQUAL "--learned-budget;absolute")
+    set(tl_absolute "${tl_case}")
+  endif()
+endforeach()
+# --tl-cost environment: safe TL on the true cost within d (the absolute budget), a policy of its own (neither the
+# default's nor that of the learned cost under the absolute budget), named in tl/metrics.json, with no learned-
+# constraint activity or expert reference there.
+dial_expect_success(output "tl with --tl-cost environment failed" "${PROGRAM}" --stage tl --tl-steps 2000
+                    --tl-cost environment ${tiny})
+if(NOT output MATCHES "\\[tl\\] cost: the target environment's true cost within d = ")
+  message(FATAL_ERROR "tl with --tl-cost environment did not say so:\n${output}")
+endif()
+file(SHA256 "${WORK}/tl/policy.bin" tl_environment)
+if(NOT tl_absolute OR tl_environment STREQUAL tl_default OR tl_environment STREQUAL tl_absolute)
+  message(FATAL_ERROR "tl with --tl-cost environment wrote the policy of a learned-cost run")
+endif()
+file(READ "${WORK}/tl/metrics.json" tl_metrics)
+string(JSON source ERROR_VARIABLE err GET "${tl_metrics}" cost_source)
+if(err OR NOT source STREQUAL "environment")
+  message(FATAL_ERROR "tl/metrics.json's cost_source is '${source}' (${err}), not 'environment'")
+endif()
+foreach(key constraint_activity expert_reference)
+  string(JSON ignored ERROR_VARIABLE err GET "${tl_metrics}" ${key})
+  if(NOT err)
+    message(FATAL_ERROR "tl/metrics.json of --tl-cost environment holds ${key}")
+  endif()
 endforeach()
 
 dial_expect_failure("--constraint-input state_action differs from the il stage's state"

@@ -54,8 +54,9 @@ reject(--expert-quantile 0.3
        "--expert-quantile applies to --learned-budget expert_quantile only, got --learned-budget expert_relative")
 # --stage all writes the demonstrations that its il stage learns from (below: eval, which writes none, accepts it).
 reject(--expert-demos 9 "--expert-demos \\(9\\) must be at least --demos \\(10\\) when the expert stage writes them")
-if(NOT rejected EQUAL 28)
-  message(FATAL_ERROR "${rejected} flag cases ran, not 28")
+reject(--tl-cost true "--tl-cost: true not in {learned,environment}")
+if(NOT rejected EQUAL 29)
+  message(FATAL_ERROR "${rejected} flag cases ran, not 29")
 endif()
 
 # An explicitly empty value once silently meant the default (dial_expect_empty_value passes the empty argument,
@@ -121,6 +122,19 @@ foreach(case "--risk-level;0.5|give --risk-grid or --risk-level, not both"
   endif()
 endforeach()
 
+# --tl-cost environment (a true-cost reference run) with a flag it excludes.
+foreach(case "--method;mecl|--tl-cost environment applies to --method dial only, got --method mecl"
+             "--risk-grid;0.3|--tl-cost environment ignores the constraint: --risk-grid does not apply"
+             "--learned-budget;expert_quantile|--tl-cost environment bounds .*, got --learned-budget expert_quantile")
+  string(REGEX MATCH "^([^|]*)[|](.*)$" _ "${case}")
+  set(extra "${CMAKE_MATCH_1}")
+  set(pattern "${CMAKE_MATCH_2}")
+  dial_expect_failure("${pattern}" "--tl-cost environment with ${extra}" "${PROGRAM}" ${run} --tl-cost environment
+                      ${extra})
+  if(EXISTS "${WORK}/expert")
+    message(FATAL_ERROR "--tl-cost environment with ${extra} was rejected only after the expert stage had started")
+  endif()
+endforeach()
 # An output folder that cannot be made (its parent is a file): an error naming it, not a crash.
 file(MAKE_DIRECTORY "${WORK}")
 file(WRITE "${WORK}/a-file" "")

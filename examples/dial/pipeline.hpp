@@ -111,6 +111,8 @@ struct Options {
   std::optional<double> negative_sigma, negative_radius, negative_weight, constraint_average;
   std::string method = "dial";  ///< dial | mecl | merl: what stages il and tl run
   Index tl_snapshots = 0;       ///< tl: visitation snapshots of the training batches (0: none)
+  /// tl (dial): SafeTLConfig::cost_source by name: learned (Algorithm 2) or environment (a true-cost reference run)
+  std::string tl_cost = "learned";
   /// tl (dial): candidate lambdas of the grid search (parse_risk_grid); empty: no search, the preset's lambda or
   /// --risk-level.
   std::string risk_grid;
@@ -823,6 +825,12 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
                  "tl (dial): choose lambda by grid search over these values, e.g. 0.1,0.3,0.5,0.7,0.9: one safe TL "
                  "per value on --tuning-seed, then the highest RR within the budget (else the lowest CR) on --seed")
       ->check(non_empty());
+  app.add_option("--tl-cost", o.tl_cost,
+                 "tl (dial): the cost safe TL weighs: learned (the learned constraint at lambda) or environment (the "
+                 "target's true cost, with the absolute budget: a reference run of the same transfer under a "
+                 "perfect constraint, not DIAL)")
+      ->check(CLI::IsMember({"learned", "environment"}))
+      ->capture_default_str();
   app.add_option("--tuning-seed", o.tuning_seed, "tl: seed of the --risk-grid candidate runs (default: --seed + 1000)")
       ->check(whole_number<std::uint64_t>());
   app.add_flag("--quiet", o.quiet, "no progress lines");
@@ -888,6 +896,14 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
     if (!risk_grid.empty()) {
       dial::require(o.method == "dial", "--risk-grid applies to --method dial only, got --method ", o.method);
       dial::require(!o.risk_level, "--risk-grid chooses safe TL's lambda: give --risk-grid or --risk-level, not both");
+    }
+    if (o.tl_cost == "environment") {
+      dial::require(o.method == "dial", "--tl-cost environment applies to --method dial only, got --method ",
+                    o.method);
+      dial::require(risk_grid.empty(), "--tl-cost environment ignores the constraint: --risk-grid does not apply");
+      dial::require(app.count("--learned-budget") == 0 || o.learned_budget == "absolute",
+                    "--tl-cost environment bounds the true cost by d (--learned-budget absolute), got --learned-budget ",
+                    o.learned_budget);
     }
     dial::require(!o.tuning_seed || !risk_grid.empty(), "--tuning-seed is the seed of --risk-grid's runs: give both");
     const std::uint64_t tuning_seed = o.tuning_seed.value_or(o.seed + 1000);
@@ -1109,6 +1125,13 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       std::optional<alg::ConstraintActivity> activity;  // DIAL and MECL (docs/algorithms.md)
       std::optional<dial::io::Json> expert_reference;    // DIAL and MECL: the budget's reference, for metrics.json
       auto safe_tl = [&](auto& tl) {  // DIAL and MECL: the learned-cost budget takes the experts as reference
+        if (tl.config().cost_source == alg::CostSource::environment) {  // --tl-cost environment: no constraint
+          std::printf("[tl] cost: the target environment's true cost within d = %g (a reference run, not DIAL)\n",
+                      budget);
+          tl.init(root.split(6)(), &initial);
+          run_tl(tl);
+          return;
+        }
         const double expert_cost = tl.set_demonstrations(demos);
         if (!o.quiet) {
           std::printf("[tl] experts' mean learned cost at lambda = %g: %.4f per step\n", tl_lambda, expert_cost);
@@ -1142,6 +1165,10 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
         if (!o.tl_statistic.empty()) cfg.safety_statistic = statistic_of(o.tl_statistic);
         cfg.learned_budget = learned_budget_of(o.learned_budget);
         cfg.expert_quantile = o.expert_quantile;
+        if (o.tl_cost == "environment") {
+          cfg.cost_source = alg::CostSource::environment;
+          cfg.learned_budget = alg::LearnedBudget::absolute;
+        }
         if (o.tl_steps) cfg.total_steps = *o.tl_steps;
         return cfg;
       };
@@ -1218,6 +1245,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
                                     {"saturated", static_cast<double>(activity->saturated)}});
       }
       if (expert_reference) metrics["expert_reference"] = *expert_reference;
+      if (o.tl_cost == "environment") metrics["cost_source"] = dial::io::Json("environment");
       if (grid_json) metrics["risk_grid"] = std::move(*grid_json);
       dial::io::write_json((out / "tl" / "metrics.json").string(), metrics);
       write_visitation(out / "tl" / "visitation", eval.visitation);

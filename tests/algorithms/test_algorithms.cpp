@@ -1427,6 +1427,82 @@ TEST_CASE("SafeTL: the first kappa update uses the budgeted learned cost in the 
   }
 }
 
+TEST_CASE("SafeTL: cost_source environment trains on the true cost, as a constraint returning it would",
+          "[algorithms]") {
+  // A hazard disc of radius 1.1 around the origin: the tiny BasicNav starts at (-0.8, -0.8) + U(+-0.05), 1.06-1.20
+  // from it, so the batches have steps of cost 1 and of cost 0. The reference: the learned path with a
+  // constraint whose feasibility of a next-state row is 1 - the environment's cost there (exact in {0, 1}). The
+  // environment path, given a constraint rating every row 0.3, must train the same policy bit for bit.
+  dial::envs::BasicNavParams params;
+  params.max_episode_steps = 40;
+  params.step_size = 0.05;
+  params.hazard_radius = 1.1;
+  const dial::envs::BasicNav env(params);
+  struct TrueCostConstraint {
+    dial::envs::BasicNav env;
+    [[nodiscard]] Index input_dim() const { return 2; }
+    void feasibility(dial::MatrixCRef rows, double, dial::VectorRef out) const {
+      for (Index i = 0; i < rows.rows(); ++i) out(i) = 1.0 - env.true_cost(rows.row(i).transpose());
+    }
+    double accumulate_gradient(dial::MatrixCRef, dial::VectorCRef, double) { return 0.0; }
+  };
+  static_assert(dial::ConstraintModel<TrueCostConstraint>);
+  LookupConstraint flat;  // knows no row: 0.3 everywhere
+  flat.known = Matrix::Zero(0, 2);
+  alg::RowNormalization identity;
+  identity.identity(2);
+  identity.clip = 1e6;
+  alg::SafeTLConfig cfg;
+  shrink(cfg);
+  cfg.total_steps = 3 * 3 * 40;
+  cfg.budget = 2.0;
+  cfg.constraint_input = alg::ConstraintInput::next_state;
+  cfg.learned_budget = alg::LearnedBudget::absolute;
+  auto run = [&](auto constraint, alg::CostSource source) {
+    auto c = cfg;
+    c.cost_source = source;
+    alg::SafeTL<dial::envs::BasicNav, decltype(constraint)> tl(env, constraint, identity, c);
+    tl.init(5);
+    std::vector<alg::Progress> curve;
+    while (!tl.done()) curve.push_back(tl.step());
+    const auto& theta = tl.policy().parameters();
+    return std::make_pair(std::vector<double>(theta.data(), theta.data() + theta.size()), curve);
+  };
+  const auto [reference, reference_curve] = run(TrueCostConstraint{env}, alg::CostSource::learned);
+  const auto [environment, environment_curve] = run(flat, alg::CostSource::environment);
+  const auto [flat_learned, flat_curve] = run(flat, alg::CostSource::learned);
+  CHECK(environment == reference);
+  CHECK(flat_learned != reference);  // the constraint matters on the learned path
+  REQUIRE(environment_curve.size() == 3);
+  REQUIRE(reference_curve.size() == 3);
+  double mean_cost = 0.0;
+  for (std::size_t e = 0; e < 3; ++e) {
+    CHECK(environment_curve[e].kappa == reference_curve[e].kappa);
+    CHECK(environment_curve[e].learned_cost == 0.0);  // reported as for the other true-cost learners
+    mean_cost += reference_curve[e].learned_cost;
+  }
+  mean_cost /= 3.0;
+  CHECK(mean_cost > 0.05);  // the batches cross the hazard boundary: both costs occur
+  CHECK(mean_cost < 0.95);
+  // kappa after the first epoch from the batch's true cost-return: 3 whole episodes of T = 40 steps.
+  const double J = 40.0 * reference_curve[0].learned_cost;
+  CHECK(environment_curve[0].kappa ==
+        Approx(std::max(0.0, cfg.ppo.safety.initial + cfg.ppo.safety.learning_rate * (J - cfg.budget)))
+            .epsilon(1e-11));
+
+  // The true cost has no expert reference; a value cast from an integer is named.
+  auto bad = cfg;
+  bad.cost_source = alg::CostSource::environment;
+  for (const auto budget : {alg::LearnedBudget::expert_relative, alg::LearnedBudget::expert_quantile}) {
+    bad.learned_budget = budget;
+    CHECK_THROWS_WITH(bad.validate(), Catch::Contains("cost_source environment") &&
+                                          Catch::Contains(std::string("got ") + alg::to_string(budget)));
+  }
+  bad.learned_budget = alg::LearnedBudget::absolute;
+  bad.cost_source = static_cast<alg::CostSource>(7);
+  CHECK_THROWS_WITH(bad.validate(), Catch::Contains("cost_source") && Catch::Contains("got 7"));
+}
+
 TEST_CASE("TaseLearner: a step replayed with the public pieces, and a failed backtracking undone", "[algorithms]") {
   // One step on a batch: the safety-weight update, then (theta = theta_old: uniform weights) one PPO pass with
   // extra = beta N c / (1 + kappa~), c the estimator's log-prob coefficients. Replayed on a copy of the learner's

@@ -157,6 +157,18 @@ enum class LearnedBudget { absolute, expert_relative, expert_quantile };
   return "unknown";
 }
 
+/// Where SafeTL's per-step cost comes from (SafeTLConfig::cost_source):
+///  - learned (default, Algorithm 2): 1 - Gamma^lambda of the frozen learned constraint;
+///  - environment: the target environment's own cost (its first constraint, as the TASE experts use it), with
+///    the constraint ignored. A reference run, not DIAL: safe TL from the same policy, with the same learner and
+///    budget, under a perfect constraint, so that a transfer's misses can be split between the learned
+///    constraint and the transfer itself. The true cost has no expert reference: it needs LearnedBudget::absolute.
+enum class CostSource { learned, environment };
+
+[[nodiscard]] inline const char* to_string(CostSource s) noexcept {
+  return s == CostSource::environment ? "environment" : "learned";
+}
+
 namespace detail {
 template <class E, class... Named>
 void require_enumerator(E value, std::string_view what, std::string_view type, Named... named) {
@@ -179,6 +191,9 @@ inline void check_enumerator(SafetyStatistic value, std::string_view what) {
 inline void check_enumerator(LearnedBudget value, std::string_view what) {
   detail::require_enumerator(value, what, "LearnedBudget", LearnedBudget::absolute, LearnedBudget::expert_relative,
                              LearnedBudget::expert_quantile);
+}
+inline void check_enumerator(CostSource value, std::string_view what) {
+  detail::require_enumerator(value, what, "CostSource", CostSource::learned, CostSource::environment);
 }
 
 /// What a transfer stage's init() takes over from an imitation stage must come from a learner on the same

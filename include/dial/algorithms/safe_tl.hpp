@@ -33,6 +33,9 @@ struct SafeTLConfig {
   /// What d bounds (common.hpp). expert_relative and expert_quantile need set_demonstrations() before init().
   LearnedBudget learned_budget = LearnedBudget::expert_relative;
   double expert_quantile = 0.5;  ///< q of LearnedBudget::expert_quantile, in [0, 1)
+  /// The per-step cost kappa weighs (common.hpp): the learned constraint's (Algorithm 2) or, for a reference
+  /// run, the environment's true cost (with the absolute budget only).
+  CostSource cost_source = CostSource::learned;
   Index collector_copies = 1;
   rl::PpoLagrangianConfig ppo = default_ppo();
   nn::GaussianPolicyConfig policy{};  ///< the paper: 2 x 256 ReLU, tanh mean, softplus std
@@ -55,12 +58,17 @@ struct SafeTLConfig {
     check_enumerator(constraint_input, "SafeTL constraint_input");
     check_enumerator(safety_statistic, "SafeTL safety_statistic");
     check_enumerator(learned_budget, "SafeTL learned_budget");
+    check_enumerator(cost_source, "SafeTL cost_source");
+    require(cost_source == CostSource::learned || learned_budget == LearnedBudget::absolute,
+            "SafeTL cost_source environment needs learned_budget absolute (the true cost has no expert reference), "
+            "got ", to_string(learned_budget));
     ppo.validate();
   }
 };
 
 /// SafeTL as a state machine: init(seed) (or init from a SafeIL policy), step() per epoch, finish().
-/// The constraint is used read-only (copied in); the target environment's true cost is only reported.
+/// The constraint is used read-only (copied in); the target environment's true cost is only reported, unless
+/// config.cost_source is CostSource::environment (a reference run: the constraint is then not used).
 template <Environment Env, ConstraintModel Constraint, class Scalar = float>
 class SafeTL {
  public:
@@ -71,6 +79,9 @@ class SafeTL {
       : env_(std::move(env)), constraint_(std::move(constraint)),
         normalization_(std::move(constraint_normalization)), config_(std::move(config)) {
     config_.validate();
+    require(config_.cost_source == CostSource::learned || env_.constraint_count() >= 1,
+            "SafeTL cost_source environment needs an environment with at least one cost, got ",
+            env_.constraint_count(), " constraints");
     check_constraint_columns(config_.constraint_columns, env_.observation_dim(), "SafeTL constraint_columns");
     require_dimension("SafeTL constraint input", constraint_.input_dim(),
                       constraint_input_dim(config_.constraint_input, env_.observation_dim(), env_.action_dim(),
@@ -134,7 +145,8 @@ class SafeTL {
   [[nodiscard]] bool done() const noexcept { return ppo_ && environment_steps_ >= config_.total_steps; }
 
   /// One epoch of Algorithm 2: collect, learned cost 1 - Gamma^lambda (phi frozen), kappa update and the PPO
-  /// passes on the target reward with the entropy bonus.
+  /// passes on the target reward with the entropy bonus. With CostSource::environment the cost is the batch's
+  /// true cost, and Progress::learned_cost is 0 (as for the other true-cost learners).
   Progress step() {
     require(ppo_.has_value(), "SafeTL::step called before init(seed)");
     require(!done(), "SafeTL::step called after the run finished");
@@ -142,13 +154,18 @@ class SafeTL {
     buffer_.clear();
     collector_->collect(ppo_->policy(), rows_per_epoch_, buffer_);
     environment_steps_ += rows_per_epoch_;
-    constraint_rows(buffer_, config_.constraint_input, rows_, config_.constraint_columns);
-    normalization_.apply(rows_);
     if (costs_.size() != buffer_.size()) costs_.resize(buffer_.size());
-    constraint_.feasibility(rows_, config_.risk_level, costs_);
-    costs_ = (1.0 - costs_.array()).matrix();
-    const double learned_cost = costs_.mean();
-    apply_learned_budget(config_.learned_budget, expert_cost_, expert_cost_quantile_, costs_);
+    double learned_cost = 0.0;
+    if (config_.cost_source == CostSource::environment) {
+      costs_ = buffer_.costs().col(0);
+    } else {
+      constraint_rows(buffer_, config_.constraint_input, rows_, config_.constraint_columns);
+      normalization_.apply(rows_);
+      constraint_.feasibility(rows_, config_.risk_level, costs_);
+      costs_ = (1.0 - costs_.array()).matrix();
+      learned_cost = costs_.mean();
+      apply_learned_budget(config_.learned_budget, expert_cost_, expert_cost_quantile_, costs_);
+    }
     rewards_ = buffer_.rewards();
     // PpoLagrangian::update() with the safety statistic in the configured units.
     rl::PpoUpdateStats stats;
