@@ -3,7 +3,8 @@
 # alone has 1 input, not 2 (state) or 3 (state_action), so a tl stage that ignored either line would fail on the
 # width), a conflicting flag and a malformed file fail with a message naming the value, and so do malformed
 # columns. il/metrics.json's held_out_check records the split and the lambda of --risk-level; --expert-quantile,
-# --learned-budget absolute and --tl-statistic reach safe TL; MECL's il and tl name their method.
+# --learned-budget absolute, --tl-statistic and --tl-cost environment reach safe TL; MECL's il and tl name their
+# method.
 file(REMOVE_RECURSE "${WORK}")
 set(tiny --seed 1 --eval-episodes 1 --quiet --out "${WORK}")
 

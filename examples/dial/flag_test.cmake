@@ -135,6 +135,7 @@ foreach(case "--method;mecl|--tl-cost environment applies to --method dial only,
     message(FATAL_ERROR "--tl-cost environment with ${extra} was rejected only after the expert stage had started")
   endif()
 endforeach()
+
 # An output folder that cannot be made (its parent is a file): an error naming it, not a crash.
 file(MAKE_DIRECTORY "${WORK}")
 file(WRITE "${WORK}/a-file" "")
