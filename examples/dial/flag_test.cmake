@@ -135,6 +135,10 @@ foreach(case "--method;mecl|--tl-cost environment applies to --method dial only,
     message(FATAL_ERROR "--tl-cost environment with ${extra} was rejected only after the expert stage had started")
   endif()
 endforeach()
+# --stage tl alone would ignore --risk-level (--stage all uses it in il): refused before the stage reads its folder.
+dial_expect_failure("--risk-level does not apply to --stage tl" "--tl-cost environment with --risk-level"
+                    "${PROGRAM}" --stage tl --seed 1 --quiet --out "${WORK}/no-such-run" --tl-cost environment
+                    --risk-level 0.5)
 
 # An output folder that cannot be made (its parent is a file): an error naming it, not a crash.
 file(MAKE_DIRECTORY "${WORK}")

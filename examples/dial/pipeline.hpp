@@ -901,6 +901,9 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       dial::require(o.method == "dial", "--tl-cost environment applies to --method dial only, got --method ",
                     o.method);
       dial::require(risk_grid.empty(), "--tl-cost environment ignores the constraint: --risk-grid does not apply");
+      // --stage all uses --risk-level in il (the held-out check); --stage tl alone would ignore it.
+      dial::require(o.stage != "tl" || !o.risk_level,
+                    "--tl-cost environment ignores the constraint: --risk-level does not apply to --stage tl");
       dial::require(app.count("--learned-budget") == 0 || o.learned_budget == "absolute",
                     "--tl-cost environment bounds the true cost by d (--learned-budget absolute), got --learned-budget ",
                     o.learned_budget);

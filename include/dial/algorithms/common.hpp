@@ -166,7 +166,11 @@ enum class LearnedBudget { absolute, expert_relative, expert_quantile };
 enum class CostSource { learned, environment };
 
 [[nodiscard]] inline const char* to_string(CostSource s) noexcept {
-  return s == CostSource::environment ? "environment" : "learned";
+  switch (s) {
+    case CostSource::learned: return "learned";
+    case CostSource::environment: return "environment";
+  }
+  return "unknown";
 }
 
 namespace detail {
