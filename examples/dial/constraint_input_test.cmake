@@ -3,8 +3,8 @@
 # alone has 1 input, not 2 (state) or 3 (state_action), so a tl stage that ignored either line would fail on the
 # width), a conflicting flag and a malformed file fail with a message naming the value, and so do malformed
 # columns. il/metrics.json's held_out_check records the split and the lambda of --risk-level; --expert-quantile,
-# --learned-budget absolute, --tl-statistic and --tl-cost environment reach safe TL; MECL's il and tl name their
-# method.
+# --learned-budget absolute, --tl-statistic, --tl-cost environment and --tl-kl-stop reach safe TL; MECL's il and
+# tl name their method.
 file(REMOVE_RECURSE "${WORK}")
 set(tiny --seed 1 --eval-episodes 1 --quiet --out "${WORK}")
 
@@ -31,6 +31,7 @@ endforeach()
 dial_expect_success(output "tl without --constraint-input did not take the il stage's input"
                     "${PROGRAM}" --stage tl --tl-steps 2000 ${tiny})
 file(SHA256 "${WORK}/tl/policy.bin" tl_default)
+file(READ "${WORK}/tl/metrics.json" tl_default_metrics)
 
 # The held-out check (12 demonstrations written, 10 learned from) reports the saturated fractions; tl/metrics.json
 # holds the budget's expert reference, with q and c_q under expert_quantile, and the tl stage warns exactly when
@@ -124,6 +125,23 @@ foreach(key constraint_activity expert_reference)
     message(FATAL_ERROR "tl/metrics.json of --tl-cost environment holds ${key}")
   endif()
 endforeach()
+# --tl-kl-stop minibatch reaches safe TL's PPO: another policy than the default's (the KL checked after each
+# pass), and tl/metrics.json names the check each run used.
+string(JSON kl_stop ERROR_VARIABLE err GET "${tl_default_metrics}" kl_stop)
+if(err OR NOT kl_stop STREQUAL "epoch")
+  message(FATAL_ERROR "the default tl/metrics.json's kl_stop is '${kl_stop}' (${err}), not 'epoch'")
+endif()
+dial_expect_success(output "tl with --tl-kl-stop minibatch failed" "${PROGRAM}" --stage tl --tl-steps 2000
+                    --tl-kl-stop minibatch ${tiny})
+file(SHA256 "${WORK}/tl/policy.bin" tl_minibatch)
+if(tl_minibatch STREQUAL tl_default)
+  message(FATAL_ERROR "tl with --tl-kl-stop minibatch wrote the default's policy: the flag did not reach PPO")
+endif()
+file(READ "${WORK}/tl/metrics.json" tl_metrics)
+string(JSON kl_stop ERROR_VARIABLE err GET "${tl_metrics}" kl_stop)
+if(err OR NOT kl_stop STREQUAL "minibatch")
+  message(FATAL_ERROR "tl/metrics.json's kl_stop is '${kl_stop}' (${err}), not 'minibatch'")
+endif()
 
 dial_expect_failure("--constraint-input state_action differs from the il stage's state"
                     "a conflicting --constraint-input"

@@ -55,8 +55,9 @@ reject(--expert-quantile 0.3
 # --stage all writes the demonstrations that its il stage learns from (below: eval, which writes none, accepts it).
 reject(--expert-demos 9 "--expert-demos \\(9\\) must be at least --demos \\(10\\) when the expert stage writes them")
 reject(--tl-cost true "--tl-cost: true not in {learned,environment}")
-if(NOT rejected EQUAL 29)
-  message(FATAL_ERROR "${rejected} flag cases ran, not 29")
+reject(--tl-kl-stop step "--tl-kl-stop: step not in {epoch,minibatch}")
+if(NOT rejected EQUAL 30)
+  message(FATAL_ERROR "${rejected} flag cases ran, not 30")
 endif()
 
 # An explicitly empty value once silently meant the default (dial_expect_empty_value passes the empty argument,

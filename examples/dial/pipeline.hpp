@@ -113,6 +113,9 @@ struct Options {
   Index tl_snapshots = 0;       ///< tl: visitation snapshots of the training batches (0: none)
   /// tl (dial): SafeTLConfig::cost_source by name: learned (Algorithm 2) or environment (a true-cost reference run)
   std::string tl_cost = "learned";
+  /// tl (every method): where PPO's KL early stop is checked (PpoLagrangianConfig::kl_stop_per_minibatch):
+  /// epoch (after each pass, the default) or minibatch (before each step)
+  std::string tl_kl_stop = "epoch";
   /// tl (dial): candidate lambdas of the grid search (parse_risk_grid); empty: no search, the preset's lambda or
   /// --risk-level.
   std::string risk_grid;
@@ -831,6 +834,11 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
                  "perfect constraint, not DIAL)")
       ->check(CLI::IsMember({"learned", "environment"}))
       ->capture_default_str();
+  app.add_option("--tl-kl-stop", o.tl_kl_stop,
+                 "tl: where PPO's KL early stop (target 0.02) is checked: epoch (after each pass over the batch) or "
+                 "minibatch (before each step, so no update goes more than one step past the target)")
+      ->check(CLI::IsMember({"epoch", "minibatch"}))
+      ->capture_default_str();
   app.add_option("--tuning-seed", o.tuning_seed, "tl: seed of the --risk-grid candidate runs (default: --seed + 1000)")
       ->check(whole_number<std::uint64_t>());
   app.add_flag("--quiet", o.quiet, "no progress lines");
@@ -1067,6 +1075,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
     if (all || o.stage == "tl") {
       const double start = elapsed();
       double tl_lambda = lambda;  // --risk-grid replaces it by the grid search's choice before the final run
+      const bool tl_kl_per_minibatch = o.tl_kl_stop == "minibatch";
       Ppo scratch(task.target.observation_dim(), task.target.action_low(), task.target.action_high(), {}, 0);
       PolicyType initial = scratch.policy();
       dial::nn::load_parameters((out / "il" / "policy.bin").string(), initial);
@@ -1173,6 +1182,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
           cfg.learned_budget = alg::LearnedBudget::absolute;
         }
         if (o.tl_steps) cfg.total_steps = *o.tl_steps;
+        cfg.ppo.kl_stop_per_minibatch = tl_kl_per_minibatch;
         return cfg;
       };
       std::optional<dial::io::Json> grid_json;  // --risk-grid: the candidates and the choice, for metrics.json
@@ -1234,6 +1244,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       } else {  // merl: the learned reward is added to the target reward; no cost term
         auto cfg = alg::baselines::merl_tl_config(preset);
         if (o.tl_steps) cfg.total_steps = *o.tl_steps;
+        cfg.ppo.kl_stop_per_minibatch = tl_kl_per_minibatch;
         alg::baselines::MerlTL<Target> tl(target, std::move(reward_models), *rows_normalization, cfg);
         tl.init(root.split(6)(), &initial, &*observations);
         run_tl(tl);
@@ -1249,6 +1260,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       }
       if (expert_reference) metrics["expert_reference"] = *expert_reference;
       if (o.tl_cost == "environment") metrics["cost_source"] = dial::io::Json("environment");
+      metrics["kl_stop"] = dial::io::Json(tl_kl_per_minibatch ? "minibatch" : "epoch");
       if (grid_json) metrics["risk_grid"] = std::move(*grid_json);
       dial::io::write_json((out / "tl" / "metrics.json").string(), metrics);
       write_visitation(out / "tl" / "visitation", eval.visitation);
