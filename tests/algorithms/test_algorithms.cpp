@@ -1852,6 +1852,27 @@ TEST_CASE("TaseExpert: learner() before init and rollout_demonstrations' argumen
   }
 }
 
+TEST_CASE("SafeTL: cost_source environment refuses an environment without a cost", "[algorithms]") {
+  dial::envs::BasicNavParams p;
+  p.max_episode_steps = 5;
+  const NoCostNav no_cost(p);
+  LookupConstraint flat;
+  flat.known = Matrix::Zero(0, 2);
+  alg::RowNormalization identity;
+  identity.identity(2);
+  alg::SafeTLConfig cfg;
+  shrink(cfg);
+  cfg.constraint_input = alg::ConstraintInput::next_state;
+  cfg.learned_budget = alg::LearnedBudget::absolute;
+  // The learned path never reads the environment's cost: a cost-free environment is fine there.
+  CHECK_NOTHROW(alg::SafeTL<NoCostNav, LookupConstraint>(no_cost, flat, identity, cfg));
+  cfg.cost_source = alg::CostSource::environment;
+  CHECK_THROWS_AS((alg::SafeTL<NoCostNav, LookupConstraint>(no_cost, flat, identity, cfg)), dial::InvalidArgument);
+  CHECK_THROWS_WITH((alg::SafeTL<NoCostNav, LookupConstraint>(no_cost, flat, identity, cfg)),
+                    Catch::Contains("cost_source environment") && Catch::Contains("at least one cost") &&
+                        Catch::Contains("got 0 constraints"));
+}
+
 TEST_CASE("drivers refuse trajectories_per_epoch x T that overflows or needs more than 1 TiB of rollouts",
           "[algorithms]") {
   // N * T was an unchecked signed product (2^60 * 40 overflows: undefined behaviour, then a negative or tiny
