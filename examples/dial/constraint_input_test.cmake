@@ -10,6 +10,16 @@ set(tiny --seed 1 --eval-episodes 1 --quiet --out "${WORK}")
 
 include("${CMAKE_CURRENT_LIST_DIR}/../run_capture.cmake")
 
+# Fails unless the string field `key` of the JSON text `json` (a tl/metrics.json, named `what`) is `expected`.
+function(expect_json_string json what key expected)
+  string(JSON value ERROR_VARIABLE err GET "${json}" ${key})
+  if(err)
+    message(FATAL_ERROR "${what} has no ${key}: ${err}")
+  elseif(NOT value STREQUAL expected)
+    message(FATAL_ERROR "${what}'s ${key} is '${value}', not '${expected}'")
+  endif()
+endfunction()
+
 dial_expect_success(output "the run with --constraint-input state --constraint-columns 0 failed"
                     "${PROGRAM}" --stage all --expert-steps 2000 --il-steps 2000 --tl-steps 2000
                     --expert-demos 12 --constraint-input state --constraint-columns 0 --risk-level 0.3 ${tiny})
@@ -31,7 +41,8 @@ endforeach()
 dial_expect_success(output "tl without --constraint-input did not take the il stage's input"
                     "${PROGRAM}" --stage tl --tl-steps 2000 ${tiny})
 file(SHA256 "${WORK}/tl/policy.bin" tl_default)
-file(READ "${WORK}/tl/metrics.json" tl_default_metrics)
+file(READ "${WORK}/tl/metrics.json" tl_metrics)
+expect_json_string("${tl_metrics}" "the default tl/metrics.json" kl_stop epoch)
 
 # The held-out check (12 demonstrations written, 10 learned from) reports the saturated fractions; tl/metrics.json
 # holds the budget's expert reference, with q and c_q under expert_quantile, and the tl stage warns exactly when
@@ -53,7 +64,6 @@ foreach(key training_saturated held_out_saturated)
     message(FATAL_ERROR "il/metrics.json: held_out_check.${key} is '${value}' (${err}), expected a fraction")
   endif()
 endforeach()
-file(READ "${WORK}/tl/metrics.json" tl_metrics)
 string(JSON mean ERROR_VARIABLE err GET "${tl_metrics}" expert_reference mean)
 string(JSON has_quantile ERROR_VARIABLE quantile_err GET "${tl_metrics}" expert_reference quantile)
 if(err OR NOT quantile_err)
@@ -115,10 +125,7 @@ if(NOT tl_absolute OR tl_environment STREQUAL tl_default OR tl_environment STREQ
   message(FATAL_ERROR "tl with --tl-cost environment wrote the policy of a learned-cost run")
 endif()
 file(READ "${WORK}/tl/metrics.json" tl_metrics)
-string(JSON source ERROR_VARIABLE err GET "${tl_metrics}" cost_source)
-if(err OR NOT source STREQUAL "environment")
-  message(FATAL_ERROR "tl/metrics.json's cost_source is '${source}' (${err}), not 'environment'")
-endif()
+expect_json_string("${tl_metrics}" "tl/metrics.json" cost_source environment)
 foreach(key constraint_activity expert_reference)
   string(JSON ignored ERROR_VARIABLE err GET "${tl_metrics}" ${key})
   if(NOT err)
@@ -126,11 +133,7 @@ foreach(key constraint_activity expert_reference)
   endif()
 endforeach()
 # --tl-kl-stop minibatch reaches safe TL's PPO: another policy than the default's (the KL checked after each
-# pass), and tl/metrics.json names the check each run used.
-string(JSON kl_stop ERROR_VARIABLE err GET "${tl_default_metrics}" kl_stop)
-if(err OR NOT kl_stop STREQUAL "epoch")
-  message(FATAL_ERROR "the default tl/metrics.json's kl_stop is '${kl_stop}' (${err}), not 'epoch'")
-endif()
+# pass, named "epoch" in the default's tl/metrics.json above), and tl/metrics.json names it.
 dial_expect_success(output "tl with --tl-kl-stop minibatch failed" "${PROGRAM}" --stage tl --tl-steps 2000
                     --tl-kl-stop minibatch ${tiny})
 file(SHA256 "${WORK}/tl/policy.bin" tl_minibatch)
@@ -138,10 +141,7 @@ if(tl_minibatch STREQUAL tl_default)
   message(FATAL_ERROR "tl with --tl-kl-stop minibatch wrote the default's policy: the flag did not reach PPO")
 endif()
 file(READ "${WORK}/tl/metrics.json" tl_metrics)
-string(JSON kl_stop ERROR_VARIABLE err GET "${tl_metrics}" kl_stop)
-if(err OR NOT kl_stop STREQUAL "minibatch")
-  message(FATAL_ERROR "tl/metrics.json's kl_stop is '${kl_stop}' (${err}), not 'minibatch'")
-endif()
+expect_json_string("${tl_metrics}" "tl/metrics.json" kl_stop minibatch)
 
 dial_expect_failure("--constraint-input state_action differs from the il stage's state"
                     "a conflicting --constraint-input"
