@@ -3,8 +3,8 @@
 # alone has 1 input, not 2 (state) or 3 (state_action), so a tl stage that ignored either line would fail on the
 # width), a conflicting flag and a malformed file fail with a message naming the value, and so do malformed
 # columns. il/metrics.json's held_out_check records the split and the lambda of --risk-level; --expert-quantile,
-# --learned-budget absolute, --tl-statistic, --tl-cost environment and --tl-kl-stop reach safe TL; MECL's il and
-# tl name their method.
+# --learned-budget absolute, --tl-statistic, --tl-cost environment, --tl-kl-stop and --tl-damping reach safe TL;
+# MECL's il and tl name their method.
 file(REMOVE_RECURSE "${WORK}")
 set(tiny --seed 1 --eval-episodes 1 --quiet --out "${WORK}")
 
@@ -142,6 +142,19 @@ if(tl_minibatch STREQUAL tl_default)
 endif()
 file(READ "${WORK}/tl/metrics.json" tl_metrics)
 expect_json_string("${tl_metrics}" "tl/metrics.json" kl_stop minibatch)
+# --tl-damping reaches safe TL's safety weight: kappa_d = 0 trains another policy than the paper's 10, and
+# tl/metrics.json records it.
+dial_expect_success(output "tl with --tl-damping 0 failed" "${PROGRAM}" --stage tl --tl-steps 2000 --tl-damping 0
+                    ${tiny})
+file(SHA256 "${WORK}/tl/policy.bin" tl_undamped)
+if(tl_undamped STREQUAL tl_default)
+  message(FATAL_ERROR "tl with --tl-damping 0 wrote the default's policy: the flag did not reach the safety weight")
+endif()
+file(READ "${WORK}/tl/metrics.json" tl_metrics)
+string(JSON damping ERROR_VARIABLE err GET "${tl_metrics}" damping)
+if(err OR NOT damping EQUAL 0)
+  message(FATAL_ERROR "tl/metrics.json's damping is '${damping}' (${err}), not 0")
+endif()
 
 dial_expect_failure("--constraint-input state_action differs from the il stage's state"
                     "a conflicting --constraint-input"

@@ -56,8 +56,10 @@ reject(--expert-quantile 0.3
 reject(--expert-demos 9 "--expert-demos \\(9\\) must be at least --demos \\(10\\) when the expert stage writes them")
 reject(--tl-cost true "--tl-cost: true not in {learned,environment}")
 reject(--tl-kl-stop step "--tl-kl-stop: step not in {epoch,minibatch}")
-if(NOT rejected EQUAL 30)
-  message(FATAL_ERROR "${rejected} flag cases ran, not 30")
+reject(--tl-damping -1 "--tl-damping must be non-negative and finite, got -1")
+reject(--tl-damping nan "--tl-damping must be non-negative and finite, got nan")
+if(NOT rejected EQUAL 32)
+  message(FATAL_ERROR "${rejected} flag cases ran, not 32")
 endif()
 
 # An explicitly empty value once silently meant the default (dial_expect_empty_value passes the empty argument,
@@ -136,6 +138,12 @@ foreach(case "--method;mecl|--tl-cost environment applies to --method dial only,
     message(FATAL_ERROR "--tl-cost environment with ${extra} was rejected only after the expert stage had started")
   endif()
 endforeach()
+# MERL's transfer has no safety weight to damp.
+dial_expect_failure("--tl-damping applies to --method dial or mecl .*, got --method merl" "--tl-damping with MERL"
+                    "${PROGRAM}" ${run} --method merl --tl-damping 1)
+if(EXISTS "${WORK}/expert")
+  message(FATAL_ERROR "--tl-damping with --method merl was rejected only after the expert stage had started")
+endif()
 # --stage tl alone would ignore --risk-level (--stage all uses it in il): refused before the stage reads its folder.
 dial_expect_failure("--risk-level does not apply to --stage tl" "--tl-cost environment with --risk-level"
                     "${PROGRAM}" --stage tl --seed 1 --quiet --out "${WORK}/no-such-run" --tl-cost environment

@@ -116,6 +116,8 @@ struct Options {
   /// tl (every method): where PPO's KL early stop is checked (PpoLagrangianConfig::kl_stop_per_minibatch):
   /// epoch (after each pass, the default) or minibatch (before each step)
   std::string tl_kl_stop = "epoch";
+  /// tl (dial, mecl): kappa_d of safe TL's safety weight (SafetyWeightConfig::damping); unset: the paper's 10
+  std::optional<double> tl_damping;
   /// tl (dial): candidate lambdas of the grid search (parse_risk_grid); empty: no search, the preset's lambda or
   /// --risk-level.
   std::string risk_grid;
@@ -839,6 +841,9 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
                  "minibatch (before each step, so no update goes more than one step past the target)")
       ->check(CLI::IsMember({"epoch", "minibatch"}))
       ->capture_default_str();
+  app.add_option("--tl-damping", o.tl_damping,
+                 "tl (dial, mecl): kappa_d, the damping of safe TL's safety weight, kappa~ = kappa + kappa_d (J - "
+                 "epsilon) (default: the paper's 10)");
   app.add_option("--tuning-seed", o.tuning_seed, "tl: seed of the --risk-grid candidate runs (default: --seed + 1000)")
       ->check(whole_number<std::uint64_t>());
   app.add_flag("--quiet", o.quiet, "no progress lines");
@@ -876,6 +881,11 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
     // Every flag is checked here, before any stage runs, so that a bad il flag does not cost an expert stage.
     if (o.constraint_lr) dial::require_positive("--constraint-lr", *o.constraint_lr);
     if (o.constraint_kl_bound) dial::require_positive("--constraint-kl-bound", *o.constraint_kl_bound);
+    if (o.tl_damping) {
+      dial::require_non_negative("--tl-damping", *o.tl_damping);
+      dial::require(o.method != "merl", "--tl-damping applies to --method dial or mecl (MERL's transfer has no "
+                    "safety weight), got --method merl");
+    }
     if (o.constraint_prior_weight) {
       dial::require_non_negative("--constraint-prior-weight", *o.constraint_prior_weight);
       dial::require(o.method == "dial", "--constraint-prior-weight applies to --method dial only, got --method ",
@@ -1183,6 +1193,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
         }
         if (o.tl_steps) cfg.total_steps = *o.tl_steps;
         cfg.ppo.kl_stop_per_minibatch = tl_kl_per_minibatch;
+        if (o.tl_damping) cfg.ppo.safety.damping = *o.tl_damping;
         return cfg;
       };
       std::optional<dial::io::Json> grid_json;  // --risk-grid: the candidates and the choice, for metrics.json
@@ -1261,6 +1272,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       if (expert_reference) metrics["expert_reference"] = *expert_reference;
       if (o.tl_cost == "environment") metrics["cost_source"] = dial::io::Json("environment");
       metrics["kl_stop"] = dial::io::Json(tl_kl_per_minibatch ? "minibatch" : "epoch");
+      if (o.tl_damping) metrics["damping"] = dial::io::Json(*o.tl_damping);
       if (grid_json) metrics["risk_grid"] = std::move(*grid_json);
       dial::io::write_json((out / "tl" / "metrics.json").string(), metrics);
       write_visitation(out / "tl" / "visitation", eval.visitation);
