@@ -1643,6 +1643,15 @@ TEST_CASE("SafeIL, SafeTL and the TASE expert: an epoch after the first allocate
   (void)tl_quantile.set_demonstrations(demos);
   tl_quantile.init(4, &il_options.policy());
   CHECK(allocations_after_the_first_epoch(tl_quantile) == 0);
+  // The true-cost reference run (--tl-cost environment) and PPO's KL check per minibatch (--tl-kl-stop).
+  auto tl_true = tl_config;
+  tl_true.cost_source = alg::CostSource::environment;
+  tl_true.learned_budget = alg::LearnedBudget::absolute;
+  tl_true.ppo.kl_stop_per_minibatch = true;
+  alg::SafeTL<dial::envs::BasicNav, dial::constraint::BetaConstraint> tl_environment(
+      env, il.constraint(), il.constraint_normalization(), tl_true);
+  tl_environment.init(4, &il.policy());
+  CHECK(allocations_after_the_first_epoch(tl_environment) == 0);
 
   alg::ExpertConfig expert_config;
   shrink(expert_config);
