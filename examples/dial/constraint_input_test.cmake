@@ -3,8 +3,8 @@
 # alone has 1 input, not 2 (state) or 3 (state_action), so a tl stage that ignored either line would fail on the
 # width), a conflicting flag and a malformed file fail with a message naming the value, and so do malformed
 # columns. il/metrics.json's held_out_check records the split and the lambda of --risk-level; --expert-quantile,
-# --learned-budget absolute, --tl-statistic, --tl-cost environment, --tl-kl-stop and --tl-damping reach safe TL;
-# MECL's il and tl name their method.
+# --learned-budget absolute, --tl-statistic, --tl-cost environment, --tl-kl-stop, --tl-damping and --tl-cost-term
+# reach safe TL; MECL's il and tl name their method.
 file(REMOVE_RECURSE "${WORK}")
 set(tiny --seed 1 --eval-episodes 1 --quiet --out "${WORK}")
 
@@ -43,6 +43,7 @@ dial_expect_success(output "tl without --constraint-input did not take the il st
 file(SHA256 "${WORK}/tl/policy.bin" tl_default)
 file(READ "${WORK}/tl/metrics.json" tl_metrics)
 expect_json_string("${tl_metrics}" "the default tl/metrics.json" kl_stop epoch)
+expect_json_string("${tl_metrics}" "the default tl/metrics.json" cost_term unclipped)
 
 # The held-out check (12 demonstrations written, 10 learned from) reports the saturated fractions; tl/metrics.json
 # holds the budget's expert reference, with q and c_q under expert_quantile, and the tl stage warns exactly when
@@ -155,6 +156,15 @@ string(JSON damping ERROR_VARIABLE err GET "${tl_metrics}" damping)
 if(err OR NOT damping EQUAL 0)
   message(FATAL_ERROR "tl/metrics.json's damping is '${damping}' (${err}), not 0")
 endif()
+# --tl-cost-term clipped reaches safe TL's PPO surrogate: another policy than the default's unclipped cost term.
+dial_expect_success(output "tl with --tl-cost-term clipped failed" "${PROGRAM}" --stage tl --tl-steps 2000
+                    --tl-cost-term clipped ${tiny})
+file(SHA256 "${WORK}/tl/policy.bin" tl_clipped)
+if(tl_clipped STREQUAL tl_default)
+  message(FATAL_ERROR "tl with --tl-cost-term clipped wrote the default's policy: the flag did not reach PPO")
+endif()
+file(READ "${WORK}/tl/metrics.json" tl_metrics)
+expect_json_string("${tl_metrics}" "tl/metrics.json" cost_term clipped)
 
 dial_expect_failure("--constraint-input state_action differs from the il stage's state"
                     "a conflicting --constraint-input"

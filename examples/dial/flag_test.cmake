@@ -58,8 +58,9 @@ reject(--tl-cost true "--tl-cost: true not in {learned,environment}")
 reject(--tl-kl-stop step "--tl-kl-stop: step not in {epoch,minibatch}")
 reject(--tl-damping -1 "--tl-damping must be non-negative and finite, got -1")
 reject(--tl-damping nan "--tl-damping must be non-negative and finite, got nan")
-if(NOT rejected EQUAL 32)
-  message(FATAL_ERROR "${rejected} flag cases ran, not 32")
+reject(--tl-cost-term both "--tl-cost-term: both not in {unclipped,clipped}")
+if(NOT rejected EQUAL 33)
+  message(FATAL_ERROR "${rejected} flag cases ran, not 33")
 endif()
 
 # An explicitly empty value once silently meant the default (dial_expect_empty_value passes the empty argument,
@@ -143,6 +144,12 @@ dial_expect_failure("--tl-damping applies to --method dial or mecl .*, got --met
                     "${PROGRAM}" ${run} --method merl --tl-damping 1)
 if(EXISTS "${WORK}/expert")
   message(FATAL_ERROR "--tl-damping with --method merl was rejected only after the expert stage had started")
+endif()
+# Nor a cost term to clip.
+dial_expect_failure("--tl-cost-term clipped applies to --method dial or mecl .*, got --method merl"
+                    "--tl-cost-term clipped with MERL" "${PROGRAM}" ${run} --method merl --tl-cost-term clipped)
+if(EXISTS "${WORK}/expert")
+  message(FATAL_ERROR "--tl-cost-term clipped with --method merl was rejected only after the expert stage had started")
 endif()
 # --stage tl alone would ignore --risk-level (--stage all uses it in il): refused before the stage reads its folder.
 dial_expect_failure("--risk-level does not apply to --stage tl" "--tl-cost environment with --risk-level"

@@ -220,6 +220,70 @@ TEST_CASE("ppo surrogate: derivative w.r.t. log pi matches central differences, 
   CHECK(out(0) == Approx(-1.0 * 1.5 * 0.4 / 2.0));
 }
 
+TEST_CASE("ppo surrogate with the cost term clipped: one clipped advantage, derivative by central differences",
+          "[rl]") {
+  Generator gen(14);
+  const Index n = 40;
+  Vector logp_old(n), logp(n), ar(n), ac(n);
+  for (Index i = 0; i < n; ++i) {
+    logp_old(i) = gen.normal();
+    logp(i) = logp_old(i) + 0.5 * gen.normal();
+    ar(i) = gen.normal();
+    ac(i) = 3.0 * gen.normal();  // cost advantages are centred, not scaled: larger than the reward's
+  }
+  const double clip = 0.2, kappa = 1.7;
+  auto surrogate = [&](const Vector& lp, Vector& coef, Index& clipped) {
+    const Vector ratio = (lp - logp_old).array().exp().matrix();
+    return dial::rl::ppo_lagrangian_surrogate<double>(ratio, ar, ac, kappa, clip, coef, clipped, true);
+  };
+  Vector coef(n), scratch(n);
+  Index clipped = 0, dummy = 0;
+  const double total = surrogate(logp, coef, clipped);
+  CHECK(clipped > 0);
+  CHECK(clipped < n);
+  Index rows_checked = 0;
+  for (Index i = 0; i < n; ++i) {
+    const double r = std::exp(logp(i) - logp_old(i));
+    if (std::abs(r - (1 + clip)) < 1e-4 || std::abs(r - (1 - clip)) < 1e-4) continue;
+    Vector plus = logp, minus = logp;
+    plus(i) += 1e-6;
+    minus(i) -= 1e-6;
+    const double fd = (surrogate(plus, scratch, dummy) - surrogate(minus, scratch, dummy)) / 2e-6;
+    CHECK(coef(i) == Approx(fd).margin(1e-7));
+    ++rows_checked;
+  }
+  CHECK(rows_checked > n / 2);
+  double expected = 0.0;
+  Index expected_clipped = 0;
+  for (Index i = 0; i < n; ++i) {
+    const double r = std::exp(logp(i) - logp_old(i));
+    const double a = (ar(i) - kappa * ac(i)) / (1 + kappa);
+    expected += std::min(r * a, std::clamp(r, 1 - clip, 1 + clip) * a);
+    if (std::clamp(r, 1 - clip, 1 + clip) * a < r * a) ++expected_clipped;
+  }
+  CHECK(total == Approx(expected).epsilon(1e-12));
+  CHECK(clipped == expected_clipped);
+  // The row the unclipped form lets through: ratio 1.5, A_r > 0 but a large cost advantage, so the combined
+  // advantage is negative and the min keeps ratio A (the policy is pulled back), while at ratio 0.5 the clip
+  // holds it: a zero derivative, where the unclipped cost term would keep pushing the ratio down.
+  Vector r2 = vec({1.5, 0.5}), a2 = vec({2.0, 2.0}), c2 = vec({4.0, 4.0}), out2(2), unclipped_out(2);
+  Index cl2 = 0, cl_unclipped = 0;
+  dial::rl::ppo_lagrangian_surrogate<double>(r2, a2, c2, 1.0, 0.2, out2, cl2, true);
+  dial::rl::ppo_lagrangian_surrogate<double>(r2, a2, c2, 1.0, 0.2, unclipped_out, cl_unclipped);
+  CHECK(cl2 == 1);
+  CHECK(out2(0) == Approx(1.5 * (2.0 - 4.0) / 2.0));
+  CHECK(out2(1) == 0.0);
+  CHECK(unclipped_out(1) == Approx((0.5 * 2.0 - 0.5 * 4.0) / 2.0));
+  // kappa~ = 0: both forms are the reward's clipped surrogate.
+  Vector both(2), reward_only(2);
+  Index c_both = 0, c_reward = 0;
+  const double s_both = dial::rl::ppo_lagrangian_surrogate<double>(r2, a2, c2, 0.0, 0.2, both, c_both, true);
+  const double s_reward = dial::rl::ppo_lagrangian_surrogate<double>(r2, a2, c2, 0.0, 0.2, reward_only, c_reward);
+  CHECK(s_both == s_reward);
+  CHECK(both == reward_only);
+  CHECK(c_both == c_reward);
+}
+
 TEST_CASE("observation normalizer: running moments equal the batch moments", "[rl]") {
   Generator gen(6);
   dial::Matrix all(300, 2);
@@ -1191,6 +1255,39 @@ TEST_CASE("ppo-lagrangian: the per-minibatch KL stop compares the minibatch's me
   // so it takes its step.
   const auto second = run(1.5 * k);
   CHECK(second.minibatches >= 2);
+}
+
+TEST_CASE("ppo-lagrangian: clip_cost_term holds the ratio that the unclipped cost term drives without bound",
+          "[rl]") {
+  // No KL stop, a large kappa~ and 40 passes over one batch: the paper's unclipped cost term keeps lowering the
+  // probability of the costly rows' actions, while the clipped combined advantage stops each row at the clip.
+  auto run = [](bool clip_cost_term) {
+    dial::rl::PpoLagrangianConfig cfg;
+    cfg.horizon = 4;
+    cfg.epochs = 40;
+    cfg.minibatch_size = 7;  // one minibatch per pass
+    cfg.target_kl = 0.0;
+    cfg.clip_cost_term = clip_cost_term;
+    cfg.policy_optimizer.learning_rate = 0.02;
+    auto ppo = small_ppo(cfg, 4);
+    const RolloutBuffer buffer = three_trajectories();
+    (void)ppo.prepare(buffer, vec({1, -2, 0.5, 3, 0, 1, -1}), vec({0, 1, 0, 0, 1, 1, 0}));
+    dial::rl::PpoUpdateStats stats;
+    ppo.run_epochs(buffer, 50.0, nullptr, stats);
+    REQUIRE(stats.epochs_run == 40);
+    Vector logp(buffer.size());
+    ppo.policy().log_prob(buffer.observations(), buffer.actions(), logp);
+    const Vector ratio = (logp - ppo.old_log_probs()).array().exp().matrix();
+    return std::pair{stats.approx_kl, ratio};
+  };
+  const auto [kl_unclipped, ratio_unclipped] = run(false);
+  const auto [kl_clipped, ratio_clipped] = run(true);
+  CHECK(kl_clipped < 0.2 * kl_unclipped);
+  // The largest move of any row's log-probability: 1.53 unclipped, 0.45 clipped (the clip is at about 0.2; the
+  // rows share the network, so a row can still be carried past it by the others' steps).
+  const auto largest_move = [](const Vector& r) { return r.array().log().abs().maxCoeff(); };
+  CHECK(largest_move(ratio_unclipped) > 1.0);
+  CHECK(largest_move(ratio_clipped) < 0.4 * largest_move(ratio_unclipped));
 }
 
 TEST_CASE("ppo-lagrangian: batches that overflow the reward scale, the Scalar range or hold bad extras are refused",

@@ -44,6 +44,10 @@ struct PpoLagrangianConfig {
   /// Also check each minibatch's mean approximate KL before its step and stop the update there once it
   /// exceeds target_kl (Stable-Baselines3's check); false: only the epoch mean is checked, after the epoch.
   bool kl_stop_per_minibatch = false;
+  /// true: the cost term enters PPO's clip with the reward, as one advantage (A_r - kappa~ A_c) / (1 + kappa~)
+  /// (OmniSafe's PPO-Lag); false (default, DESIGN 4.4 and the paper's PPO-Lagrangian of Ray et al. 2019): only
+  /// the reward surrogate is clipped. See ppo_lagrangian_surrogate.
+  bool clip_cost_term = false;
   bool normalize_reward_advantages = true;  ///< (A - mean) / (std + 1e-8) over the whole batch
   /// false: a reward-free task (SafeIL's TASE, whose only objective enters through `extra`). The reward
   /// advantages and returns are then exactly zero (no GAE, no normalisation, so the policy is not driven by
@@ -104,14 +108,18 @@ struct PpoUpdateStats {
 /// d/d(log pi_i) of the per-row PPO-Lagrangian surrogate (DESIGN 4.4), with ratio_i = exp(log pi_i - log pi_old_i):
 ///   L_i = [ min(ratio_i A_r,i, clip(ratio_i, 1 - eps, 1 + eps) A_r,i) - kappa~ ratio_i A_c,i ] / (1 + kappa~).
 /// The reward part's derivative is ratio_i A_r,i where the min picks the unclipped term and 0 where it picks the
-/// clipped constant; the cost part is never clipped. Writes the derivative into `coef`, returns sum_i L_i and
+/// clipped constant; the cost part is never clipped (Ray et al. 2019, the paper's PPO-Lagrangian).
+/// With `clip_cost_term` the cost term is clipped too, as one advantage (OmniSafe's PPO-Lag):
+///   L_i = min(ratio_i A_i, clip(ratio_i, 1 - eps, 1 + eps) A_i),  A_i = (A_r,i - kappa~ A_c,i) / (1 + kappa~),
+/// with derivative ratio_i A_i or 0 in the same way. Writes the derivative into `coef`, returns sum_i L_i and
 /// adds the number of clipped rows to `clipped`. DimensionError unless the four vectors have one size;
 /// InvalidArgument unless 0 < clip < 1 and damped_kappa is finite and >= 0.
 template <class Scalar>
 double ppo_lagrangian_surrogate(const Eigen::Ref<const VectorOf<Scalar>>& ratio,
                                 const Eigen::Ref<const VectorOf<Scalar>>& reward_advantage,
                                 const Eigen::Ref<const VectorOf<Scalar>>& cost_advantage, double damped_kappa,
-                                double clip, Eigen::Ref<VectorOf<Scalar>> coef, Index& clipped) {
+                                double clip, Eigen::Ref<VectorOf<Scalar>> coef, Index& clipped,
+                                bool clip_cost_term = false) {
   require_dimension("ppo_lagrangian_surrogate reward_advantage", reward_advantage.size(), ratio.size());
   require_dimension("ppo_lagrangian_surrogate cost_advantage", cost_advantage.size(), ratio.size());
   require_dimension("ppo_lagrangian_surrogate coef", coef.size(), ratio.size());
@@ -119,6 +127,20 @@ double ppo_lagrangian_surrogate(const Eigen::Ref<const VectorOf<Scalar>>& ratio,
   require_non_negative("ppo_lagrangian_surrogate damped_kappa", damped_kappa);
   const double scale = 1.0 / (1.0 + damped_kappa);
   double total = 0.0;
+  if (clip_cost_term) {
+    for (Index i = 0; i < ratio.size(); ++i) {
+      const double r = static_cast<double>(ratio(i));
+      const double a = (static_cast<double>(reward_advantage(i)) -
+                        damped_kappa * static_cast<double>(cost_advantage(i))) * scale;
+      const double unclipped = r * a;
+      const double clipped_term = std::clamp(r, 1.0 - clip, 1.0 + clip) * a;
+      const bool use_clipped = clipped_term < unclipped;
+      if (use_clipped) ++clipped;
+      total += use_clipped ? clipped_term : unclipped;
+      coef(i) = static_cast<Scalar>(use_clipped ? 0.0 : unclipped);
+    }
+    return total;
+  }
   for (Index i = 0; i < ratio.size(); ++i) {
     const double r = static_cast<double>(ratio(i));
     const double ar = static_cast<double>(reward_advantage(i));
@@ -480,9 +502,9 @@ class PpoLagrangian {
           switch (tasks[static_cast<std::size_t>(task)]) {
             case StepTask::policy: {  // ascend the surrogate, i.e. descend its negative
               if (!check_minibatch_kl) evaluate_policy();
-              mb_objective = ppo_lagrangian_surrogate<Scalar>(mb_ratio_.head(rows), mb_adv_r_.head(rows),
-                                                              mb_adv_c_.head(rows), damped_kappa, config_.clip,
-                                                              mb_coef_.head(rows), mb_clipped);
+              mb_objective = ppo_lagrangian_surrogate<Scalar>(
+                  mb_ratio_.head(rows), mb_adv_r_.head(rows), mb_adv_c_.head(rows), damped_kappa, config_.clip,
+                  mb_coef_.head(rows), mb_clipped, config_.clip_cost_term);
               const Scalar inv_rows = Scalar(1) / static_cast<Scalar>(rows);
               mb_coef_.head(rows) = -(mb_coef_.head(rows) + mb_extra_.head(rows)) * inv_rows;
               policy_grad_.setZero();
