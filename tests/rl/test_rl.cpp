@@ -175,6 +175,29 @@ TEST_CASE("lagrange: an update that would overflow raises NumericalError and cha
   CHECK(low.kappa() == 0.0);
 }
 
+namespace {
+/// Checks `coef`, the surrogate's derivative w.r.t. log pi at `logp`, against central differences of
+/// `surrogate(logp', coef', clipped')` row by row, skipping the rows within 1e-4 of a clip boundary (the
+/// derivative jumps there). Returns the number of rows checked.
+template <class Surrogate>
+Index check_surrogate_derivative(const Surrogate& surrogate, const Vector& logp, const Vector& logp_old,
+                                 const Vector& coef, double clip) {
+  Vector scratch(logp.size());
+  Index dummy = 0, checked = 0;
+  for (Index i = 0; i < logp.size(); ++i) {
+    const double r = std::exp(logp(i) - logp_old(i));
+    if (std::abs(r - (1 + clip)) < 1e-4 || std::abs(r - (1 - clip)) < 1e-4) continue;
+    Vector plus = logp, minus = logp;
+    plus(i) += 1e-6;
+    minus(i) -= 1e-6;
+    const double fd = (surrogate(plus, scratch, dummy) - surrogate(minus, scratch, dummy)) / 2e-6;
+    CHECK(coef(i) == Approx(fd).margin(1e-7));
+    ++checked;
+  }
+  return checked;
+}
+}  // namespace
+
 TEST_CASE("ppo surrogate: derivative w.r.t. log pi matches central differences, clipping and kappa~", "[rl]") {
   Generator gen(4);
   const Index n = 40;
@@ -190,21 +213,12 @@ TEST_CASE("ppo surrogate: derivative w.r.t. log pi matches central differences, 
     const Vector ratio = (lp - logp_old).array().exp().matrix();
     return dial::rl::ppo_lagrangian_surrogate<double>(ratio, ar, ac, kappa, clip, coef, clipped);
   };
-  Vector coef(n), scratch(n);
-  Index clipped = 0, dummy = 0;
+  Vector coef(n);
+  Index clipped = 0;
   const double total = surrogate(logp, coef, clipped);
   CHECK(clipped > 0);
   CHECK(clipped < n);
-  for (Index i = 0; i < n; ++i) {
-    const double r = std::exp(logp(i) - logp_old(i));
-    // Skip rows within 1e-4 of a clip boundary (the derivative jumps there).
-    if (std::abs(r - (1 + clip)) < 1e-4 || std::abs(r - (1 - clip)) < 1e-4) continue;
-    Vector plus = logp, minus = logp;
-    plus(i) += 1e-6;
-    minus(i) -= 1e-6;
-    const double fd = (surrogate(plus, scratch, dummy) - surrogate(minus, scratch, dummy)) / 2e-6;
-    CHECK(coef(i) == Approx(fd).margin(1e-7));
-  }
+  CHECK(check_surrogate_derivative(surrogate, logp, logp_old, coef, clip) > n / 2);
   // The closed form of the total, written independently.
   double expected = 0.0;
   for (Index i = 0; i < n; ++i) {
@@ -236,23 +250,12 @@ TEST_CASE("ppo surrogate with the cost term clipped: one clipped advantage, deri
     const Vector ratio = (lp - logp_old).array().exp().matrix();
     return dial::rl::ppo_lagrangian_surrogate<double>(ratio, ar, ac, kappa, clip, coef, clipped, true);
   };
-  Vector coef(n), scratch(n);
-  Index clipped = 0, dummy = 0;
+  Vector coef(n);
+  Index clipped = 0;
   const double total = surrogate(logp, coef, clipped);
   CHECK(clipped > 0);
   CHECK(clipped < n);
-  Index rows_checked = 0;
-  for (Index i = 0; i < n; ++i) {
-    const double r = std::exp(logp(i) - logp_old(i));
-    if (std::abs(r - (1 + clip)) < 1e-4 || std::abs(r - (1 - clip)) < 1e-4) continue;
-    Vector plus = logp, minus = logp;
-    plus(i) += 1e-6;
-    minus(i) -= 1e-6;
-    const double fd = (surrogate(plus, scratch, dummy) - surrogate(minus, scratch, dummy)) / 2e-6;
-    CHECK(coef(i) == Approx(fd).margin(1e-7));
-    ++rows_checked;
-  }
-  CHECK(rows_checked > n / 2);
+  CHECK(check_surrogate_derivative(surrogate, logp, logp_old, coef, clip) > n / 2);
   double expected = 0.0;
   Index expected_clipped = 0;
   for (Index i = 0; i < n; ++i) {
