@@ -89,13 +89,15 @@ struct PpoLagrangianConfig {
 
 /// What one update() did (means over the minibatches of the epochs that ran).
 struct PpoUpdateStats {
-  double policy_objective = 0.0;  ///< mean of the surrogate (A_r-part clipped - kappa~ ratio A_c) / (1 + kappa~)
+  /// mean of the surrogate (A_r-part clipped - kappa~ ratio A_c) / (1 + kappa~), or with clip_cost_term the
+  /// clipped surrogate of the one advantage (ppo_lagrangian_surrogate)
+  double policy_objective = 0.0;
   double reward_value_loss = 0.0;
   double cost_value_loss = 0.0;
   /// mean of (ratio - 1) - log ratio (Schulman's k3 estimator) over the last epoch; with kl_stop_per_minibatch,
   /// that of the minibatch that stopped the update
   double approx_kl = 0.0;
-  double clip_fraction = 0.0;  ///< share of rows whose reward term was clipped
+  double clip_fraction = 0.0;  ///< share of rows whose reward term (with clip_cost_term: whose advantage) was clipped
   double entropy = 0.0;
   double expected_cost = 0.0;  ///< normalised discounted cost of the batch (fed to the safety weight)
   double kappa = 0.0;
