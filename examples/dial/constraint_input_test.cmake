@@ -20,6 +20,19 @@ function(expect_json_string json what key expected)
   endif()
 endfunction()
 
+# Runs `--stage tl --tl-steps 2000 <ARGN>` and fails unless it trains another policy than the default run's
+# (tl_default below): the flag reached `what`. Leaves that run's tl/metrics.json text in `metrics_var`.
+function(expect_tl_flag_changes_policy metrics_var what)
+  string(JOIN " " flags ${ARGN})
+  dial_expect_success(output "tl with ${flags} failed" "${PROGRAM}" --stage tl --tl-steps 2000 ${ARGN} ${tiny})
+  file(SHA256 "${WORK}/tl/policy.bin" policy)
+  if(policy STREQUAL tl_default)
+    message(FATAL_ERROR "tl with ${flags} wrote the default's policy: the flag did not reach ${what}")
+  endif()
+  file(READ "${WORK}/tl/metrics.json" metrics)
+  set(${metrics_var} "${metrics}" PARENT_SCOPE)
+endfunction()
+
 dial_expect_success(output "the run with --constraint-input state --constraint-columns 0 failed"
                     "${PROGRAM}" --stage all --expert-steps 2000 --il-steps 2000 --tl-steps 2000
                     --expert-demos 12 --constraint-input state --constraint-columns 0 --risk-level 0.3 ${tiny})
@@ -135,35 +148,17 @@ foreach(key constraint_activity expert_reference)
 endforeach()
 # --tl-kl-stop minibatch reaches safe TL's PPO: another policy than the default's (the KL checked after each
 # pass, named "epoch" in the default's tl/metrics.json above), and tl/metrics.json names it.
-dial_expect_success(output "tl with --tl-kl-stop minibatch failed" "${PROGRAM}" --stage tl --tl-steps 2000
-                    --tl-kl-stop minibatch ${tiny})
-file(SHA256 "${WORK}/tl/policy.bin" tl_minibatch)
-if(tl_minibatch STREQUAL tl_default)
-  message(FATAL_ERROR "tl with --tl-kl-stop minibatch wrote the default's policy: the flag did not reach PPO")
-endif()
-file(READ "${WORK}/tl/metrics.json" tl_metrics)
+expect_tl_flag_changes_policy(tl_metrics PPO --tl-kl-stop minibatch)
 expect_json_string("${tl_metrics}" "tl/metrics.json" kl_stop minibatch)
 # --tl-damping reaches safe TL's safety weight: kappa_d = 0 trains another policy than the paper's 10, and
 # tl/metrics.json records it.
-dial_expect_success(output "tl with --tl-damping 0 failed" "${PROGRAM}" --stage tl --tl-steps 2000 --tl-damping 0
-                    ${tiny})
-file(SHA256 "${WORK}/tl/policy.bin" tl_undamped)
-if(tl_undamped STREQUAL tl_default)
-  message(FATAL_ERROR "tl with --tl-damping 0 wrote the default's policy: the flag did not reach the safety weight")
-endif()
-file(READ "${WORK}/tl/metrics.json" tl_metrics)
+expect_tl_flag_changes_policy(tl_metrics "the safety weight" --tl-damping 0)
 string(JSON damping ERROR_VARIABLE err GET "${tl_metrics}" damping)
 if(err OR NOT damping EQUAL 0)
   message(FATAL_ERROR "tl/metrics.json's damping is '${damping}' (${err}), not 0")
 endif()
 # --tl-cost-term clipped reaches safe TL's PPO surrogate: another policy than the default's unclipped cost term.
-dial_expect_success(output "tl with --tl-cost-term clipped failed" "${PROGRAM}" --stage tl --tl-steps 2000
-                    --tl-cost-term clipped ${tiny})
-file(SHA256 "${WORK}/tl/policy.bin" tl_clipped)
-if(tl_clipped STREQUAL tl_default)
-  message(FATAL_ERROR "tl with --tl-cost-term clipped wrote the default's policy: the flag did not reach PPO")
-endif()
-file(READ "${WORK}/tl/metrics.json" tl_metrics)
+expect_tl_flag_changes_policy(tl_metrics "PPO's surrogate" --tl-cost-term clipped)
 expect_json_string("${tl_metrics}" "tl/metrics.json" cost_term clipped)
 
 dial_expect_failure("--constraint-input state_action differs from the il stage's state"
