@@ -38,3 +38,14 @@ function(dial_expect_empty_value pattern dir program flag)
     message(FATAL_ERROR "an empty ${flag} was not rejected (exit ${rc}):\n${output}${errors}")
   endif()
 endfunction()
+
+# dial_expect_json_string(json what key expected): stops the script unless the string field `key` of the JSON text
+# `json` (a metrics.json, named `what` in the error) is `expected`.
+function(dial_expect_json_string json what key expected)
+  string(JSON value ERROR_VARIABLE err GET "${json}" ${key})
+  if(err)
+    message(FATAL_ERROR "${what} has no ${key}: ${err}")
+  elseif(NOT value STREQUAL expected)
+    message(FATAL_ERROR "${what}'s ${key} is '${value}', not '${expected}'")
+  endif()
+endfunction()

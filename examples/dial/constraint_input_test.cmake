@@ -10,16 +10,6 @@ set(tiny --seed 1 --eval-episodes 1 --quiet --out "${WORK}")
 
 include("${CMAKE_CURRENT_LIST_DIR}/../run_capture.cmake")
 
-# Fails unless the string field `key` of the JSON text `json` (a tl/metrics.json, named `what`) is `expected`.
-function(expect_json_string json what key expected)
-  string(JSON value ERROR_VARIABLE err GET "${json}" ${key})
-  if(err)
-    message(FATAL_ERROR "${what} has no ${key}: ${err}")
-  elseif(NOT value STREQUAL expected)
-    message(FATAL_ERROR "${what}'s ${key} is '${value}', not '${expected}'")
-  endif()
-endfunction()
-
 # Runs `--stage tl --tl-steps 2000 <ARGN>` and fails unless it trains another policy than the default run's
 # (tl_default below): the flag reached `what`. Leaves that run's tl/metrics.json text in `metrics_var`.
 function(expect_tl_flag_changes_policy metrics_var what)
@@ -55,8 +45,8 @@ dial_expect_success(output "tl without --constraint-input did not take the il st
                     "${PROGRAM}" --stage tl --tl-steps 2000 ${tiny})
 file(SHA256 "${WORK}/tl/policy.bin" tl_default)
 file(READ "${WORK}/tl/metrics.json" tl_metrics)
-expect_json_string("${tl_metrics}" "the default tl/metrics.json" kl_stop epoch)
-expect_json_string("${tl_metrics}" "the default tl/metrics.json" cost_term unclipped)
+dial_expect_json_string("${tl_metrics}" "the default tl/metrics.json" kl_stop epoch)
+dial_expect_json_string("${tl_metrics}" "the default tl/metrics.json" cost_term unclipped)
 
 # The held-out check (12 demonstrations written, 10 learned from) reports the saturated fractions; tl/metrics.json
 # holds the budget's expert reference, with q and c_q under expert_quantile, and the tl stage warns exactly when
@@ -139,7 +129,7 @@ if(NOT tl_absolute OR tl_environment STREQUAL tl_default OR tl_environment STREQ
   message(FATAL_ERROR "tl with --tl-cost environment wrote the policy of a learned-cost run")
 endif()
 file(READ "${WORK}/tl/metrics.json" tl_metrics)
-expect_json_string("${tl_metrics}" "tl/metrics.json" cost_source environment)
+dial_expect_json_string("${tl_metrics}" "tl/metrics.json" cost_source environment)
 foreach(key constraint_activity expert_reference)
   string(JSON ignored ERROR_VARIABLE err GET "${tl_metrics}" ${key})
   if(NOT err)
@@ -149,7 +139,7 @@ endforeach()
 # --tl-kl-stop minibatch reaches safe TL's PPO: another policy than the default's (the KL checked after each
 # pass, named "epoch" in the default's tl/metrics.json above), and tl/metrics.json names it.
 expect_tl_flag_changes_policy(tl_metrics PPO --tl-kl-stop minibatch)
-expect_json_string("${tl_metrics}" "tl/metrics.json" kl_stop minibatch)
+dial_expect_json_string("${tl_metrics}" "tl/metrics.json" kl_stop minibatch)
 # --tl-damping reaches safe TL's safety weight: kappa_d = 0 trains another policy than the paper's 10, and
 # tl/metrics.json records it.
 expect_tl_flag_changes_policy(tl_metrics "the safety weight" --tl-damping 0)
@@ -159,7 +149,7 @@ if(err OR NOT damping EQUAL 0)
 endif()
 # --tl-cost-term clipped reaches safe TL's PPO surrogate: another policy than the default's unclipped cost term.
 expect_tl_flag_changes_policy(tl_metrics "PPO's surrogate" --tl-cost-term clipped)
-expect_json_string("${tl_metrics}" "tl/metrics.json" cost_term clipped)
+dial_expect_json_string("${tl_metrics}" "tl/metrics.json" cost_term clipped)
 
 dial_expect_failure("--constraint-input state_action differs from the il stage's state"
                     "a conflicting --constraint-input"

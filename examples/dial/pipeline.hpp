@@ -119,8 +119,8 @@ struct Options {
   /// tl (dial, mecl): kappa_d of safe TL's safety weight (SafetyWeightConfig::damping); unset: the paper's 10
   std::optional<double> tl_damping;
   /// tl (dial, mecl): whether PPO clips the cost term (PpoLagrangianConfig::clip_cost_term): unclipped (the
-  /// paper's, the default) or clipped (one clipped advantage, OmniSafe's PPO-Lag)
-  std::string tl_cost_term = "unclipped";
+  /// paper's) or clipped (one clipped advantage, OmniSafe's PPO-Lag); empty: the preset's (Preset::tl_clip_cost_term)
+  std::string tl_cost_term;
   /// tl (dial): candidate lambdas of the grid search (parse_risk_grid); empty: no search, the preset's lambda or
   /// --risk-level.
   std::string risk_grid;
@@ -718,6 +718,9 @@ inline alg::SafetyStatistic statistic_of(const std::string& name) {
                                          : alg::SafetyStatistic::cost_return;
 }
 
+/// --tl-cost-term's name of PpoLagrangianConfig::clip_cost_term.
+inline const char* cost_term_name(bool clipped) { return clipped ? "clipped" : "unclipped"; }
+
 /// The whole program: parses the flags, runs the requested stages, prints the final table.
 template <class Env>
 int run_program(const Task<Env>& task, int argc, char** argv) {
@@ -848,11 +851,11 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
                  "tl (dial, mecl): kappa_d, the damping of safe TL's safety weight, kappa~ = kappa + kappa_d (J - "
                  "epsilon) (default: the paper's 10)");
   app.add_option("--tl-cost-term", o.tl_cost_term,
-                 "tl (dial, mecl): unclipped (the paper's PPO-Lagrangian: only the reward surrogate is clipped) or "
-                 "clipped (the cost term enters PPO's clip with the reward, as one advantage (A_r - kappa~ A_c) / (1 + "
-                 "kappa~), as OmniSafe's PPO-Lag)")
-      ->check(CLI::IsMember({"unclipped", "clipped"}))
-      ->capture_default_str();
+                 std::string("tl (dial, mecl): unclipped (the paper's PPO-Lagrangian: only the reward surrogate is "
+                             "clipped) or clipped (the cost term enters PPO's clip with the reward, as one advantage "
+                             "(A_r - kappa~ A_c) / (1 + kappa~), as OmniSafe's PPO-Lag); default: the preset's, ") +
+                     cost_term_name(preset.tl_clip_cost_term))
+      ->check(CLI::IsMember({"unclipped", "clipped"}));
   app.add_option("--tuning-seed", o.tuning_seed, "tl: seed of the --risk-grid candidate runs (default: --seed + 1000)")
       ->check(whole_number<std::uint64_t>());
   app.add_flag("--quiet", o.quiet, "no progress lines");
@@ -895,7 +898,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       dial::require(o.method != "merl", "--tl-damping applies to --method dial or mecl (MERL's transfer has no "
                     "safety weight), got --method merl");
     }
-    dial::require(o.tl_cost_term == "unclipped" || o.method != "merl",
+    dial::require(o.tl_cost_term != "clipped" || o.method != "merl",
                   "--tl-cost-term clipped applies to --method dial or mecl (MERL's transfer has no cost term), got "
                   "--method merl");
     if (o.constraint_prior_weight) {
@@ -1158,7 +1161,9 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       };
       std::optional<alg::ConstraintActivity> activity;  // DIAL and MECL (docs/algorithms.md)
       std::optional<dial::io::Json> expert_reference;    // DIAL and MECL: the budget's reference, for metrics.json
+      std::optional<bool> clipped_cost_term;             // DIAL and MECL: PPO's cost term, for metrics.json
       auto safe_tl = [&](auto& tl) {  // DIAL and MECL: the learned-cost budget takes the experts as reference
+        clipped_cost_term = tl.config().ppo.clip_cost_term;
         if (tl.config().cost_source == alg::CostSource::environment) {  // --tl-cost environment: no constraint
           std::printf("[tl] cost: the target environment's true cost within d = %g (a reference run, not DIAL)\n",
                       budget);
@@ -1206,7 +1211,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
         if (o.tl_steps) cfg.total_steps = *o.tl_steps;
         cfg.ppo.kl_stop_per_minibatch = tl_kl_per_minibatch;
         if (o.tl_damping) cfg.ppo.safety.damping = *o.tl_damping;
-        cfg.ppo.clip_cost_term = o.tl_cost_term == "clipped";
+        if (!o.tl_cost_term.empty()) cfg.ppo.clip_cost_term = o.tl_cost_term == "clipped";
         return cfg;
       };
       std::optional<dial::io::Json> grid_json;  // --risk-grid: the candidates and the choice, for metrics.json
@@ -1286,7 +1291,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       if (o.tl_cost == "environment") metrics["cost_source"] = dial::io::Json("environment");
       metrics["kl_stop"] = dial::io::Json(tl_kl_per_minibatch ? "minibatch" : "epoch");
       if (o.tl_damping) metrics["damping"] = dial::io::Json(*o.tl_damping);
-      if (o.method != "merl") metrics["cost_term"] = dial::io::Json(o.tl_cost_term);
+      if (clipped_cost_term) metrics["cost_term"] = dial::io::Json(cost_term_name(*clipped_cost_term));
       if (grid_json) metrics["risk_grid"] = std::move(*grid_json);
       dial::io::write_json((out / "tl" / "metrics.json").string(), metrics);
       write_visitation(out / "tl" / "visitation", eval.visitation);

@@ -17,6 +17,12 @@ if(TARGET dial-point-goal AND DIAL_BUILD_TESTS)
   set_tests_properties("point_goal: default demonstrations" PROPERTIES LABELS "mujoco"
                        PASS_REGULAR_EXPRESSION
                        "--demos INT=500 [^\n]*\n *--expert-demos INT=540 [^\n]*\n *--check-every INT=10 ")
+  # Safe TL clips the cost term by default on PointGoal, and --tl-cost-term unclipped overrides it (tiny budgets,
+  # about 30 s).
+  add_test(NAME "point_goal: safe TL clips the cost term by default"
+           COMMAND ${CMAKE_COMMAND} -DPROGRAM=$<TARGET_FILE:dial-point-goal>
+                   -DWORK=${CMAKE_CURRENT_BINARY_DIR}/cost-term-test -P ${CMAKE_CURRENT_SOURCE_DIR}/cost_term_test.cmake)
+  set_tests_properties("point_goal: safe TL clips the cost term by default" PROPERTIES LABELS "mujoco" TIMEOUT 300)
 endif()
 if(TARGET dial-point-goal-render AND DIAL_BUILD_TESTS)
   # --steps beyond the episode (PointGoal truncates at 500 steps): the steps actually taken are reported, and that

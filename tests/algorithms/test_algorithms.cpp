@@ -1704,6 +1704,12 @@ TEST_CASE("presets carry the paper's tables", "[algorithms]") {
   CHECK(alg::safe_tl_config(alg::mountain_car_preset).safety_statistic == SafetyStatistic::normalized_discounted);
   CHECK(alg::safe_il_config(alg::cart_pole_preset).safety_statistic == SafetyStatistic::normalized_discounted);
   CHECK(alg::expert_config(alg::mountain_car_preset).safety_statistic == SafetyStatistic::cost_return);
+  // Safe TL's PPO clips the cost term on PointGoal only (Preset::tl_clip_cost_term; docs/results.md).
+  CHECK(alg::safe_tl_config(alg::point_goal_preset).ppo.clip_cost_term);
+  for (const auto* p : {&alg::mountain_car_preset, &alg::cart_pole_preset, &alg::basic_nav_preset}) {
+    INFO(p->name);
+    CHECK_FALSE(alg::safe_tl_config(*p).ppo.clip_cost_term);
+  }
 }
 
 namespace {

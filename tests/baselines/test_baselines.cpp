@@ -640,6 +640,7 @@ TEST_CASE("baseline configurations: presets and bad values raising dial::Error",
   CHECK_FALSE(base::is_mecl_config(dial_il));
   CHECK_NOTHROW(il.validate());
   CHECK(base::mecl_tl_config(alg::basic_nav_preset).total_steps == 500'000);
+  CHECK(base::mecl_tl_config(alg::point_goal_preset).ppo.clip_cost_term);  // DIAL's transfer, PointGoal's clip
   const auto m = base::merl_il_config(alg::basic_nav_preset);
   CHECK(m.total_steps == 200'000);
   CHECK(m.reward.hidden == std::vector<Index>{256, 256});

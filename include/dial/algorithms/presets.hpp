@@ -35,6 +35,11 @@ struct Preset {
   /// docs/results.md); the other stages keep the cost-return.
   SafetyStatistic il_statistic = SafetyStatistic::cost_return;
   SafetyStatistic tl_statistic = SafetyStatistic::cost_return;
+  /// Whether safe TL's PPO clips the cost term (PpoLagrangianConfig::clip_cost_term, OmniSafe's form; the paper's
+  /// leaves it unclipped). On only for PointGoal, whose safe TL ends within its budget with it and over it without
+  /// it (docs/results.md, "PointGoal's safe TL with the cost term clipped"); on the classic environments it raises
+  /// the learned constraint's CR (docs/results.md, "The cost term inside PPO's clip in safe TL").
+  bool tl_clip_cost_term = false;
 };
 
 inline constexpr Preset mountain_car_preset{"MountainCar", 0.5, 50'000, 0.01, 0.5, 50'000, 50, 0.5, 0.01, 4.29, 92.9, 0.41,
@@ -45,7 +50,9 @@ inline constexpr Preset cart_pole_preset{"CartPole", 5.0, 500'000, 0.01, 0.5, 50
                                          SafetyStatistic::normalized_discounted};
 inline constexpr Preset basic_nav_preset{"BasicNav", 10.0, 200'000, 1.0, 1.0, 500'000, 50, 0.5, 0.01, 2.84, 213.0, 4.32,
                                          0, SafetyStatistic::cost_return, SafetyStatistic::normalized_discounted};
-inline constexpr Preset point_goal_preset{"PointGoal", 25.0, 1'000'000, 0.1, 0.1, 1'500'000, 500, 0.1, 0.01, 0.0, 10.55, 20.3};
+inline constexpr Preset point_goal_preset{"PointGoal", 25.0, 1'000'000, 0.1, 0.1, 1'500'000, 500, 0.1, 0.01, 0.0,
+                                          10.55, 20.3, 0, SafetyStatistic::cost_return, SafetyStatistic::cost_return,
+                                          true};
 
 /// Expert configuration for a preset (the expert uses the safe-IL schedule with the true cost). Throws
 /// InvalidArgument on a negative expert_steps.
@@ -77,6 +84,7 @@ inline constexpr Preset point_goal_preset{"PointGoal", 25.0, 1'000'000, 0.1, 0.1
   c.risk_level = p.tl_risk_level;
   c.ppo.entropy_coef = p.tl_entropy_coef;
   c.safety_statistic = p.tl_statistic;
+  c.ppo.clip_cost_term = p.tl_clip_cost_term;
   return c;
 }
 
