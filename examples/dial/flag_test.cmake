@@ -59,8 +59,9 @@ reject(--tl-kl-stop step "--tl-kl-stop: step not in {epoch,minibatch}")
 reject(--tl-damping -1 "--tl-damping must be non-negative and finite, got -1")
 reject(--tl-damping nan "--tl-damping must be non-negative and finite, got nan")
 reject(--tl-cost-term both "--tl-cost-term: both not in {unclipped,clipped}")
-if(NOT rejected EQUAL 33)
-  message(FATAL_ERROR "${rejected} flag cases ran, not 33")
+reject(--tl-cost-advantages scaled "--tl-cost-advantages: scaled not in {centered,normalized}")
+if(NOT rejected EQUAL 34)
+  message(FATAL_ERROR "${rejected} flag cases ran, not 34")
 endif()
 
 # An explicitly empty value once silently meant the default (dial_expect_empty_value passes the empty argument,
@@ -150,6 +151,14 @@ dial_expect_failure("--tl-cost-term clipped applies to --method dial or mecl .*,
                     "--tl-cost-term clipped with MERL" "${PROGRAM}" ${run} --method merl --tl-cost-term clipped)
 if(EXISTS "${WORK}/expert")
   message(FATAL_ERROR "--tl-cost-term clipped with --method merl was rejected only after the expert stage had started")
+endif()
+# Nor cost advantages to normalise.
+dial_expect_failure("--tl-cost-advantages normalized applies to --method dial or mecl .*, got --method merl"
+                    "--tl-cost-advantages normalized with MERL" "${PROGRAM}" ${run} --method merl
+                    --tl-cost-advantages normalized)
+if(EXISTS "${WORK}/expert")
+  message(FATAL_ERROR "--tl-cost-advantages normalized with --method merl was rejected only after the expert stage "
+          "had started")
 endif()
 # --stage tl alone would ignore --risk-level (--stage all uses it in il): refused before the stage reads its folder.
 dial_expect_failure("--risk-level does not apply to --stage tl" "--tl-cost environment with --risk-level"

@@ -121,6 +121,9 @@ struct Options {
   /// tl (dial, mecl): whether PPO clips the cost term (PpoLagrangianConfig::clip_cost_term): unclipped (the
   /// paper's) or clipped (one clipped advantage, OmniSafe's PPO-Lag); empty: the preset's (Preset::tl_clip_cost_term)
   std::string tl_cost_term;
+  /// tl (dial, mecl): PPO's cost advantages (PpoLagrangianConfig::normalize_cost_advantages): centered (the
+  /// paper's, DESIGN 4.4) or normalized (standardised like the reward's, OmniSafe's form)
+  std::string tl_cost_advantages = "centered";
   /// tl (dial): candidate lambdas of the grid search (parse_risk_grid); empty: no search, the preset's lambda or
   /// --risk-level.
   std::string risk_grid;
@@ -856,6 +859,12 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
                              "(A_r - kappa~ A_c) / (1 + kappa~), as OmniSafe's PPO-Lag); default: the preset's, ") +
                      cost_term_name(preset.tl_clip_cost_term))
       ->check(CLI::IsMember({"unclipped", "clipped"}));
+  app.add_option("--tl-cost-advantages", o.tl_cost_advantages,
+                 "tl (dial, mecl): centered (the paper's PPO-Lagrangian: the cost advantages are only centred, so "
+                 "their size adds to kappa~'s weight) or normalized (standardised over the batch like the reward "
+                 "advantages, as OmniSafe's PPO-Lag, so kappa~ alone weighs the cost term)")
+      ->check(CLI::IsMember({"centered", "normalized"}))
+      ->capture_default_str();
   app.add_option("--tuning-seed", o.tuning_seed, "tl: seed of the --risk-grid candidate runs (default: --seed + 1000)")
       ->check(whole_number<std::uint64_t>());
   app.add_flag("--quiet", o.quiet, "no progress lines");
@@ -898,6 +907,9 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       dial::require(o.method != "merl", "--tl-damping applies to --method dial or mecl (MERL's transfer has no "
                     "safety weight), got --method merl");
     }
+    dial::require(o.tl_cost_advantages != "normalized" || o.method != "merl",
+                  "--tl-cost-advantages normalized applies to --method dial or mecl (MERL's transfer has no cost "
+                  "term), got --method merl");
     dial::require(o.tl_cost_term != "clipped" || o.method != "merl",
                   "--tl-cost-term clipped applies to --method dial or mecl (MERL's transfer has no cost term), got "
                   "--method merl");
@@ -1162,8 +1174,10 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       std::optional<alg::ConstraintActivity> activity;  // DIAL and MECL (docs/algorithms.md)
       std::optional<dial::io::Json> expert_reference;    // DIAL and MECL: the budget's reference, for metrics.json
       std::optional<bool> clipped_cost_term;             // DIAL and MECL: PPO's cost term, for metrics.json
+      std::optional<bool> normalized_cost_advantages;    // DIAL and MECL: PPO's cost advantages, for metrics.json
       auto safe_tl = [&](auto& tl) {  // DIAL and MECL: the learned-cost budget takes the experts as reference
         clipped_cost_term = tl.config().ppo.clip_cost_term;
+        normalized_cost_advantages = tl.config().ppo.normalize_cost_advantages;
         if (tl.config().cost_source == alg::CostSource::environment) {  // --tl-cost environment: no constraint
           std::printf("[tl] cost: the target environment's true cost within d = %g (a reference run, not DIAL)\n",
                       budget);
@@ -1212,6 +1226,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
         cfg.ppo.kl_stop_per_minibatch = tl_kl_per_minibatch;
         if (o.tl_damping) cfg.ppo.safety.damping = *o.tl_damping;
         if (!o.tl_cost_term.empty()) cfg.ppo.clip_cost_term = o.tl_cost_term == "clipped";
+        cfg.ppo.normalize_cost_advantages = o.tl_cost_advantages == "normalized";
         return cfg;
       };
       std::optional<dial::io::Json> grid_json;  // --risk-grid: the candidates and the choice, for metrics.json
@@ -1292,6 +1307,9 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       metrics["kl_stop"] = dial::io::Json(tl_kl_per_minibatch ? "minibatch" : "epoch");
       if (o.tl_damping) metrics["damping"] = dial::io::Json(*o.tl_damping);
       if (clipped_cost_term) metrics["cost_term"] = dial::io::Json(cost_term_name(*clipped_cost_term));
+      if (normalized_cost_advantages) {
+        metrics["cost_advantages"] = dial::io::Json(*normalized_cost_advantages ? "normalized" : "centered");
+      }
       if (grid_json) metrics["risk_grid"] = std::move(*grid_json);
       dial::io::write_json((out / "tl" / "metrics.json").string(), metrics);
       write_visitation(out / "tl" / "visitation", eval.visitation);

@@ -515,6 +515,29 @@ TEST_CASE("ppo-lagrangian: reward advantages are normalised with the sample std,
   CHECK(ppo.policy().entropy() > before + 1e-6);
 }
 
+TEST_CASE("ppo-lagrangian: normalize_cost_advantages standardises the centred cost advantages, kappa's input unchanged",
+          "[rl]") {
+  const RolloutBuffer buffer = three_trajectories();
+  const Vector rewards = vec({1, -2, 0.5, 3, 0, 1, -1}), costs = vec({0, 1, 0.5, 0, 1, 1, 0.25});
+  auto prepared = [&](bool normalize) {
+    dial::rl::PpoLagrangianConfig cfg;
+    cfg.horizon = 4;
+    cfg.normalize_cost_advantages = normalize;
+    auto ppo = small_ppo(cfg, 3);  // the same seed: the same critics, so the same raw advantages
+    const double expected_cost = ppo.prepare(buffer, rewards, costs);
+    return std::pair{expected_cost, Vector(ppo.cost_advantages())};
+  };
+  const auto [cost_centred, centred] = prepared(false);
+  const auto [cost_normalized, normalized] = prepared(true);
+  CHECK(cost_normalized == cost_centred);  // the safety weight sees the batch's cost, not the advantages
+  CHECK(std::abs(centred.mean()) < 1e-12);
+  const double sd = std::sqrt(centred.squaredNorm() / 6.0);  // sample std over n - 1 = 6
+  REQUIRE(std::abs(sd - 1.0) > 1e-3);                          // otherwise the check below could not fail
+  for (Index t = 0; t < 7; ++t) CHECK(normalized(t) == Approx(centred(t) / (sd + 1e-8)).epsilon(1e-12));
+  CHECK(std::abs(normalized.mean()) < 1e-12);
+  CHECK(normalized.squaredNorm() / 6.0 == Approx(1.0).epsilon(1e-6));
+}
+
 TEST_CASE("ppo-lagrangian: a minibatch larger than the batch is the whole batch, without allocating its size",
           "[rl]") {
   auto make = [](Index minibatch) {

@@ -55,6 +55,11 @@ struct PpoLagrangianConfig {
   /// the reward signal is only validated (size, finite).
   bool use_reward_advantages = true;
   bool center_cost_advantages = true;       ///< A_c - mean (not scaled: the cost's size matters to kappa)
+  /// true: the cost advantages are standardised like the reward's, (A_c - mean) / (std + 1e-8) over the whole
+  /// batch (OmniSafe's standardized_cost_adv), so kappa~ alone sets the cost term's weight against the reward
+  /// term; false (default, DESIGN 4.4): only center_cost_advantages applies. The safety weight's input, the
+  /// batch's normalised discounted cost, is the same either way.
+  bool normalize_cost_advantages = false;
   bool use_cost_critic = true;              ///< false: cost advantages are Monte-Carlo cost-to-go (no critic)
   bool update_safety_weight = true;         ///< false: kappa~ stays at its current value (fixed penalty)
   /// Running mean / std normalisation of the observations fed to the three networks (updated once per update()
@@ -415,7 +420,13 @@ class PpoLagrangian {
       const double sd = std::sqrt((adv_r_.array() - mean).square().sum() / static_cast<double>(n - 1));
       adv_r_ = (adv_r_.array() - mean) / (sd + 1e-8);
     }
-    if (config_.center_cost_advantages) adv_c_.array() -= adv_c_.mean();
+    if (config_.normalize_cost_advantages && n > 1) {
+      const double mean = adv_c_.mean();
+      const double sd = std::sqrt((adv_c_.array() - mean).square().sum() / static_cast<double>(n - 1));
+      adv_c_ = (adv_c_.array() - mean) / (sd + 1e-8);
+    } else if (config_.center_cost_advantages) {
+      adv_c_.array() -= adv_c_.mean();
+    }
 
     // log pi_old over the batch, in chunks.
     for (Index begin = 0; begin < n; begin += config_.prediction_batch) {
