@@ -162,6 +162,16 @@ double ppo_lagrangian_surrogate(const Eigen::Ref<const VectorOf<Scalar>>& ratio,
   return total;
 }
 
+namespace detail {
+/// In place: (a - mean) / (sd + 1e-8), sd the sample standard deviation (over n - 1); `a` holds at least 2 entries.
+/// The advantages' normalisation of PpoLagrangian::prepare(); allocates nothing.
+inline void standardize(Vector& a) {
+  const double mean = a.mean();
+  const double sd = std::sqrt((a.array() - mean).square().sum() / static_cast<double>(a.size() - 1));
+  a.array() = (a.array() - mean) / (sd + 1e-8);
+}
+}  // namespace detail
+
 /// Running mean and variance of observation rows (Chan et al.'s parallel update), for input normalisation.
 class ObservationNormalizer {
  public:
@@ -415,15 +425,9 @@ class PpoLagrangian {
       bootstrap_c_.head(k).setZero();
       compute_gae(buffer, costs, values_c_, bootstrap_c_.head(k), config_.gamma, 1.0, adv_c_, ret_c_);
     }
-    if (config_.use_reward_advantages && config_.normalize_reward_advantages && n > 1) {
-      const double mean = adv_r_.mean();
-      const double sd = std::sqrt((adv_r_.array() - mean).square().sum() / static_cast<double>(n - 1));
-      adv_r_ = (adv_r_.array() - mean) / (sd + 1e-8);
-    }
+    if (config_.use_reward_advantages && config_.normalize_reward_advantages && n > 1) detail::standardize(adv_r_);
     if (config_.normalize_cost_advantages && n > 1) {
-      const double mean = adv_c_.mean();
-      const double sd = std::sqrt((adv_c_.array() - mean).square().sum() / static_cast<double>(n - 1));
-      adv_c_ = (adv_c_.array() - mean) / (sd + 1e-8);
+      detail::standardize(adv_c_);
     } else if (config_.center_cost_advantages) {
       adv_c_.array() -= adv_c_.mean();
     }
