@@ -9,6 +9,7 @@ option(DIAL_HEADER_CHECK "Compile every public header on its own (part of the te
 option(DIAL_WERROR "Treat compiler warnings as errors in dial's own targets" OFF)
 option(DIAL_NATIVE_ARCH "Compile dial's own targets with -march=native (tests, examples, benchmarks)" OFF)
 option(DIAL_SKIP_HEAVY_TESTS "Skip tests tagged [heavy] (used for the sanitizer build)" OFF)
+option(DIAL_UNITY_TESTS "Compile each test program as one translation unit (CMake unity build; faster cold builds)" ON)
 option(DIAL_CLANG_CHECK "With tests and examples: also compile a few of them with clang++ -fsyntax-only (a test)" ON)
 option(DIAL_BUILD_FUZZERS "With tests: build the libFuzzer harnesses of the file readers (clang++ only; tests/fuzz)" OFF)
 

@@ -7,7 +7,7 @@
 #      harnesses of the file readers (tests/fuzz; ASan + UBSan), each from its seed corpus with a fixed seed and
 #      run count. Skipped, with a message, where clang++ cannot link libFuzzer (Debian: packages clang and
 #      libclang-rt-dev, which deps.sh --tests installs). DIAL_CLANG_TESTS=0 builds and runs the harnesses only
-#      (about 6 minutes less on 2 cores).
+#      (with an empty ccache on 2 cores, 77 s against 305 s for the whole stage).
 # Warnings are errors. Build folders: build/release, build/sanitize and build/fuzz.
 # Usage: scripts/test.sh [ctest args...] (passed to each of the three ctest runs)
 set -euo pipefail

@@ -2,10 +2,18 @@ find_package(Catch2 2.13 REQUIRED)
 include(Catch)
 
 # dial_add_test(<name> SOURCES <files...> [LIBRARIES <targets...>])
-# One executable per module, a few translation units each; every Catch2 test case becomes a CTest test.
+# One executable per module, a few source files each; every Catch2 test case becomes a CTest test.
 function(dial_add_test name)
   cmake_parse_arguments(ARG "" "" "SOURCES;LIBRARIES" ${ARGN})
   add_executable(${name} ${ARG_SOURCES})
+  # One translation unit per test program (CMake's unity build): the sources of a module instantiate the same
+  # heavy templates (Eigen's products, the networks, the constraint models), so compiling them together does that
+  # work once. Every test program, g++ 12 Release, -j2 on 2 cores, no ccache: 279 s, against 410 s source by
+  # source. The sources of a module therefore must not define the same names at file scope (shared helpers go
+  # in a header of the module). DIAL_UNITY_TESTS=OFF compiles each source on its own (the same tests).
+  if(DIAL_UNITY_TESTS)
+    set_target_properties(${name} PROPERTIES UNITY_BUILD ON UNITY_BUILD_MODE BATCH UNITY_BUILD_BATCH_SIZE 0)
+  endif()
   target_link_libraries(${name} PRIVATE dial::dial dial_warnings Catch2::Catch2WithMain ${ARG_LIBRARIES})
   target_compile_definitions(${name} PRIVATE DIAL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
   # tests/support: the temporary files of every module (temp_path.hpp) and the allocation counter.

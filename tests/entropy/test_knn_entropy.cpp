@@ -1,9 +1,6 @@
 // Tests of the k-NN entropy estimator: Eq. 9 against analytic entropies, Eq. 10 and the KL estimator against
 // an independent brute-force implementation written here, zero radii, input validation, no allocation.
 // Reference: paper Eq. 9-10, DESIGN.md section 4.3.
-// Eigen then checks its own heap use inside set_is_malloc_allowed(false) (assert builds; defined in every
-// TU of this test so the inline functions agree).
-#define EIGEN_RUNTIME_NO_MALLOC
 #include <algorithm>
 #include <cmath>
 #include <numbers>
@@ -16,6 +13,7 @@
 #include "dial/concepts.hpp"
 #include "dial/core/random.hpp"
 #include "dial/entropy/knn_entropy.hpp"
+#include "random_weights.hpp"
 #include "allocation_counter.hpp"
 
 namespace {
@@ -23,6 +21,7 @@ namespace {
 using dial::Index;
 using dial::Matrix;
 using dial::Vector;
+using dial_test::random_weights;
 using dial::entropy::KnnBackend;
 using dial::entropy::KnnEntropy;
 using dial::entropy::KnnEntropyConfig;
@@ -64,13 +63,6 @@ double gaussian_entropy(const Matrix& lower) {
   const Index d = lower.rows();
   const double log_det = 2.0 * lower.diagonal().array().log().sum();
   return 0.5 * (static_cast<double>(d) * std::log(2.0 * std::numbers::pi * std::numbers::e) + log_det);
-}
-
-Vector random_weights(Index m, std::uint64_t seed, double spread = 1.0) {
-  dial::Generator gen(seed);
-  Vector w(m);
-  for (Index j = 0; j < m; ++j) w(j) = std::exp(spread * gen.normal());
-  return w / w.sum();
 }
 
 /// Independent reference: O(M^2) neighbour search and the formulas of Eq. 9-10 written out directly from

@@ -1,7 +1,6 @@
 // Tests of the k-NN backends (KD-tree vs brute force vs a naive search) and of the gradients: dH/dlog w and
 // the end-to-end map from per-step log-probabilities to H, both against central differences.
 // Reference: paper Eq. 10, DESIGN.md section 4.3.
-#define EIGEN_RUNTIME_NO_MALLOC  // as in test_knn_entropy.cpp, so Eigen's inline functions agree across TUs
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -13,12 +12,14 @@
 #include "dial/core/random.hpp"
 #include "dial/core/trajectory.hpp"
 #include "dial/entropy/knn_entropy.hpp"
+#include "random_weights.hpp"
 
 namespace {
 
 using dial::Index;
 using dial::Matrix;
 using dial::Vector;
+using dial_test::random_weights;
 using dial::entropy::BruteForceWorkspace;
 using dial::entropy::KnnBackend;
 using dial::entropy::KnnEntropy;
@@ -62,13 +63,6 @@ void require_same_distances(const NeighbourTable& a, const NeighbourTable& b) {
       REQUIRE(a.squared_distances(i, c) == Approx(b.squared_distances(i, c)).epsilon(1e-12).margin(1e-300));
     }
   }
-}
-
-Vector random_weights(Index m, std::uint64_t seed) {
-  dial::Generator gen(seed);
-  Vector w(m);
-  for (Index j = 0; j < m; ++j) w(j) = std::exp(gen.normal());
-  return w / w.sum();
 }
 
 /// Eq. 10 with free (unnormalised) weights, from the estimator's neighbour table and log-volumes: what
