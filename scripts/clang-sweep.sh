@@ -2,7 +2,7 @@
 # Compiles every translation unit of dial's build (tests, examples, benchmarks, the header check) with
 # clang++ -fsyntax-only and the build's own flags, warnings as errors. The test suite checks three of them with
 # clang (tests/clang); run this after large changes, since clang rejects constructs g++ accepts (before clang 16:
-# lambdas capturing structured bindings). About 6 minutes on 2 cores. Usage: scripts/clang-sweep.sh [build dir]
+# lambdas capturing structured bindings). About 4 minutes on 2 cores. Usage: scripts/clang-sweep.sh [build dir]
 # (default build/clang-sweep; only configured, nothing is built). DIAL_JOBS sets the parallel compiles.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
