@@ -10,12 +10,13 @@
 #include <vector>
 
 #include "dial/math/beta.hpp"
+#include "beta_shapes.hpp"
 
 namespace {
 
 using Real = long double;
 
-const std::vector<double> kAccuracyShapes = {0.05, 0.13, 0.4, 1.0, 2.5, 7.0, 20.0, 60.0, 200.0};
+using dial_test::kBetaShapes;
 const std::vector<double> kLevels = {1e-4, 1e-3, 0.01, 0.05, 0.2, 0.5, 0.8, 0.95, 0.999, 1.0};
 
 /// Long-double reference for the tail moments of Beta(a, b), by tanh-sinh quadrature. Every integral runs over
@@ -107,8 +108,8 @@ TEST_CASE("beta_cvar and beta_upper_cvar match a long-double quadrature to 1e-9 
   // to 1e-12, which checks both q and the quadrature independently of the kernel under test.
   double worst_lower = 0.0, worst_upper = 0.0, worst_mass = 0.0;
   int points = 0;
-  for (const double a : kAccuracyShapes) {
-    for (const double b : kAccuracyShapes) {
+  for (const double a : kBetaShapes) {
+    for (const double b : kBetaShapes) {
       Reference reference(a, b);
       for (const double lambda : kLevels) {
         ++points;
@@ -179,8 +180,8 @@ TEST_CASE("CVaR gradients match central differences to 1e-6 over the grid", "[ma
   double worst = 0.0;
   int compared = 0, skipped = 0;
   for (const bool upper : {false, true}) {
-    for (const double a : kAccuracyShapes) {
-      for (const double b : kAccuracyShapes) {
+    for (const double a : kBetaShapes) {
+      for (const double b : kBetaShapes) {
         for (const double lambda : kLevels) {
           const auto g = upper ? dial::math::beta_upper_cvar_with_gradient(a, b, lambda)
                                : dial::math::beta_cvar_with_gradient(a, b, lambda);
@@ -226,8 +227,8 @@ TEST_CASE("CVaR gradients match a long-double quadrature of the integral form ov
   // the comparison is absolute instead.
   double worst = 0.0;
   int relative_points = 0, absolute_points = 0;
-  for (const double a : kAccuracyShapes) {
-    for (const double b : kAccuracyShapes) {
+  for (const double a : kBetaShapes) {
+    for (const double b : kBetaShapes) {
       Reference reference(a, b);
       for (const double lambda : kLevels) {
         if (lambda == 1.0) continue;  // the mean: checked in closed form in test_beta.cpp

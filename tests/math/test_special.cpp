@@ -13,10 +13,11 @@
 
 #include "dial/math/ibeta_derivatives.hpp"
 #include "dial/math/special.hpp"
+#include "beta_shapes.hpp"
 
 namespace {
 
-const std::vector<double> kShapes = {0.05, 0.13, 0.4, 1.0, 2.5, 7.0, 20.0, 60.0, 200.0};
+using dial_test::kBetaShapes;
 const std::vector<double> kPoints = {1e-6, 1e-3, 0.05, 0.3, 0.5, 0.7, 0.95, 0.999, 1.0 - 1e-6};
 
 double relative_error(long double got, long double expected) {
@@ -29,8 +30,8 @@ double relative_error(long double got, long double expected) {
 TEST_CASE("special: promote_double<false> stays within 1e-10 of Boost's long-double default", "[math]") {
   // The reference is Boost's default policy evaluated in long double (64-bit mantissa), an independent precision.
   double worst_ibeta = 0.0, worst_inv = 0.0, worst_complement = 0.0, worst_other = 0.0;
-  for (const double a : kShapes) {
-    for (const double b : kShapes) {
+  for (const double a : kBetaShapes) {
+    for (const double b : kBetaShapes) {
       for (const double x : kPoints) {
         const long double al = a, bl = b, xl = x;
         const long double ibeta_ld = boost::math::ibeta(al, bl, xl);
@@ -129,8 +130,8 @@ TEST_CASE("ibeta_derivatives: dI/da and dI/db match central differences of Boost
   // the complement ibetac is differenced instead (d(1 - I) = -dI), so no digits are lost to 1 - I.
   double worst = 0.0, worst_value = 0.0;
   int compared = 0, underflow = 0, unsettled = 0;
-  for (const double a : kShapes) {
-    for (const double b : kShapes) {
+  for (const double a : kBetaShapes) {
+    for (const double b : kBetaShapes) {
       for (const double x : kPoints) {
         const auto got = dial::math::ibeta_derivatives(a, b, x);
         const long double value_ld = boost::math::ibeta(static_cast<long double>(a), static_cast<long double>(b),
