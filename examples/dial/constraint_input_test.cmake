@@ -3,8 +3,8 @@
 # alone has 1 input, not 2 (state) or 3 (state_action), so a tl stage that ignored either line would fail on the
 # width), a conflicting flag and a malformed file fail with a message naming the value, and so do malformed
 # columns. il/metrics.json's held_out_check records the split and the lambda of --risk-level; --expert-quantile,
-# --learned-budget absolute, --tl-statistic, --tl-cost environment, --tl-kl-stop, --tl-damping, --tl-cost-term and
-# --tl-cost-advantages reach safe TL; MECL's il and tl name their method.
+# --learned-budget absolute, --tl-statistic, --tl-cost environment, --tl-kl-stop, --tl-damping, --tl-cost-term,
+# --tl-cost-advantages and --tl-init reach safe TL; MECL's il and tl name their method.
 file(REMOVE_RECURSE "${WORK}")
 set(tiny --seed 1 --eval-episodes 1 --quiet --out "${WORK}")
 
@@ -48,6 +48,7 @@ file(READ "${WORK}/tl/metrics.json" tl_metrics)
 dial_expect_json_string("${tl_metrics}" "the default tl/metrics.json" kl_stop epoch)
 dial_expect_json_string("${tl_metrics}" "the default tl/metrics.json" cost_term unclipped)
 dial_expect_json_string("${tl_metrics}" "the default tl/metrics.json" cost_advantages centered)
+dial_expect_json_string("${tl_metrics}" "the default tl/metrics.json" initial_policy il)
 
 # The held-out check (12 demonstrations written, 10 learned from) reports the saturated fractions; tl/metrics.json
 # holds the budget's expert reference, with q and c_q under expert_quantile, and the tl stage warns exactly when
@@ -154,6 +155,10 @@ dial_expect_json_string("${tl_metrics}" "tl/metrics.json" cost_term clipped)
 # --tl-cost-advantages normalized reaches safe TL's PPO advantages: another policy than the default's centred ones.
 expect_tl_flag_changes_policy(tl_metrics "PPO's cost advantages" --tl-cost-advantages normalized)
 dial_expect_json_string("${tl_metrics}" "tl/metrics.json" cost_advantages normalized)
+# --tl-init fresh reaches safe TL's start: a new policy instead of il/policy.bin trains another policy, and
+# tl/metrics.json names the start.
+expect_tl_flag_changes_policy(tl_metrics "safe TL's initial policy" --tl-init fresh)
+dial_expect_json_string("${tl_metrics}" "tl/metrics.json" initial_policy fresh)
 
 dial_expect_failure("--constraint-input state_action differs from the il stage's state"
                     "a conflicting --constraint-input"

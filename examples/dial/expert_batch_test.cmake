@@ -4,7 +4,7 @@
 # replacement) writes a different one; the same for MERL's reward model. A negative value fails with a message
 # naming it. The other il flags (--constraint-lr, --constraint-kl-bound, --constraint-prior-weight, --il-statistic,
 # --negatives, --constraint-average, --check-every; MERL's --constraint-lr) and --expert-full-batch reach their
-# driver too.
+# driver too; --tl-init reaches MERL's transfer.
 file(REMOVE_RECURSE "${WORK}")
 set(tiny --seed 1 --eval-episodes 1 --quiet --out "${WORK}")
 
@@ -96,6 +96,18 @@ dial_expect_success(output "the MERL il stage with --constraint-lr 0.1 failed"
 file(SHA256 "${WORK}/il/reward_model.bin" reward_lr)
 if(reward_default STREQUAL reward_lr)
   message(FATAL_ERROR "--constraint-lr 0.1 wrote the default MERL reward model: the flag did not reach MERL")
+endif()
+# MERL's transfer with --tl-init fresh starts from a new policy and new observation statistics instead of the
+# il stage's: another policy than the default start's, and tl/metrics.json names each start.
+foreach(start il fresh)
+  dial_expect_success(output "MERL's tl stage (--tl-init ${start}) failed"
+                      "${PROGRAM}" --stage tl --method merl --tl-steps 2000 --tl-init ${start} ${tiny})
+  file(SHA256 "${WORK}/tl/policy.bin" merl_tl_${start})
+  file(READ "${WORK}/tl/metrics.json" merl_tl_metrics)
+  dial_expect_json_string("${merl_tl_metrics}" "MERL's tl/metrics.json" initial_policy ${start})
+endforeach()
+if(merl_tl_il STREQUAL merl_tl_fresh)
+  message(FATAL_ERROR "MERL's tl with --tl-init fresh wrote the policy of the il start: the flag did not reach MERL")
 endif()
 
 dial_expect_failure("--expert-batch must be non-negative and finite, got -1" "a negative --expert-batch"

@@ -60,8 +60,9 @@ reject(--tl-damping -1 "--tl-damping must be non-negative and finite, got -1")
 reject(--tl-damping nan "--tl-damping must be non-negative and finite, got nan")
 reject(--tl-cost-term both "--tl-cost-term: both not in {unclipped,clipped}")
 reject(--tl-cost-advantages scaled "--tl-cost-advantages: scaled not in {centered,normalized}")
-if(NOT rejected EQUAL 34)
-  message(FATAL_ERROR "${rejected} flag cases ran, not 34")
+reject(--tl-init scratch "--tl-init: scratch not in {il,fresh}")
+if(NOT rejected EQUAL 35)
+  message(FATAL_ERROR "${rejected} flag cases ran, not 35")
 endif()
 
 # An explicitly empty value once silently meant the default (dial_expect_empty_value passes the empty argument,

@@ -116,6 +116,7 @@ struct Options {
   /// tl (every method): where PPO's KL early stop is checked (PpoLagrangianConfig::kl_stop_per_minibatch):
   /// epoch (after each pass, the default) or minibatch (before each step)
   std::string tl_kl_stop = "epoch";
+  std::string tl_init = "il";
   /// tl (dial, mecl): kappa_d of safe TL's safety weight (SafetyWeightConfig::damping); unset: the paper's 10
   std::optional<double> tl_damping;
   /// tl (dial, mecl): whether PPO clips the cost term (PpoLagrangianConfig::clip_cost_term): unclipped (the
@@ -850,6 +851,11 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
                  "minibatch (before each step, so no update goes more than one step past the target)")
       ->check(CLI::IsMember({"epoch", "minibatch"}))
       ->capture_default_str();
+  app.add_option("--tl-init", o.tl_init,
+                 "tl: the policy safe TL starts from: il (Algorithm 2: the safe-IL policy, and for MERL its "
+                 "observation statistics) or fresh (a newly initialised policy, the ablation of the safe-IL start)")
+      ->check(CLI::IsMember({"il", "fresh"}))
+      ->capture_default_str();
   app.add_option("--tl-damping", o.tl_damping,
                  "tl (dial, mecl): kappa_d, the damping of safe TL's safety weight, kappa~ = kappa + kappa_d (J - "
                  "epsilon) (default: the paper's 10)");
@@ -1116,6 +1122,9 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       Ppo scratch(task.target.observation_dim(), task.target.action_low(), task.target.action_high(), {}, 0);
       PolicyType initial = scratch.policy();
       dial::nn::load_parameters((out / "il" / "policy.bin").string(), initial);
+      // --tl-init fresh: the drivers initialise their own policy from the run's streams instead.
+      const PolicyType* start_policy = o.tl_init == "fresh" ? nullptr : &initial;
+      if (start_policy == nullptr) std::printf("[tl] start: a fresh policy (--tl-init fresh), not the safe-IL one\n");
       // Every input of the stage is read before tl/ exists, so a missing or malformed one leaves no folder behind.
       std::optional<dial::constraint::BetaConstraint> beta_constraint;  // dial
       std::optional<alg::baselines::MeclConstraint> mecl_constraint;     // mecl
@@ -1181,7 +1190,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
         if (tl.config().cost_source == alg::CostSource::environment) {  // --tl-cost environment: no constraint
           std::printf("[tl] cost: the target environment's true cost within d = %g (a reference run, not DIAL)\n",
                       budget);
-          tl.init(root.split(6)(), &initial);
+          tl.init(root.split(6)(), start_policy);
           run_tl(tl);
           return;
         }
@@ -1203,7 +1212,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
                         o.expert_quantile, 1.0 - cq, 1.0 - o.expert_quantile, kSaturatedQuantileRange);
           }
         }
-        tl.init(root.split(6)(), &initial);
+        tl.init(root.split(6)(), start_policy);
         run_tl(tl);
         activity = alg::constraint_activity(tl.history());
         std::printf("[tl] learned constraint over %lld epochs: kappa~ = 0 in %lld, batch learned cost below the "
@@ -1247,7 +1256,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
             alg::SafeTL<Target, dial::constraint::BetaConstraint> candidate(
                 target, constraint, norm, dial_like_config(alg::safe_tl_config(preset)));
             candidate.set_demonstrations(demos);
-            candidate.init(tuning_root.split(6)(), &initial);
+            candidate.init(tuning_root.split(6)(), start_policy);
             run_driver(candidate, dir, "tl-grid", false, start, nothing);
             const auto eval = evaluate(task, task.target, candidate.policy(), o.eval_episodes, tuning_root.split(7)(),
                                        true, budget);
@@ -1290,7 +1299,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
         if (o.tl_steps) cfg.total_steps = *o.tl_steps;
         cfg.ppo.kl_stop_per_minibatch = tl_kl_per_minibatch;
         alg::baselines::MerlTL<Target> tl(target, std::move(reward_models), *rows_normalization, cfg);
-        tl.init(root.split(6)(), &initial, &*observations);
+        tl.init(root.split(6)(), start_policy, start_policy != nullptr ? &*observations : nullptr);
         run_tl(tl);
       }
       const auto eval = evaluate(task, task.target, trained, o.eval_episodes, root.split(7)(), true, budget);
@@ -1305,6 +1314,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       if (expert_reference) metrics["expert_reference"] = *expert_reference;
       if (o.tl_cost == "environment") metrics["cost_source"] = dial::io::Json("environment");
       metrics["kl_stop"] = dial::io::Json(tl_kl_per_minibatch ? "minibatch" : "epoch");
+      metrics["initial_policy"] = dial::io::Json(o.tl_init);
       if (o.tl_damping) metrics["damping"] = dial::io::Json(*o.tl_damping);
       if (clipped_cost_term) metrics["cost_term"] = dial::io::Json(cost_term_name(*clipped_cost_term));
       if (normalized_cost_advantages) {
