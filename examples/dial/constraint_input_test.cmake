@@ -4,7 +4,7 @@
 # width), a conflicting flag and a malformed file fail with a message naming the value, and so do malformed
 # columns. il/metrics.json's held_out_check records the split and the lambda of --risk-level; --expert-quantile,
 # --learned-budget absolute, --tl-statistic, --tl-cost environment, --tl-kl-stop, --tl-damping, --tl-cost-term,
-# --tl-cost-advantages and --tl-init reach safe TL; MECL's il and tl name their method.
+# --tl-cost-advantages, --tl-init and --tl-kappa-updates reach safe TL; MECL's il and tl name their method.
 file(REMOVE_RECURSE "${WORK}")
 set(tiny --seed 1 --eval-episodes 1 --quiet --out "${WORK}")
 
@@ -49,6 +49,7 @@ dial_expect_json_string("${tl_metrics}" "the default tl/metrics.json" kl_stop ep
 dial_expect_json_string("${tl_metrics}" "the default tl/metrics.json" cost_term unclipped)
 dial_expect_json_string("${tl_metrics}" "the default tl/metrics.json" cost_advantages centered)
 dial_expect_json_string("${tl_metrics}" "the default tl/metrics.json" initial_policy il)
+dial_expect_json_string("${tl_metrics}" "the default tl/metrics.json" kappa_updates batch)
 
 # The held-out check (12 demonstrations written, 10 learned from) reports the saturated fractions; tl/metrics.json
 # holds the budget's expert reference, with q and c_q under expert_quantile, and the tl stage warns exactly when
@@ -159,6 +160,10 @@ dial_expect_json_string("${tl_metrics}" "tl/metrics.json" cost_advantages normal
 # tl/metrics.json names the start.
 expect_tl_flag_changes_policy(tl_metrics "safe TL's initial policy" --tl-init fresh)
 dial_expect_json_string("${tl_metrics}" "tl/metrics.json" initial_policy fresh)
+# --tl-kappa-updates step reaches safe TL's safety weight: kappa updated before every minibatch step trains
+# another policy than the default's once per batch, and tl/metrics.json names each.
+expect_tl_flag_changes_policy(tl_metrics "the safety weight's updates" --tl-kappa-updates step)
+dial_expect_json_string("${tl_metrics}" "tl/metrics.json" kappa_updates step)
 
 dial_expect_failure("--constraint-input state_action differs from the il stage's state"
                     "a conflicting --constraint-input"

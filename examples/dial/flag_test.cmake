@@ -61,8 +61,9 @@ reject(--tl-damping nan "--tl-damping must be non-negative and finite, got nan")
 reject(--tl-cost-term both "--tl-cost-term: both not in {unclipped,clipped}")
 reject(--tl-cost-advantages scaled "--tl-cost-advantages: scaled not in {centered,normalized}")
 reject(--tl-init scratch "--tl-init: scratch not in {il,fresh}")
-if(NOT rejected EQUAL 35)
-  message(FATAL_ERROR "${rejected} flag cases ran, not 35")
+reject(--tl-kappa-updates epoch "--tl-kappa-updates: epoch not in {batch,step}")
+if(NOT rejected EQUAL 36)
+  message(FATAL_ERROR "${rejected} flag cases ran, not 36")
 endif()
 
 # An explicitly empty value once silently meant the default (dial_expect_empty_value passes the empty argument,
@@ -146,6 +147,12 @@ dial_expect_failure("--tl-damping applies to --method dial or mecl .*, got --met
                     "${PROGRAM}" ${run} --method merl --tl-damping 1)
 if(EXISTS "${WORK}/expert")
   message(FATAL_ERROR "--tl-damping with --method merl was rejected only after the expert stage had started")
+endif()
+# Nor one to update before every step.
+dial_expect_failure("--tl-kappa-updates step applies to --method dial or mecl .*, got --method merl"
+                    "--tl-kappa-updates step with MERL" "${PROGRAM}" ${run} --method merl --tl-kappa-updates step)
+if(EXISTS "${WORK}/expert")
+  message(FATAL_ERROR "--tl-kappa-updates step with --method merl was rejected only after the expert stage had started")
 endif()
 # Nor a cost term to clip.
 dial_expect_failure("--tl-cost-term clipped applies to --method dial or mecl .*, got --method merl"

@@ -117,6 +117,7 @@ struct Options {
   /// epoch (after each pass, the default) or minibatch (before each step)
   std::string tl_kl_stop = "epoch";
   std::string tl_init = "il";
+  std::string tl_kappa_updates = "batch";
   /// tl (dial, mecl): kappa_d of safe TL's safety weight (SafetyWeightConfig::damping); unset: the paper's 10
   std::optional<double> tl_damping;
   /// tl (dial, mecl): whether PPO clips the cost term (PpoLagrangianConfig::clip_cost_term): unclipped (the
@@ -856,6 +857,11 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
                  "observation statistics) or fresh (a newly initialised policy, the ablation of the safe-IL start)")
       ->check(CLI::IsMember({"il", "fresh"}))
       ->capture_default_str();
+  app.add_option("--tl-kappa-updates", o.tl_kappa_updates,
+                 "tl (dial, mecl): when safe TL updates its safety weight kappa: batch (once per batch, before the "
+                 "PPO epochs) or step (before every minibatch step, as Algorithm 2's gradient-step loop)")
+      ->check(CLI::IsMember({"batch", "step"}))
+      ->capture_default_str();
   app.add_option("--tl-damping", o.tl_damping,
                  "tl (dial, mecl): kappa_d, the damping of safe TL's safety weight, kappa~ = kappa + kappa_d (J - "
                  "epsilon) (default: the paper's 10)");
@@ -916,6 +922,9 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
     dial::require(o.tl_cost_advantages != "normalized" || o.method != "merl",
                   "--tl-cost-advantages normalized applies to --method dial or mecl (MERL's transfer has no cost "
                   "term), got --method merl");
+    dial::require(o.tl_kappa_updates != "step" || o.method != "merl",
+                  "--tl-kappa-updates step applies to --method dial or mecl (MERL's transfer has no safety weight), "
+                  "got --method merl");
     dial::require(o.tl_cost_term != "clipped" || o.method != "merl",
                   "--tl-cost-term clipped applies to --method dial or mecl (MERL's transfer has no cost term), got "
                   "--method merl");
@@ -1184,9 +1193,11 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       std::optional<dial::io::Json> expert_reference;    // DIAL and MECL: the budget's reference, for metrics.json
       std::optional<bool> clipped_cost_term;             // DIAL and MECL: PPO's cost term, for metrics.json
       std::optional<bool> normalized_cost_advantages;    // DIAL and MECL: PPO's cost advantages, for metrics.json
+      std::optional<bool> kappa_per_step;                // DIAL and MECL: when kappa is updated, for metrics.json
       auto safe_tl = [&](auto& tl) {  // DIAL and MECL: the learned-cost budget takes the experts as reference
         clipped_cost_term = tl.config().ppo.clip_cost_term;
         normalized_cost_advantages = tl.config().ppo.normalize_cost_advantages;
+        kappa_per_step = tl.config().ppo.safety_update_per_step;
         if (tl.config().cost_source == alg::CostSource::environment) {  // --tl-cost environment: no constraint
           std::printf("[tl] cost: the target environment's true cost within d = %g (a reference run, not DIAL)\n",
                       budget);
@@ -1236,6 +1247,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
         if (o.tl_damping) cfg.ppo.safety.damping = *o.tl_damping;
         if (!o.tl_cost_term.empty()) cfg.ppo.clip_cost_term = o.tl_cost_term == "clipped";
         cfg.ppo.normalize_cost_advantages = o.tl_cost_advantages == "normalized";
+        cfg.ppo.safety_update_per_step = o.tl_kappa_updates == "step";
         return cfg;
       };
       std::optional<dial::io::Json> grid_json;  // --risk-grid: the candidates and the choice, for metrics.json
@@ -1320,6 +1332,7 @@ int run_program(const Task<Env>& task, int argc, char** argv) {
       if (normalized_cost_advantages) {
         metrics["cost_advantages"] = dial::io::Json(*normalized_cost_advantages ? "normalized" : "centered");
       }
+      if (kappa_per_step) metrics["kappa_updates"] = dial::io::Json(*kappa_per_step ? "step" : "batch");
       if (grid_json) metrics["risk_grid"] = std::move(*grid_json);
       dial::io::write_json((out / "tl" / "metrics.json").string(), metrics);
       write_visitation(out / "tl" / "visitation", eval.visitation);

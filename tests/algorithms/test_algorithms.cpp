@@ -838,6 +838,17 @@ alg::TaseLearner<> tiny_tase_learner(const dial::envs::BasicNav& env, const dial
 }
 }  // namespace
 
+TEST_CASE("TaseLearner: a PPO configuration with safety_update_per_step is refused", "[algorithms]") {
+  // TASE updates the safety weight once per gradient step itself (Algorithm 1); the flag belongs to PPO's own
+  // update() and SafeTL, and would otherwise be ignored here.
+  const auto env = tiny_nav();
+  dial::rl::PpoLagrangianConfig ppo;
+  ppo.horizon = env.max_episode_steps();
+  ppo.safety_update_per_step = true;
+  CHECK_THROWS_AS(tiny_tase_learner(env, ppo, alg::TaseConfig{}), dial::InvalidArgument);
+  CHECK_THROWS_WITH(tiny_tase_learner(env, ppo, alg::TaseConfig{}), Catch::Contains("safety_update_per_step"));
+}
+
 TEST_CASE("TaseLearner: a step evaluates only what it uses, with the bits of evaluating everything", "[algorithms]") {
   // A step once the trust region is reached updates only the safety weight: entropy_and_kl() gives its last
   // result again for unchanged parameters, and the PPO preparation runs only before a PPO pass. Two learners

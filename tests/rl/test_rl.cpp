@@ -6,6 +6,7 @@
 #include <cmath>
 #include <limits>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "dial/nn/gaussian_policy.hpp"
@@ -1281,6 +1282,58 @@ TEST_CASE("ppo-lagrangian: the per-minibatch KL stop compares the minibatch's me
   // so it takes its step.
   const auto second = run(1.5 * k);
   CHECK(second.minibatches >= 2);
+}
+
+TEST_CASE("ppo-lagrangian: safety_update_per_step updates kappa before every minibatch step, by hand", "[rl]") {
+  // 7 rows in minibatches of 3, 3 and 1, two epochs: six steps. The batch's statistic c is the same for every
+  // update, so kappa after them is six sequential updates kappa <- max(0, kappa + eta (c - epsilon)) from kappa_0,
+  // and kappa~ = max(0, kappa + kappa_d (c - epsilon)) of the last; once per batch it is one update.
+  auto run = [](bool per_step, Index epochs, Index minibatch, double target_kl) {
+    dial::rl::PpoLagrangianConfig cfg;
+    cfg.horizon = 4;
+    cfg.cost_budget = 0.01;
+    cfg.epochs = epochs;
+    cfg.minibatch_size = minibatch;
+    cfg.target_kl = target_kl;
+    cfg.kl_stop_per_minibatch = target_kl > 0.0;
+    cfg.policy_optimizer.learning_rate = 0.02;
+    cfg.safety_update_per_step = per_step;
+    auto ppo = small_ppo(cfg, 4);
+    const auto stats = ppo.update(three_trajectories(), vec({1, -2, 0.5, 3, 0, 1, -1}), vec({0, 1, 0, 0, 1, 1, 0}));
+    return std::pair{stats, Vector(ppo.policy().parameters().cast<double>())};
+  };
+  const dial::rl::SafetyWeightConfig paper{};
+  auto by_hand = [&](double c, Index updates) {
+    double kappa = paper.initial;
+    for (Index i = 0; i < updates; ++i) kappa = std::max(0.0, kappa + paper.learning_rate * (c - 0.01));
+    return std::pair{kappa, std::max(0.0, kappa + paper.damping * (c - 0.01))};
+  };
+  const auto [per_step, per_step_params] = run(true, 2, 3, 0.0);
+  REQUIRE(per_step.minibatches == 6);
+  REQUIRE(per_step.expected_cost > 0.01);  // over the budget: kappa grows with every update
+  const auto [kappa6, damped6] = by_hand(per_step.expected_cost, 6);
+  CHECK(per_step.kappa == kappa6);
+  CHECK(per_step.damped_kappa == damped6);
+  const auto [per_batch, per_batch_params] = run(false, 2, 3, 0.0);
+  const auto [kappa1, damped1] = by_hand(per_batch.expected_cost, 1);
+  CHECK(per_batch.expected_cost == per_step.expected_cost);
+  CHECK(per_batch.kappa == kappa1);
+  CHECK(per_batch.damped_kappa == damped1);
+  CHECK(per_step.kappa > per_batch.kappa);
+  // The steps after the first use the grown kappa~: another policy than the once-per-batch update gives.
+  CHECK(per_step_params != per_batch_params);
+  // One step (one epoch, one minibatch of all 7 rows): one update before it either way, the same bits.
+  const auto [one_step, one_step_params] = run(true, 1, 7, 0.0);
+  const auto [one_batch, one_batch_params] = run(false, 1, 7, 0.0);
+  CHECK(one_step.minibatches == 1);
+  CHECK(one_step.kappa == one_batch.kappa);
+  CHECK(one_step.damped_kappa == one_batch.damped_kappa);
+  CHECK(one_step_params == one_batch_params);
+  // A minibatch that the per-minibatch KL stop skips updates nothing: with target 1e-12 the second minibatch
+  // stops the update, so kappa was updated once, before the first step.
+  const auto [stopped, stopped_params] = run(true, 2, 3, 1e-12);
+  REQUIRE(stopped.minibatches == 1);
+  CHECK(stopped.kappa == by_hand(stopped.expected_cost, 1).first);
 }
 
 TEST_CASE("ppo-lagrangian: clip_cost_term holds the ratio that the unclipped cost term drives without bound",

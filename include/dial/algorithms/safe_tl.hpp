@@ -172,10 +172,7 @@ class SafeTL {
     (void)ppo_->prepare(buffer_, rewards_, costs_);
     stats.expected_cost = safety_statistic(config_.safety_statistic, buffer_, costs_, ppo_->config().gamma,
                                            ppo_->config().horizon);
-    if (ppo_->config().update_safety_weight) ppo_->safety_weight().update(stats.expected_cost);
-    ppo_->run_epochs(buffer_, ppo_->safety_weight().damped(), nullptr, stats);
-    stats.kappa = ppo_->safety_weight().kappa();
-    stats.damped_kappa = ppo_->safety_weight().damped();
+    ppo_->update_safety_and_run_epochs(buffer_, stats.expected_cost, nullptr, stats);
     stats.entropy = ppo_->policy().entropy();
     Progress p;
     p.kappa = stats.kappa;

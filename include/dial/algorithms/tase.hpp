@@ -86,6 +86,10 @@ class TaseLearner {
              value_config),
         estimator_(std::move(estimator)) {
     config.validate();
+    // Algorithm 1 updates kappa once per gradient step, and a TASE step is one: step() does that itself.
+    require(!ppo_config.safety_update_per_step,
+            "TASE updates the safety weight once per gradient step (its step()); PpoLagrangianConfig "
+            "safety_update_per_step applies to PpoLagrangian::update() and SafeTL, got true");
     for (Index d : config.particle_dims) {
       require(d < observation_dim, "TASE particle_dims entry ", d, " is not below the observation dimension ",
               observation_dim);

@@ -62,6 +62,12 @@ struct PpoLagrangianConfig {
   bool normalize_cost_advantages = false;
   bool use_cost_critic = true;              ///< false: cost advantages are Monte-Carlo cost-to-go (no critic)
   bool update_safety_weight = true;         ///< false: kappa~ stays at its current value (fixed penalty)
+  /// When the safety weight is updated (with update_safety_weight): false (default), once per batch, before
+  /// the PPO epochs; true, before every minibatch step of the epochs, as Algorithm 2 of the paper updates kappa
+  /// in its gradient-step loop. Each of those updates takes the batch's statistic (the expected cost does not
+  /// change within the update), so kappa moves by eta_kappa (J - epsilon) per minibatch step instead of per
+  /// batch, and the step after it uses the new kappa~. A minibatch that the KL stop skips updates nothing.
+  bool safety_update_per_step = false;
   /// Running mean / std normalisation of the observations fed to the three networks (updated once per update()
   /// from the batch, before anything else; clipped to +-10 after normalisation is NOT applied).
   bool normalize_observations = true;
@@ -343,10 +349,7 @@ class PpoLagrangian {
     const auto start = std::chrono::steady_clock::now();
     PpoUpdateStats stats;
     stats.expected_cost = prepare(buffer, rewards, costs);
-    if (config_.update_safety_weight) safety_.update(stats.expected_cost);
-    run_epochs(buffer, safety_.damped(), extra_log_prob_coef, stats);
-    stats.kappa = safety_.kappa();
-    stats.damped_kappa = safety_.damped();
+    update_safety_and_run_epochs(buffer, stats.expected_cost, extra_log_prob_coef, stats);
     stats.entropy = policy_.entropy();
     stats.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     return stats;
@@ -446,10 +449,23 @@ class PpoLagrangian {
     return normalized_discounted_cost(buffer, costs, config_.gamma, config_.horizon);
   }
 
-  /// The PPO epochs over the batch prepared by prepare(), with the damped safety weight `damped_kappa`.
-  /// InvalidArgument on an empty buffer.
+  /// The safety-weight update(s) from the batch's statistic `expected_cost` and the PPO epochs, as configured
+  /// (update_safety_weight, safety_update_per_step): what update() does after prepare(), for drivers that
+  /// compute the statistic in their own units. Records kappa and kappa~ after the epochs in `stats`.
+  void update_safety_and_run_epochs(const RolloutBuffer& buffer, double expected_cost,
+                                    const Vector* extra_log_prob_coef, PpoUpdateStats& stats) {
+    const bool per_step = config_.update_safety_weight && config_.safety_update_per_step;
+    if (config_.update_safety_weight && !per_step) safety_.update(expected_cost);
+    run_epochs(buffer, safety_.damped(), extra_log_prob_coef, stats, per_step ? &expected_cost : nullptr);
+    stats.kappa = safety_.kappa();
+    stats.damped_kappa = safety_.damped();
+  }
+
+  /// The PPO epochs over the batch prepared by prepare(), with the damped safety weight `damped_kappa`; with
+  /// `step_expected_cost`, the safety weight is instead updated from that statistic before each minibatch step
+  /// and the step uses its new kappa~ (safety_update_per_step). InvalidArgument on an empty buffer.
   void run_epochs(const RolloutBuffer& buffer, double damped_kappa, const Vector* extra_log_prob_coef,
-                  PpoUpdateStats& stats) {
+                  PpoUpdateStats& stats, const double* step_expected_cost = nullptr) {
     const Index n = buffer.size();
     require(n > 0, "PPO run_epochs needs a non-empty buffer");
     require_dimension("PPO batch (call prepare first)", adv_r_.size(), n);
@@ -513,6 +529,7 @@ class PpoLagrangian {
         // gradient, Adam state, workspace and sums. With dial::set_threads(n > 1) they are the tasks of one
         // parallel_for; each task is the same operations on whichever thread runs it, so the result is the
         // same bit for bit as on one thread (where the tasks run in order, on the caller).
+        if (step_expected_cost != nullptr) damped_kappa = safety_.update(*step_expected_cost);
         double mb_objective = 0.0, mb_value_r = 0.0, mb_value_c = 0.0;
         Index mb_clipped = 0;
         auto network_step = [&](Index task) {
