@@ -116,7 +116,9 @@ struct Options {
   /// tl (every method): where PPO's KL early stop is checked (PpoLagrangianConfig::kl_stop_per_minibatch):
   /// epoch (after each pass, the default) or minibatch (before each step)
   std::string tl_kl_stop = "epoch";
+  /// tl (every method): the policy safe TL starts from: il (the safe-IL policy, Algorithm 2) or fresh
   std::string tl_init = "il";
+  /// tl (dial, mecl): when kappa is updated (PpoLagrangianConfig::safety_update_per_step): batch or step
   std::string tl_kappa_updates = "batch";
   /// tl (dial, mecl): kappa_d of safe TL's safety weight (SafetyWeightConfig::damping); unset: the paper's 10
   std::optional<double> tl_damping;
